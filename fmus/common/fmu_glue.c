@@ -1,0 +1,663 @@
+/* FMI 2.0 co-simulation entry points, written once for every FMU.
+ * See fmu_glue.h for what an FMU folder supplies. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#define MODEL_VARS_DEFINE_TABLES
+#include "fmu_glue.h"
+
+#define ALL_STATES 0x7f
+#define ANY_BUT_FATAL (ALL_STATES & ~ST_FATAL)
+#define READABLE (ST_INIT_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)
+#define SNAPSHOT_MAGIC 0x45584f53u /* "EXOS" */
+#define SNAPSHOT_VERSION 1u
+
+typedef struct {
+    uint32_t magic;
+    uint32_t version;
+    uint64_t size;
+    char guid[40];
+} SnapshotHeader;
+
+/* ------------------------------------------------------------------ logging */
+fmi2Status fmu_worst(fmi2Status a, fmi2Status b) { return a > b ? a : b; }
+
+static unsigned category_bit(const char *category)
+{
+    static const char *const names[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
+    unsigned k;
+    for (k = 0; k < sizeof names / sizeof names[0]; k++)
+        if (strcmp(category, names[k]) == 0) return 1u << k;
+    return 0;
+}
+
+void fmu_log(Instance *c, fmi2Status status, const char *category, const char *fmt, ...)
+{
+    char msg[1024], escaped[2048];
+    size_t i, j;
+    va_list ap;
+    /* errors and warnings are always reported; the rest only when asked for */
+    if (status < fmi2Warning && !(c->logging_on && (c->log_mask & category_bit(category)))) return;
+    if (!c->cb.logger) return;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    /* the logger treats the message as a format string */
+    for (i = 0, j = 0; msg[i] && j + 2 < sizeof escaped; i++) {
+        if (msg[i] == '%') escaped[j++] = '%';
+        escaped[j++] = msg[i];
+    }
+    escaped[j] = '\0';
+    c->cb.logger(c->cb.componentEnvironment, c->name, status, category, escaped);
+}
+
+const char *fmu_var_name(fmi2ValueReference vr)
+{
+    return vr < MODEL_NUM_SCALARS ? MODEL_VARIABLES[vr].name : "?";
+}
+
+fmi2Status fmu_require(Instance *c, int ok, fmi2ValueReference vr, const char *why)
+{
+    if (ok) return fmi2OK;
+    LOG_ERROR(c, "parameter %s: %s", fmu_var_name(vr), why);
+    return fmi2Error;
+}
+
+double fmu_time(const Instance *c)
+{
+    return c->core.t_start + (double)c->core.ticks * c->core.h_internal;
+}
+
+/* ------------------------------------------------------------------ guards */
+static const char *state_name(FmuMachineState s)
+{
+    switch (s) {
+    case ST_INSTANTIATED: return "instantiated";
+    case ST_INIT_MODE: return "initialization mode";
+    case ST_STEP_COMPLETE: return "step complete";
+    case ST_STEP_FAILED: return "step failed";
+    case ST_TERMINATED: return "terminated";
+    case ST_ERROR: return "error";
+    default: return "fatal";
+    }
+}
+
+/* Every call goes through this: NULL instance, illegal state. */
+static int allowed(Instance *c, const char *fn, unsigned states)
+{
+    if (!c) return 0;
+    if (c->logging_on && (c->log_mask & category_bit("logCalls")))
+        fmu_log(c, fmi2OK, "logCalls", "%s", fn);
+    if (c->core.state & states) return 1;
+    LOG_ERROR(c, "%s is not allowed in state '%s'", fn, state_name(c->core.state));
+    c->core.state = c->core.state == ST_FATAL ? ST_FATAL : ST_ERROR;
+    return 0;
+}
+
+/* Statuses above Warning put the instance into the error state, as FMI 2.0 says. */
+static fmi2Status finish(Instance *c, fmi2Status status)
+{
+    if (status == fmi2Error) c->core.state = ST_ERROR;
+    else if (status == fmi2Fatal) c->core.state = ST_FATAL;
+    return status;
+}
+
+#define GUARD(fn, states)                                   \
+    Instance *c = (Instance *)component;                    \
+    if (!allowed(c, fn, states)) return fmi2Error
+
+static int check_array_args(Instance *c, const char *fn, const void *vr, size_t nvr, const void *value)
+{
+    if (nvr > 0 && (!vr || !value)) {
+        LOG_ERROR(c, "%s: NULL value-reference or value array", fn);
+        return 0;
+    }
+    return 1;
+}
+
+/* ------------------------------------------------------------------ instance */
+static void reset_core(Instance *c)
+{
+    memset(&c->core, 0, sizeof c->core);
+    c->core.state = ST_INSTANTIATED;
+    model_set_start_values(&c->core.v);
+    c->core.outputs_dirty = 1;
+}
+
+static char *copy_string(const fmi2CallbackFunctions *cb, const char *s)
+{
+    char *p;
+    if (!s) return NULL;
+    p = (char *)cb->allocateMemory(strlen(s) + 1, 1);
+    if (p) strcpy(p, s);
+    return p;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Instance *c;
+    const char *name = instanceName ? instanceName : "?";
+    (void)visible;
+    if (!functions || !functions->logger) return NULL; /* nobody to tell why */
+    if (!functions->allocateMemory || !functions->freeMemory) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "fmi2Instantiate: callback allocateMemory or freeMemory is NULL");
+        return NULL;
+    }
+    if (!instanceName || !*instanceName) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "fmi2Instantiate: instanceName is missing");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "fmi2Instantiate: " MODEL_IDENTIFIER_STR " supports co-simulation only");
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "fmi2Instantiate: GUID does not match " MODEL_GUID
+                          " (modelDescription.xml from another build?)");
+        return NULL;
+    }
+    c = (Instance *)functions->allocateMemory(1, sizeof *c);
+    if (!c) return NULL;
+    memcpy((void *)&c->cb, functions, sizeof c->cb);
+    c->name = copy_string(functions, instanceName);
+    c->resource_location = copy_string(functions, fmuResourceLocation);
+    c->logging_on = loggingOn;
+    c->log_mask = loggingOn ? ~0u : 0u;
+    reset_core(c);
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component component)
+{
+    Instance *c = (Instance *)component;
+    if (!c) return;
+    c->cb.freeMemory(c->name);
+    c->cb.freeMemory(c->resource_location);
+    c->cb.freeMemory(c);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component component, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    size_t k;
+    unsigned mask = 0;
+    GUARD("fmi2SetDebugLogging", ANY_BUT_FATAL);
+    if (nCategories > 0 && !categories) {
+        LOG_ERROR(c, "fmi2SetDebugLogging: categories is NULL");
+        return finish(c, fmi2Error);
+    }
+    for (k = 0; k < nCategories; k++) {
+        unsigned bit = categories[k] ? category_bit(categories[k]) : 0;
+        if (!bit) {
+            LOG_ERROR(c, "fmi2SetDebugLogging: unknown log category '%s'", categories[k] ? categories[k] : "(null)");
+            return finish(c, fmi2Error);
+        }
+        mask |= bit;
+    }
+    c->logging_on = loggingOn;
+    c->log_mask = nCategories ? mask : ~0u;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    GUARD("fmi2SetupExperiment", ST_INSTANTIATED);
+    (void)toleranceDefined;
+    (void)tolerance;
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
+        LOG_ERROR(c, "fmi2SetupExperiment: startTime %g / stopTime %g is not a finite, ordered interval",
+                  startTime, stopTime);
+        return finish(c, fmi2Error);
+    }
+    c->core.t_start = startTime;
+    return fmi2OK;
+}
+
+static fmi2Status initialize(Instance *c)
+{
+    fmi2Status status;
+    double h = MODEL_INTERNAL_STEP(&c->core.v);
+    if (!(h > 0.0) || !isfinite(h)) {
+        LOG_ERROR(c, "parameter %s: the internal step must be > 0 s, got %g", fmu_var_name(MODEL_INTERNAL_STEP_VR), h);
+        return fmi2Error;
+    }
+    c->core.h_internal = h;
+    status = model_validate(c);
+    if (status > fmi2Warning) return status;
+    status = fmu_worst(status, model_initialize(c));
+    if (status > fmi2Warning) return status;
+    model_update_outputs(c);
+    c->core.outputs_dirty = 0;
+    return status;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component component)
+{
+    GUARD("fmi2EnterInitializationMode", ST_INSTANTIATED);
+    c->core.state = ST_INIT_MODE;
+    c->core.outputs_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component component)
+{
+    fmi2Status status;
+    GUARD("fmi2ExitInitializationMode", ST_INIT_MODE);
+    status = initialize(c);
+    if (status > fmi2Warning) return finish(c, status);
+    c->core.ticks = 0;
+    c->core.state = ST_STEP_COMPLETE;
+    LOG_EVENT(c, "initialized at t = %g with internal step %g s", c->core.t_start, c->core.h_internal);
+    return status;
+}
+
+fmi2Status fmi2Terminate(fmi2Component component)
+{
+    GUARD("fmi2Terminate", ST_STEP_COMPLETE | ST_STEP_FAILED);
+    c->core.state = ST_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component component)
+{
+    GUARD("fmi2Reset", ANY_BUT_FATAL);
+    reset_core(c);
+    LOG_EVENT(c, "reset to start values");
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ get / set */
+static int check_vr(Instance *c, const char *fn, fmi2ValueReference vr, VarType type)
+{
+    if (vr >= MODEL_NUM_SCALARS) {
+        LOG_ERROR(c, "%s: unknown value reference %u", fn, (unsigned)vr);
+        return 0;
+    }
+    if (MODEL_VARIABLES[vr].type != type) {
+        LOG_ERROR(c, "%s: value reference %u (%s) has another type", fn, (unsigned)vr, MODEL_VARIABLES[vr].name);
+        return 0;
+    }
+    return 1;
+}
+
+/* Outputs are computed lazily: in initialization mode from the parameters,
+ * afterwards from the state and the latest inputs. */
+static fmi2Status refresh_outputs(Instance *c)
+{
+    if (!c->core.outputs_dirty) return fmi2OK;
+    if (c->core.state == ST_INIT_MODE) return initialize(c);
+    if (c->core.state == ST_STEP_COMPLETE) model_update_outputs(c);
+    c->core.outputs_dirty = 0;
+    return fmi2OK;
+}
+
+static void *value_ptr(Instance *c, fmi2ValueReference vr)
+{
+    return (char *)&c->core.v + MODEL_VARIABLES[vr].offset;
+}
+
+static fmi2Status get_values(Instance *c, const char *fn, const fmi2ValueReference vr[], size_t nvr,
+                             VarType type, void *out)
+{
+    size_t k;
+    fmi2Status status;
+    if (!check_array_args(c, fn, vr, nvr, out)) return finish(c, fmi2Error);
+    for (k = 0; k < nvr; k++)
+        if (!check_vr(c, fn, vr[k], type)) return finish(c, fmi2Error);
+    status = refresh_outputs(c);
+    if (status > fmi2Warning) return finish(c, status);
+    for (k = 0; k < nvr; k++) {
+        if (type == VT_REAL) ((fmi2Real *)out)[k] = *(const double *)value_ptr(c, vr[k]);
+        else ((fmi2Integer *)out)[k] = *(const int *)value_ptr(c, vr[k]);
+    }
+    return status;
+}
+
+/* May this variable be set now? (FMI 2.0 table of causality x state.) */
+static int settable(Instance *c, const char *fn, const VariableInfo *vi)
+{
+    const char *why = NULL;
+    if (vi->causality == CAUS_OUTPUT) why = "is an output";
+    else if (vi->causality == CAUS_LOCAL) why = "is a local variable";
+    else if (c->core.state == ST_STEP_COMPLETE && vi->causality == CAUS_PARAMETER && vi->variability == VAR_FIXED)
+        why = "is a fixed parameter and can only be set before initialization ends";
+    if (!why) return 1;
+    LOG_ERROR(c, "%s: %s %s", fn, vi->name, why);
+    return 0;
+}
+
+static int check_value(Instance *c, const char *fn, const VariableInfo *vi, double x)
+{
+    if (!isfinite(x)) {
+        LOG_ERROR(c, "%s: %s = %g is not finite; value rejected", fn, vi->name, x);
+        return 0;
+    }
+    if (x < vi->min || x > vi->max) {
+        LOG_ERROR(c, "%s: %s = %.17g is outside its bounds [%g, %g]; value rejected", fn, vi->name, x,
+                  vi->min, vi->max);
+        return 0;
+    }
+    return 1;
+}
+
+static fmi2Status set_values(Instance *c, const char *fn, const fmi2ValueReference vr[], size_t nvr,
+                             VarType type, const void *in)
+{
+    size_t k;
+    if (!check_array_args(c, fn, vr, nvr, in)) return finish(c, fmi2Error);
+    /* validate everything first so that a rejected call changes nothing */
+    for (k = 0; k < nvr; k++) {
+        const VariableInfo *vi;
+        double x;
+        if (!check_vr(c, fn, vr[k], type)) return finish(c, fmi2Error);
+        vi = &MODEL_VARIABLES[vr[k]];
+        if (!settable(c, fn, vi)) return finish(c, fmi2Error);
+        if (type == VT_REAL) x = ((const fmi2Real *)in)[k];
+        else if (type == VT_BOOLEAN) x = ((const fmi2Boolean *)in)[k] ? 1.0 : 0.0;
+        else x = (double)((const fmi2Integer *)in)[k];
+        if (!check_value(c, fn, vi, x)) return finish(c, fmi2Error);
+    }
+    for (k = 0; k < nvr; k++) {
+        if (type == VT_REAL) *(double *)value_ptr(c, vr[k]) = ((const fmi2Real *)in)[k];
+        else if (type == VT_BOOLEAN) *(int *)value_ptr(c, vr[k]) = ((const fmi2Boolean *)in)[k] ? 1 : 0;
+        else *(int *)value_ptr(c, vr[k]) = ((const fmi2Integer *)in)[k];
+    }
+    if (nvr) c->core.outputs_dirty = 1;
+    return fmi2OK;
+}
+
+#define SETTABLE_STATES (ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE)
+
+fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    GUARD("fmi2GetReal", READABLE);
+    return get_values(c, "fmi2GetReal", vr, nvr, VT_REAL, value);
+}
+
+fmi2Status fmi2GetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    GUARD("fmi2GetInteger", READABLE);
+    return get_values(c, "fmi2GetInteger", vr, nvr, VT_INTEGER, value);
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    GUARD("fmi2GetBoolean", READABLE);
+    return get_values(c, "fmi2GetBoolean", vr, nvr, VT_BOOLEAN, value);
+}
+
+fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    GUARD("fmi2GetString", READABLE);
+    (void)value;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2GetString: unknown value reference %u (this FMU has no String variables)",
+              vr ? (unsigned)vr[0] : 0u);
+    return finish(c, fmi2Error);
+}
+
+fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    GUARD("fmi2SetReal", SETTABLE_STATES);
+    return set_values(c, "fmi2SetReal", vr, nvr, VT_REAL, value);
+}
+
+fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[])
+{
+    GUARD("fmi2SetInteger", SETTABLE_STATES);
+    return set_values(c, "fmi2SetInteger", vr, nvr, VT_INTEGER, value);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[])
+{
+    GUARD("fmi2SetBoolean", SETTABLE_STATES);
+    return set_values(c, "fmi2SetBoolean", vr, nvr, VT_BOOLEAN, value);
+}
+
+fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[])
+{
+    GUARD("fmi2SetString", SETTABLE_STATES);
+    (void)value;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2SetString: unknown value reference %u (this FMU has no String variables)",
+              vr ? (unsigned)vr[0] : 0u);
+    return finish(c, fmi2Error);
+}
+
+/* ------------------------------------------------------------------ FMU state */
+fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
+{
+    InstanceCore *snap;
+    GUARD("fmi2GetFMUstate", ANY_BUT_FATAL);
+    if (!FMUstate) {
+        LOG_ERROR(c, "fmi2GetFMUstate: FMUstate pointer is NULL");
+        return finish(c, fmi2Error);
+    }
+    snap = (InstanceCore *)*FMUstate;
+    if (!snap) snap = (InstanceCore *)c->cb.allocateMemory(1, sizeof *snap);
+    if (!snap) {
+        LOG_ERROR(c, "fmi2GetFMUstate: out of memory");
+        return finish(c, fmi2Error);
+    }
+    *snap = c->core;
+    *FMUstate = snap;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate)
+{
+    GUARD("fmi2SetFMUstate", ANY_BUT_FATAL);
+    if (!FMUstate) {
+        LOG_ERROR(c, "fmi2SetFMUstate: FMUstate is NULL");
+        return finish(c, fmi2Error);
+    }
+    c->core = *(const InstanceCore *)FMUstate;
+    LOG_EVENT(c, "state restored at t = %g", fmu_time(c));
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
+{
+    GUARD("fmi2FreeFMUstate", ANY_BUT_FATAL);
+    if (FMUstate && *FMUstate) {
+        c->cb.freeMemory(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate FMUstate, size_t *size)
+{
+    GUARD("fmi2SerializedFMUstateSize", ANY_BUT_FATAL);
+    if (!FMUstate || !size) {
+        LOG_ERROR(c, "fmi2SerializedFMUstateSize: NULL argument");
+        return finish(c, fmi2Error);
+    }
+    *size = sizeof(SnapshotHeader) + sizeof(InstanceCore);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate FMUstate, fmi2Byte bytes[], size_t size)
+{
+    SnapshotHeader h;
+    GUARD("fmi2SerializeFMUstate", ANY_BUT_FATAL);
+    if (!FMUstate || !bytes || size < sizeof h + sizeof(InstanceCore)) {
+        LOG_ERROR(c, "fmi2SerializeFMUstate: NULL argument or buffer of %zu bytes is too small", size);
+        return finish(c, fmi2Error);
+    }
+    memset(&h, 0, sizeof h);
+    h.magic = SNAPSHOT_MAGIC;
+    h.version = SNAPSHOT_VERSION;
+    h.size = sizeof(InstanceCore);
+    strncpy(h.guid, MODEL_GUID, sizeof h.guid - 1);
+    memcpy(bytes, &h, sizeof h);
+    memcpy(bytes + sizeof h, FMUstate, sizeof(InstanceCore));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte bytes[], size_t size,
+                                   fmi2FMUstate *FMUstate)
+{
+    SnapshotHeader h;
+    InstanceCore *snap;
+    GUARD("fmi2DeSerializeFMUstate", ANY_BUT_FATAL);
+    if (!bytes || !FMUstate || size != sizeof h + sizeof(InstanceCore)) {
+        LOG_ERROR(c, "fmi2DeSerializeFMUstate: NULL argument or %zu bytes where %zu were expected", size,
+                  sizeof h + sizeof(InstanceCore));
+        return finish(c, fmi2Error);
+    }
+    memcpy(&h, bytes, sizeof h);
+    if (h.magic != SNAPSHOT_MAGIC || h.version != SNAPSHOT_VERSION || h.size != sizeof(InstanceCore) ||
+        strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0) {
+        LOG_ERROR(c, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (" MODEL_GUID ")");
+        return finish(c, fmi2Error);
+    }
+    snap = (InstanceCore *)*FMUstate;
+    if (!snap) snap = (InstanceCore *)c->cb.allocateMemory(1, sizeof *snap);
+    if (!snap) {
+        LOG_ERROR(c, "fmi2DeSerializeFMUstate: out of memory");
+        return finish(c, fmi2Error);
+    }
+    memcpy(snap, bytes + sizeof h, sizeof *snap);
+    *FMUstate = snap;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ derivatives */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component component, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    GUARD("fmi2GetDirectionalDerivative", ANY_BUT_FATAL);
+    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
+    LOG_ERROR(c, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative = false)");
+    return finish(c, fmi2Error);
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    GUARD("fmi2SetRealInputDerivatives", SETTABLE_STATES);
+    (void)vr; (void)order; (void)value;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2SetRealInputDerivatives: canInterpolateInputs is false; inputs are held constant "
+                 "over each communication step");
+    return finish(c, fmi2Error);
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    GUARD("fmi2GetRealOutputDerivatives", READABLE);
+    (void)vr; (void)order; (void)value;
+    if (nvr == 0) return fmi2OK;
+    LOG_ERROR(c, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
+    return finish(c, fmi2Error);
+}
+
+/* ------------------------------------------------------------------ stepping */
+fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    double t_now, h, n_real;
+    uint64_t n, k;
+    fmi2Status status = fmi2OK;
+    InstanceCore before;
+    GUARD("fmi2DoStep", ST_STEP_COMPLETE);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    h = c->core.h_internal;
+    t_now = fmu_time(c);
+    /* a master that skipped or repeated a step would silently desynchronize */
+    if (!isfinite(currentCommunicationPoint) || fabs(currentCommunicationPoint - t_now) > 1e-6 * h) {
+        LOG_ERROR(c, "fmi2DoStep: currentCommunicationPoint %.17g does not continue from the previous "
+                     "communication point %.17g", currentCommunicationPoint, t_now);
+        return finish(c, fmi2Error);
+    }
+    if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
+        LOG_ERROR(c, "fmi2DoStep: communicationStepSize %g must be > 0", communicationStepSize);
+        return finish(c, fmi2Error);
+    }
+    n_real = communicationStepSize / h;
+    n = (uint64_t)llround(n_real);
+    if (n < 1 || fabs((double)n * h - communicationStepSize) > 1e-9 * communicationStepSize) {
+        LOG_ERROR(c, "fmi2DoStep: communicationStepSize %.17g s is not an integer multiple of the internal "
+                     "step %s = %g s", communicationStepSize, fmu_var_name(MODEL_INTERNAL_STEP_VR), h);
+        return finish(c, fmi2Error);
+    }
+    before = c->core;
+    for (k = 0; k < n; k++) {
+        status = fmu_worst(status, model_substep(c, c->core.t_start + (double)(c->core.ticks + k) * h, h));
+        if (status > fmi2Warning) break;
+    }
+    if (status > fmi2Warning) {
+        /* leave the instance exactly as it was at the start of the step */
+        c->core = before;
+        c->core.state = status == fmi2Discard ? ST_STEP_FAILED : ST_ERROR;
+        return status;
+    }
+    c->core.ticks += n;
+    model_end_step(c);
+    model_update_outputs(c);
+    c->core.outputs_dirty = 0;
+    return status;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component component)
+{
+    GUARD("fmi2CancelStep", ST_STEP_COMPLETE);
+    LOG_ERROR(c, "fmi2CancelStep: doStep is synchronous; there is nothing to cancel");
+    return finish(c, fmi2Error);
+}
+
+fmi2Status fmi2GetStatus(fmi2Component component, const fmi2StatusKind s, fmi2Status *value)
+{
+    GUARD("fmi2GetStatus", READABLE);
+    (void)s;
+    if (value) *value = fmi2OK;
+    return fmi2Discard; /* no asynchronous step is ever pending */
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component component, const fmi2StatusKind s, fmi2Real *value)
+{
+    GUARD("fmi2GetRealStatus", READABLE);
+    if (s != fmi2LastSuccessfulTime || !value) return fmi2Discard;
+    *value = fmu_time(c);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component component, const fmi2StatusKind s, fmi2Integer *value)
+{
+    GUARD("fmi2GetIntegerStatus", READABLE);
+    (void)s; (void)value;
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component component, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    GUARD("fmi2GetBooleanStatus", READABLE);
+    if (s != fmi2Terminated || !value) return fmi2Discard;
+    *value = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component component, const fmi2StatusKind s, fmi2String *value)
+{
+    GUARD("fmi2GetStringStatus", READABLE);
+    (void)s; (void)value;
+    return fmi2Discard;
+}

@@ -1,0 +1,84 @@
+/* The FMI 2.0 co-simulation glue, written once and compiled into every FMU.
+ *
+ * An FMU folder provides:
+ *   - variables.toml, from which fmugen.py generates model_vars.h
+ *     (ModelVariables, the VR_* enum, MODEL_VARIABLES[] and start values);
+ *   - model.h, defining ModelState (all internal state, plain data, no pointers)
+ *     and including model_vars.h;
+ *   - the model_* hooks declared below.
+ * The glue owns the FMI state machine, value access by reference with bounds and
+ * causality checks, integer-counted time, logging and state snapshots. */
+#ifndef FMU_GLUE_H
+#define FMU_GLUE_H
+
+#include <stdint.h>
+#include "fmi2Functions.h"
+#include "model.h"
+
+typedef enum {
+    ST_INSTANTIATED = 1 << 0,
+    ST_INIT_MODE = 1 << 1,
+    ST_STEP_COMPLETE = 1 << 2,
+    ST_STEP_FAILED = 1 << 3,   /* last doStep returned fmi2Discard */
+    ST_TERMINATED = 1 << 4,
+    ST_ERROR = 1 << 5,
+    ST_FATAL = 1 << 6
+} FmuMachineState;
+
+/* Everything an FMU state snapshot holds: plain data only. */
+typedef struct {
+    FmuMachineState state;
+    double t_start;
+    uint64_t ticks;          /* internal steps since t_start: time = t_start + ticks * h */
+    double h_internal;       /* fixed at exit of initialization */
+    int outputs_dirty;       /* inputs changed since the outputs were computed */
+    ModelVariables v;
+    ModelState s;
+} InstanceCore;
+
+typedef struct Instance {
+    fmi2CallbackFunctions cb;
+    char *name;
+    char *resource_location;
+    fmi2Boolean logging_on;
+    unsigned log_mask;
+    InstanceCore core;
+} Instance;
+
+#define V(field) (c->core.v.field)
+#define S(field) (c->core.s.field)
+
+/* Log through the environment's logger. category is one of the LogCategories. */
+void fmu_log(Instance *c, fmi2Status status, const char *category, const char *fmt, ...)
+#ifdef __GNUC__
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+#define LOG_ERROR(c, ...) fmu_log((c), fmi2Error, "logStatusError", __VA_ARGS__)
+#define LOG_WARNING(c, ...) fmu_log((c), fmi2Warning, "logStatusWarning", __VA_ARGS__)
+#define LOG_EVENT(c, ...) fmu_log((c), fmi2OK, "logEvents", __VA_ARGS__)
+
+/* The worst of two statuses, so a sequence of checks keeps the worst seen. */
+fmi2Status fmu_worst(fmi2Status a, fmi2Status b);
+
+/* Checks for model_validate(): each logs the variable's FMI name on failure. */
+fmi2Status fmu_require(Instance *c, int ok, fmi2ValueReference vr, const char *why);
+const char *fmu_var_name(fmi2ValueReference vr);
+
+/* Current simulation time, counted, never accumulated. */
+double fmu_time(const Instance *c);
+
+/* ---- hooks each FMU implements ---- */
+/* Cross-variable checks of the parameters (bounds are checked by the glue). */
+fmi2Status model_validate(Instance *c);
+/* Derived data and the initial state, from the parameters. Called on exit of init. */
+fmi2Status model_initialize(Instance *c);
+/* Advance the internal state by one internal step h from time t.
+ * Must leave the state untouched and return fmi2Discard if the step fails. */
+fmi2Status model_substep(Instance *c, double t, double h);
+/* Called once at the end of each communication step (sample noise, etc.). */
+void model_end_step(Instance *c);
+/* Compute the outputs from the state and the current inputs. */
+void model_update_outputs(Instance *c);
+
+#endif

@@ -1,0 +1,435 @@
+/* Spatial-vector rigid-body algorithms for a serial chain (Featherstone,
+ * "Rigid Body Dynamics Algorithms", 2008, ch. 5-7). Spatial vectors are
+ * [angular; linear]; matrices are row-major. */
+#include <math.h>
+#include <string.h>
+
+#include "chain.h"
+
+#define N CHAIN_N
+
+/* ------------------------------------------------------------------ 3-D helpers */
+static void cross(const double a[3], const double b[3], double out[3])
+{
+    double x = a[1] * b[2] - a[2] * b[1];
+    double y = a[2] * b[0] - a[0] * b[2];
+    double z = a[0] * b[1] - a[1] * b[0];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+
+static void mat_vec(const double m[9], const double v[3], double out[3])
+{
+    double x = m[0] * v[0] + m[1] * v[1] + m[2] * v[2];
+    double y = m[3] * v[0] + m[4] * v[1] + m[5] * v[2];
+    double z = m[6] * v[0] + m[7] * v[1] + m[8] * v[2];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+
+static void mat_t_vec(const double m[9], const double v[3], double out[3])
+{
+    double x = m[0] * v[0] + m[3] * v[1] + m[6] * v[2];
+    double y = m[1] * v[0] + m[4] * v[1] + m[7] * v[2];
+    double z = m[2] * v[0] + m[5] * v[1] + m[8] * v[2];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+
+static void mat_mul(const double a[9], const double b[9], double out[9])
+{
+    double t[9];
+    int r, k;
+    for (r = 0; r < 3; r++)
+        for (k = 0; k < 3; k++)
+            t[r * 3 + k] = a[r * 3] * b[k] + a[r * 3 + 1] * b[3 + k] + a[r * 3 + 2] * b[6 + k];
+    memcpy(out, t, sizeof t);
+}
+
+static void mat_t_mul(const double a[9], const double b[9], double out[9]) /* a^T b */
+{
+    double t[9];
+    int r, k;
+    for (r = 0; r < 3; r++)
+        for (k = 0; k < 3; k++)
+            t[r * 3 + k] = a[r] * b[k] + a[3 + r] * b[3 + k] + a[6 + r] * b[6 + k];
+    memcpy(out, t, sizeof t);
+}
+
+/* E^T A E, the congruence that re-expresses a 3x3 tensor in the parent frame */
+static void rotate_to_parent(const double E[9], const double A[9], double out[9])
+{
+    double AE[9];
+    mat_mul(A, E, AE);
+    mat_t_mul(E, AE, out);
+}
+
+static void skew(const double v[3], double out[9])
+{
+    out[0] = 0.0;   out[1] = -v[2]; out[2] = v[1];
+    out[3] = v[2];  out[4] = 0.0;   out[5] = -v[0];
+    out[6] = -v[1]; out[7] = v[0];  out[8] = 0.0;
+}
+
+static void rpy_matrix(const double rpy[3], double R[9])
+{
+    /* URDF: R = Rz(yaw) Ry(pitch) Rx(roll) */
+    double cr = cos(rpy[0]), sr = sin(rpy[0]), cp = cos(rpy[1]), sp = sin(rpy[1]);
+    double cy = cos(rpy[2]), sy = sin(rpy[2]);
+    R[0] = cy * cp; R[1] = cy * sp * sr - sy * cr; R[2] = cy * sp * cr + sy * sr;
+    R[3] = sy * cp; R[4] = sy * sp * sr + cy * cr; R[5] = sy * sp * cr - cy * sr;
+    R[6] = -sp;     R[7] = cp * sr;                R[8] = cp * cr;
+}
+
+/* A rotation whose third column is the unit axis a: body frames are turned by it
+ * so that every joint turns about its local z. Identity when a is already z. */
+static void axis_frame(const double a[3], double A[9])
+{
+    double t[3] = {0.0, 0.0, 0.0}, x[3], y[3], nx;
+    if (a[0] == 0.0 && a[1] == 0.0 && a[2] > 0.0) {
+        static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        memcpy(A, I, sizeof I);
+        return;
+    }
+    if (fabs(a[2]) < 0.9) t[2] = 1.0;
+    else t[0] = 1.0;
+    cross(t, a, x);
+    nx = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+    x[0] /= nx; x[1] /= nx; x[2] /= nx;
+    cross(a, x, y);
+    A[0] = x[0]; A[1] = y[0]; A[2] = a[0];
+    A[3] = x[1]; A[4] = y[1]; A[5] = a[1];
+    A[6] = x[2]; A[7] = y[2]; A[8] = a[2];
+}
+
+int chain_setup(Chain *ch, const double origin_xyz[N][3], const double origin_rpy[N][3],
+                const double axis[N][3], const double mass[N], const double com[N][3],
+                const double inertia[N][6], const double ee_offset[3], const double gravity[3])
+{
+    double A_parent[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    int i, k;
+    for (i = 0; i < N; i++) {
+        double a[3], na, A[9], Rrpy[9], tmp[9], c[3], Ic[9], cc;
+        na = sqrt(axis[i][0] * axis[i][0] + axis[i][1] * axis[i][1] + axis[i][2] * axis[i][2]);
+        if (!(na > 1e-12)) return 1 + i;
+        for (k = 0; k < 3; k++) a[k] = axis[i][k] / na;
+        axis_frame(a, A);
+        rpy_matrix(origin_rpy[i], Rrpy);
+        mat_mul(Rrpy, A, tmp);
+        mat_t_mul(A_parent, tmp, ch->R_tree[i]);
+        mat_t_vec(A_parent, origin_xyz[i], ch->p_tree[i]);
+        ch->tree_identity[i] = 1;
+        for (k = 0; k < 9; k++)
+            if (fabs(ch->R_tree[i][k] - ((k % 4) == 0 ? 1.0 : 0.0)) > 0.0) ch->tree_identity[i] = 0;
+        /* inertia in the rotated body frame, moved to the body origin */
+        mat_t_vec(A, com[i], c);
+        Ic[0] = inertia[i][0]; Ic[1] = inertia[i][1]; Ic[2] = inertia[i][2];
+        Ic[3] = inertia[i][1]; Ic[4] = inertia[i][3]; Ic[5] = inertia[i][4];
+        Ic[6] = inertia[i][2]; Ic[7] = inertia[i][4]; Ic[8] = inertia[i][5];
+        mat_mul(Ic, A, tmp);
+        mat_t_mul(A, tmp, Ic);
+        cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+        ch->mass[i] = mass[i];
+        for (k = 0; k < 3; k++) ch->mc[i][k] = mass[i] * c[k];
+        for (k = 0; k < 9; k++)
+            ch->Io[i][k] = Ic[k] + mass[i] * (((k % 4) == 0 ? cc : 0.0) - c[k / 3] * c[k % 3]);
+        memcpy(A_parent, A, sizeof A);
+    }
+    mat_t_vec(A_parent, ee_offset, ch->ee);
+    for (k = 0; k < 3; k++) ch->gravity[k] = gravity[k];
+    return 0;
+}
+
+void chain_kinematics(const Chain *ch, const double q[N], ChainKin *k)
+{
+    int i, r;
+    for (i = 0; i < N; i++) {
+        double cq = cos(q[i]), sq = sin(q[i]), R[9];
+        const double *T = ch->R_tree[i];
+        /* R = R_tree Rz(q): only the first two columns mix */
+        if (ch->tree_identity[i]) {
+            R[0] = cq;  R[1] = -sq; R[2] = 0.0;
+            R[3] = sq;  R[4] = cq;  R[5] = 0.0;
+            R[6] = 0.0; R[7] = 0.0; R[8] = 1.0;
+        } else {
+            for (r = 0; r < 3; r++) {
+                R[r * 3] = T[r * 3] * cq + T[r * 3 + 1] * sq;
+                R[r * 3 + 1] = T[r * 3 + 1] * cq - T[r * 3] * sq;
+                R[r * 3 + 2] = T[r * 3 + 2];
+            }
+        }
+        for (r = 0; r < 3; r++) { /* E = R^T */
+            k->E[i][r * 3] = R[r];
+            k->E[i][r * 3 + 1] = R[3 + r];
+            k->E[i][r * 3 + 2] = R[6 + r];
+        }
+        if (i == 0) {
+            memcpy(k->Rw[0], R, sizeof R);
+            memcpy(k->ow[0], ch->p_tree[0], sizeof k->ow[0]);
+        } else {
+            double d[3];
+            mat_mul(k->Rw[i - 1], R, k->Rw[i]);
+            mat_vec(k->Rw[i - 1], ch->p_tree[i], d);
+            for (r = 0; r < 3; r++) k->ow[i][r] = k->ow[i - 1][r] + d[r];
+        }
+    }
+    {
+        double d[3];
+        mat_vec(k->Rw[N - 1], ch->ee, d);
+        for (r = 0; r < 3; r++) k->pe[r] = k->ow[N - 1][r] + d[r];
+    }
+    for (i = 0; i < N; i++) {
+        const double z[3] = {k->Rw[i][2], k->Rw[i][5], k->Rw[i][8]};
+        double d[3] = {k->pe[0] - k->ow[i][0], k->pe[1] - k->ow[i][1], k->pe[2] - k->ow[i][2]}, col[3];
+        cross(z, d, col);
+        for (r = 0; r < 3; r++) k->J[r][i] = col[r];
+    }
+}
+
+void chain_jdot_qdot(const Chain *ch, const ChainKin *k, const double qd[N], double out[3])
+{
+    /* world-frame recursion with qdd = 0: the origin of body i moves with the
+     * angular velocity and acceleration of its parent */
+    double w[3] = {0, 0, 0}, al[3] = {0, 0, 0}, a[3] = {0, 0, 0}, o[3] = {0, 0, 0};
+    double d[3], t1[3], t2[3];
+    int i, r;
+    (void)ch;
+    for (i = 0; i < N; i++) {
+        const double z[3] = {k->Rw[i][2] * qd[i], k->Rw[i][5] * qd[i], k->Rw[i][8] * qd[i]};
+        for (r = 0; r < 3; r++) d[r] = k->ow[i][r] - o[r];
+        cross(al, d, t1);
+        cross(w, d, t2);
+        cross(w, t2, t2);
+        for (r = 0; r < 3; r++) a[r] += t1[r] + t2[r];
+        cross(w, z, t1);
+        for (r = 0; r < 3; r++) {
+            al[r] += t1[r];
+            w[r] += z[r];
+            o[r] = k->ow[i][r];
+        }
+    }
+    for (r = 0; r < 3; r++) d[r] = k->pe[r] - o[r];
+    cross(al, d, t1);
+    cross(w, d, t2);
+    cross(w, t2, t2);
+    for (r = 0; r < 3; r++) out[r] = a[r] + t1[r] + t2[r];
+}
+
+/* ------------------------------------------------------------------ spatial helpers */
+/* motion transform parent -> body: w' = E w, v' = E (v - r x w) */
+static void xform_motion(const double E[9], const double r[3], const double m[6], double out[6])
+{
+    double t[3];
+    cross(r, m, t);
+    t[0] = m[3] - t[0];
+    t[1] = m[4] - t[1];
+    t[2] = m[5] - t[2];
+    mat_vec(E, m, out);
+    mat_vec(E, t, out + 3);
+}
+
+/* force transform body -> parent (X^T): f = E^T f', n = E^T n' + r x f */
+static void xform_force_to_parent(const double E[9], const double r[3], const double f[6], double out[6])
+{
+    double n[3], fl[3], t[3];
+    mat_t_vec(E, f, n);
+    mat_t_vec(E, f + 3, fl);
+    cross(r, fl, t);
+    out[0] = n[0] + t[0];
+    out[1] = n[1] + t[1];
+    out[2] = n[2] + t[2];
+    out[3] = fl[0];
+    out[4] = fl[1];
+    out[5] = fl[2];
+}
+
+/* v x* f, the spatial force cross product */
+static void cross_force(const double v[6], const double f[6], double out[6])
+{
+    double a[3], b[3], c[3];
+    cross(v, f, a);
+    cross(v + 3, f + 3, b);
+    cross(v, f + 3, c);
+    out[0] = a[0] + b[0];
+    out[1] = a[1] + b[1];
+    out[2] = a[2] + b[2];
+    out[3] = c[0];
+    out[4] = c[1];
+    out[5] = c[2];
+}
+
+/* v x (S qd) with S = z: the velocity-product acceleration of a revolute joint */
+static void joint_bias(const double v[6], double qd, double c[6])
+{
+    c[0] = qd * v[1];
+    c[1] = -qd * v[0];
+    c[2] = 0.0;
+    c[3] = qd * v[4];
+    c[4] = -qd * v[3];
+    c[5] = 0.0;
+}
+
+/* rigid-body spatial inertia times a motion vector */
+static void inertia_mul(const Chain *ch, int i, const double v[6], double out[6])
+{
+    double t[3], n[3];
+    mat_vec(ch->Io[i], v, n);
+    cross(ch->mc[i], v + 3, t);
+    out[0] = n[0] + t[0];
+    out[1] = n[1] + t[1];
+    out[2] = n[2] + t[2];
+    cross(ch->mc[i], v, t);
+    out[3] = ch->mass[i] * v[3] - t[0];
+    out[4] = ch->mass[i] * v[4] - t[1];
+    out[5] = ch->mass[i] * v[5] - t[2];
+}
+
+static void rigid_inertia(const Chain *ch, int i, double I[36])
+{
+    double cx[9];
+    int r, k;
+    skew(ch->mc[i], cx);
+    for (r = 0; r < 3; r++)
+        for (k = 0; k < 3; k++) {
+            I[r * 6 + k] = ch->Io[i][r * 3 + k];
+            I[r * 6 + 3 + k] = cx[r * 3 + k];
+            I[(3 + r) * 6 + k] = cx[k * 3 + r];
+            I[(3 + r) * 6 + 3 + k] = r == k ? ch->mass[i] : 0.0;
+        }
+}
+
+/* parent += X^T I X for a symmetric 6x6 inertia I given in the body frame */
+static void add_inertia_to_parent(const double E[9], const double r[3], const double I[36], double parent[36])
+{
+    double A[9], B[9], C[9], At[9], Bt[9], Ct[9], rx[9], P[9], rC[9], rCr[9];
+    int a, b;
+    for (a = 0; a < 3; a++)
+        for (b = 0; b < 3; b++) {
+            A[a * 3 + b] = I[a * 6 + b];
+            B[a * 3 + b] = I[a * 6 + 3 + b];
+            C[a * 3 + b] = I[(3 + a) * 6 + 3 + b];
+        }
+    rotate_to_parent(E, A, At);
+    rotate_to_parent(E, B, Bt);
+    rotate_to_parent(E, C, Ct);
+    skew(r, rx);
+    mat_mul(Bt, rx, P);
+    mat_mul(rx, Ct, rC);
+    mat_mul(rC, rx, rCr);
+    for (a = 0; a < 3; a++)
+        for (b = 0; b < 3; b++) {
+            double b12 = Bt[a * 3 + b] + rC[a * 3 + b];
+            parent[a * 6 + b] += At[a * 3 + b] - P[b * 3 + a] - P[a * 3 + b] - rCr[a * 3 + b];
+            parent[a * 6 + 3 + b] += b12;
+            parent[(3 + b) * 6 + a] += b12;
+            parent[(3 + a) * 6 + 3 + b] += Ct[a * 3 + b];
+        }
+}
+
+static void velocities(const ChainKin *k, const Chain *ch, const double qd[N], double v[N][6], double c[N][6])
+{
+    int i;
+    for (i = 0; i < N; i++) {
+        if (i == 0) memset(v[0], 0, sizeof v[0]);
+        else xform_motion(k->E[i], ch->p_tree[i], v[i - 1], v[i]);
+        v[i][2] += qd[i];
+        joint_bias(v[i], qd[i], c[i]);
+    }
+}
+
+static void base_acceleration(const Chain *ch, double a0[6])
+{
+    /* a fictitious upward acceleration of the base stands for gravity */
+    a0[0] = a0[1] = a0[2] = 0.0;
+    a0[3] = -ch->gravity[0];
+    a0[4] = -ch->gravity[1];
+    a0[5] = -ch->gravity[2];
+}
+
+void chain_aba(const Chain *ch, const ChainKin *k, const double qd[N], const double tau[N], double qdd[N])
+{
+    double v[N][6], c[N][6], IA[N][36], pA[N][6], U[N][6], D[N], u[N], a[6], a0[6], h[6];
+    int i, r, s;
+    velocities(k, ch, qd, v, c);
+    for (i = 0; i < N; i++) {
+        rigid_inertia(ch, i, IA[i]);
+        inertia_mul(ch, i, v[i], h);
+        cross_force(v[i], h, pA[i]);
+    }
+    for (i = N - 1; i >= 0; i--) {
+        for (r = 0; r < 6; r++) U[i][r] = IA[i][r * 6 + 2];
+        D[i] = U[i][2];
+        u[i] = tau[i] - pA[i][2];
+        if (i > 0) {
+            double Ia[36], pa[6], Iac[6], tmp[6];
+            for (r = 0; r < 6; r++)
+                for (s = 0; s < 6; s++) Ia[r * 6 + s] = IA[i][r * 6 + s] - U[i][r] * U[i][s] / D[i];
+            for (r = 0; r < 6; r++) {
+                Iac[r] = 0.0;
+                for (s = 0; s < 6; s++) Iac[r] += Ia[r * 6 + s] * c[i][s];
+                pa[r] = pA[i][r] + Iac[r] + U[i][r] * u[i] / D[i];
+            }
+            add_inertia_to_parent(k->E[i], ch->p_tree[i], Ia, IA[i - 1]);
+            xform_force_to_parent(k->E[i], ch->p_tree[i], pa, tmp);
+            for (r = 0; r < 6; r++) pA[i - 1][r] += tmp[r];
+        }
+    }
+    base_acceleration(ch, a0);
+    for (i = 0; i < N; i++) {
+        double ap[6], dot = 0.0;
+        xform_motion(k->E[i], ch->p_tree[i], i == 0 ? a0 : a, ap);
+        for (r = 0; r < 6; r++) {
+            ap[r] += c[i][r];
+            dot += U[i][r] * ap[r];
+        }
+        qdd[i] = (u[i] - dot) / D[i];
+        ap[2] += qdd[i];
+        memcpy(a, ap, sizeof a);
+    }
+}
+
+void chain_rnea(const Chain *ch, const ChainKin *k, const double qd[N], const double qdd[N], double tau[N])
+{
+    double v[N][6], c[N][6], f[N][6], a[6], a0[6], h[6], fa[6], tmp[6];
+    int i, r;
+    velocities(k, ch, qd, v, c);
+    base_acceleration(ch, a0);
+    for (i = 0; i < N; i++) {
+        double ai[6];
+        xform_motion(k->E[i], ch->p_tree[i], i == 0 ? a0 : a, ai);
+        for (r = 0; r < 6; r++) ai[r] += c[i][r];
+        ai[2] += qdd[i];
+        inertia_mul(ch, i, ai, fa);
+        inertia_mul(ch, i, v[i], h);
+        cross_force(v[i], h, tmp);
+        for (r = 0; r < 6; r++) f[i][r] = fa[r] + tmp[r];
+        memcpy(a, ai, sizeof a);
+    }
+    for (i = N - 1; i >= 0; i--) {
+        tau[i] = f[i][2];
+        if (i > 0) {
+            xform_force_to_parent(k->E[i], ch->p_tree[i], f[i], tmp);
+            for (r = 0; r < 6; r++) f[i - 1][r] += tmp[r];
+        }
+    }
+}
+
+void chain_crba(const Chain *ch, const ChainKin *k, double M[N * N])
+{
+    double Ic[N][36], F[6], tmp[6];
+    int i, j, r;
+    for (i = 0; i < N; i++) rigid_inertia(ch, i, Ic[i]);
+    for (i = N - 1; i > 0; i--) add_inertia_to_parent(k->E[i], ch->p_tree[i], Ic[i], Ic[i - 1]);
+    for (i = 0; i < N; i++) {
+        for (r = 0; r < 6; r++) F[r] = Ic[i][r * 6 + 2];
+        M[i * N + i] = F[2];
+        for (j = i; j > 0; j--) {
+            xform_force_to_parent(k->E[j], ch->p_tree[j], F, tmp);
+            memcpy(F, tmp, sizeof F);
+            M[i * N + (j - 1)] = M[(j - 1) * N + i] = F[2];
+        }
+    }
+}

@@ -1,0 +1,197 @@
+/* exo_arm: one exoskeleton arm with its wearer's hand strapped on.
+ *
+ * The arm's rigid-body dynamics (paper A eq. (10), paper B eq. (20)), the hand
+ * point mass of paper A eq. (3) and the cuff spring-damper between them are
+ * integrated together by RK4: the cuff is far too stiff to be split across FMUs
+ * (see DESIGN.md, "Why the human-exo mechanics live inside exo_arm").
+ *
+ * Sign convention, used everywhere: f_cuff = K_c (x_hand - x) + B_c (xd_hand - xd)
+ * is the force of the hand ON the end effector, in the base frame. The arm feels
+ * J^T f_cuff; the hand feels -f_cuff:
+ *     M(q) qdd + C qd + G = sat(tau) - tau_friction + tau_stop + J^T f_cuff
+ *     m_h xdd_hand = u - f_cuff + m_h g
+ * So paper A's f_e in eq. (14) is +f_sensor, and in eq. (3) it is -f_sensor. */
+#include <math.h>
+#include <string.h>
+
+#include "fmu_glue.h"
+
+#define N DIM_n
+#define M DIM_m
+
+typedef struct {
+    ChainKin kin;
+    double xd[M];          /* end-effector velocity */
+    double f_cuff[M];      /* hand on end effector */
+    double tau_applied[N];
+    double qdd[N];
+    double xdd_hand[M];
+} Eval;
+
+static double saturate(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
+
+/* end stops: a stiff spring-damper that only pushes out of the stop */
+static double stop_torque(const Instance *c, int i, double q, double qd)
+{
+    double k = V(limit_stiffness), d = V(limit_damping);
+    if (q < V(joint_q_min)[i]) return fmax(0.0, k * (V(joint_q_min)[i] - q) - d * qd);
+    if (q > V(joint_q_max)[i]) return fmin(0.0, -k * (q - V(joint_q_max)[i]) - d * qd);
+    return 0.0;
+}
+
+static void evaluate(const Instance *c, const double x[NX], Eval *e)
+{
+    const double *q = x + IX_Q, *qd = x + IX_QD, *xh = x + IX_XH, *xdh = x + IX_XDH;
+    double tau[N];
+    int i, k;
+    chain_kinematics(&S(chain), q, &e->kin);
+    for (k = 0; k < M; k++) {
+        e->xd[k] = 0.0;
+        for (i = 0; i < N; i++) e->xd[k] += e->kin.J[k][i] * qd[i];
+        e->f_cuff[k] = V(cuff_stiffness) * (xh[k] - e->kin.pe[k]) + V(cuff_damping) * (xdh[k] - e->xd[k]);
+    }
+    for (i = 0; i < N; i++) {
+        e->tau_applied[i] = saturate(V(tau)[i], V(joint_tau_max)[i]);
+        tau[i] = e->tau_applied[i] - V(joint_viscous)[i] * qd[i] -
+                 V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity)) + stop_torque(c, i, q[i], qd[i]);
+        for (k = 0; k < M; k++) tau[i] += e->kin.J[k][i] * e->f_cuff[k];
+    }
+    chain_aba(&S(chain), &e->kin, qd, tau, e->qdd);
+    for (k = 0; k < M; k++) e->xdd_hand[k] = (V(u)[k] - e->f_cuff[k]) / V(hand_mass) + V(gravity)[k];
+}
+
+static void derivative(const Instance *c, const double x[NX], double dx[NX])
+{
+    Eval e;
+    int k;
+    evaluate(c, x, &e);
+    memcpy(dx + IX_Q, x + IX_QD, N * sizeof(double));
+    memcpy(dx + IX_QD, e.qdd, N * sizeof(double));
+    memcpy(dx + IX_XH, x + IX_XDH, M * sizeof(double));
+    memcpy(dx + IX_XDH, e.xdd_hand, M * sizeof(double));
+    for (k = 0; k < M; k++)
+        dx[IX_FLAG + k] = V(sensor_lag) > 0.0 ? (e.f_cuff[k] - x[IX_FLAG + k]) / V(sensor_lag) : 0.0;
+}
+
+/* ------------------------------------------------------------------ hooks */
+static fmi2Status check_inertia(Instance *c, int i)
+{
+    const double *I = V(link_inertia)[i];
+    double ixx = I[0], ixy = I[1], ixz = I[2], iyy = I[3], iyz = I[4], izz = I[5];
+    double det = ixx * (iyy * izz - iyz * iyz) - ixy * (ixy * izz - iyz * ixz) + ixz * (ixy * iyz - iyy * ixz);
+    int ok = ixx >= 0 && iyy >= 0 && izz >= 0 && ixx * iyy - ixy * ixy >= 0 && det >= -1e-18 &&
+             ixx + iyy >= izz && iyy + izz >= ixx && izz + ixx >= iyy;
+    return fmu_require(c, ok, VR_link_inertia + 6 * i,
+                       "the link inertia is not physical (not positive semidefinite, or it violates the "
+                       "triangle inequality)");
+}
+
+fmi2Status model_validate(Instance *c)
+{
+    fmi2Status st = fmi2OK;
+    double omega;
+    int i;
+    st = fmu_worst(st, fmu_require(c, V(friction_velocity) > 0.0, VR_friction_velocity, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(hand_mass) > 0.0, VR_hand_mass, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(cuff_stiffness) > 0.0, VR_cuff_stiffness, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(sensor_lag) == 0.0 || V(sensor_lag) >= 0.5 * V(solver_step), VR_sensor_lag,
+                                   "must be 0 (no lag) or at least half of solver_step, or RK4 is unstable"));
+    for (i = 0; i < N; i++) {
+        st = fmu_worst(st, fmu_require(c, V(joint_q_min)[i] < V(joint_q_max)[i], VR_joint_q_min + i,
+                                       "must be less than the matching joint[i].q_max"));
+        st = fmu_worst(st, fmu_require(c, V(joint_q0)[i] >= V(joint_q_min)[i] && V(joint_q0)[i] <= V(joint_q_max)[i],
+                                       VR_joint_q0 + i, "the initial angle lies outside [q_min, q_max]"));
+        st = fmu_worst(st, check_inertia(c, i));
+    }
+    /* The hand on the cuff is the stiffest mode; RK4 needs omega h well inside its
+     * stability limit (2.8) to stay accurate. */
+    omega = sqrt(V(cuff_stiffness) / V(hand_mass));
+    if (st <= fmi2Warning && omega * V(solver_step) > 0.5) {
+        LOG_ERROR(c, "parameter %s: %g N/m on a %g kg hand oscillates at %g rad/s; solver_step = %g s is too "
+                     "coarse for RK4 (need solver_step <= %g s)", fmu_var_name(VR_cuff_stiffness),
+                  V(cuff_stiffness), V(hand_mass), omega, V(solver_step), 0.5 / omega);
+        st = fmi2Error;
+    }
+    return st;
+}
+
+static void draw_noise(Instance *c)
+{
+    int k;
+    for (k = 0; k < M; k++) S(f_noise)[k] = V(sensor_noise) > 0.0 ? V(sensor_noise) * rng_gauss(&S(rng)) : 0.0;
+}
+
+fmi2Status model_initialize(Instance *c)
+{
+    Eval e;
+    int bad, k;
+    bad = chain_setup(&S(chain), (const double(*)[3])V(joint_origin_xyz), (const double(*)[3])V(joint_origin_rpy),
+                      (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
+                      (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity));
+    if (bad) return fmu_require(c, 0, VR_joint_axis + 3 * (bad - 1), "the joint axis has zero length");
+    memset(S(x), 0, sizeof S(x));
+    memcpy(S(x) + IX_Q, V(joint_q0), N * sizeof(double));
+    memcpy(S(x) + IX_QD, V(joint_qd0), N * sizeof(double));
+    /* place the hand on the cuff (plus any offset) and let it move with it */
+    chain_kinematics(&S(chain), S(x) + IX_Q, &e.kin);
+    for (k = 0; k < M; k++) {
+        int i;
+        S(x)[IX_XH + k] = e.kin.pe[k] + V(hand_offset0)[k];
+        S(x)[IX_XDH + k] = 0.0;
+        for (i = 0; i < N; i++) S(x)[IX_XDH + k] += e.kin.J[k][i] * V(joint_qd0)[i];
+    }
+    evaluate(c, S(x), &e);
+    memcpy(S(x) + IX_FLAG, e.f_cuff, M * sizeof(double));
+    rng_seed(&S(rng), (uint64_t)(int64_t)V(sensor_seed));
+    draw_noise(c);
+    return fmi2OK;
+}
+
+fmi2Status model_substep(Instance *c, double t, double h)
+{
+    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], next[NX];
+    int j;
+    const double *x = S(x);
+    derivative(c, x, k1);
+    for (j = 0; j < NX; j++) tmp[j] = x[j] + 0.5 * h * k1[j];
+    derivative(c, tmp, k2);
+    for (j = 0; j < NX; j++) tmp[j] = x[j] + 0.5 * h * k2[j];
+    derivative(c, tmp, k3);
+    for (j = 0; j < NX; j++) tmp[j] = x[j] + h * k3[j];
+    derivative(c, tmp, k4);
+    for (j = 0; j < NX; j++) {
+        next[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        if (!isfinite(next[j])) {
+            LOG_WARNING(c, "fmi2DoStep: the state became non-finite at t = %g; step discarded", t);
+            return fmi2Discard;
+        }
+    }
+    memcpy(S(x), next, sizeof next);
+    return fmi2OK;
+}
+
+void model_end_step(Instance *c) { draw_noise(c); }
+
+void model_update_outputs(Instance *c)
+{
+    Eval e;
+    double jdqd[3];
+    int i, k;
+    evaluate(c, S(x), &e);
+    chain_jdot_qdot(&S(chain), &e.kin, S(x) + IX_QD, jdqd);
+    for (i = 0; i < N; i++) {
+        V(q)[i] = S(x)[IX_Q + i];
+        V(qd)[i] = S(x)[IX_QD + i];
+        V(qdd)[i] = e.qdd[i];
+        V(tau_applied)[i] = e.tau_applied[i];
+    }
+    for (k = 0; k < M; k++) {
+        V(x)[k] = e.kin.pe[k];
+        V(xd)[k] = e.xd[k];
+        V(xdd)[k] = jdqd[k];
+        for (i = 0; i < N; i++) V(xdd)[k] += e.kin.J[k][i] * e.qdd[i];
+        V(x_hand)[k] = S(x)[IX_XH + k];
+        V(xd_hand)[k] = S(x)[IX_XDH + k];
+        V(f_sensor)[k] = (V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e.f_cuff[k]) + V(sensor_bias)[k] + S(f_noise)[k];
+    }
+}

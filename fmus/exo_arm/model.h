@@ -1,0 +1,24 @@
+/* exo_arm: internal state of one instance. Plain data only (see fmu_glue.h). */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include "model_vars.h"
+#include "chain.h"
+#include "rng.h"
+
+/* continuous state: q, qd, x_hand, xd_hand, lagged sensor force */
+#define IX_Q 0
+#define IX_QD DIM_n
+#define IX_XH (2 * DIM_n)
+#define IX_XDH (2 * DIM_n + DIM_m)
+#define IX_FLAG (2 * DIM_n + 2 * DIM_m)
+#define NX (2 * DIM_n + 3 * DIM_m)
+
+typedef struct {
+    Chain chain;             /* derived from the parameters at initialization */
+    double x[NX];
+    double f_noise[DIM_m];   /* this communication step's sensor-noise sample */
+    Rng rng;
+} ModelState;
+
+#endif

@@ -1,0 +1,73 @@
+"""Shared fixtures: paths to the built FMUs and libraries, and the URDF reference."""
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = ROOT / "build"
+ARM_VARIANTS = {"exo_arm": "urdf/exo_arm2.urdf", "exo_arm5": "urdf/exo_arm5.urdf"}
+ALL_FMUS = ["exo_arm", "exo_arm5"]
+
+sys.path.insert(0, str(ROOT / "fmus" / "common"))
+import fmugen  # noqa: E402
+
+
+def _load_urdf_chain():
+    spec = importlib.util.spec_from_file_location("urdf_chain", ROOT / "fmus" / "exo_arm" / "urdf_chain.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["urdf_chain"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+urdf_chain = _load_urdf_chain()
+
+
+def fmu_path(name: str) -> Path:
+    path = BUILD / "fmus" / f"{name}.fmu"
+    if not path.exists():
+        pytest.fail(f"{path} is missing: run `make fmus` first")
+    return path
+
+
+def urdf_path(variant: str) -> Path:
+    return ROOT / "fmus" / "exo_arm" / ARM_VARIANTS[variant]
+
+
+class ChainLib:
+    """The C dynamics of one arm variant, through ctypes."""
+
+    def __init__(self, variant: str, gravity=(0.0, 0.0, -9.81)):
+        path = BUILD / "testlib" / f"{variant}_chain.so"
+        if not path.exists():
+            pytest.fail(f"{path} is missing: run `make testlibs` first")
+        self.lib = ctypes.CDLL(str(path))
+        self.n = self.lib.tl_dof()
+        self.lib.tl_chain_size.restype = ctypes.c_size_t
+        self.handle = ctypes.create_string_buffer(self.lib.tl_chain_size())
+        joints, links, tip = urdf_chain.read_chain(urdf_path(variant))
+        arrays = [np.array([j.origin_xyz for j in joints]), np.array([j.origin_rpy for j in joints]),
+                  np.array([j.axis for j in joints]), np.array([l.mass for l in links]),
+                  np.array([l.com for l in links]), np.array([l.inertia for l in links]),
+                  np.array(tip), np.array(gravity, dtype=float)]
+        assert self.lib.tl_setup(self.handle, *[self._ptr(a) for a in arrays]) == 0
+
+    @staticmethod
+    def _ptr(a: np.ndarray):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def eval(self, q, qd, tau, f_ee):
+        n = self.n
+        out = {"M": np.zeros((n, n)), "nle": np.zeros(n), "qdd": np.zeros(n), "J": np.zeros((3, n)),
+               "jdqd": np.zeros(3), "pe": np.zeros(3)}
+        ins = [np.ascontiguousarray(v, dtype=np.float64) for v in (q, qd, tau, f_ee)]
+        self.lib.tl_eval(self.handle, *[self._ptr(v) for v in ins],
+                         *[o.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for o in out.values()])
+        return out
