@@ -308,7 +308,7 @@ def render_header(model: Model) -> str:
         hi = _c_number(v.max if v.max is not None else math.inf, "Real")
         out.append(f'    {{"{sname}", {vt}, {causality_c[v.causality]}, {variability_c[v.variability]}, '
                    f'offsetof(ModelVariables, {v.c_name}) + {k} * sizeof({ctype}), {lo}, {hi}}},')
-    out += ["};", "", "static void model_set_start_values(ModelVariables *v)", "{"]
+    out += ["};", "", "static inline void model_set_start_values(ModelVariables *v)", "{"]
     for v in model.variables:
         if not v.start:
             continue

@@ -86,6 +86,37 @@ static fmi2Status check_inertia(Instance *c, int i)
                        "triangle inequality)");
 }
 
+/* Smoothed Coulomb friction and viscous friction act like a damper of slope
+ * coulomb / friction_velocity + viscous on the joint's effective inertia
+ * 1 / (M^-1)_ii. Explicit RK4 needs h times that rate well inside its stability
+ * limit (2.8); beyond 0.5 the step is inaccurate, so such a set is rejected. */
+static fmi2Status check_friction_stiffness(Instance *c)
+{
+    ChainKin kin;
+    double zero[N], unit[N], bias[N], col[N];
+    fmi2Status st = fmi2OK;
+    int i;
+    memset(zero, 0, sizeof zero);
+    chain_kinematics(&S(chain), V(joint_q0), &kin);
+    chain_aba(&S(chain), &kin, zero, zero, bias);
+    for (i = 0; i < N; i++) {
+        double rate;
+        memset(unit, 0, sizeof unit);
+        unit[i] = 1.0;
+        chain_aba(&S(chain), &kin, zero, unit, col);
+        rate = (V(joint_coulomb)[i] / V(friction_velocity) + V(joint_viscous)[i]) * (col[i] - bias[i]);
+        if (rate * V(solver_step) > 0.5) {
+            LOG_ERROR(c, "parameter %s: friction of %g N.m (smoothed over %g rad/s) plus %g N.m.s/rad on an "
+                         "effective inertia of %g kg.m2 decays at %g 1/s; too stiff for solver_step = %g s "
+                         "(lower the friction, raise friction_velocity, or lower solver_step)",
+                      fmu_var_name(VR_joint_coulomb + i), V(joint_coulomb)[i], V(friction_velocity),
+                      V(joint_viscous)[i], 1.0 / (col[i] - bias[i]), rate, V(solver_step));
+            st = fmi2Error;
+        }
+    }
+    return st;
+}
+
 fmi2Status model_validate(Instance *c)
 {
     fmi2Status st = fmi2OK;
@@ -129,6 +160,7 @@ fmi2Status model_initialize(Instance *c)
                       (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
                       (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity));
     if (bad) return fmu_require(c, 0, VR_joint_axis + 3 * (bad - 1), "the joint axis has zero length");
+    if (check_friction_stiffness(c) > fmi2Warning) return fmi2Error;
     memset(S(x), 0, sizeof S(x));
     memcpy(S(x) + IX_Q, V(joint_q0), N * sizeof(double));
     memcpy(S(x) + IX_QD, V(joint_qd0), N * sizeof(double));

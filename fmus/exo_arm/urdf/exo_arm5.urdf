@@ -5,6 +5,8 @@
      Base frame: x forward, y left, z up; at q = 0 the arm hangs down.
      Upper arm and forearm values follow Winter's Dempster table for a 75 kg, 1.75 m man
      plus assumed exoskeleton parts; brackets and the hand bracket are assumed values.
+     The distal forearm includes the pronation stage's ring bearing around the forearm
+     (about 0.4 kg at 6 cm radius, hence izz = 0.0022 kg.m2).
      Small products of inertia and the rotated joint frames are deliberate: they are
      plausible for a real build and they exercise the general dynamics code. -->
 <robot name="exo_arm5">
@@ -61,8 +63,8 @@
   <link name="forearm_distal">
     <inertial>
       <origin xyz="0.003 0 -0.08" rpy="0 0 0"/>
-      <mass value="0.8"/>
-      <inertia ixx="0.0021" ixy="0" ixz="0" iyy="0.0021" iyz="0" izz="0.0004"/>
+      <mass value="1.2"/>
+      <inertia ixx="0.0034" ixy="0" ixz="0" iyy="0.0034" iyz="0" izz="0.0022"/>
     </inertial>
   </link>
   <joint name="wrist_deviation" type="revolute">
@@ -75,8 +77,8 @@
   <link name="hand_bracket">
     <inertial>
       <origin xyz="0.04 0 0" rpy="0 0 0"/>
-      <mass value="0.5"/>
-      <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0009" iyz="0" izz="0.0009"/>
+      <mass value="0.6"/>
+      <inertia ixx="0.0008" ixy="0" ixz="0" iyy="0.0012" iyz="0" izz="0.0012"/>
     </inertial>
   </link>
   <joint name="cuff" type="fixed">

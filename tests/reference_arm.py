@@ -1,0 +1,75 @@
+"""An independent monolithic model of exo_arm: pinocchio's ABA for the arm, plus
+the cuff spring-damper, the hand point mass, friction, end stops and torque
+saturation, written from the equations in fmus/exo_arm/README.md.
+
+The parameter values are read from the FMU's variable table (its defaults), not
+from the C code."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from conftest import ROOT, fmugen, urdf_path
+
+
+def defaults(variant: str) -> dict[str, np.ndarray]:
+    model = fmugen.load_model(ROOT / "fmus" / "exo_arm" / "variables.toml", variant)
+    return {v.name: np.array(v.start, dtype=float).reshape(v.dims or ()) for v in model.variables if v.start}
+
+
+class ReferenceArm:
+    def __init__(self, variant: str, overrides: dict | None = None):
+        self.p = defaults(variant)
+        self.p.update({k: np.asarray(v, dtype=float) for k, v in (overrides or {}).items()})
+        self.model = pin.buildModelFromUrdf(str(urdf_path(variant)))
+        self.model.gravity.linear = self.p["gravity"]
+        self.data = self.model.createData()
+        self.n = self.model.nq
+        self.m = 2 if variant == "exo_arm" else 3
+        self.frame = self.model.getFrameId("cuff", pin.BODY)
+        self.tip = self.model.frames[self.frame].placement.translation.copy()
+
+    def ee(self, q, qd):
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame, pin.LOCAL_WORLD_ALIGNED)[:3]
+        return self.data.oMf[self.frame].translation.copy(), J
+
+    def initial_state(self):
+        q0, qd0 = self.p["joint.q0"], self.p["joint.qd0"]
+        pe, J = self.ee(q0, qd0)
+        xh = pe[: self.m] + self.p["hand_offset0"]
+        xdh = (J @ qd0)[: self.m]
+        return np.concatenate([q0, qd0, xh, xdh])
+
+    def cuff_force(self, s):
+        """Force of the hand on the end effector (the FMU's documented convention).
+        Leaves the kinematics of q in self.data for the caller."""
+        n, m = self.n, self.m
+        q, qd, xh, xdh = s[:n], s[n:2 * n], s[2 * n:2 * n + m], s[2 * n + m:]
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self.frame)
+        J = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL_WORLD_ALIGNED)[:3]
+        pe = self.data.oMf[self.frame].translation
+        xd = J @ qd
+        return self.p["cuff_stiffness"] * (xh - pe[:m]) + self.p["cuff_damping"] * (xdh - xd[:m])
+
+    def rhs(self, s, tau_cmd, u):
+        p, n, m = self.p, self.n, self.m
+        q, qd = s[:n], s[n:2 * n]
+        f_cuff = self.cuff_force(s)
+        tau = np.clip(tau_cmd, -p["joint.tau_max"], p["joint.tau_max"])
+        tau = tau - p["joint.viscous"] * qd - p["joint.coulomb"] * np.tanh(qd / p["friction_velocity"])
+        k, d = p["limit_stiffness"], p["limit_damping"]
+        below, above = q < p["joint.q_min"], q > p["joint.q_max"]
+        tau = tau + np.where(below, np.maximum(0, k * (p["joint.q_min"] - q) - d * qd), 0.0)
+        tau = tau + np.where(above, np.minimum(0, -k * (q - p["joint.q_max"]) - d * qd), 0.0)
+        f3 = np.zeros(3)
+        f3[:m] = f_cuff
+        R = self.data.oMi[n].rotation
+        fl = R.T @ f3
+        fext = [pin.Force.Zero() for _ in range(self.model.njoints)]
+        fext[n] = pin.Force(fl, np.cross(self.tip, fl))
+        qdd = pin.aba(self.model, self.data, q, qd, tau, fext)
+        xddh = (u - f_cuff) / p["hand_mass"] + p["gravity"][:m]
+        return np.concatenate([qd, qdd, s[2 * n + m:], xddh])
