@@ -53,7 +53,7 @@ venv: $(STAMP)
 # compile the binary, package the .fmu; plus a sanitizer-built misuse driver,
 # a ctypes library of the dynamics for the pinocchio tests, and a benchmark.
 define FMU_RULES
-$(BUILD)/gen/$(1)/model_vars.h: fmus/$(2)/variables.toml $$(wildcard fmus/$(2)/*.py fmus/$(2)/urdf/*) $(COMMON_DEPS) | $(STAMP)
+$(BUILD)/gen/$(1)/model_vars.h: fmus/$(2)/variables.toml $$(wildcard fmus/$(2)/*.py fmus/$(2)/*.html fmus/$(2)/urdf/*) $(COMMON_DEPS) | $(STAMP)
 	$(PY) $(COMMON_DIR)/fmugen.py generate fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1)
 
 $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
@@ -69,9 +69,9 @@ $(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h 
 	$(CC) $(SAN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/bench/$(1)_bench: bench/bench_fmu.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h bench/*.h) $(COMMON_DEPS)
+$(BUILD)/bench/$(1)_bench: bench/bench_$(2).c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
-	$(CC) $(BENCH_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -Ibench -o $$@ \
+	$(CC) $(BENCH_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 endef
 $(foreach v,$(FMU_VARIANTS),$(eval $(call FMU_RULES,$(call variant,$(v)),$(call folder,$(v)))))

@@ -57,6 +57,7 @@ class ChainLib:
                   np.array([l.com for l in links]), np.array([l.inertia for l in links]),
                   np.array(tip), np.array(gravity, dtype=float)]
         assert self.lib.tl_setup(self.handle, *[self._ptr(a) for a in arrays]) == 0
+        self.planar = bool(self.lib.tl_planar(self.handle))
 
     @staticmethod
     def _ptr(a: np.ndarray):
@@ -65,7 +66,8 @@ class ChainLib:
 
     def eval(self, q, qd, tau, f_ee):
         n = self.n
-        out = {"M": np.zeros((n, n)), "nle": np.zeros(n), "qdd": np.zeros(n), "J": np.zeros((3, n)),
+        out = {"M": np.zeros((n, n)), "nle": np.zeros(n), "qdd": np.zeros(n), "qdd_spatial": np.zeros(n),
+               "J": np.zeros((3, n)),
                "jdqd": np.zeros(3), "pe": np.zeros(3)}
         ins = [np.ascontiguousarray(v, dtype=np.float64) for v in (q, qd, tau, f_ee)]
         self.lib.tl_eval(self.handle, *[self._ptr(v) for v in ins],

@@ -105,6 +105,8 @@ static void axis_frame(const double a[3], double A[9])
     A[6] = x[2]; A[7] = y[2]; A[8] = a[2];
 }
 
+static void rigid_inertia(const Chain *ch, int i, double I[36]);
+
 int chain_setup(Chain *ch, const double origin_xyz[N][3], const double origin_rpy[N][3],
                 const double axis[N][3], const double mass[N], const double com[N][3],
                 const double inertia[N][6], const double ee_offset[3], const double gravity[3])
@@ -140,12 +142,65 @@ int chain_setup(Chain *ch, const double origin_xyz[N][3], const double origin_rp
     }
     mat_t_vec(A_parent, ee_offset, ch->ee);
     for (k = 0; k < 3; k++) ch->gravity[k] = gravity[k];
+    ch->planar = 1;
+    for (i = 0; i < N; i++) {
+        const double *R = ch->R_tree[i];
+        rigid_inertia(ch, i, ch->I6[i]);
+        /* a rotation about z keeps z: third row and column are (0, 0, 1) */
+        if (!(R[2] == 0.0 && R[5] == 0.0 && R[6] == 0.0 && R[7] == 0.0 && R[8] == 1.0)) ch->planar = 0;
+        ch->phi[i] = atan2(R[3], R[0]);
+    }
     return 0;
+}
+
+/* Planar chains: world orientations by angle addition, no 3x3 products. */
+static void planar_kinematics(const Chain *ch, const double q[N], ChainKin *k)
+{
+    double cw = 1.0, sw = 0.0; /* world orientation of the parent */
+    int i;
+    for (i = 0; i < N; i++) {
+        double c = cos(q[i] + ch->phi[i]), s = sin(q[i] + ch->phi[i]), t;
+        const double *p = ch->p_tree[i];
+        k->cs[i][0] = c;
+        k->cs[i][1] = s;
+        if (i == 0) {
+            k->ow[0][0] = p[0];
+            k->ow[0][1] = p[1];
+            k->ow[0][2] = p[2];
+        } else {
+            k->ow[i][0] = k->ow[i - 1][0] + cw * p[0] - sw * p[1];
+            k->ow[i][1] = k->ow[i - 1][1] + sw * p[0] + cw * p[1];
+            k->ow[i][2] = k->ow[i - 1][2] + p[2];
+        }
+        t = cw * c - sw * s;
+        sw = sw * c + cw * s;
+        cw = t;
+        memset(k->Rw[i], 0, sizeof k->Rw[i]);
+        k->Rw[i][0] = cw; k->Rw[i][1] = -sw;
+        k->Rw[i][3] = sw; k->Rw[i][4] = cw;
+        k->Rw[i][8] = 1.0;
+        memset(k->E[i], 0, sizeof k->E[i]);
+        k->E[i][0] = c;  k->E[i][1] = s;
+        k->E[i][3] = -s; k->E[i][4] = c;
+        k->E[i][8] = 1.0;
+    }
+    k->pe[0] = k->ow[N - 1][0] + cw * ch->ee[0] - sw * ch->ee[1];
+    k->pe[1] = k->ow[N - 1][1] + sw * ch->ee[0] + cw * ch->ee[1];
+    k->pe[2] = k->ow[N - 1][2] + ch->ee[2];
+    for (i = 0; i < N; i++) { /* z x (pe - o_i) */
+        k->J[0][i] = -(k->pe[1] - k->ow[i][1]);
+        k->J[1][i] = k->pe[0] - k->ow[i][0];
+        k->J[2][i] = 0.0;
+    }
 }
 
 void chain_kinematics(const Chain *ch, const double q[N], ChainKin *k)
 {
     int i, r;
+    if (ch->planar) {
+        planar_kinematics(ch, q, k);
+        return;
+    }
     for (i = 0; i < N; i++) {
         double cq = cos(q[i]), sq = sin(q[i]), R[9];
         const double *T = ch->R_tree[i];
@@ -355,7 +410,7 @@ void chain_aba(const Chain *ch, const ChainKin *k, const double qd[N], const dou
     int i, r, s;
     velocities(k, ch, qd, v, c);
     for (i = 0; i < N; i++) {
-        rigid_inertia(ch, i, IA[i]);
+        memcpy(IA[i], ch->I6[i], sizeof IA[i]);
         inertia_mul(ch, i, v[i], h);
         cross_force(v[i], h, pA[i]);
     }
@@ -421,7 +476,7 @@ void chain_crba(const Chain *ch, const ChainKin *k, double M[N * N])
 {
     double Ic[N][36], F[6], tmp[6];
     int i, j, r;
-    for (i = 0; i < N; i++) rigid_inertia(ch, i, Ic[i]);
+    for (i = 0; i < N; i++) memcpy(Ic[i], ch->I6[i], sizeof Ic[i]);
     for (i = N - 1; i > 0; i--) add_inertia_to_parent(k->E[i], ch->p_tree[i], Ic[i], Ic[i - 1]);
     for (i = 0; i < N; i++) {
         for (r = 0; r < 6; r++) F[r] = Ic[i][r * 6 + 2];
@@ -431,5 +486,79 @@ void chain_crba(const Chain *ch, const ChainKin *k, double M[N * N])
             memcpy(F, tmp, sizeof F);
             M[i * N + (j - 1)] = M[(j - 1) * N + i] = F[2];
         }
+    }
+}
+
+/* ------------------------------------------------------------------ planar ABA */
+/* Planar spatial vectors are [omega_z; v_x; v_y] and [n_z; f_x; f_y]. Body i is
+ * rotated by theta_i (cos c, sin s) about z and placed at r = p_tree[i] in its
+ * parent; its motion transform is
+ *   X = [[1, 0, 0], [s rx - c ry, c, s], [c rx + s ry, -s, c]]. */
+static void planar_xform(const double cs[2], const double r[3], double X[9])
+{
+    double c = cs[0], s = cs[1];
+    X[0] = 1.0;               X[1] = 0.0; X[2] = 0.0;
+    X[3] = s * r[0] - c * r[1]; X[4] = c;   X[5] = s;
+    X[6] = c * r[0] + s * r[1]; X[7] = -s;  X[8] = c;
+}
+
+void chain_forward_dynamics(const Chain *ch, const ChainKin *k, const double qd[N], const double tau[N],
+                            double qdd[N])
+{
+    double X[N][9], v[N][3], c[N][3], IA[N][9], pA[N][3], U[N][3], D[N], u[N], a[3], a0[3];
+    int i, r, s;
+    if (!ch->planar) {
+        chain_aba(ch, k, qd, tau, qdd);
+        return;
+    }
+    for (i = 0; i < N; i++) {
+        const double m = ch->mass[i], hx = ch->mc[i][0], hy = ch->mc[i][1], Izz = ch->Io[i][8];
+        double h1, h2; /* linear part of I v; the angular part drops out of v x* (I v) */
+        planar_xform(k->cs[i], ch->p_tree[i], X[i]);
+        if (i == 0) v[0][0] = v[0][1] = v[0][2] = 0.0;
+        else mat_vec(X[i], v[i - 1], v[i]);
+        v[i][0] += qd[i];
+        c[i][0] = 0.0;
+        c[i][1] = qd[i] * v[i][2];
+        c[i][2] = -qd[i] * v[i][1];
+        IA[i][0] = Izz; IA[i][1] = -hy; IA[i][2] = hx;
+        IA[i][3] = -hy; IA[i][4] = m;   IA[i][5] = 0.0;
+        IA[i][6] = hx;  IA[i][7] = 0.0; IA[i][8] = m;
+        h1 = -hy * v[i][0] + m * v[i][1];
+        h2 = hx * v[i][0] + m * v[i][2];
+        /* v x* (I v) */
+        pA[i][0] = v[i][1] * h2 - v[i][2] * h1;
+        pA[i][1] = -v[i][0] * h2;
+        pA[i][2] = v[i][0] * h1;
+    }
+    for (i = N - 1; i >= 0; i--) {
+        U[i][0] = IA[i][0];
+        U[i][1] = IA[i][3];
+        U[i][2] = IA[i][6];
+        D[i] = U[i][0];
+        u[i] = tau[i] - pA[i][0];
+        if (i > 0) {
+            double Ia[9], pa[3], XtI[9], T[9], f[3];
+            for (r = 0; r < 3; r++)
+                for (s = 0; s < 3; s++) Ia[r * 3 + s] = IA[i][r * 3 + s] - U[i][r] * U[i][s] / D[i];
+            mat_vec(Ia, c[i], pa);
+            for (r = 0; r < 3; r++) pa[r] += pA[i][r] + U[i][r] * u[i] / D[i];
+            mat_t_mul(X[i], Ia, XtI);
+            mat_mul(XtI, X[i], T);
+            for (r = 0; r < 9; r++) IA[i - 1][r] += T[r];
+            mat_t_vec(X[i], pa, f);
+            for (r = 0; r < 3; r++) pA[i - 1][r] += f[r];
+        }
+    }
+    a0[0] = 0.0;
+    a0[1] = -ch->gravity[0];
+    a0[2] = -ch->gravity[1];
+    for (i = 0; i < N; i++) {
+        double ap[3];
+        mat_vec(X[i], i == 0 ? a0 : a, ap);
+        for (r = 0; r < 3; r++) ap[r] += c[i][r];
+        qdd[i] = (u[i] - (U[i][0] * ap[0] + U[i][1] * ap[1] + U[i][2] * ap[2])) / D[i];
+        ap[0] += qdd[i];
+        memcpy(a, ap, sizeof a);
     }
 }

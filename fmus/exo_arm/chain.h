@@ -16,6 +16,9 @@
 #define CHAIN_N DIM_n
 
 typedef struct {
+    int planar;                /* every joint axis is the world z: planar algorithms apply */
+    double I6[CHAIN_N][36];    /* spatial inertia about the body origin, body frame */
+    double phi[CHAIN_N];       /* planar chains: fixed rotation of each joint frame about z */
     double R_tree[CHAIN_N][9]; /* rotated joint frame in rotated parent frame, row-major */
     double p_tree[CHAIN_N][3]; /* joint origin in the rotated parent frame */
     int tree_identity[CHAIN_N];
@@ -27,6 +30,7 @@ typedef struct {
 } Chain;
 
 typedef struct {
+    double cs[CHAIN_N][2]; /* planar chains: cos and sin of each joint's relative rotation */
     double E[CHAIN_N][9];  /* coordinate rotation parent -> body (transpose of the body orientation) */
     double Rw[CHAIN_N][9]; /* body orientation in the world, row-major */
     double ow[CHAIN_N][3]; /* body origin in the world */
@@ -47,7 +51,13 @@ void chain_kinematics(const Chain *ch, const double q[CHAIN_N], ChainKin *k);
 /* J(q) qdot-dot term: the end-effector acceleration when qdd = 0, world frame. */
 void chain_jdot_qdot(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N], double out[3]);
 
-/* Forward dynamics (articulated-body algorithm): qdd from tau, with gravity. */
+/* Forward dynamics: qdd from tau, with gravity. Planar chains use the planar
+ * articulated-body algorithm (3-D spatial vectors, Featherstone 2008, sec. 2.15),
+ * all others the spatial one. */
+void chain_forward_dynamics(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N],
+                            const double tau[CHAIN_N], double qdd[CHAIN_N]);
+
+/* Forward dynamics by the spatial articulated-body algorithm, for any chain. */
 void chain_aba(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N], const double tau[CHAIN_N],
                double qdd[CHAIN_N]);
 

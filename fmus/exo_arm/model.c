@@ -56,7 +56,7 @@ static void evaluate(const Instance *c, const double x[NX], Eval *e)
                  V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity)) + stop_torque(c, i, q[i], qd[i]);
         for (k = 0; k < M; k++) tau[i] += e->kin.J[k][i] * e->f_cuff[k];
     }
-    chain_aba(&S(chain), &e->kin, qd, tau, e->qdd);
+    chain_forward_dynamics(&S(chain), &e->kin, qd, tau, e->qdd);
     for (k = 0; k < M; k++) e->xdd_hand[k] = (V(u)[k] - e->f_cuff[k]) / V(hand_mass) + V(gravity)[k];
 }
 
@@ -98,12 +98,12 @@ static fmi2Status check_friction_stiffness(Instance *c)
     int i;
     memset(zero, 0, sizeof zero);
     chain_kinematics(&S(chain), V(joint_q0), &kin);
-    chain_aba(&S(chain), &kin, zero, zero, bias);
+    chain_forward_dynamics(&S(chain), &kin, zero, zero, bias);
     for (i = 0; i < N; i++) {
         double rate;
         memset(unit, 0, sizeof unit);
         unit[i] = 1.0;
-        chain_aba(&S(chain), &kin, zero, unit, col);
+        chain_forward_dynamics(&S(chain), &kin, zero, unit, col);
         rate = (V(joint_coulomb)[i] / V(friction_velocity) + V(joint_viscous)[i]) * (col[i] - bias[i]);
         if (rate * V(solver_step) > 0.5) {
             LOG_ERROR(c, "parameter %s: friction of %g N.m (smoothed over %g rad/s) plus %g N.m.s/rad on an "

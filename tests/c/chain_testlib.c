@@ -17,10 +17,13 @@ int tl_setup(Chain *ch, const double *xyz, const double *rpy, const double *axis
                        (const double(*)[3])com, (const double(*)[6])inertia, ee, gravity);
 }
 
+int tl_planar(const Chain *ch) { return ch->planar; }
+
 /* Everything at one state. f_ee is a world-frame force at the end-effector point;
- * qdd is the forward dynamics with tau + J^T f_ee. */
+ * qdd is the forward dynamics with tau + J^T f_ee (the FMU's dispatching routine),
+ * qdd_spatial the same by the spatial ABA whatever the chain. */
 void tl_eval(const Chain *ch, const double *q, const double *qd, const double *tau, const double *f_ee,
-             double *Mq, double *nle, double *qdd, double *J, double *jdqd, double *pe)
+             double *Mq, double *nle, double *qdd, double *qdd_spatial, double *J, double *jdqd, double *pe)
 {
     ChainKin k;
     double zero[N], t[N];
@@ -33,17 +36,10 @@ void tl_eval(const Chain *ch, const double *q, const double *qd, const double *t
         t[i] = tau[i];
         for (r = 0; r < 3; r++) t[i] += k.J[r][i] * f_ee[r];
     }
-    chain_aba(ch, &k, qd, t, qdd);
+    chain_forward_dynamics(ch, &k, qd, t, qdd);
+    chain_aba(ch, &k, qd, t, qdd_spatial);
     for (r = 0; r < 3; r++)
         for (i = 0; i < N; i++) J[r * N + i] = k.J[r][i];
     chain_jdot_qdot(ch, &k, qd, jdqd);
     memcpy(pe, k.pe, sizeof k.pe);
-}
-
-/* Repeated ABA calls for the benchmark harness in Python-free builds. */
-void tl_aba(const Chain *ch, const double *q, const double *qd, const double *tau, double *qdd)
-{
-    ChainKin k;
-    chain_kinematics(ch, q, &k);
-    chain_aba(ch, &k, qd, tau, qdd);
 }

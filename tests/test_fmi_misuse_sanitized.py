@@ -1,0 +1,46 @@
+"""Bad use of each FMU through its C API, under AddressSanitizer and UBSan
+(tests/c/fmi_misuse.c, built by `make ctests`)."""
+import re
+import subprocess
+
+import pytest
+
+from conftest import ALL_FMUS, BUILD
+
+# NAME=VALUE[,NAME=VALUE...][@NAME_THE_ERROR_MUST_MENTION]
+BAD_PARAMETERS = {
+    "exo_arm": [
+        "link[1].mass=-1",                       # negative mass (outside declared bounds)
+        "solver_step=0",                         # a step of zero ...
+        "solver_step=-0.001",                    # ... or less
+        "joint[1].q_min=3",                      # limits with min > max
+        "joint[2].q_max=-3@joint[2].q_min",
+        "joint[1].q0=5",                         # initial angle outside its limits
+        "hand_mass=0",
+        "cuff_stiffness=5e6",                    # too stiff for RK4 at 1 ms
+        "friction_velocity=0",
+        "link[2].inertia[1]=-0.1",               # non-physical inertia
+        "link[1].inertia[6]=10@link[1].inertia",  # violates the triangle inequality
+        "joint[2].axis[1]=0,joint[2].axis[2]=0,joint[2].axis[3]=0@joint[2].axis[1]",
+        "sensor_lag=0.0001",                     # lag faster than RK4 can follow
+        "joint[2].coulomb=50",                   # friction smoothing too stiff
+        "sensor_noise=-1",
+    ],
+}
+BAD_PARAMETERS["exo_arm5"] = BAD_PARAMETERS["exo_arm"]
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_misuse_under_sanitizers(fmu):
+    binary = BUILD / "ctest" / f"{fmu}_misuse"
+    if not binary.exists():
+        pytest.fail(f"{binary} is missing: run `make ctests`")
+    proc = subprocess.run([str(binary), *BAD_PARAMETERS[fmu]], capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert "Sanitizer" not in out, out[-4000:]
+    summary = re.search(r"(\d+) passed, (\d+) failed", proc.stdout)
+    assert summary, out[-4000:]
+    failures = [line for line in proc.stdout.splitlines() if line.startswith("not ok")]
+    assert proc.returncode == 0 and not failures, "\n".join(failures) + "\n" + out[-4000:]
+    # every bad parameter produced its own two checks
+    assert int(summary.group(1)) >= 2 * len(BAD_PARAMETERS[fmu]) + 40

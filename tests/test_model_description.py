@@ -1,0 +1,95 @@
+"""Each .fmu ships what its variable table generates, validates cleanly, documents
+its ports, and rebuilds from its own sources/ with `fmpy compile`."""
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from conftest import ALL_FMUS, ROOT, fmu_path, fmugen
+from orchestrator.fmu_backend import FmuComponent
+
+FOLDER = {"exo_arm": "exo_arm", "exo_arm5": "exo_arm"}
+
+
+def table_model(name):
+    return fmugen.load_model(ROOT / "fmus" / FOLDER[name] / "variables.toml", name)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_shipped_files_match_the_variable_table(name):
+    model = table_model(name)
+    with zipfile.ZipFile(fmu_path(name)) as zf:
+        assert zf.read("modelDescription.xml").decode() == fmugen.render_model_description(model)
+        assert zf.read("sources/model_vars.h").decode() == fmugen.render_header(model)
+        names = set(zf.namelist())
+    assert f"binaries/linux64/{name}.so" in names
+    for src in fmugen.source_files(model):
+        assert f"sources/{src.name}" in names
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_model_description_lists_every_table_variable(name):
+    model = table_model(name)
+    md = read_model_description(str(fmu_path(name)))
+    shipped = {v.name: v for v in md.modelVariables}
+    for vr, var, k, sname in model.scalars():
+        assert shipped[sname].valueReference == vr
+        assert shipped[sname].causality == var.causality
+        if var.start:
+            assert float(shipped[sname].start) == float(var.start[k])
+    assert len(shipped) == sum(v.count for v in model.variables)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_fmpy_validation_finds_no_problems(name):
+    assert validate_fmu(str(fmu_path(name))) == []
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_documentation_names_ports_units_and_equations(name):
+    with zipfile.ZipFile(fmu_path(name)) as zf:
+        doc = zf.read("documentation/index.html").decode()
+    for port in ("tau[1]", "u[1]", "q[1]", "f_sensor[1]", "tau_applied[1]", "x_hand[1]"):
+        assert port in doc
+    assert "eq. (3)" in doc and "N.m" in doc and "Sign convention" in doc
+
+
+def test_table_errors_name_the_field(tmp_path):
+    bad = tmp_path / "variables.toml"
+    bad.write_text('[fmu]\nname = "x"\ninternal_step = "h"\n[variants.x]\n'
+                   '[[var]]\nname = "h"\ncausality = "parameter"\nstart = 0.001\nunits = "s"\n')
+    with pytest.raises(fmugen.TableError, match=r"var\[0\] \(h\): unknown keys \['units'\]"):
+        fmugen.load_model(bad, "x")
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_fmpy_compile_rebuilds_the_binary_from_sources(name, tmp_path):
+    stripped = tmp_path / f"{name}.fmu"
+    with zipfile.ZipFile(fmu_path(name)) as zi, zipfile.ZipFile(stripped, "w") as zo:
+        for item in zi.infolist():
+            if not item.filename.startswith("binaries/"):
+                zo.writestr(item, zi.read(item.filename))
+    env = dict(os.environ, PATH=f"{os.path.dirname(sys.executable)}:{os.environ['PATH']}")
+    proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "compile", str(stripped)], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    with zipfile.ZipFile(stripped) as zf:
+        assert f"binaries/linux64/{name}.so" in zf.namelist()
+    results = []
+    for path in (fmu_path(name), stripped):
+        fmu = FmuComponent(path, "arm")
+        fmu.set_parameters({"tau[1]": 0.8, "u[1]": 3.0})
+        fmu.initialize(0.0)
+        q = fmu.resolve(["q[1]", "q[2]", "x_hand[1]"])
+        for k in range(500):
+            fmu.step(k * 1e-3, 1e-3)
+        results.append(fmu.get_outputs(q))
+        fmu.terminate()
+    # another compiler invocation (CMake's -O3) may round differently, not more
+    np.testing.assert_allclose(results[1], results[0], rtol=1e-12, atol=1e-14)
