@@ -97,7 +97,8 @@ test: lint fmus ctests testlibs
 	$(PY) -m pytest -q tests
 
 run: fmus
-	$(PY) -m orchestrator simulate $(BUILD)/fmus/exo_arm.fmu --stop-time 5 --out results/exo_arm_demo
+	$(PY) -m orchestrator simulate $(BUILD)/fmus/exo_arm.fmu --stop-time 10 --out results/exo_arm_demo \
+	  --input 'u[1]=4*cos(2*pi*0.25*t)' --input 'u[2]=4*sin(2*pi*0.25*t)'
 
 bench: fmus $(VARIANT_NAMES:%=$(BUILD)/bench/%_bench)
 	@for v in $(VARIANT_NAMES); do $(BUILD)/bench/$${v}_bench; done

@@ -1,0 +1,146 @@
+"""Run one component on input profiles: the main job until the topologies exist.
+
+Time is an integer step count times the step size; inputs are sampled at the
+start of each step and held over it (zero-order hold), as a 1 kHz controller does.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .errors import CosimError
+from .fmu_backend import FmuComponent
+from .recorder import atomic_path, git_revision, write_csv, write_json
+
+_SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
+                                               "minimum", "maximum", "clip", "where")}
+_SAFE.update(pi=math.pi, e=math.e)
+
+
+class InputExpressionError(CosimError):
+    """An input profile expression is malformed."""
+
+
+@dataclass
+class InputProfile:
+    """`port = expression of t` (numpy functions and pi allowed)."""
+    port: str
+    expression: str
+    _code: object = field(init=False, repr=False)
+
+    def __post_init__(self):
+        try:
+            self._code = compile(self.expression, f"--input {self.port}", "eval")
+        except SyntaxError as e:
+            raise InputExpressionError(f"--input {self.port}={self.expression}: not an expression ({e.msg})") from None
+        names = set(self._code.co_names) - set(_SAFE) - {"t"}
+        if names:
+            raise InputExpressionError(f"--input {self.port}={self.expression}: unknown names {sorted(names)}; "
+                                       f"use t, pi and {sorted(k for k in _SAFE if k not in ('pi', 'e'))}")
+
+    @classmethod
+    def parse(cls, text: str) -> "InputProfile":
+        port, sep, expr = text.partition("=")
+        if not sep or not port.strip() or not expr.strip():
+            raise InputExpressionError(f"--input {text!r}: expected PORT=EXPRESSION, e.g. 'u[1]=3*sin(2*pi*t)'")
+        return cls(port.strip(), expr.strip())
+
+    def __call__(self, t: float) -> float:
+        with np.errstate(all="ignore"):  # a non-finite result is reported below, by name
+            value = float(eval(self._code, {"__builtins__": {}}, {**_SAFE, "t": t}))  # noqa: S307 - names checked
+        if not math.isfinite(value):
+            raise InputExpressionError(f"--input {self.port}={self.expression} is {value} at t = {t}")
+        return value
+
+
+def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, inputs: list[InputProfile] = (),
+             parameters: dict[str, float] | None = None, record: list[str] | None = None,
+             out_dir: Path | None = None, progress: bool = True) -> tuple[list[str], np.ndarray]:
+    """Simulate one FMU from 0 to `stop_time`.
+
+    Parameters
+    ----------
+    fmu_path : the .fmu to run
+    stop_time : end time, s (> 0)
+    step_size : communication step, s (> 0)
+    inputs : input profiles, sampled at the start of every step
+    parameters : start values of parameters or inputs
+    record : outputs to record (default: every output)
+    out_dir : where to write results.csv, metadata.json and trajectory.png (None: nowhere)
+    progress : show a progress bar
+
+    Returns
+    -------
+    the recorded column names and the data (one row per communication point, time first)
+    """
+    if not stop_time > 0:
+        raise CosimError(f"stop time must be > 0 s, got {stop_time}")
+    if not step_size > 0:
+        raise CosimError(f"step size must be > 0 s, got {step_size}")
+    steps = int(round(stop_time / step_size))
+    if abs(steps * step_size - stop_time) > 1e-9 * stop_time:
+        raise CosimError(f"stop time {stop_time} s is not a whole number of {step_size} s steps")
+    fmu = FmuComponent(fmu_path, Path(fmu_path).stem)
+    try:
+        ports = fmu.ports()
+        record = record or [n for n, p in ports.items() if p.causality == "output"]
+        for profile in inputs:
+            if profile.port not in ports or ports[profile.port].causality != "input":
+                raise CosimError(f"--input {profile.port}: {Path(fmu_path).name} has no input of that name")
+        fmu.set_parameters(dict(parameters or {}))
+        fmu.initialize(0.0, stop_time)
+        in_handle = fmu.resolve([p.port for p in inputs])
+        out_handle = fmu.resolve(record)
+        data = np.empty((steps + 1, len(record) + 1))
+        data[0, 0], data[0, 1:] = 0.0, fmu.get_outputs(out_handle)
+        for k in tqdm(range(steps), desc=f"simulating {Path(fmu_path).name}", unit="step", disable=not progress,
+                      mininterval=0.5, unit_scale=True):
+            t = k * step_size
+            if inputs:
+                fmu.set_inputs(in_handle, [p(t) for p in inputs])
+            fmu.step(t, step_size)
+            data[k + 1, 0] = (k + 1) * step_size
+            data[k + 1, 1:] = fmu.get_outputs(out_handle)
+    finally:
+        fmu.terminate()
+    columns = ["time"] + record
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        write_csv(out_dir / "results.csv", columns, data)
+        write_json(out_dir / "metadata.json", {
+            "fmu": str(fmu_path), "guid": fmu.guid, "step_size": step_size, "stop_time": stop_time,
+            "steps": steps, "master": "single component, zero-order-hold inputs",
+            "inputs": {p.port: p.expression for p in inputs}, "parameters": dict(parameters or {}),
+            "git_revision": git_revision()})
+        plot_arm(out_dir / "trajectory.png", columns, data)
+    return columns, data
+
+
+def plot_arm(path: Path, columns: list[str], data: np.ndarray) -> None:
+    """End-effector and hand paths, and the cuff force, when those ports were recorded."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    col = {c: i for i, c in enumerate(columns)}
+    if not all(k in col for k in ("x[1]", "x[2]")):
+        return
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax1.plot(data[:, col["x[1]"]], data[:, col["x[2]"]], label="end effector x")
+    if "x_hand[1]" in col:
+        ax1.plot(data[:, col["x_hand[1]"]], data[:, col["x_hand[2]"]], "--", label="hand x_hand")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title="Task-space paths", aspect="equal")
+    ax1.legend()
+    for k in (1, 2, 3):
+        if f"f_sensor[{k}]" in col:
+            ax2.plot(data[:, 0], data[:, col[f"f_sensor[{k}]"]], label=f"f_sensor[{k}]")
+    ax2.set(xlabel="time [s]", ylabel="force [N]", title="Cuff force sensor (hand on end effector)")
+    ax2.legend()
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,73 @@
+"""The orchestrator's FMU backend, single-component simulation, recorder and CLI."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import fmu_path
+from orchestrator.cli import main
+from orchestrator.errors import ComponentError, UnknownPortError
+from orchestrator.fmu_backend import FmuComponent
+from orchestrator.simulate import InputExpressionError, InputProfile, simulate
+
+
+def test_component_errors_name_instance_call_time_and_variable():
+    fmu = FmuComponent(fmu_path("exo_arm"), "left_arm")
+    fmu.initialize(0.0)
+    fmu.step(0.0, 1e-3)
+    with pytest.raises(ComponentError) as err:
+        fmu.set_inputs(fmu.resolve(["tau[2]"]), [math.nan])
+    text = str(err.value)
+    assert "left_arm" in text and "fmi2SetReal" in text and "t = 0" in text and "tau[2]" in text
+    fmu.terminate()
+
+
+def test_unknown_ports_are_named():
+    fmu = FmuComponent(fmu_path("exo_arm"), "arm")
+    with pytest.raises(UnknownPortError, match="no variable 'tau\\[3\\]'"):
+        fmu.resolve(["tau[3]"])
+    fmu.terminate()
+
+
+def test_time_is_counted_not_accumulated(tmp_path):
+    columns, data = simulate(fmu_path("exo_arm"), stop_time=2.0, step_size=1e-3, progress=False)
+    np.testing.assert_array_equal(data[:, 0], np.arange(2001) * 1e-3)
+    assert data[-1, 0] == 2.0 and columns[0] == "time"
+
+
+def test_results_are_complete_or_absent(tmp_path):
+    out = tmp_path / "run"
+    simulate(fmu_path("exo_arm"), stop_time=0.2, inputs=[InputProfile.parse("u[1]=2*sin(2*pi*t)")],
+             out_dir=out, progress=False)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["steps"] == 200 and meta["guid"].startswith("{")
+    rows = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == 201
+    # a run that fails midway (the profile turns non-finite at t = 0.1) writes nothing
+    failed = tmp_path / "failed"
+    with pytest.raises(InputExpressionError, match="u\\[1\\]"):
+        simulate(fmu_path("exo_arm"), stop_time=0.2, inputs=[InputProfile.parse("u[1]=1/where(t < 0.1, 1, 0)")],
+                 out_dir=failed, progress=False)
+    assert not failed.exists() or not any(failed.iterdir())
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "build/fmus/missing.fmu"], "does not exist (build the FMUs with `make fmus`)"),
+    (["simulate", "FMU", "--input", "u[1]=foo(t)"], "unknown names ['foo']"),
+    (["simulate", "FMU", "--input", "nonsense"], "expected PORT=EXPRESSION"),
+    (["simulate", "FMU", "--input", "q[1]=1"], "has no input of that name"),
+    (["simulate", "FMU", "--param", "hand_mass=-1"], "hand_mass"),
+])
+def test_cli_errors_are_one_line_with_exit_code_2(args, message, capsys, tmp_path):
+    args = [str(fmu_path("exo_arm")) if a == "FMU" else a for a in args] + ["--out", str(tmp_path), "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("exo-cosim: error:") and message in err
+
+
+def test_cli_rejects_a_non_positive_stop_time(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["simulate", str(fmu_path("exo_arm")), "--stop-time", "0"])
+    assert exit_info.value.code == 2
+    assert "must be > 0" in capsys.readouterr().err
