@@ -15,13 +15,13 @@ BUILD := build
 CC := cc
 
 WARN := -std=c99 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Wpedantic -Werror
-FMU_CFLAGS := $(WARN) -O2 -fPIC -shared -fvisibility=hidden
+FMU_CFLAGS := $(WARN) -O3 -fPIC -shared -fvisibility=hidden
 SAN_CFLAGS := $(WARN) -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
-BENCH_CFLAGS := $(WARN) -O2
+BENCH_CFLAGS := $(WARN) -O3
 
 COMMON_DIR := fmus/common
 COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
-COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py
+COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
 
 # Every FMU as variant:folder. One folder may build several variants.
 FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm

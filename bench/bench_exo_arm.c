@@ -1,4 +1,4 @@
-/* exo_arm benchmark: ns per forward-dynamics evaluation (kinematics + ABA, the
+/* exo_arm benchmark: ns per forward-dynamics evaluation (kinematics + chain_forward_dynamics, the
  * figure comparable with pinocchio's aba) and ns per 1 ms fmi2DoStep (four RK4
  * stages of the coupled arm, hand and cuff, plus the outputs). Medians of 9 runs. */
 #define _POSIX_C_SOURCE 200809L
@@ -71,8 +71,14 @@ int main(void)
         }
         runs[r] = (now() - t0) / iters * 1e9;
     }
-    printf("%-9s forward dynamics (kinematics + ABA): %7.1f ns per evaluation (median of %d)\n",
-           MODEL_IDENTIFIER_STR, median(runs), RUNS);
+    {
+        /* reference points quoted in the project's issue, measured on this machine class */
+        const double casadi = CHAIN_N == 2 ? 34.0 : 206.0, pinocchio = CHAIN_N == 2 ? 460.0 : 1400.0;
+        double ns = median(runs);
+        printf("%-9s forward dynamics (kinematics + chain_forward_dynamics): %7.1f ns per evaluation (median of %d); "
+               "%.1fx the CasADi-generated aba (%g ns), %.2fx pinocchio (%g ns)\n",
+               MODEL_IDENTIFIER_STR, ns, RUNS, ns / casadi, casadi, ns / pinocchio, pinocchio);
+    }
 
     for (r = 0; r < RUNS; r++) {
         double t0 = now();

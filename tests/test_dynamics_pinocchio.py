@@ -39,7 +39,7 @@ def test_dynamics_match_pinocchio(arm):
     frame = model.getFrameId("cuff", pin.BODY)
     tip = model.frames[frame].placement.translation
     rng = np.random.default_rng(20261212)
-    worst = {k: 0.0 for k in ("M", "nle", "aba_fext", "aba_spatial_fext", "J", "jdqd", "pe")}
+    worst = {k: 0.0 for k in ("M", "nle", "fd_fext", "aba_spatial_fext", "J", "jdqd", "pe")}
     for _ in range(N_STATES):
         q = rng.uniform(-np.pi, np.pi, n)
         qd = rng.normal(0.0, 2.0, n)
@@ -62,9 +62,9 @@ def test_dynamics_match_pinocchio(arm):
         jdqd = pin.getFrameClassicalAcceleration(model, data, frame, pin.LOCAL_WORLD_ALIGNED).linear
         pe = data.oMf[frame].translation
 
-        for key, ref in (("M", M), ("nle", nle), ("aba_fext", qdd), ("aba_spatial_fext", qdd), ("J", J),
+        for key, ref in (("M", M), ("nle", nle), ("fd_fext", qdd), ("aba_spatial_fext", qdd), ("J", J),
                          ("jdqd", jdqd), ("pe", pe)):
-            mine = {"aba_fext": ours["qdd"], "aba_spatial_fext": ours["qdd_spatial"]}.get(key, ours.get(key))
+            mine = {"fd_fext": ours["qdd"], "aba_spatial_fext": ours["qdd_spatial"]}.get(key, ours.get(key))
             worst[key] = max(worst[key], rel_err(mine, ref))
     print(variant, {k: f"{v:.2e}" for k, v in worst.items()})
     for key, err in worst.items():

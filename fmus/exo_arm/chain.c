@@ -472,20 +472,88 @@ void chain_rnea(const Chain *ch, const ChainKin *k, const double qd[N], const do
     }
 }
 
+/* A composite of rigid bodies is a rigid body: mass, first moment h and rotational
+ * inertia I about the body origin. Moving it to the parent frame costs a rotation
+ * and a parallel-axis shift, far less than a general 6x6 congruence:
+ *   h' = R h + m r,  I' = R I R^T + m (|r|^2 1 - r r^T) - (h_R r^T + r h_R^T - 2 (r . h_R) 1). */
+typedef struct {
+    double m, h[3], I[9];
+} RigidBody;
+
+static void add_rigid_to_parent(const double E[9], const double r[3], const RigidBody *b, RigidBody *parent)
+{
+    double hR[3], IR[9], rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2], rh;
+    int a, c;
+    mat_t_vec(E, b->h, hR);
+    rotate_to_parent(E, b->I, IR);
+    rh = r[0] * hR[0] + r[1] * hR[1] + r[2] * hR[2];
+    parent->m += b->m;
+    for (a = 0; a < 3; a++) {
+        parent->h[a] += hR[a] + b->m * r[a];
+        for (c = 0; c < 3; c++)
+            parent->I[a * 3 + c] += IR[a * 3 + c] + b->m * ((a == c ? rr : 0.0) - r[a] * r[c]) -
+                                    (hR[a] * r[c] + r[a] * hR[c] - (a == c ? 2.0 * rh : 0.0));
+    }
+}
+
 void chain_crba(const Chain *ch, const ChainKin *k, double M[N * N])
 {
-    double Ic[N][36], F[6], tmp[6];
-    int i, j, r;
-    for (i = 0; i < N; i++) memcpy(Ic[i], ch->I6[i], sizeof Ic[i]);
-    for (i = N - 1; i > 0; i--) add_inertia_to_parent(k->E[i], ch->p_tree[i], Ic[i], Ic[i - 1]);
+    RigidBody Ic[N];
+    double F[6], tmp[6];
+    int i, j;
     for (i = 0; i < N; i++) {
-        for (r = 0; r < 6; r++) F[r] = Ic[i][r * 6 + 2];
+        Ic[i].m = ch->mass[i];
+        memcpy(Ic[i].h, ch->mc[i], sizeof Ic[i].h);
+        memcpy(Ic[i].I, ch->Io[i], sizeof Ic[i].I);
+    }
+    for (i = N - 1; i > 0; i--) add_rigid_to_parent(k->E[i], ch->p_tree[i], &Ic[i], &Ic[i - 1]);
+    for (i = 0; i < N; i++) {
+        /* F = Ic S for S = [z; 0]: [I z; -(h x z)] */
+        F[0] = Ic[i].I[2];
+        F[1] = Ic[i].I[5];
+        F[2] = Ic[i].I[8];
+        F[3] = -Ic[i].h[1];
+        F[4] = Ic[i].h[0];
+        F[5] = 0.0;
         M[i * N + i] = F[2];
         for (j = i; j > 0; j--) {
             xform_force_to_parent(k->E[j], ch->p_tree[j], F, tmp);
             memcpy(F, tmp, sizeof F);
             M[i * N + (j - 1)] = M[(j - 1) * N + i] = F[2];
         }
+    }
+}
+
+/* Forward dynamics as M qdd = tau - (C qd + G): CRBA, RNEA and a Cholesky solve. */
+static void crba_forward_dynamics(const Chain *ch, const ChainKin *k, const double qd[N], const double tau[N],
+                                  double qdd[N])
+{
+    double L[N * N], b[N], zero[N];
+    int i, j, l;
+    memset(zero, 0, sizeof zero);
+    chain_crba(ch, k, L);
+    chain_rnea(ch, k, qd, zero, b);
+    for (i = 0; i < N; i++) b[i] = tau[i] - b[i];
+    for (j = 0; j < N; j++) { /* M = L L^T, in place (lower triangle) */
+        double d = L[j * N + j];
+        for (l = 0; l < j; l++) d -= L[j * N + l] * L[j * N + l];
+        d = sqrt(d);
+        L[j * N + j] = d;
+        for (i = j + 1; i < N; i++) {
+            double s = L[i * N + j];
+            for (l = 0; l < j; l++) s -= L[i * N + l] * L[j * N + l];
+            L[i * N + j] = s / d;
+        }
+    }
+    for (i = 0; i < N; i++) {
+        double s = b[i];
+        for (l = 0; l < i; l++) s -= L[i * N + l] * b[l];
+        b[i] = s / L[i * N + i];
+    }
+    for (i = N - 1; i >= 0; i--) {
+        double s = b[i];
+        for (l = i + 1; l < N; l++) s -= L[l * N + i] * b[l];
+        qdd[i] = b[i] = s / L[i * N + i];
     }
 }
 
@@ -508,7 +576,7 @@ void chain_forward_dynamics(const Chain *ch, const ChainKin *k, const double qd[
     double X[N][9], v[N][3], c[N][3], IA[N][9], pA[N][3], U[N][3], D[N], u[N], a[3], a0[3];
     int i, r, s;
     if (!ch->planar) {
-        chain_aba(ch, k, qd, tau, qdd);
+        crba_forward_dynamics(ch, k, qd, tau, qdd);
         return;
     }
     for (i = 0; i < N; i++) {

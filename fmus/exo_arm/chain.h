@@ -51,13 +51,16 @@ void chain_kinematics(const Chain *ch, const double q[CHAIN_N], ChainKin *k);
 /* J(q) qdot-dot term: the end-effector acceleration when qdd = 0, world frame. */
 void chain_jdot_qdot(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N], double out[3]);
 
-/* Forward dynamics: qdd from tau, with gravity. Planar chains use the planar
- * articulated-body algorithm (3-D spatial vectors, Featherstone 2008, sec. 2.15),
- * all others the spatial one. */
+/* Forward dynamics: qdd from tau, with gravity, by the fastest routine for the
+ * chain: planar chains use the planar articulated-body algorithm (3-D spatial
+ * vectors, Featherstone 2008, sec. 2.15); others solve M qdd = tau - (C qd + G)
+ * with the rigid-composite CRBA, RNEA and Cholesky (faster than the spatial ABA
+ * up to about 8 joints). */
 void chain_forward_dynamics(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N],
                             const double tau[CHAIN_N], double qdd[CHAIN_N]);
 
-/* Forward dynamics by the spatial articulated-body algorithm, for any chain. */
+/* Forward dynamics by the spatial articulated-body algorithm, for any chain; kept
+ * as an independent cross-check of chain_forward_dynamics. */
 void chain_aba(const Chain *ch, const ChainKin *k, const double qd[CHAIN_N], const double tau[CHAIN_N],
                double qdd[CHAIN_N]);
 
