@@ -24,7 +24,7 @@ COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
 COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
 
 # Every FMU as variant:folder. One folder may build several variants.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
@@ -100,8 +100,9 @@ run: fmus
 	$(PY) -m orchestrator simulate $(BUILD)/fmus/exo_arm.fmu --stop-time 10 --out results/exo_arm_demo \
 	  --input 'u[1]=4*cos(2*pi*0.25*t)' --input 'u[2]=4*sin(2*pi*0.25*t)'
 
-bench: fmus $(VARIANT_NAMES:%=$(BUILD)/bench/%_bench)
-	@for v in $(VARIANT_NAMES); do $(BUILD)/bench/$${v}_bench; done
+BENCH_VARIANTS := $(foreach v,$(FMU_VARIANTS),$(if $(wildcard bench/bench_$(call folder,$(v)).c),$(call variant,$(v))))
+bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
+	@for v in $(BENCH_VARIANTS); do $(BUILD)/bench/$${v}_bench; done
 
 clean:
 	rm -rf $(BUILD)

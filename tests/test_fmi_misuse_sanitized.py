@@ -28,6 +28,18 @@ BAD_PARAMETERS = {
     ],
 }
 BAD_PARAMETERS["exo_arm5"] = BAD_PARAMETERS["exo_arm"]
+BAD_PARAMETERS["human_hand"] = [
+    "visual_delay=-0.1",                     # a negative delay
+    "visual_delay=2.0",                      # longer than the buffer holds
+    "visual_delay=0.1234",                   # not a whole number of samples
+    "strength=1.5",                          # strength outside 0..1
+    "strength=-0.1",
+    "K_a=0",
+    "design_mass=0",
+    "solver_step=0",
+    "tremor_frequency=20",                   # outside 4-12 Hz
+    "motor_noise=-0.5",
+]
 
 
 @pytest.mark.parametrize("fmu", ALL_FMUS)

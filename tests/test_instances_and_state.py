@@ -1,9 +1,9 @@
-"""Instances are independent; FMU states and their serialized form continue a run
+"""Arm instances are independent; FMU states and their serialized form continue a run
 bit for bit; fmi2Reset restores the start values; the sensor noise is seeded."""
 import numpy as np
 import pytest
 
-from conftest import ALL_FMUS, fmu_path
+from conftest import ARM_FMUS, fmu_path
 from orchestrator.fmu_backend import FmuComponent
 
 STEP = 1e-3
@@ -42,7 +42,7 @@ def make(name, params=None):
     return fmu
 
 
-@pytest.mark.parametrize("name", ALL_FMUS)
+@pytest.mark.parametrize("name", ARM_FMUS)
 def test_two_instances_in_one_process_stay_independent(name):
     solo_a, solo_b = make(name), make(name, {"hand_mass": 0.8, "sensor_seed": 9})
     ref_a, ref_b = drive(solo_a, 0.0, 300), drive(solo_b, 0.0, 300)
@@ -57,7 +57,7 @@ def test_two_instances_in_one_process_stay_independent(name):
     assert not np.array_equal(ref_a, ref_b)
 
 
-@pytest.mark.parametrize("name", ALL_FMUS)
+@pytest.mark.parametrize("name", ARM_FMUS)
 def test_state_round_trip_continues_bit_for_bit(name):
     fmu = make(name)
     drive(fmu, 0.0, 200)
@@ -76,7 +76,7 @@ def test_state_round_trip_continues_bit_for_bit(name):
     fmu.terminate(), other.terminate()
 
 
-@pytest.mark.parametrize("name", ALL_FMUS)
+@pytest.mark.parametrize("name", ARM_FMUS)
 def test_reset_restores_start_values(name):
     fresh = make(name)
     expected = drive(fresh, 0.0, 100)
@@ -92,7 +92,7 @@ def test_reset_restores_start_values(name):
     fmu.terminate()
 
 
-@pytest.mark.parametrize("name", ALL_FMUS)
+@pytest.mark.parametrize("name", ARM_FMUS)
 def test_sensor_noise_is_seeded_per_instance(name):
     runs = {}
     for seed in (1, 1, 2):

@@ -11,10 +11,15 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from conftest import ALL_FMUS, ROOT, fmu_path, fmugen
+from conftest import ALL_FMUS, ARM_FMUS, FOLDER, ROOT, fmu_path, fmugen
 from orchestrator.fmu_backend import FmuComponent
 
-FOLDER = {"exo_arm": "exo_arm", "exo_arm5": "exo_arm"}
+# per FMU: start values that make it move, and outputs to compare
+RUN = {
+    "exo_arm": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
+    "exo_arm5": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
+    "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
+}
 
 
 def table_model(name):
@@ -41,8 +46,8 @@ def test_model_description_lists_every_table_variable(name):
     for vr, var, k, sname in model.scalars():
         assert shipped[sname].valueReference == vr
         assert shipped[sname].causality == var.causality
-        if var.start:
-            assert float(shipped[sname].start) == float(var.start[k])
+        if var.start:  # fmpy keeps the XML text of start values
+            assert str(shipped[sname].start) == fmugen._xml_number(var.start[k], var.type)
     assert len(shipped) == sum(v.count for v in model.variables)
 
 
@@ -52,12 +57,14 @@ def test_fmpy_validation_finds_no_problems(name):
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)
-def test_documentation_names_ports_units_and_equations(name):
+def test_documentation_names_every_variable_and_the_equations(name):
     with zipfile.ZipFile(fmu_path(name)) as zf:
         doc = zf.read("documentation/index.html").decode()
-    for port in ("tau[1]", "u[1]", "q[1]", "f_sensor[1]", "tau_applied[1]", "x_hand[1]"):
-        assert port in doc
-    assert "eq. (3)" in doc and "N.m" in doc and "Sign convention" in doc
+    for var in table_model(name).variables:
+        assert var.scalar_names()[0] in doc, var.name
+        if var.unit:
+            assert var.unit in doc
+    assert "eq. (1)" in doc if name == "human_hand" else ("eq. (3)" in doc and "Sign convention" in doc)
 
 
 def test_table_errors_name_the_field(tmp_path):
@@ -83,10 +90,11 @@ def test_fmpy_compile_rebuilds_the_binary_from_sources(name, tmp_path):
         assert f"binaries/linux64/{name}.so" in zf.namelist()
     results = []
     for path in (fmu_path(name), stripped):
-        fmu = FmuComponent(path, "arm")
-        fmu.set_parameters({"tau[1]": 0.8, "u[1]": 3.0})
+        fmu = FmuComponent(path, "rebuilt")
+        inputs, outputs = RUN[name]
+        fmu.set_parameters(inputs)
         fmu.initialize(0.0)
-        q = fmu.resolve(["q[1]", "q[2]", "x_hand[1]"])
+        q = fmu.resolve(outputs)
         for k in range(500):
             fmu.step(k * 1e-3, 1e-3)
         results.append(fmu.get_outputs(q))

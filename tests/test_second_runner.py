@@ -12,15 +12,24 @@ from orchestrator.fmu_backend import FmuComponent
 
 STEPS = 2000
 STEP = 1e-3
-INPUTS = {"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5}
-OUTPUTS = ["q[1]", "q[2]", "qd[1]", "x[1]", "x_hand[2]", "f_sensor[1]", "xdd[2]", "tau_applied[1]"]
+ARM = ({"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5, "sensor_noise": 0.2},
+       ["q[1]", "q[2]", "qd[1]", "x[1]", "x_hand[2]", "f_sensor[1]", "xdd[2]", "tau_applied[1]"])
+# per FMU: constant inputs and noise settings that make it move, and the outputs compared
+CASES = {
+    "exo_arm": ARM,
+    "exo_arm5": ARM,
+    "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "x_hand[2]": -0.02, "motor_noise": 0.1, "visual_noise": 0.001,
+                    "tremor_amplitude": 0.5},
+                   ["u[1]", "u[2]", "t_perceived[1]", "td_perceived[2]", "intention[1]"]),
+}
 
 
 def run_fmpy(name):
+    inputs, outputs = CASES[name]
     fmu = FmuComponent(fmu_path(name), "arm")
-    fmu.set_parameters(INPUTS)
+    fmu.set_parameters(inputs)
     fmu.initialize(0.0)
-    out = fmu.resolve(OUTPUTS)
+    out = fmu.resolve(outputs)
     rows = []
     for k in range(STEPS):
         fmu.step(k * STEP, STEP)
@@ -30,19 +39,22 @@ def run_fmpy(name):
 
 
 def run_libcosim(name):
+    inputs, outputs = CASES[name]
     md = read_model_description(str(fmu_path(name)))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     execution = CosimExecution.from_step_size(step_size=int(STEP * 1e9))
     slave = CosimLocalSlave(fmu_path=str(fmu_path(name)), instance_name="arm")
     index = execution.add_local_slave(local_slave=slave)
-    for port, value in INPUTS.items():
-        assert execution.real_initial_value(index, vr[port], value)
+    types = {v.name: v.type for v in md.modelVariables}
+    for port, value in inputs.items():
+        assert (execution.real_initial_value(index, vr[port], value) if types[port] == "Real"
+                else execution.integer_initial_value(index, vr[port], int(value)))
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer=observer)
     rows = []
     for _ in range(STEPS):
         assert execution.step()
-        rows.append(observer.last_real_values(index, [vr[p] for p in OUTPUTS]))
+        rows.append(observer.last_real_values(index, [vr[p] for p in outputs]))
     return np.array(rows)
 
 

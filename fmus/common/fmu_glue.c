@@ -599,14 +599,16 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
                      "step %s = %g s", communicationStepSize, fmu_var_name(MODEL_INTERNAL_STEP_VR), h);
         return finish(c, fmi2Error);
     }
-    before = c->core;
+    /* A failed substep leaves its own state untouched, so only a step of several
+     * substeps needs a copy to roll back to (the copy can be tens of kB). */
+    if (n > 1) before = c->core;
     for (k = 0; k < n; k++) {
         status = fmu_worst(status, model_substep(c, c->core.t_start + (double)(c->core.ticks + k) * h, h));
         if (status > fmi2Warning) break;
     }
     if (status > fmi2Warning) {
         /* leave the instance exactly as it was at the start of the step */
-        c->core = before;
+        if (n > 1) c->core = before;
         c->core.state = status == fmi2Discard ? ST_STEP_FAILED : ST_ERROR;
         return status;
     }
