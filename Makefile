@@ -24,7 +24,7 @@ COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
 COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
 
 # Every FMU as variant:folder. One folder may build several variants.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
@@ -61,7 +61,7 @@ $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c f
 	$(CC) $(FMU_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/fmus/$(1).fmu: $(BUILD)/bin/$(1).so
+$(BUILD)/fmus/$(1).fmu: $(BUILD)/bin/$(1).so $$(wildcard fmus/$(2)/resources/*)
 	$(PY) $(COMMON_DIR)/fmugen.py package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) $$< $$@
 
 $(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)

@@ -101,8 +101,8 @@ class FmuComponent(Component):
         for name, value in values.items():
             var = self._vr(name)
             setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger,
-                      "Boolean": self._fmu.setBoolean}[var.type]
-            cast = {"Real": float, "Integer": int, "Boolean": bool}[var.type]
+                      "Boolean": self._fmu.setBoolean, "String": self._fmu.setString}[var.type]
+            cast = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[var.type]
             self._call(f"set {name}", lambda: setter([var.valueReference], [cast(value)]))
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:

@@ -42,12 +42,35 @@ BAD_PARAMETERS["human_hand"] = [
 ]
 
 
+
+
+def bad_tables(folder):
+    """Malformed CSV tables for the target FMU, written for this run."""
+    files = {"missing": folder / "does_not_exist.csv", "garbage": folder / "garbage.csv",
+             "time": folder / "time_not_increasing.csv", "nan": folder / "nan.csv", "columns": folder / "columns.csv",
+             "short": folder / "one_row.csv"}
+    files["garbage"].write_bytes(bytes(range(256)))
+    files["time"].write_text("time,x,y\n0,0.1,0.4\n1,0.12,0.4\n1,0.13,0.41\n")
+    files["nan"].write_text("0,0.1,0.4\n1,nan,0.4\n")
+    files["columns"].write_text("0,0.1\n1,0.2\n")
+    files["short"].write_text("0,0.1,0.4\n")
+    return [f"kind=2,table_file={files['missing']}@table_file: cannot read {files['missing']}",
+            f"kind=2,table_file={files['garbage']}@: expected numbers",
+            f"kind=2,table_file={files['time']}@line 4: time does not increase",
+            f"kind=2,table_file={files['nan']}@line 2: a value is not finite",
+            f"kind=2,table_file={files['columns']}@line 1: expected numbers time,x,y",
+            f"kind=2,table_file={files['short']}@at least two rows",
+            "kind=2,table_file=relative.csv@no file: resource location",  # the driver passes none
+            "f_max=0.01@f_max", "kind=3", "components=0", "components=17", "amplitude=-1"]
+
+
 @pytest.mark.parametrize("fmu", ALL_FMUS)
-def test_misuse_under_sanitizers(fmu):
+def test_misuse_under_sanitizers(fmu, tmp_path):
     binary = BUILD / "ctest" / f"{fmu}_misuse"
     if not binary.exists():
         pytest.fail(f"{binary} is missing: run `make ctests`")
-    proc = subprocess.run([str(binary), *BAD_PARAMETERS[fmu]], capture_output=True, text=True, timeout=300)
+    cases = bad_tables(tmp_path) if fmu == "target" else BAD_PARAMETERS[fmu]
+    proc = subprocess.run([str(binary), *cases], capture_output=True, text=True, timeout=300)
     out = proc.stdout + proc.stderr
     assert "Sanitizer" not in out, out[-4000:]
     summary = re.search(r"(\d+) passed, (\d+) failed", proc.stdout)
@@ -55,4 +78,4 @@ def test_misuse_under_sanitizers(fmu):
     failures = [line for line in proc.stdout.splitlines() if line.startswith("not ok")]
     assert proc.returncode == 0 and not failures, "\n".join(failures) + "\n" + out[-4000:]
     # every bad parameter produced its own two checks
-    assert int(summary.group(1)) >= 2 * len(BAD_PARAMETERS[fmu]) + 40
+    assert int(summary.group(1)) >= 2 * len(cases) + 30

@@ -19,6 +19,7 @@ RUN = {
     "exo_arm": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
     "exo_arm5": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
+    "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
 }
 
 
@@ -64,7 +65,8 @@ def test_documentation_names_every_variable_and_the_equations(name):
         assert var.scalar_names()[0] in doc, var.name
         if var.unit:
             assert var.unit in doc
-    assert "eq. (1)" in doc if name == "human_hand" else ("eq. (3)" in doc and "Sign convention" in doc)
+    needle = {"human_hand": ["eq. (1)"], "target": ["multi-sine", "spline"]}.get(name, ["eq. (3)", "Sign convention"])
+    assert all(n in doc for n in needle)
 
 
 def test_table_errors_name_the_field(tmp_path):

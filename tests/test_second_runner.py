@@ -21,6 +21,8 @@ CASES = {
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "x_hand[2]": -0.02, "motor_noise": 0.1, "visual_noise": 0.001,
                     "tremor_amplitude": 0.5},
                    ["u[1]", "u[2]", "t_perceived[1]", "td_perceived[2]", "intention[1]"]),
+    # the table comes from resources/, found through fmuResourceLocation in both runners
+    "target": ({"kind": 2}, ["t[1]", "t[2]", "td[1]", "tdd[2]"]),
 }
 
 

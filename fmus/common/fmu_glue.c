@@ -400,12 +400,16 @@ fmi2Status fmi2GetBoolean(fmi2Component component, const fmi2ValueReference vr[]
 
 fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
+    size_t k;
+    fmi2Status status;
     GUARD("fmi2GetString", READABLE);
-    (void)value;
-    if (nvr == 0) return fmi2OK;
-    LOG_ERROR(c, "fmi2GetString: unknown value reference %u (this FMU has no String variables)",
-              vr ? (unsigned)vr[0] : 0u);
-    return finish(c, fmi2Error);
+    if (!check_array_args(c, "fmi2GetString", vr, nvr, value)) return finish(c, fmi2Error);
+    for (k = 0; k < nvr; k++)
+        if (!check_vr(c, "fmi2GetString", vr[k], VT_STRING)) return finish(c, fmi2Error);
+    status = refresh_outputs(c);
+    if (status > fmi2Warning) return finish(c, status);
+    for (k = 0; k < nvr; k++) value[k] = (const char *)value_ptr(c, vr[k]);
+    return status;
 }
 
 fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
@@ -431,12 +435,21 @@ fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[]
 fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
+    size_t k;
     GUARD("fmi2SetString", SETTABLE_STATES);
-    (void)value;
-    if (nvr == 0) return fmi2OK;
-    LOG_ERROR(c, "fmi2SetString: unknown value reference %u (this FMU has no String variables)",
-              vr ? (unsigned)vr[0] : 0u);
-    return finish(c, fmi2Error);
+    if (!check_array_args(c, "fmi2SetString", vr, nvr, value)) return finish(c, fmi2Error);
+    for (k = 0; k < nvr; k++) {
+        if (!check_vr(c, "fmi2SetString", vr[k], VT_STRING) || !settable(c, "fmi2SetString", &MODEL_VARIABLES[vr[k]]))
+            return finish(c, fmi2Error);
+        if (!value[k] || strlen(value[k]) >= FMU_STRING_CAPACITY) {
+            LOG_ERROR(c, "fmi2SetString: %s is NULL or longer than %d bytes; value rejected",
+                      MODEL_VARIABLES[vr[k]].name, FMU_STRING_CAPACITY - 1);
+            return finish(c, fmi2Error);
+        }
+    }
+    for (k = 0; k < nvr; k++) strcpy((char *)value_ptr(c, vr[k]), value[k]);
+    if (nvr) c->core.outputs_dirty = 1;
+    return fmi2OK;
 }
 
 /* ------------------------------------------------------------------ FMU state */

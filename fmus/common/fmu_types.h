@@ -4,7 +4,10 @@
 
 #include <stddef.h>
 
-typedef enum { VT_REAL, VT_INTEGER, VT_BOOLEAN } VarType;
+typedef enum { VT_REAL, VT_INTEGER, VT_BOOLEAN, VT_STRING } VarType;
+
+/* Bytes held by each String variable, terminator included (fmugen.STRING_CAPACITY). */
+#define FMU_STRING_CAPACITY 256
 typedef enum { CAUS_PARAMETER, CAUS_INPUT, CAUS_OUTPUT, CAUS_LOCAL } VarCausality;
 typedef enum { VAR_FIXED, VAR_TUNABLE, VAR_CONTINUOUS, VAR_DISCRETE } VarVariability;
 

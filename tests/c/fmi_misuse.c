@@ -294,8 +294,14 @@ static fmi2Status set_named(fmi2Component c, const char *assignment, size_t len)
     }
     memcpy(name, assignment, (size_t)(eq - assignment));
     name[eq - assignment] = '\0';
-    value = strtod(eq + 1, NULL);
     vr = find_vr(name);
+    if (MODEL_VARIABLES[vr].type == VT_STRING) {
+        char text[1024];
+        fmi2String str = text;
+        snprintf(text, sizeof text, "%.*s", (int)(len - (size_t)(eq + 1 - assignment)), eq + 1);
+        return fmi2SetString(c, &vr, 1, &str);
+    }
+    value = strtod(eq + 1, NULL);
     if (MODEL_VARIABLES[vr].type == VT_REAL) return fmi2SetReal(c, &vr, 1, &value);
     {
         fmi2Integer i = (fmi2Integer)value;

@@ -1,0 +1,228 @@
+/* target: the moving target of the tracking task, with analytic t, td and tdd.
+ *
+ * kind 0, seeded random multi-sine (the papers say only "randomly moving"; a sum of
+ * sines is the usual choice in the human-human tracking literature, Takagi et al.
+ * 2017): per axis, t = c + sum_i (A/n) sin(w_i t + phi_i), with w_i uniform in
+ * [f_min, f_max] (times 2 pi) and phi_i uniform in [0, 2 pi), so |t - c| <= A.
+ * kind 1, circle: t = c + r (cos 2 pi f t, sin 2 pi f t).
+ * kind 2, table: a natural cubic spline through the (time, x, y) rows of a CSV
+ * file, so td and tdd are continuous; before the first and after the last row the
+ * target holds still. */
+#include <ctype.h>
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmu_glue.h"
+#include "rng.h"
+
+#define M DIM_m
+
+static const double TWO_PI = 6.283185307179586476925286766559;
+
+fmi2Status model_validate(Instance *c)
+{
+    return fmu_require(c, V(f_max) >= V(f_min), VR_f_max, "must be >= f_min");
+}
+
+/* ------------------------------------------------------------------ table */
+static int hex_value(char ch) { return isdigit((unsigned char)ch) ? ch - '0' : tolower((unsigned char)ch) - 'a' + 10; }
+
+/* The table's path: absolute as given, otherwise inside the resources folder whose
+ * file: URI the environment passed to fmi2Instantiate. */
+static int table_path(Instance *c, char *out, size_t size)
+{
+    const char *uri = c->resource_location, *p;
+    size_t n = 0;
+    if (V(table_file)[0] == '/') return snprintf(out, size, "%s", V(table_file)) < (int)size;
+    if (!uri || strncmp(uri, "file:", 5) != 0) return 0;
+    p = uri + 5;
+    if (strncmp(p, "///", 3) == 0) p += 2;
+    else if (strncmp(p, "//localhost/", 12) == 0) p += 11;
+    for (; *p && n + 1 < size; p++) { /* percent-decode */
+        if (*p == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            out[n++] = (char)(hex_value(p[1]) * 16 + hex_value(p[2]));
+            p += 2;
+        } else {
+            out[n++] = *p;
+        }
+    }
+    if (n > 0 && out[n - 1] == '/') n--;
+    out[n] = '\0';
+    return (size_t)snprintf(out + n, size - n, "/%s", V(table_file)) < size - n;
+}
+
+static fmi2Status table_error(Instance *c, const char *path, int line, const char *why)
+{
+    LOG_ERROR(c, "parameter %s: %s, line %d: %s", fmu_var_name(VR_table_file), path, line, why);
+    return fmi2Error;
+}
+
+static void spline_second_derivatives(Instance *c, int axis)
+{
+    double sub[MAX_TABLE_ROWS], rhs[MAX_TABLE_ROWS];
+    const double *t = S(time), *y = S(pos)[axis];
+    double *m2 = S(second)[axis];
+    int n = S(rows), i;
+    m2[0] = m2[n - 1] = 0.0; /* natural ends */
+    sub[0] = rhs[0] = 0.0;
+    for (i = 1; i < n - 1; i++) { /* Thomas algorithm on the tridiagonal system */
+        double h0 = t[i] - t[i - 1], h1 = t[i + 1] - t[i];
+        double diag = 2.0 * (h0 + h1) - h0 * sub[i - 1];
+        double r = 6.0 * ((y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0) - h0 * rhs[i - 1];
+        sub[i] = h1 / diag;
+        rhs[i] = r / diag;
+    }
+    for (i = n - 2; i >= 1; i--) m2[i] = rhs[i] - sub[i] * m2[i + 1];
+}
+
+static fmi2Status load_table(Instance *c)
+{
+    char path[1024], line[512];
+    int lineno = 0, rows = 0, k;
+    FILE *f;
+    if (!table_path(c, path, sizeof path)) {
+        LOG_ERROR(c, "parameter %s: '%s' is relative, but no file: resource location was given to "
+                     "fmi2Instantiate (or the path is too long)", fmu_var_name(VR_table_file), V(table_file));
+        return fmi2Error;
+    }
+    f = fopen(path, "r");
+    if (!f) {
+        LOG_ERROR(c, "parameter %s: cannot read %s: %s", fmu_var_name(VR_table_file), path, strerror(errno));
+        return fmi2Error;
+    }
+    while (fgets(line, sizeof line, f)) {
+        char *p = line, *end;
+        double v[1 + M];
+        lineno++;
+        while (isspace((unsigned char)*p)) p++;
+        if (*p == '\0' || *p == '#') continue;
+        if (rows == 0 && lineno == 1 && isalpha((unsigned char)*p) && strncmp(p, "nan", 3) && strncmp(p, "inf", 3))
+            continue; /* a header line */
+        for (k = 0; k < 1 + M; k++) {
+            v[k] = strtod(p, &end);
+            if (end == p) {
+                fclose(f);
+                return table_error(c, path, lineno, "expected numbers time,x,y");
+            }
+            if (!isfinite(v[k])) {
+                fclose(f);
+                return table_error(c, path, lineno, "a value is not finite");
+            }
+            p = end;
+            while (isspace((unsigned char)*p)) p++;
+            if (k < M && *p++ != ',') {
+                fclose(f);
+                return table_error(c, path, lineno, "expected numbers time,x,y");
+            }
+        }
+        if (*p != '\0') {
+            fclose(f);
+            return table_error(c, path, lineno, "more than the three columns time,x,y");
+        }
+        if (rows >= MAX_TABLE_ROWS) {
+            fclose(f);
+            return table_error(c, path, lineno, "too many rows (at most 1024)");
+        }
+        if (rows > 0 && !(v[0] > S(time)[rows - 1])) {
+            fclose(f);
+            return table_error(c, path, lineno, "time does not increase");
+        }
+        S(time)[rows] = v[0];
+        for (k = 0; k < M; k++) S(pos)[k][rows] = v[1 + k];
+        rows++;
+    }
+    fclose(f);
+    if (rows < 2) return table_error(c, path, lineno, "the table needs at least two rows");
+    S(rows) = rows;
+    for (k = 0; k < M; k++) spline_second_derivatives(c, k);
+    LOG_EVENT(c, "read %d rows from %s", rows, path);
+    return fmi2OK;
+}
+
+fmi2Status model_initialize(Instance *c)
+{
+    Rng rng;
+    int k, i;
+    memset(&c->core.s, 0, sizeof c->core.s);
+    rng_seed(&rng, (uint64_t)(int64_t)V(seed));
+    for (k = 0; k < M; k++)
+        for (i = 0; i < V(components); i++) {
+            S(freq)[k][i] = TWO_PI * (V(f_min) + (V(f_max) - V(f_min)) * rng_uniform(&rng));
+            S(phase)[k][i] = TWO_PI * rng_uniform(&rng);
+        }
+    return V(kind) == 2 ? load_table(c) : fmi2OK;
+}
+
+fmi2Status model_substep(Instance *c, double t, double h)
+{
+    (void)c; (void)t; (void)h; /* the target is analytic in time */
+    return fmi2OK;
+}
+
+void model_end_step(Instance *c) { (void)c; }
+
+static void spline_at(const Instance *c, double t, double out[3][M])
+{
+    const double *x = S(time);
+    int n = S(rows), lo = 0, hi = n - 1, k;
+    double h, a, b;
+    if (t < x[0] || t > x[n - 1]) { /* outside the table: hold still */
+        int end = t < x[0] ? 0 : n - 1;
+        for (k = 0; k < M; k++) {
+            out[0][k] = S(pos)[k][end];
+            out[1][k] = out[2][k] = 0.0;
+        }
+        return;
+    }
+    while (hi - lo > 1) { /* x[lo] <= t <= x[hi] */
+        int mid = (lo + hi) / 2;
+        if (x[mid] <= t) lo = mid;
+        else hi = mid;
+    }
+    h = x[hi] - x[lo];
+    a = (x[hi] - t) / h;
+    b = (t - x[lo]) / h;
+    for (k = 0; k < M; k++) {
+        const double *y = S(pos)[k], *m2 = S(second)[k];
+        out[0][k] = a * y[lo] + b * y[hi] + ((a * a * a - a) * m2[lo] + (b * b * b - b) * m2[hi]) * h * h / 6.0;
+        out[1][k] = (y[hi] - y[lo]) / h - (3.0 * a * a - 1.0) / 6.0 * h * m2[lo] + (3.0 * b * b - 1.0) / 6.0 * h * m2[hi];
+        out[2][k] = a * m2[lo] + b * m2[hi];
+    }
+}
+
+void model_update_outputs(Instance *c)
+{
+    double t = fmu_time(c), out[3][M];
+    int k, i;
+    if (V(kind) == 2) {
+        spline_at(c, t, out);
+    } else if (V(kind) == 1) {
+        double w = TWO_PI * V(frequency), cs = cos(w * t), sn = sin(w * t), r = V(radius);
+        out[0][0] = V(centre)[0] + r * cs;
+        out[0][1] = V(centre)[1] + r * sn;
+        out[1][0] = -r * w * sn;
+        out[1][1] = r * w * cs;
+        out[2][0] = -r * w * w * cs;
+        out[2][1] = -r * w * w * sn;
+    } else {
+        double amp = V(amplitude) / V(components);
+        for (k = 0; k < M; k++) {
+            out[0][k] = V(centre)[k];
+            out[1][k] = out[2][k] = 0.0;
+            for (i = 0; i < V(components); i++) {
+                double w = S(freq)[k][i], arg = w * t + S(phase)[k][i], sn = sin(arg);
+                out[0][k] += amp * sn;
+                out[1][k] += amp * w * cos(arg);
+                out[2][k] -= amp * w * w * sn;
+            }
+        }
+    }
+    for (k = 0; k < M; k++) {
+        V(t)[k] = out[0][k];
+        V(td)[k] = out[1][k];
+        V(tdd)[k] = out[2][k];
+    }
+}
