@@ -253,3 +253,37 @@ def test_each_pair_has_a_better_tracker_and_it_has_the_higher_fim(subjects):
         better_by_fim = max(pair, key=lambda k: pair[k]["fim"])
         print(group, {k: f"{1e3 * e:.2f} mm" for k, e in errors.items()})
         assert min(errors, key=errors.get) == better_by_fim
+
+
+def test_linearized_hand_on_arm_closed_loop_is_stable():
+    """The human's law (gains from the table) on the real hand-on-arm mechanics: the
+    2-DOF arm with friction, the cuff and the 1.5 kg hand, linearized at the default
+    pose. Its poles are not exactly the design's: the arm's task-space inertia is
+    anisotropic (0.9 and 4.0 kg) where the design assumes one mass. It must be
+    stable, with every mode settling within a second."""
+    from reference_arm import ReferenceArm
+
+    starts = {v.name: v.start[0] for v in human_table().variables if v.start}
+    K = np.array([starts["K_p"], starts["K_v"], starts["K_a"]])
+    md = starts["design_mass"]
+    ref = ReferenceArm("exo_arm")
+    n, m = ref.n, ref.m
+    s0 = ref.initial_state()
+    goal = s0[2 * n:2 * n + m].copy()
+
+    def closed_loop(z):
+        s, u = z[:2 * n + 2 * m], z[2 * n + 2 * m:]
+        xh, xdh = s[2 * n:2 * n + m], s[2 * n + m:]
+        du = -K[2] * u + md * (-K[0] * (xh - goal) - K[1] * xdh)
+        return np.concatenate([ref.rhs(s, np.zeros(n), u), du])
+
+    z0 = np.concatenate([s0, np.zeros(m)])
+    A = np.column_stack([(closed_loop(z0 + d) - closed_loop(z0 - d)) / 2e-7 for d in np.eye(len(z0)) * 1e-7])
+    poles = np.linalg.eigvals(A)
+    print("hand-on-arm closed-loop poles:", np.round(np.sort_complex(poles), 2))
+    assert np.max(poles.real) < -1.0
+
+
+def human_table():
+    from conftest import fmugen
+    return fmugen.load_model(ROOT / "fmus" / "human_hand" / "variables.toml", "human_hand")
