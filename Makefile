@@ -24,7 +24,7 @@ COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
 COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
 
 # Every FMU as variant:folder. One folder may build several variants.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))

@@ -40,6 +40,18 @@ BAD_PARAMETERS["human_hand"] = [
     "tremor_frequency=20",                   # outside 4-12 Hz
     "motor_noise=-0.5",
 ]
+BAD_PARAMETERS["intention_estimator"] = [
+    "K_e[1]=0",
+    "B_e[2]=0",
+    "B_e[1]=-1",                             # outside declared bounds
+    "mode=2",
+    "accel_filter_time=0.0001",              # shorter than a sample
+    "K_min=0",                               # K^ is divided by
+    "K_max=1@K_min",                         # K_min > K_max
+    "mode=1,K_e[1]=6000@K_e[1]",             # initial stiffness outside [K_min, K_max]
+    "mode=1,B_e[2]=0.5@B_e[2]",
+    "gamma_K=-0.1",
+]
 
 
 

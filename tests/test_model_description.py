@@ -20,6 +20,7 @@ RUN = {
     "exo_arm5": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
     "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
+    "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2}, ["t_hat[1]", "K_hat[1]", "f_hat[2]"]),
 }
 
 
@@ -65,7 +66,8 @@ def test_documentation_names_every_variable_and_the_equations(name):
         assert var.scalar_names()[0] in doc, var.name
         if var.unit:
             assert var.unit in doc
-    needle = {"human_hand": ["eq. (1)"], "target": ["multi-sine", "spline"]}.get(name, ["eq. (3)", "Sign convention"])
+    needle = {"human_hand": ["eq. (1)"], "target": ["multi-sine", "spline"],
+              "intention_estimator": ["eq. (8)", "(12)", "Sign convention"]}.get(name, ["eq. (3)", "Sign convention"])
     assert all(n in doc for n in needle)
 
 

@@ -23,6 +23,8 @@ CASES = {
                    ["u[1]", "u[2]", "t_perceived[1]", "td_perceived[2]", "intention[1]"]),
     # the table comes from resources/, found through fmuResourceLocation in both runners
     "target": ({"kind": 2}, ["t[1]", "t[2]", "td[1]", "tdd[2]"]),
+    "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2, "gamma_K": 5.0},
+                            ["t_hat[1]", "td_hat[2]", "tdd_hat[1]", "K_hat[1]", "B_hat[2]", "Xi_hat[1]", "f_hat[1]"]),
 }
 
 

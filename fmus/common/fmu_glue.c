@@ -338,24 +338,31 @@ static int settable(Instance *c, const char *fn, const VariableInfo *vi)
     return 0;
 }
 
-static int check_value(Instance *c, const char *fn, const VariableInfo *vi, double x)
+/* fmi2OK, or the status with which the value is refused (already logged). */
+static fmi2Status check_value(Instance *c, const char *fn, const VariableInfo *vi, double x)
 {
     if (!isfinite(x)) {
+        if (MODEL_NONFINITE_INPUT_DISCARD && vi->causality == CAUS_INPUT) {
+            fmu_log(c, fmi2Discard, "logStatusWarning", "%s: %s = %g is not finite; value discarded, the last "
+                    "one is kept", fn, vi->name, x);
+            return fmi2Discard;
+        }
         LOG_ERROR(c, "%s: %s = %g is not finite; value rejected", fn, vi->name, x);
-        return 0;
+        return fmi2Error;
     }
     if (x < vi->min || x > vi->max) {
         LOG_ERROR(c, "%s: %s = %.17g is outside its bounds [%g, %g]; value rejected", fn, vi->name, x,
                   vi->min, vi->max);
-        return 0;
+        return fmi2Error;
     }
-    return 1;
+    return fmi2OK;
 }
 
 static fmi2Status set_values(Instance *c, const char *fn, const fmi2ValueReference vr[], size_t nvr,
                              VarType type, const void *in)
 {
     size_t k;
+    fmi2Status status;
     if (!check_array_args(c, fn, vr, nvr, in)) return finish(c, fmi2Error);
     /* validate everything first so that a rejected call changes nothing */
     for (k = 0; k < nvr; k++) {
@@ -367,7 +374,8 @@ static fmi2Status set_values(Instance *c, const char *fn, const fmi2ValueReferen
         if (type == VT_REAL) x = ((const fmi2Real *)in)[k];
         else if (type == VT_BOOLEAN) x = ((const fmi2Boolean *)in)[k] ? 1.0 : 0.0;
         else x = (double)((const fmi2Integer *)in)[k];
-        if (!check_value(c, fn, vi, x)) return finish(c, fmi2Error);
+        status = check_value(c, fn, vi, x);
+        if (status != fmi2OK) return finish(c, status); /* a discard leaves the instance usable */
     }
     for (k = 0; k < nvr; k++) {
         if (type == VT_REAL) *(double *)value_ptr(c, vr[k]) = ((const fmi2Real *)in)[k];

@@ -45,6 +45,7 @@ UNITS: dict[str, dict[str, int]] = {
     "kg.m2": {"kg": 1, "m": 2},
     "N": {"kg": 1, "m": 1, "s": -2},
     "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N/s": {"kg": 1, "m": 1, "s": -3},
     "N/m": {"kg": 1, "s": -2},
     "N.s/m": {"kg": 1, "s": -1},
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
@@ -132,6 +133,7 @@ class Model:
     variables: list[Variable]
     internal_step: str | None
     doc_fragment: str
+    nonfinite_inputs: str = "error"
 
     def scalars(self):
         """(vr, variable, element index, structured name) for every scalar, by vr."""
@@ -242,13 +244,16 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     internal_step = fmu.get("internal_step")
     if internal_step not in names:
         _fail(table_path, "[fmu] internal_step", f"no variable {internal_step!r}")
+    nonfinite = fmu.get("nonfinite_inputs", "error")
+    if nonfinite not in ("error", "discard"):
+        _fail(table_path, "[fmu] nonfinite_inputs", f"{nonfinite!r} is not 'error' or 'discard'")
     doc_path = fmu_dir / fmu.get("doc", "doc.html")
     return Model(table_path=table_path, fmu_dir=fmu_dir, name=fmu["name"], variant=variant,
                  description=vcfg.get("description", fmu.get("description", "")),
                  version=fmu.get("version", "0.1.0"), dims=dims,
                  sources=list(fmu.get("sources", [])),
                  default_experiment=dict(fmu.get("default_experiment", {})),
-                 variables=variables, internal_step=internal_step,
+                 variables=variables, internal_step=internal_step, nonfinite_inputs=nonfinite,
                  doc_fragment=doc_path.read_text() if doc_path.exists() else "")
 
 
@@ -303,6 +308,9 @@ def render_header(model: Model) -> str:
     step = model.internal_step.replace(".", "_")
     out.append(f"#define MODEL_INTERNAL_STEP(v) ((v)->{step})")
     out.append(f"#define MODEL_INTERNAL_STEP_VR VR_{step}")
+    # a non-finite input: fmi2Error (the instance stops) or fmi2Discard (the value is
+    # refused, the last one kept, and the run may go on)
+    out.append(f"#define MODEL_NONFINITE_INPUT_DISCARD {int(model.nonfinite_inputs == 'discard')}")
     # the tables are defined once, in the FMI glue's translation unit
     out += ["", "#ifdef MODEL_VARS_DEFINE_TABLES",
             "static const VariableInfo MODEL_VARIABLES[MODEL_NUM_SCALARS] = {"]

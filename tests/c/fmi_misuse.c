@@ -232,8 +232,12 @@ static void test_non_finite_inputs(void)
             fmi2Real before, after;
             fmi2DoStep(c, 0.0, 1e-3, fmi2True);
             fmi2GetReal(c, &vr, 1, &before);
-            check(fmi2SetReal(c, &vr, 1, &bad[k]) == fmi2Error && logged(vi->name) && logged("not finite"),
+            check(fmi2SetReal(c, &vr, 1, &bad[k]) == (MODEL_NONFINITE_INPUT_DISCARD ? fmi2Discard : fmi2Error) &&
+                      logged(vi->name) && logged("not finite"),
                   "input %s = %g is rejected and named", vi->name, bad[k]);
+            if (MODEL_NONFINITE_INPUT_DISCARD)
+                check(fmi2DoStep(c, 1e-3, 1e-3, fmi2True) == fmi2OK && outputs_finite(c),
+                      "after a discarded %s the run goes on with the last value", vi->name);
             check(fmi2GetReal(c, &vr, 1, &after) == fmi2OK && after == before && outputs_finite(c),
                   "input %s keeps its last value and the outputs stay finite", vi->name);
             fmi2FreeInstance(c);
