@@ -24,7 +24,7 @@ COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
 COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
 
 # Every FMU as variant:folder. One folder may build several variants.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
@@ -53,7 +53,7 @@ venv: $(STAMP)
 # compile the binary, package the .fmu; plus a sanitizer-built misuse driver,
 # a ctypes library of the dynamics for the pinocchio tests, and a benchmark.
 define FMU_RULES
-$(BUILD)/gen/$(1)/model_vars.h: fmus/$(2)/variables.toml $$(wildcard fmus/$(2)/*.py fmus/$(2)/*.html fmus/$(2)/urdf/*) $(COMMON_DEPS) | $(STAMP)
+$(BUILD)/gen/$(1)/model_vars.h: fmus/$(2)/variables.toml $$(wildcard fmus/$(2)/*.py fmus/$(2)/*.html fmus/*/urdf/*) $(COMMON_DEPS) | $(STAMP)
 	$(PY) $(COMMON_DIR)/fmugen.py generate fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1)
 
 $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)

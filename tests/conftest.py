@@ -13,9 +13,9 @@ ROOT = Path(__file__).resolve().parent.parent
 BUILD = ROOT / "build"
 ARM_VARIANTS = {"exo_arm": "urdf/exo_arm2.urdf", "exo_arm5": "urdf/exo_arm5.urdf"}
 ARM_FMUS = ["exo_arm", "exo_arm5"]
-ALL_FMUS = ARM_FMUS + ["human_hand", "target", "intention_estimator"]
+ALL_FMUS = ARM_FMUS + ["human_hand", "target", "intention_estimator", "blf_controller"]
 FOLDER = {"exo_arm": "exo_arm", "exo_arm5": "exo_arm", "human_hand": "human_hand", "target": "target",
-          "intention_estimator": "intention_estimator"}
+          "intention_estimator": "intention_estimator", "blf_controller": "blf_controller"}
 
 sys.path.insert(0, str(ROOT / "fmus" / "common"))
 import fmugen  # noqa: E402

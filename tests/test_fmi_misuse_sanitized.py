@@ -52,6 +52,17 @@ BAD_PARAMETERS["intention_estimator"] = [
     "mode=1,B_e[2]=0.5@B_e[2]",
     "gamma_K=-0.1",
 ]
+BAD_PARAMETERS["blf_controller"] = [
+    "r_safe=0.03",                           # r >= r_safe: the barrier cannot act
+    "r=0.08@r_safe",
+    "K_i=0",                                 # k_d <= 0
+    "N=3",                                   # odd
+    "N=1",                                   # outside bounds
+    "model_l[2]=0@model_l",
+    "mode=3",
+    "beta=-1",
+    "K_s[1]=-5",
+]
 
 
 

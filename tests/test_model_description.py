@@ -21,6 +21,8 @@ RUN = {
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
     "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
     "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2}, ["t_hat[1]", "K_hat[1]", "f_hat[2]"]),
+    "blf_controller": ({"q[2]": 1.2, "qd[1]": 0.3, "x_ref[1]": 0.1, "x_ref[2]": 0.5, "xd_ref[1]": 0.05},
+                       ["tau[1]", "tau[2]", "V1", "theta_hat[1]"]),
 }
 
 
@@ -67,7 +69,8 @@ def test_documentation_names_every_variable_and_the_equations(name):
         if var.unit:
             assert var.unit in doc
     needle = {"human_hand": ["eq. (1)"], "target": ["multi-sine", "spline"],
-              "intention_estimator": ["eq. (8)", "(12)", "Sign convention"]}.get(name, ["eq. (3)", "Sign convention"])
+              "intention_estimator": ["eq. (8)", "(12)", "Sign convention"],
+              "blf_controller": ["eq. (28)", "k_d", "regressor"]}.get(name, ["eq. (3)", "Sign convention"])
     assert all(n in doc for n in needle)
 
 

@@ -25,6 +25,10 @@ CASES = {
     "target": ({"kind": 2}, ["t[1]", "t[2]", "td[1]", "tdd[2]"]),
     "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2, "gamma_K": 5.0},
                             ["t_hat[1]", "td_hat[2]", "tdd_hat[1]", "K_hat[1]", "B_hat[2]", "Xi_hat[1]", "f_hat[1]"]),
+    # a still arm 5 cm from its reference: robot region, adaptation running
+    "blf_controller": ({"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4, "xd_ref[2]": 0.02,
+                        "gamma": 0.01},
+                       ["tau[1]", "tau[2]", "P", "V1", "region", "theta_hat[1]", "theta_hat[4]", "barrier_margin"]),
 }
 
 

@@ -1,0 +1,12 @@
+/* blf_controller: internal state of one instance. Plain data only. */
+#ifndef MODEL_H
+#define MODEL_H
+
+#include "model_vars.h"
+
+typedef struct {
+    double theta[DIM_k]; /* adapted dynamic parameters, eq. (24) */
+    double k_d;          /* the barrier, K_i (r_safe^2 - r^2)^N */
+} ModelState;
+
+#endif

@@ -1,0 +1,35 @@
+"""Start values of the blf_controller's own arm model, from the exo_arm's 2-DOF URDF:
+the link lengths and the planar base parameters theta (see doc.html), so that the
+default controller model matches the default arm. fmugen.py calls start_values()."""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+
+def _urdf_chain(fmu_dir: Path):
+    path = fmu_dir.parent / "exo_arm" / "urdf_chain.py"
+    spec = importlib.util.spec_from_file_location("exo_urdf_chain", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def planar_theta(links, l1: float) -> list[float]:
+    """Base parameters of a planar 2R arm whose joints turn about z:
+    [Izz1_o + Izz2_o + m2 l1^2, m2 l1 cx2, m2 l1 cy2, Izz2_o, m1 cx1 + m2 l1, m1 cy1, m2 cx2, m2 cy2],
+    with Izz_o the link's z inertia about its joint axis."""
+    (m1, c1, i1), (m2, c2, i2) = [(l.mass, l.com, l.inertia) for l in links]
+    izz1 = i1[5] + m1 * (c1[0] ** 2 + c1[1] ** 2)
+    izz2 = i2[5] + m2 * (c2[0] ** 2 + c2[1] ** 2)
+    return [izz1 + izz2 + m2 * l1 ** 2, m2 * l1 * c2[0], m2 * l1 * c2[1], izz2,
+            m1 * c1[0] + m2 * l1, m1 * c1[1], m2 * c2[0], m2 * c2[1]]
+
+
+def start_values(fmu_dir: Path, variant: dict) -> dict:
+    chain = _urdf_chain(Path(fmu_dir))
+    joints, links, tip = chain.read_chain(Path(fmu_dir).parent / "exo_arm" / variant["urdf"])
+    l1 = joints[1].origin_xyz[0]
+    return {"model_l": [l1, tip[0]], "theta0": planar_theta(links, l1), "tau_max": [j.effort for j in joints]}

@@ -1,0 +1,324 @@
+"""The blf_controller FMU: its regressor against pinocchio, every mode against an
+independent Python implementation, the region behaviour, and the barrier in closed
+loop with the exo_arm FMU."""
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import fmu_path, urdf_chain, urdf_path
+from orchestrator.fmu_backend import FmuComponent
+
+STEP = 1e-3
+IN = ["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]", "x_ref[1]", "x_ref[2]", "xd_ref[1]",
+      "xd_ref[2]", "xdd_ref[1]", "xdd_ref[2]"]
+OUT = ["tau[1]", "tau[2]", "z[1]", "z[2]", "P", "V1", "region", "barrier_margin", "saturated", "violation"] + \
+      [f"theta_hat[{j}]" for j in range(1, 9)]
+
+
+def true_theta():
+    """The planar base parameters of the 2-DOF URDF, computed here from its links."""
+    joints, links, _ = urdf_chain.read_chain(urdf_path("exo_arm"))
+    l1 = joints[1].origin_xyz[0]
+    (m1, c1, i1), (m2, c2, i2) = [(l.mass, l.com, l.inertia) for l in links]
+    izz1, izz2 = i1[5] + m1 * (c1[0] ** 2 + c1[1] ** 2), i2[5] + m2 * (c2[0] ** 2 + c2[1] ** 2)
+    return np.array([izz1 + izz2 + m2 * l1 ** 2, m2 * l1 * c2[0], m2 * l1 * c2[1], izz2, m1 * c1[0] + m2 * l1,
+                     m1 * c1[1], m2 * c2[0], m2 * c2[1]])
+
+
+def controller(**params):
+    fmu = FmuComponent(fmu_path("blf_controller"), "ctrl")
+    fmu.set_parameters(as_fmu_params(params))
+    fmu.initialize(0.0)
+    return fmu
+
+
+def test_regressor_with_the_true_parameters_is_pinocchios_dynamics():
+    """Inside the human region with K_s = 0, f = Y_d theta^ and tau = J^T Y_d theta^ =
+    M qdd_r + C(q, qd) qd_r + G with qd_r = J^-1 xd_r, qdd_r = J^-1 (xdd_r - Jdot qd_r)."""
+    model = pin.buildModelFromUrdf(str(urdf_path("exo_arm")))
+    data = model.createData()
+    frame = model.getFrameId("cuff", pin.BODY)
+    rng = np.random.default_rng(44)
+    gravity = np.array([1.7, -2.3])
+    model.gravity.linear = np.array([gravity[0], gravity[1], 0.0])
+    fmu = controller(K_s=[0.0, 0.0], gamma=0.0, **{"tau_max[1]": 1e9, "tau_max[2]": 1e9, "gravity[1]": gravity[0],
+                                                      "gravity[2]": gravity[1]})
+    np.testing.assert_allclose(fmu.get([f"theta_hat[{j}]" for j in range(1, 9)]), true_theta(), rtol=1e-15)
+    in_h, tau_h = fmu.resolve(IN), fmu.resolve(["tau[1]", "tau[2]", "region"])
+    worst = 0.0
+    for _ in range(1000):
+        q = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(0.3, 2.8)])
+        qd = rng.normal(0, 1.5, 2)
+        xd_r, xdd_r = rng.normal(0, 0.5, 2), rng.normal(0, 2.0, 2)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        x = data.oMf[frame].translation[:2]
+        J = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:2]
+        pin.computeJointJacobiansTimeVariation(model, data, q, qd)
+        Jdot = pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:2]
+        qd_r = np.linalg.solve(J, xd_r)
+        qdd_r = np.linalg.solve(J, xdd_r - Jdot @ qd_r)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(model, data, q, qd)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        expected = M @ qdd_r + C @ qd_r + G
+        x_ref = x + rng.uniform(-0.02, 0.02, 2)  # inside the 4 cm human region
+        fmu.set_inputs(in_h, np.concatenate([q, qd, [0.0, 0.0], x_ref, xd_r, xdd_r]))
+        tau, region = fmu.get_outputs(tau_h)[:2], fmu.get_outputs(tau_h)[2]
+        assert region == 0.0
+        worst = max(worst, np.max(np.abs(tau - expected)) / max(np.max(np.abs(expected)), 1e-12))
+    fmu.terminate()
+    print(f"regressor against pinocchio: worst relative error {worst:.2e}")
+    assert worst < 1e-9
+
+
+class Reference:
+    """Paper A eqs. (16)-(28), the impedance and PD baselines, written out on their own."""
+
+    def __init__(self, p):
+        self.p = p
+        self.theta = np.array(p["theta0"], float)
+        self.kd = p["K_i"] * (p["r_safe"] ** 2 - p["r"] ** 2) ** p["N"]
+
+    def regressor(self, q, qd, qdr, qddr):
+        g = self.p["gravity"]
+        c2, s2, s1, c1 = math.cos(q[1]), math.sin(q[1]), math.sin(q[0]), math.cos(q[0])
+        s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
+        # M = [[t1 + 2(t2 c2 - t3 s2), t4 + t2 c2 - t3 s2], [., t4]], C from its Christoffel symbols
+        h2, h3 = -s2, -c2  # d/dq2 of (t2 c2 - t3 s2), per parameter
+        Y = np.zeros((2, 8))
+        Y[0, 0] = qddr[0]
+        Y[0, 1] = 2 * c2 * qddr[0] + c2 * qddr[1] + h2 * qd[1] * qdr[0] + h2 * (qd[0] + qd[1]) * qdr[1]
+        Y[0, 2] = -2 * s2 * qddr[0] - s2 * qddr[1] + h3 * qd[1] * qdr[0] + h3 * (qd[0] + qd[1]) * qdr[1]
+        Y[0, 3] = qddr[1]
+        Y[1, 1] = c2 * qddr[0] - h2 * qd[0] * qdr[0]
+        Y[1, 2] = -s2 * qddr[0] - h3 * qd[0] * qdr[0]
+        Y[1, 3] = qddr[0] + qddr[1]
+        Y[:, 4:] = [[g[0] * s1 - g[1] * c1, g[0] * c1 + g[1] * s1, g[0] * s12 - g[1] * c12, g[0] * c12 + g[1] * s12],
+                    [0.0, 0.0, g[0] * s12 - g[1] * c12, g[0] * c12 + g[1] * s12]]
+        return Y
+
+    def compute(self, u):
+        p = self.p
+        q, qd, fe, xr, xdr, xddr = u[0:2], u[2:4], u[4:6], u[6:8], u[8:10], u[10:12]
+        l1, l2 = p["model_l"]
+        x = np.array([l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]), l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1])])
+        J = np.array([[-l1 * math.sin(q[0]) - l2 * math.sin(q[0] + q[1]), -l2 * math.sin(q[0] + q[1])],
+                      [l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]), l2 * math.cos(q[0] + q[1])]])
+        w = qd[0] + qd[1]
+        Jdot = np.array([[-l1 * math.cos(q[0]) * qd[0] - l2 * math.cos(q[0] + q[1]) * w, -l2 * math.cos(q[0] + q[1]) * w],
+                         [-l1 * math.sin(q[0]) * qd[0] - l2 * math.sin(q[0] + q[1]) * w, -l2 * math.sin(q[0] + q[1]) * w]])
+        xd = J @ qd
+        z, zd = x - xr, xd - xdr
+        f = z @ z - p["r"] ** 2
+        N, Ki = p["N"], p["K_i"]
+        region = f > 0
+        P = Ki * f**N if region else 0.0
+        dP = Ki * N * f ** (N - 1) * 2 * z if region else np.zeros(2)
+        d2P = (Ki * N * ((N - 1) * f ** (N - 2) * 4 * np.outer(z, z) + 2 * f ** (N - 1) * np.eye(2))
+               if region else np.zeros((2, 2)))
+        violation = np.linalg.norm(z) >= p["r_safe"]
+        V1 = 0.5 * math.log(self.kd**2 / max(self.kd**2 - P**2, 1e-30 * self.kd**2))
+        beta = p["beta"] if p["mode"] == 0 else 0.0
+        alpha, alphad = xdr - beta * dP, xddr - beta * d2P @ zd
+        v = xd - alpha
+        g = np.zeros(2) if violation else -P * dP / (self.kd**2 - P**2)
+        qdr = np.linalg.solve(J, alpha)
+        qddr = np.linalg.solve(J, alphad - Jdot @ qdr)
+        Yd = np.linalg.solve(J.T, self.regressor(q, qd, qdr, qddr))
+        if p["mode"] == 0:
+            if violation:
+                fc = -p["restore_force"] * z / np.linalg.norm(z) - np.array(p["K_s"]) * zd
+            else:
+                fc = g - np.array(p["K_s"]) * v + Yd @ self.theta - (1.0 if region else 0.0) * fe  # eq. (28)
+        elif p["mode"] == 1:
+            fc = Yd @ self.theta - np.array(p["B_d"]) * zd - np.array(p["K_d"]) * z
+        else:
+            fc = -np.array(p["K_p"]) * z - np.array(p["K_v"]) * zd
+        tau = J.T @ fc
+        saturated = np.any(np.abs(tau) > p["tau_max"])
+        tau = np.clip(tau, -np.array(p["tau_max"]), p["tau_max"])
+        out = np.concatenate([tau, z, [P, V1, float(region), p["r_safe"] - np.linalg.norm(z), float(saturated),
+                                       float(violation)], self.theta])
+        return out, Yd, v, violation
+
+    def step(self, u, h):
+        _, Yd, v, violation = self.compute(u)
+        if self.p["mode"] == 0 and self.p["gamma"] != 0 and not violation:
+            self.theta = self.theta - self.p["gamma"] * h * Yd.T @ v  # eq. (24)
+
+
+BASE = dict(mode=0, model_l=[0.32, 0.28], gravity=[0.0, 0.0], r=0.04, r_safe=0.08, K_i=1e8, N=4, beta=0.25,
+            gamma=0.001, K_s=[60.0, 60.0], tau_max=[30.0, 20.0], restore_force=30.0, B_d=[7.0, 6.0],
+            K_d=[0.1, 0.1], K_p=[400.0, 400.0], K_v=[40.0, 40.0])
+
+
+def as_fmu_params(p):
+    out = {}
+    for k, v in p.items():
+        if isinstance(v, (list, np.ndarray)):
+            out.update({f"{k}[{i + 1}]": float(x) for i, x in enumerate(v)})
+        else:
+            out[k] = v
+    return out
+
+
+@pytest.mark.parametrize("mode", [0, 1, 2])
+def test_every_mode_matches_an_independent_implementation(mode):
+    rng = np.random.default_rng(9 + mode)
+    p = dict(BASE, mode=mode, theta0=list(true_theta() * rng.uniform(0.5, 1.5, 8)), gravity=[0.8, -1.1],
+             gamma=5e-4)
+    fmu, ref = controller(**as_fmu_params(p)), Reference(p)
+    in_h, out_h = fmu.resolve(IN), fmu.resolve(OUT)
+    worst, kinds = 0.0, set()
+    for k in range(600):
+        q = np.array([rng.uniform(-1, 2), rng.uniform(0.4, 2.5)])
+        l1, l2 = p["model_l"]
+        x = np.array([l1 * math.cos(q[0]) + l2 * math.cos(q.sum()), l1 * math.sin(q[0]) + l2 * math.sin(q.sum())])
+        radius = rng.choice([rng.uniform(0, 0.04), rng.uniform(0.04, 0.08), rng.uniform(0.08, 0.12)])
+        angle = rng.uniform(0, 2 * np.pi)
+        u = np.concatenate([q, rng.normal(0, 1, 2), rng.normal(0, 5, 2),
+                            x - radius * np.array([math.cos(angle), math.sin(angle)]), rng.normal(0, 0.3, 2),
+                            rng.normal(0, 1, 2)])
+        fmu.set_inputs(in_h, u)
+        mine, (theirs, *_) = fmu.get_outputs(out_h), ref.compute(u)
+        kinds.add((theirs[6], theirs[9]))
+        worst = max(worst, np.max(np.abs(mine - theirs) / np.maximum(np.abs(theirs), 1.0)))
+        fmu.step(k * STEP, STEP)
+        ref.step(u, STEP)
+    fmu.terminate()
+    print(f"mode {mode}: worst relative difference {worst:.2e}; (region, violation) seen {sorted(kinds)}")
+    assert worst < 1e-9
+    assert {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)} <= kinds  # inside, robot region, beyond the barrier
+
+
+def test_inside_the_human_region_the_robot_applies_no_force():
+    """v = 0 (xd = xd_r) and theta^ = 0: f = 0 exactly and region reads 0."""
+    fmu = controller(**as_fmu_params({"theta0": [0.0] * 8}))
+    q = np.array([0.5, 1.2])
+    fmu.set_inputs(fmu.resolve(["q[1]", "q[2]"]), q)
+    x = fmu.get(["z[1]", "z[2]"])  # x_ref = 0, so z = x
+    fmu.set_inputs(fmu.resolve(["x_ref[1]", "x_ref[2]", "f_sensor[1]"]), [x[0] + 0.01, x[1] - 0.02, 7.0])
+    assert fmu.get(["region"])[0] == 0.0
+    assert np.all(fmu.get(["tau[1]", "tau[2]"]) == 0.0)
+    fmu.terminate()
+
+
+def test_outside_g_points_back_toward_the_region():
+    fmu = controller(K_s=[0.0, 0.0], **as_fmu_params({"theta0": [0.0] * 8}))
+    q = np.array([0.5, 1.2])
+    fmu.set_inputs(fmu.resolve(["q[1]", "q[2]"]), q)
+    x = fmu.get(["z[1]", "z[2]"])
+    l1, l2 = 0.32, 0.28
+    J = np.array([[-l1 * math.sin(q[0]) - l2 * math.sin(q.sum()), -l2 * math.sin(q.sum())],
+                  [l1 * math.cos(q[0]) + l2 * math.cos(q.sum()), l2 * math.cos(q.sum())]])
+    for angle in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        offset = 0.06 * np.array([math.cos(angle), math.sin(angle)])
+        fmu.set_inputs(fmu.resolve(["x_ref[1]", "x_ref[2]"]), x - offset)  # z = +offset
+        tau, z = fmu.get(["tau[1]", "tau[2]"]), fmu.get(["z[1]", "z[2]"])
+        g = np.linalg.solve(J.T, tau)  # with K_s = 0, theta^ = 0 and no human force, f = g
+        assert fmu.get(["region"])[0] == 1.0
+        assert g @ z < 0 and abs(g @ z) / (np.linalg.norm(g) * np.linalg.norm(z)) > 0.999
+    fmu.terminate()
+
+
+# ---------------------------------------------------------------- closed loop with the arm
+def closed_loop(seed, seconds=4.0, disturbance=15.0, ctrl_params=None, target_params=None, arm_params=None):
+    """exo_arm + blf_controller (mode 0) + target; the wearer's hand pushes with a
+    bounded, smoothly varying random force |u_k| <= disturbance. Returns |z| over time."""
+    rng = np.random.default_rng(seed)
+    arm = FmuComponent(fmu_path("exo_arm"), "arm")
+    arm.set_parameters(arm_params or {})
+    arm.initialize(0.0)
+    x0 = arm.get(["x[1]", "x[2]"])
+    tgt = FmuComponent(fmu_path("target"), "target")
+    tgt.set_parameters({"seed": seed, "centre[1]": x0[0], "centre[2]": x0[1], "amplitude": 0.04,
+                        **(target_params or {})})
+    tgt.initialize(0.0)
+    ctl = controller(**(ctrl_params or {}))
+    t_out = tgt.resolve(["t[1]", "t[2]", "td[1]", "td[2]", "tdd[1]", "tdd[2]"])
+    a_out = arm.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]"])
+    c_in, c_out = ctl.resolve(IN), ctl.resolve(["tau[1]", "tau[2]", "z[1]", "z[2]", "violation"])
+    a_tau, a_u = arm.resolve(["tau[1]", "tau[2]"]), arm.resolve(["u[1]", "u[2]"])
+    phase, freq = rng.uniform(0, 2 * np.pi, 2), rng.uniform(0.3, 2.0, 2)
+    norms = []
+    for k in range(int(round(seconds / STEP))):
+        t = k * STEP
+        ref, y = tgt.get_outputs(t_out), arm.get_outputs(a_out)
+        ctl.set_inputs(c_in, np.concatenate([y, ref]))
+        out = ctl.get_outputs(c_out)
+        assert out[4] == 0.0, f"seed {seed}: barrier violated at t = {t}"
+        norms.append(np.linalg.norm(out[2:4]))
+        arm.set_inputs(a_tau, out[:2])
+        arm.set_inputs(a_u, disturbance / np.sqrt(2) * np.sin(2 * np.pi * freq * t + phase))
+        for fmu in (tgt, ctl, arm):
+            fmu.step(t, STEP)
+    for fmu in (arm, tgt, ctl):
+        fmu.terminate()
+    return np.array(norms)
+
+
+def test_barrier_holds_over_50_random_seeds_and_targets():
+    worst = 0.0
+    for seed in range(50):
+        norms = closed_loop(seed)
+        worst = max(worst, norms.max())
+        assert norms.max() < 0.08, f"seed {seed}: |z| reached {norms.max():.4f} m"
+    print(f"largest |z| over 50 runs with a 15 N human disturbance: {1e3 * worst:.1f} mm (barrier 80 mm)")
+
+
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_robust_to_a_ten_percent_model_error(scale):
+    """Link lengths and dynamic parameters 10 % off. The region BLF leads only outside
+    the human region, so with a passive hand "tracking" means: the arm is brought back
+    to the human region's edge (|z| <= r + 1 cm after 2 s) and never crosses the barrier.
+    (With the exact model and no disturbance it stays inside: 11.7 mm RMS.)"""
+    params = as_fmu_params({"model_l": [0.32 * scale, 0.28 * scale], "theta0": list(true_theta() * scale)})
+    norms = closed_loop(3, seconds=6.0, disturbance=5.0, ctrl_params=params)
+    print(f"model scaled by {scale}: |z| after 2 s at most {1e3 * norms[2000:].max():.1f} mm, "
+          f"overall at most {1e3 * norms.max():.1f} mm")
+    assert norms.max() < 0.08 and norms[2000:].max() <= 0.04 + 0.01
+
+
+def test_v2_decreases_outside_the_human_region_in_the_nominal_case():
+    """Exact model (no friction, no adaptation, a negligible hand on a soft cuff), no
+    human force, a still reference 6 cm away: V2 = V1 + v^T M_x v / 2 of eq. (25)
+    decreases until the arm enters the human region."""
+    arm_params = {"hand_mass": 1e-3, "cuff_stiffness": 1.0, "cuff_damping": 0.01, "joint[1].viscous": 0.0,
+                  "joint[2].viscous": 0.0, "joint[1].coulomb": 0.0, "joint[2].coulomb": 0.0}
+    arm = FmuComponent(fmu_path("exo_arm"), "arm")
+    arm.set_parameters(arm_params)
+    arm.initialize(0.0)
+    x_ref = arm.get(["x[1]", "x[2]"]) + np.array([0.06, 0.0])
+    ctl = controller(gamma=0.0, **{"x_ref[1]": x_ref[0], "x_ref[2]": x_ref[1]})
+    model = pin.buildModelFromUrdf(str(urdf_path("exo_arm")))
+    data, frame = model.createData(), model.getFrameId("cuff", pin.BODY)
+    a_out, c_in = arm.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]"]), ctl.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]"])
+    c_out, a_tau = ctl.resolve(["tau[1]", "tau[2]", "z[1]", "z[2]", "P", "V1", "region"]), arm.resolve(["tau[1]", "tau[2]"])
+    V2 = []
+    for k in range(3000):
+        y = arm.get_outputs(a_out)
+        ctl.set_inputs(c_in, y)
+        out = ctl.get_outputs(c_out)
+        if out[6] == 0.0:
+            break  # inside the human region: the robot no longer leads
+        q, qd, z = y[:2], y[2:], out[2:4]
+        J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)[:2]
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        Mx = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        f = z @ z - 0.04**2
+        dP = 1e8 * 4 * f**3 * 2 * z
+        v = J @ qd + 0.25 * dP  # v = xd - alpha, alpha = xd_r - beta dP/dz with xd_r = 0
+        V2.append(out[5] + 0.5 * v @ Mx @ v)
+        arm.set_inputs(a_tau, out[:2])
+        arm.step(k * STEP, STEP)
+        ctl.step(k * STEP, STEP)
+    arm.terminate(), ctl.terminate()
+    V2 = np.array(V2)
+    print(f"V2 from {V2[0]:.4g} to {V2[-1]:.4g} over {len(V2)} steps; largest rise {np.max(np.diff(V2)):.2e}")
+    assert len(V2) > 100 and V2[-1] < 0.2 * V2[0]
+    assert np.all(np.diff(V2) <= 1e-9 * V2[0])
