@@ -14,7 +14,7 @@ STEP = 1e-3
 IN = ["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]", "x_ref[1]", "x_ref[2]", "xd_ref[1]",
       "xd_ref[2]", "xdd_ref[1]", "xdd_ref[2]"]
 OUT = ["tau[1]", "tau[2]", "z[1]", "z[2]", "P", "V1", "region", "barrier_margin", "saturated", "violation"] + \
-      [f"theta_hat[{j}]" for j in range(1, 9)]
+      [f"theta_hat[{j}]" for j in range(1, 9)] + [f"c_hat[{j}]" for j in range(1, 5)]
 
 
 def true_theta():
@@ -81,6 +81,7 @@ class Reference:
     def __init__(self, p):
         self.p = p
         self.theta = np.array(p["theta0"], float)
+        self.c_hat = np.zeros(4)
         self.kd = p["K_i"] * (p["r_safe"] ** 2 - p["r"] ** 2) ** p["N"]
 
     def regressor(self, q, qd, qdr, qddr):
@@ -101,7 +102,41 @@ class Reference:
                     [0.0, 0.0, g[0] * s12 - g[1] * c12, g[0] * c12 + g[1] * s12]]
         return Y
 
-    def compute(self, u):
+    def tan_blf(self, q, qd, x, J, Jdot, z, zd, xdr, xddr, t):
+        """Paper B eqs. (23)-(29) for a square arm; returns tau, V1, margin, violation, c^'."""
+        p = self.p
+        eps, rho = p["epsilon"], p["rho"]
+        s = z @ z / (2 * eps**2)
+        c = math.cos(math.pi * s) ** 2
+        sdot = z @ zd / eps**2
+        cdot = -math.pi * math.sin(2 * math.pi * s) * sdot
+        K1 = np.array(p["K1"])
+        w, wdot = -c * K1 * z + xdr, -cdot * K1 * z - c * K1 * zd + xddr
+        th = np.linalg.solve(J, w)  # eq. (23) with J^+ = J^-1
+        thd = np.linalg.solve(J, wdot - Jdot @ th)
+        e2 = qd - th
+        t1, t2, t3, t4 = self.theta[:4]
+        c2, s2 = math.cos(q[1]), math.sin(q[1])
+        H = np.array([[t1 + 2 * (t2 * c2 - t3 * s2), t4 + t2 * c2 - t3 * s2], [t4 + t2 * c2 - t3 * s2, t4]])
+        lo, hi = np.linalg.eigvalsh(H)
+        b1 = math.cos(math.pi * hi * (e2 @ e2) / (2 * rho**2)) ** 2
+        b2 = math.cos(math.pi * lo * (e2 @ e2) / (2 * rho**2)) ** 2
+        violation = s >= 0.5 or hi * (e2 @ e2) >= rho**2 or b1 < 1e-12
+        V1 = eps**2 / math.pi * math.tan(math.pi * min(s, 0.5 - 1e-12))
+        margin = eps - np.linalg.norm(z)
+        if violation:
+            f = -p["restore_force"] * z / max(np.linalg.norm(z), 1e-12) - np.array(p["K_s"]) * zd
+            return J.T @ f, V1, margin, True, np.zeros(4)
+        omega, sigma = p["omega_a"] / (t + 1) ** 2, p["sigma_a"] / (t + 1) ** 2
+        phi = np.array([np.linalg.norm(thd), np.linalg.norm(qd) * np.linalg.norm(th), 1.0, 1.0])
+        n2 = np.linalg.norm(e2)
+        den = phi * n2 + b1 * omega
+        Tb = -b2 / b1 * sum(abs(self.c_hat[i]) * phi[i] ** 2 * e2 / den[i] for i in range(4))  # eq. (29)
+        Ta = -b1 * J.T @ z / c - b2 * np.array(p["K2"]) * e2  # eq. (28)
+        c_rate = -np.array(p["Gamma"]) * (sigma * self.c_hat - phi**2 * (e2 @ e2) / (b1 * den))
+        return Ta + Tb, V1, margin, False, c_rate
+
+    def compute(self, u, t=0.0):
         p = self.p
         q, qd, fe, xr, xdr, xddr = u[0:2], u[2:4], u[4:6], u[6:8], u[8:10], u[10:12]
         l1, l2 = p["model_l"]
@@ -113,6 +148,13 @@ class Reference:
                          [-l1 * math.sin(q[0]) * qd[0] - l2 * math.sin(q[0] + q[1]) * w, -l2 * math.sin(q[0] + q[1]) * w]])
         xd = J @ qd
         z, zd = x - xr, xd - xdr
+        if p["mode"] == 3:
+            tau, V1, margin, violation, c_rate = self.tan_blf(q, qd, x, J, Jdot, z, zd, xdr, xddr, t)
+            saturated = np.any(np.abs(tau) > p["tau_max"])
+            tau = np.clip(tau, -np.array(p["tau_max"]), p["tau_max"])
+            out = np.concatenate([tau, z, [0.0, V1, 1.0, margin, float(saturated), float(violation)], self.theta,
+                                  self.c_hat])
+            return out, c_rate, None, violation
         f = z @ z - p["r"] ** 2
         N, Ki = p["N"], p["K_i"]
         region = f > 0
@@ -122,8 +164,12 @@ class Reference:
                if region else np.zeros((2, 2)))
         violation = np.linalg.norm(z) >= p["r_safe"]
         V1 = 0.5 * math.log(self.kd**2 / max(self.kd**2 - P**2, 1e-30 * self.kd**2))
-        beta = p["beta"] if p["mode"] == 0 else 0.0
-        alpha, alphad = xdr - beta * dP, xddr - beta * d2P @ zd
+        if p["mode"] == 1:  # target impedance M_d zdd + B_d zd + K_d z = f_e by computed torque
+            alpha = xd
+            alphad = xddr + (fe - np.array(p["B_d"]) * zd - np.array(p["K_d"]) * z) / np.array(p["M_d"])
+        else:
+            beta = p["beta"] if p["mode"] == 0 else 0.0
+            alpha, alphad = xdr - beta * dP, xddr - beta * d2P @ zd
         v = xd - alpha
         g = np.zeros(2) if violation else -P * dP / (self.kd**2 - P**2)
         qdr = np.linalg.solve(J, alpha)
@@ -135,25 +181,28 @@ class Reference:
             else:
                 fc = g - np.array(p["K_s"]) * v + Yd @ self.theta - (1.0 if region else 0.0) * fe  # eq. (28)
         elif p["mode"] == 1:
-            fc = Yd @ self.theta - np.array(p["B_d"]) * zd - np.array(p["K_d"]) * z
+            fc = Yd @ self.theta - fe
         else:
             fc = -np.array(p["K_p"]) * z - np.array(p["K_v"]) * zd
         tau = J.T @ fc
         saturated = np.any(np.abs(tau) > p["tau_max"])
         tau = np.clip(tau, -np.array(p["tau_max"]), p["tau_max"])
         out = np.concatenate([tau, z, [P, V1, float(region), p["r_safe"] - np.linalg.norm(z), float(saturated),
-                                       float(violation)], self.theta])
+                                       float(violation)], self.theta, self.c_hat])
         return out, Yd, v, violation
 
-    def step(self, u, h):
-        _, Yd, v, violation = self.compute(u)
+    def step(self, u, t, h):
+        _, Yd, v, violation = self.compute(u, t)
+        if self.p["mode"] == 3 and not violation:
+            self.c_hat = self.c_hat + h * Yd  # Yd carries c^' in this mode
         if self.p["mode"] == 0 and self.p["gamma"] != 0 and not violation:
             self.theta = self.theta - self.p["gamma"] * h * Yd.T @ v  # eq. (24)
 
 
 BASE = dict(mode=0, model_l=[0.32, 0.28], gravity=[0.0, 0.0], r=0.04, r_safe=0.08, K_i=1e8, N=4, beta=0.25,
             gamma=0.001, K_s=[60.0, 60.0], tau_max=[30.0, 20.0], restore_force=30.0, B_d=[7.0, 6.0],
-            K_d=[0.1, 0.1], K_p=[400.0, 400.0], K_v=[40.0, 40.0])
+            K_d=[0.1, 0.1], K_p=[400.0, 400.0], K_v=[40.0, 40.0], K1=[27.45, 25.8], K2=[8.01, 6.4], epsilon=0.03,
+            rho=2.0, Gamma=[0.15] * 4, sigma_a=2.0, omega_a=5.0, M_d=[2.0, 2.0])
 
 
 def as_fmu_params(p):
@@ -166,7 +215,7 @@ def as_fmu_params(p):
     return out
 
 
-@pytest.mark.parametrize("mode", [0, 1, 2])
+@pytest.mark.parametrize("mode", [0, 1, 2, 3])
 def test_every_mode_matches_an_independent_implementation(mode):
     rng = np.random.default_rng(9 + mode)
     p = dict(BASE, mode=mode, theta0=list(true_theta() * rng.uniform(0.5, 1.5, 8)), gravity=[0.8, -1.1],
@@ -178,21 +227,23 @@ def test_every_mode_matches_an_independent_implementation(mode):
         q = np.array([rng.uniform(-1, 2), rng.uniform(0.4, 2.5)])
         l1, l2 = p["model_l"]
         x = np.array([l1 * math.cos(q[0]) + l2 * math.cos(q.sum()), l1 * math.sin(q[0]) + l2 * math.sin(q.sum())])
-        radius = rng.choice([rng.uniform(0, 0.04), rng.uniform(0.04, 0.08), rng.uniform(0.08, 0.12)])
+        radius = rng.choice([rng.uniform(0, 0.04), rng.uniform(0.04, 0.08), rng.uniform(0.08, 0.12)] if mode != 3
+                            else [rng.uniform(0, 0.03), rng.uniform(0, 0.03), rng.uniform(0.03, 0.05)])
         angle = rng.uniform(0, 2 * np.pi)
-        u = np.concatenate([q, rng.normal(0, 1, 2), rng.normal(0, 5, 2),
+        u = np.concatenate([q, rng.normal(0, 1 if mode != 3 else 0.4, 2), rng.normal(0, 5, 2),
                             x - radius * np.array([math.cos(angle), math.sin(angle)]), rng.normal(0, 0.3, 2),
                             rng.normal(0, 1, 2)])
         fmu.set_inputs(in_h, u)
-        mine, (theirs, *_) = fmu.get_outputs(out_h), ref.compute(u)
+        mine, (theirs, *_) = fmu.get_outputs(out_h), ref.compute(u, k * STEP)
         kinds.add((theirs[6], theirs[9]))
         worst = max(worst, np.max(np.abs(mine - theirs) / np.maximum(np.abs(theirs), 1.0)))
         fmu.step(k * STEP, STEP)
-        ref.step(u, STEP)
+        ref.step(u, k * STEP, STEP)
     fmu.terminate()
     print(f"mode {mode}: worst relative difference {worst:.2e}; (region, violation) seen {sorted(kinds)}")
     assert worst < 1e-9
-    assert {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)} <= kinds  # inside, robot region, beyond the barrier
+    expected = {(1.0, 0.0), (1.0, 1.0)} if mode == 3 else {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)}
+    assert expected <= kinds  # inside, robot region, beyond the barrier
 
 
 def test_inside_the_human_region_the_robot_applies_no_force():
@@ -322,3 +373,61 @@ def test_v2_decreases_outside_the_human_region_in_the_nominal_case():
     print(f"V2 from {V2[0]:.4g} to {V2[-1]:.4g} over {len(V2)} steps; largest rise {np.max(np.diff(V2)):.2e}")
     assert len(V2) > 100 and V2[-1] < 0.2 * V2[0]
     assert np.all(np.diff(V2) <= 1e-9 * V2[0])
+
+
+def test_tan_blf_keeps_paper_bs_constraint_in_closed_loop():
+    """Paper B's law on the 2-DOF arm: starting with |e1(0)| < epsilon and |e2(0)| < rho,
+    tracking a 3 cm circle with a 5 N human disturbance, |e1| stays below epsilon = 3 cm."""
+    arm = FmuComponent(fmu_path("exo_arm"), "arm")
+    arm.initialize(0.0)
+    x0 = arm.get(["x[1]", "x[2]"])
+    tgt = FmuComponent(fmu_path("target"), "target")
+    tgt.set_parameters({"kind": 1, "radius": 0.03, "frequency": 0.1, "centre[1]": x0[0] - 0.03, "centre[2]": x0[1]})
+    tgt.initialize(0.0)
+    ctl = controller(mode=3)
+    t_out = tgt.resolve(["t[1]", "t[2]", "td[1]", "td[2]", "tdd[1]", "tdd[2]"])
+    a_out = arm.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]"])
+    c_in, c_out = ctl.resolve(IN), ctl.resolve(["tau[1]", "tau[2]", "z[1]", "z[2]", "violation", "c_hat[3]"])
+    norms = []
+    for k in range(8000):
+        t = k * STEP
+        ctl.set_inputs(c_in, np.concatenate([arm.get_outputs(a_out), tgt.get_outputs(t_out)]))
+        out = ctl.get_outputs(c_out)
+        assert out[4] == 0.0, f"constraint left at t = {t}"
+        norms.append(np.linalg.norm(out[2:4]))
+        arm.set_inputs(arm.resolve(["tau[1]", "tau[2]"]), out[:2])
+        arm.set_inputs(arm.resolve(["u[1]", "u[2]"]), 5.0 / np.sqrt(2) * np.sin(2 * np.pi * np.array([0.7, 1.3]) * t))
+        for fmu in (tgt, ctl, arm):
+            fmu.step(t, STEP)
+    c3 = ctl.get(["c_hat[3]"])[0]
+    for fmu in (arm, tgt, ctl):
+        fmu.terminate()
+    norms = np.array(norms)
+    print(f"tan-BLF: max |e1| {1e3 * norms.max():.2f} mm, RMS after 2 s {1e3 * np.sqrt(np.mean(norms[2000:]**2)):.2f} mm,"
+          f" c^_3 = {c3:.4f}")
+    assert norms.max() < 0.03 and c3 > 0.0
+
+
+def test_impedance_mode_renders_the_target_impedance():
+    """With the exact model, the arm under impedance control answers a steady human push
+    f_e like the target impedance: it settles at z = f_e / K_d (here K_d = 200 N/m)."""
+    arm = FmuComponent(fmu_path("exo_arm"), "arm")
+    arm.set_parameters({"joint[1].coulomb": 0.0, "joint[2].coulomb": 0.0, "joint[1].viscous": 0.0,
+                        "joint[2].viscous": 0.0})
+    arm.initialize(0.0)
+    x0 = arm.get(["x[1]", "x[2]"])
+    ctl = controller(mode=1, K_d=[200.0, 200.0], B_d=[60.0, 60.0], **{"x_ref[1]": x0[0], "x_ref[2]": x0[1]})
+    push = np.array([3.0, -2.0])
+    a_out = arm.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]"])
+    c_in = ctl.resolve(["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]"])
+    for k in range(6000):
+        ctl.set_inputs(c_in, arm.get_outputs(a_out))
+        arm.set_inputs(arm.resolve(["tau[1]", "tau[2]"]), ctl.get(["tau[1]", "tau[2]"]))
+        arm.set_inputs(arm.resolve(["u[1]", "u[2]"]), push)
+        arm.step(k * STEP, STEP)
+        ctl.step(k * STEP, STEP)
+    z = ctl.get(["z[1]", "z[2]"])
+    f_meas = arm.get(["f_sensor[1]", "f_sensor[2]"])
+    arm.terminate(), ctl.terminate()
+    np.testing.assert_allclose(f_meas, push, atol=1e-3)  # at rest the sensor reads the push
+    np.testing.assert_allclose(z, push / 200.0, atol=2e-4)

@@ -59,9 +59,13 @@ BAD_PARAMETERS["blf_controller"] = [
     "N=3",                                   # odd
     "N=1",                                   # outside bounds
     "model_l[2]=0@model_l",
-    "mode=3",
+    "mode=4",
     "beta=-1",
     "K_s[1]=-5",
+    "epsilon=0",
+    "rho=0",
+    "omega_a=0",
+    "M_d[2]=0@M_d",
 ]
 
 

@@ -17,7 +17,19 @@
  *   alpha = xd_r - beta dP/dz, v = xd - alpha, g = -P dP/dz / (k_d^2 - P^2),
  *   f = g - K_s v + Y_d theta^ - w f_e (28), w = 0 inside the human region, 1 outside,
  *   theta^' = -gamma Y_d^T v (24), tau = J^T f.
- * alphad = xdd_r - beta d2P/dz2 zd, analytically. f_e is +f_sensor (eq. (14)). */
+ * alphad = xdd_r - beta d2P/dz2 zd, analytically. f_e is +f_sensor (eq. (14)).
+ *
+ * tan-BLF adaptive robust control (paper B eqs. (23)-(29)), for this square arm
+ * (J^+ = J^-1, A = I): e1 = x - x_d, s = e1.e1 / (2 eps^2), c = cos^2(pi s),
+ *   vartheta = J^-1 (-c K1 e1 + xd_d) (23), e2 = qd - vartheta,
+ *   beta1,2 = cos^2(pi lambda_max,min(H) e2.e2 / (2 rho^2)),
+ *   tau = -beta1 J^T e1 / c - beta2 K2 e2 (28)
+ *         - beta2/beta1 sum_i |c^_i| Phi_i^2 e2 / (Phi_i |e2| + beta1 omega_i) (29),
+ *   Phi = [|vartheta'|, |qd| |vartheta|, 1, 1],
+ *   c^_i' = -Gamma_i (sigma_i c^_i - Phi_i^2 |e2|^2 / (beta1 (Phi_i |e2| + beta1 omega_i))),
+ * with sigma_i = sigma_a / (t+1)^2, omega_i = omega_a / (t+1)^2 (Definition 5.1), H the
+ * controller model's inertia matrix, and vartheta' analytic. V1 reports the tan-type
+ * barrier eps^2/pi tan(pi s). */
 #include <math.h>
 #include <string.h>
 
@@ -26,11 +38,14 @@
 #define K DIM_k
 #define SINGULAR_DET 1e-6
 
+static const double M_PI_VALUE = 3.14159265358979323846264338327950288;
+
 typedef struct {
     double x[2], xd[2], J[2][2], Jinv[2][2], Jdot[2][2];
     double z[2], zd[2], P, dP[2], d2P[2][2], V1, margin;
     double alpha[2], alphad[2], v[2], g[2];
-    double Yd[2][K], f[2], tau[2];
+    double Yd[2][K], f[2], tau_raw[2], tau[2];
+    double c_rate[4]; /* tan-BLF: c^_i' */
     int region, violation, saturated;
 } Control;
 
@@ -75,7 +90,91 @@ static void joint_regressor(const Instance *c, const double qdr[2], const double
     Y[0][7] = Y[1][7] = gx * c12 + gy * s12;
 }
 
-static void compute(const Instance *c, Control *o)
+/* Clamp to tau_max; a non-finite command (possible only past the constraints) becomes 0. */
+static void saturate(const Instance *c, Control *o)
+{
+    int i;
+    o->saturated = 0;
+    for (i = 0; i < 2; i++) {
+        double t = o->tau_raw[i];
+        if (!isfinite(t) || fabs(t) > V(tau_max)[i]) {
+            o->saturated = 1;
+            t = !isfinite(t) ? 0.0 : (t > 0.0 ? V(tau_max)[i] : -V(tau_max)[i]);
+        }
+        o->tau[i] = t;
+    }
+}
+
+/* The controller model's joint-space inertia H(q) = M(q) from theta^ (see joint_regressor). */
+static void model_inertia_eigenvalues(const Instance *c, double *lo, double *hi)
+{
+    double c2 = cos(V(q)[1]), s2 = sin(V(q)[1]);
+    const double *th = c->core.s.theta;
+    double m11 = th[0] + 2.0 * (th[1] * c2 - th[2] * s2), m12 = th[3] + th[1] * c2 - th[2] * s2, m22 = th[3];
+    double mean = 0.5 * (m11 + m22), rad = sqrt(0.25 * (m11 - m22) * (m11 - m22) + m12 * m12);
+    *lo = mean - rad;
+    *hi = mean + rad;
+}
+
+static void tan_blf(const Instance *c, Control *o, double t)
+{
+    const double *qd = V(qd), eps = V(epsilon), rho = V(rho);
+    double s, cs, sdot, csdot, w[2], wdot[2], th[2], thd[2], tmp[2], e2[2], e2n, e2sq, lo, hi;
+    double b1, b2, phi[4], omega = V(omega_a) / ((t + 1.0) * (t + 1.0)), sigma = V(sigma_a) / ((t + 1.0) * (t + 1.0));
+    double nth, nthd, nqd, sum_b[2] = {0.0, 0.0}, e1n;
+    int i;
+    s = (o->z[0] * o->z[0] + o->z[1] * o->z[1]) / (2.0 * eps * eps);
+    e1n = sqrt(2.0 * s) * eps;
+    cs = cos(M_PI_VALUE * s) * cos(M_PI_VALUE * s);
+    sdot = (o->z[0] * o->zd[0] + o->z[1] * o->zd[1]) / (eps * eps);
+    csdot = -M_PI_VALUE * sin(2.0 * M_PI_VALUE * s) * sdot;
+    for (i = 0; i < 2; i++) {
+        w[i] = -cs * V(K1)[i] * o->z[i] + V(xd_ref)[i];
+        wdot[i] = -csdot * V(K1)[i] * o->z[i] - cs * V(K1)[i] * o->zd[i] + V(xdd_ref)[i];
+    }
+    for (i = 0; i < 2; i++) th[i] = o->Jinv[i][0] * w[0] + o->Jinv[i][1] * w[1]; /* eq. (23) */
+    for (i = 0; i < 2; i++) tmp[i] = wdot[i] - (o->Jdot[i][0] * th[0] + o->Jdot[i][1] * th[1]);
+    for (i = 0; i < 2; i++) thd[i] = o->Jinv[i][0] * tmp[0] + o->Jinv[i][1] * tmp[1];
+    for (i = 0; i < 2; i++) e2[i] = qd[i] - th[i];
+    e2sq = e2[0] * e2[0] + e2[1] * e2[1];
+    e2n = sqrt(e2sq);
+    model_inertia_eigenvalues(c, &lo, &hi);
+    b1 = cos(M_PI_VALUE * hi * e2sq / (2.0 * rho * rho));
+    b2 = cos(M_PI_VALUE * lo * e2sq / (2.0 * rho * rho));
+    b1 *= b1;
+    b2 *= b2;
+    o->P = 0.0;
+    o->region = 1; /* the robot leads everywhere in this mode */
+    o->margin = eps - e1n;
+    o->violation = s >= 0.5 || hi * e2sq >= rho * rho || b1 < 1e-12;
+    o->V1 = eps * eps / M_PI_VALUE * tan(M_PI_VALUE * fmin(s, 0.5 - 1e-12));
+    nth = sqrt(th[0] * th[0] + th[1] * th[1]);
+    nthd = sqrt(thd[0] * thd[0] + thd[1] * thd[1]);
+    nqd = sqrt(qd[0] * qd[0] + qd[1] * qd[1]);
+    phi[0] = nthd;
+    phi[1] = nqd * nth;
+    phi[2] = phi[3] = 1.0;
+    memset(o->c_rate, 0, sizeof o->c_rate);
+    if (o->violation) { /* the law is undefined past the constraints: restore, boundedly */
+        double f[2];
+        for (i = 0; i < 2; i++) f[i] = -V(restore_force) * o->z[i] / fmax(e1n, 1e-12) - V(K_s)[i] * o->zd[i];
+        for (i = 0; i < 2; i++) o->tau_raw[i] = o->J[0][i] * f[0] + o->J[1][i] * f[1];
+        return;
+    }
+    for (i = 0; i < 4; i++) {
+        double den = phi[i] * e2n + b1 * omega;
+        double ci = c->core.s.c_hat[i];
+        sum_b[0] += fabs(ci) * phi[i] * phi[i] * e2[0] / den;
+        sum_b[1] += fabs(ci) * phi[i] * phi[i] * e2[1] / den;
+        o->c_rate[i] = -V(Gamma)[i] * (sigma * ci - phi[i] * phi[i] * e2sq / (b1 * den));
+    }
+    for (i = 0; i < 2; i++) {
+        double jt = o->J[0][i] * o->z[0] + o->J[1][i] * o->z[1];
+        o->tau_raw[i] = -b1 * jt / cs - b2 * V(K2)[i] * e2[i] - b2 / b1 * sum_b[i]; /* eqs. (27)-(29) */
+    }
+}
+
+static void compute(const Instance *c, Control *o, double t)
 {
     double zz, fz, qdr[2], qddr[2], tmp[2], Yq[2][K], kd = S(k_d);
     int i, j, N = V(N);
@@ -83,6 +182,11 @@ static void compute(const Instance *c, Control *o)
     for (i = 0; i < 2; i++) {
         o->z[i] = o->x[i] - V(x_ref)[i];
         o->zd[i] = o->xd[i] - V(xd_ref)[i];
+    }
+    if (V(mode) == 3) {
+        tan_blf(c, o, t);
+        saturate(c, o);
+        return;
     }
     zz = o->z[0] * o->z[0] + o->z[1] * o->z[1];
     fz = zz - V(r) * V(r);
@@ -104,9 +208,14 @@ static void compute(const Instance *c, Control *o)
     /* V1 stays finite past the barrier: the denominator is floored */
     o->V1 = 0.5 * log(kd * kd / fmax(kd * kd - o->P * o->P, 1e-30 * kd * kd));
     for (i = 0; i < 2; i++) {
-        double b = V(mode) == 0 ? V(beta) : 0.0; /* the baselines track the reference itself */
-        o->alpha[i] = V(xd_ref)[i] - b * o->dP[i];
-        o->alphad[i] = V(xdd_ref)[i] - b * (o->d2P[i][0] * o->zd[0] + o->d2P[i][1] * o->zd[1]);
+        if (V(mode) == 1) { /* target impedance M_d zdd + B_d zd + K_d z = f_e, by computed torque */
+            o->alpha[i] = o->xd[i];
+            o->alphad[i] = V(xdd_ref)[i] + (V(f_sensor)[i] - V(B_d)[i] * o->zd[i] - V(K_d)[i] * o->z[i]) / V(M_d)[i];
+        } else {
+            double b = V(mode) == 0 ? V(beta) : 0.0;
+            o->alpha[i] = V(xd_ref)[i] - b * o->dP[i];
+            o->alphad[i] = V(xdd_ref)[i] - b * (o->d2P[i][0] * o->zd[0] + o->d2P[i][1] * o->zd[1]);
+        }
         o->v[i] = o->xd[i] - o->alpha[i];
         o->g[i] = o->violation ? 0.0 : -o->P * o->dP[i] / (kd * kd - o->P * o->P);
     }
@@ -126,20 +235,13 @@ static void compute(const Instance *c, Control *o)
         } else if (V(mode) == 0) {
             o->f[i] = o->g[i] - V(K_s)[i] * o->v[i] + model - (o->region ? 1.0 : 0.0) * V(f_sensor)[i];
         } else if (V(mode) == 1) {
-            o->f[i] = model - V(B_d)[i] * o->zd[i] - V(K_d)[i] * o->z[i];
+            o->f[i] = model - V(f_sensor)[i]; /* M_x a_d + C_x xd + G_x - f_e */
         } else {
             o->f[i] = -V(K_p)[i] * o->z[i] - V(K_v)[i] * o->zd[i];
         }
     }
-    o->saturated = 0;
-    for (i = 0; i < 2; i++) {
-        double t = o->J[0][i] * o->f[0] + o->J[1][i] * o->f[1];
-        if (!isfinite(t) || fabs(t) > V(tau_max)[i]) {
-            o->saturated = 1;
-            t = !isfinite(t) ? 0.0 : (t > 0.0 ? V(tau_max)[i] : -V(tau_max)[i]);
-        }
-        o->tau[i] = t;
-    }
+    for (i = 0; i < 2; i++) o->tau_raw[i] = o->J[0][i] * o->f[0] + o->J[1][i] * o->f[1];
+    saturate(c, o);
 }
 
 fmi2Status model_validate(Instance *c)
@@ -150,6 +252,10 @@ fmi2Status model_validate(Instance *c)
     st = fmu_worst(st, fmu_require(c, V(K_i) > 0.0, VR_K_i, "must be > 0, or k_d <= 0 and the barrier cannot act"));
     st = fmu_worst(st, fmu_require(c, V(N) % 2 == 0, VR_N, "must be even (eq. (17))"));
     st = fmu_worst(st, fmu_require(c, V(model_l)[0] > 0.0 && V(model_l)[1] > 0.0, VR_model_l, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(epsilon) > 0.0, VR_epsilon, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(M_d)[0] > 0.0 && V(M_d)[1] > 0.0, VR_M_d, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(rho) > 0.0, VR_rho, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
     if (st <= fmi2Warning) {
         double kd = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
         st = fmu_worst(st, fmu_require(c, kd > 0.0 && isfinite(kd), VR_K_i,
@@ -170,8 +276,19 @@ fmi2Status model_substep(Instance *c, double t, double h)
     Control o;
     double next[K];
     int j;
+    if (V(mode) == 3) {
+        double c_next[4];
+        compute(c, &o, t);
+        if (o.violation) return fmi2OK; /* no adaptation while restoring */
+        for (j = 0; j < 4; j++) {
+            c_next[j] = S(c_hat)[j] + h * o.c_rate[j];
+            if (!isfinite(c_next[j])) return fmi2Discard;
+        }
+        memcpy(S(c_hat), c_next, sizeof c_next);
+        return fmi2OK;
+    }
     if (V(mode) != 0 || V(gamma) == 0.0) return fmi2OK;
-    compute(c, &o);
+    compute(c, &o, t);
     if (o.violation) return fmi2OK; /* no adaptation while restoring */
     for (j = 0; j < K; j++) { /* eq. (24), forward Euler over the sample */
         next[j] = S(theta)[j] - V(gamma) * h * (o.Yd[0][j] * o.v[0] + o.Yd[1][j] * o.v[1]);
@@ -190,7 +307,7 @@ void model_update_outputs(Instance *c)
 {
     Control o;
     int i;
-    compute(c, &o);
+    compute(c, &o, fmu_time(c));
     for (i = 0; i < 2; i++) {
         V(tau)[i] = o.tau[i];
         V(z)[i] = o.z[i];
@@ -202,4 +319,5 @@ void model_update_outputs(Instance *c)
     V(saturated) = o.saturated;
     V(violation) = o.violation;
     memcpy(V(theta_hat), S(theta), sizeof S(theta));
+    memcpy(V(c_hat), S(c_hat), sizeof S(c_hat));
 }
