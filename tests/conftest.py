@@ -18,7 +18,7 @@ FOLDER = {"exo_arm": "exo_arm", "exo_arm5": "exo_arm", "human_hand": "human_hand
           "intention_estimator": "intention_estimator", "blf_controller": "blf_controller"}
 
 sys.path.insert(0, str(ROOT / "fmus" / "common"))
-import fmugen  # noqa: E402
+import fmugen  # noqa: E402,F401  (re-exported to the tests)
 
 
 def _load_urdf_chain():

@@ -20,7 +20,7 @@ def test_sensor_reads_the_muscle_force_at_rest():
     so with the arm held still the sensor reads +u (a flipped sign reads -u)."""
     fmu = arm()
     u = np.array([4.0, -2.5])
-    q_h, qd_h, x_h = (fmu.resolve(["q[1]", "q[2]"]), fmu.resolve(["qd[1]", "qd[2]"]), fmu.resolve(["x[1]", "x[2]"]))
+    q_h, qd_h = fmu.resolve(["q[1]", "q[2]"]), fmu.resolve(["qd[1]", "qd[2]"])
     f_h, tau_h = fmu.resolve(["f_sensor[1]", "f_sensor[2]"]), fmu.resolve(["tau[1]", "tau[2]"])
     q0 = fmu.get_outputs(q_h)
     fmu.set_inputs(fmu.resolve(["u[1]", "u[2]"]), u)

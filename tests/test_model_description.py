@@ -1,7 +1,6 @@
 """Each .fmu ships what its variable table generates, validates cleanly, documents
 its ports, and rebuilds from its own sources/ with `fmpy compile`."""
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -11,7 +10,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from conftest import ALL_FMUS, ARM_FMUS, FOLDER, ROOT, fmu_path, fmugen
+from conftest import ALL_FMUS, FOLDER, ROOT, fmu_path, fmugen
 from orchestrator.fmu_backend import FmuComponent
 
 # per FMU: start values that make it move, and outputs to compare
