@@ -32,6 +32,18 @@ def _load_urdf_chain():
 urdf_chain = _load_urdf_chain()
 
 
+def vector_params(params: dict) -> dict:
+    """FMU parameter names for a dict that may hold vectors: {"K_s": [1, 2]} gives
+    {"K_s[1]": 1.0, "K_s[2]": 2.0}; scalars pass through."""
+    out = {}
+    for key, value in params.items():
+        if isinstance(value, (list, tuple, np.ndarray)):
+            out.update({f"{key}[{i + 1}]": float(x) for i, x in enumerate(value)})
+        else:
+            out[key] = value
+    return out
+
+
 def fmu_path(name: str) -> Path:
     path = BUILD / "fmus" / f"{name}.fmu"
     if not path.exists():

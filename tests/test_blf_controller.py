@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import fmu_path, urdf_chain, urdf_path
+from conftest import fmu_path, urdf_chain, urdf_path, vector_params
 from orchestrator.fmu_backend import FmuComponent
 
 STEP = 1e-3
@@ -29,7 +29,7 @@ def true_theta():
 
 def controller(**params):
     fmu = FmuComponent(fmu_path("blf_controller"), "ctrl")
-    fmu.set_parameters(as_fmu_params(params))
+    fmu.set_parameters(vector_params(params))
     fmu.initialize(0.0)
     return fmu
 
@@ -154,7 +154,7 @@ class Reference:
             tau = np.clip(tau, -np.array(p["tau_max"]), p["tau_max"])
             out = np.concatenate([tau, z, [0.0, V1, 1.0, margin, float(saturated), float(violation)], self.theta,
                                   self.c_hat])
-            return out, c_rate, None, violation
+            return out, dict(c_rate=c_rate), violation
         f = z @ z - p["r"] ** 2
         N, Ki = p["N"], p["K_i"]
         region = f > 0
@@ -189,13 +189,16 @@ class Reference:
         tau = np.clip(tau, -np.array(p["tau_max"]), p["tau_max"])
         out = np.concatenate([tau, z, [P, V1, float(region), p["r_safe"] - np.linalg.norm(z), float(saturated),
                                        float(violation)], self.theta, self.c_hat])
-        return out, Yd, v, violation
+        return out, dict(Yd=Yd, v=v), violation
 
     def step(self, u, t, h):
-        _, Yd, v, violation = self.compute(u, t)
-        if self.p["mode"] == 3 and not violation:
-            self.c_hat = self.c_hat + h * Yd  # Yd carries c^' in this mode
-        if self.p["mode"] == 0 and self.p["gamma"] != 0 and not violation:
+        _, rates, violation = self.compute(u, t)
+        if violation:
+            return
+        if self.p["mode"] == 3:
+            self.c_hat = self.c_hat + h * rates["c_rate"]
+        elif self.p["mode"] == 0 and self.p["gamma"] != 0:
+            Yd, v = rates["Yd"], rates["v"]
             self.theta = self.theta - self.p["gamma"] * h * Yd.T @ v  # eq. (24)
 
 
@@ -205,22 +208,12 @@ BASE = dict(mode=0, model_l=[0.32, 0.28], gravity=[0.0, 0.0], r=0.04, r_safe=0.0
             rho=2.0, Gamma=[0.15] * 4, sigma_a=2.0, omega_a=5.0, M_d=[2.0, 2.0])
 
 
-def as_fmu_params(p):
-    out = {}
-    for k, v in p.items():
-        if isinstance(v, (list, np.ndarray)):
-            out.update({f"{k}[{i + 1}]": float(x) for i, x in enumerate(v)})
-        else:
-            out[k] = v
-    return out
-
-
 @pytest.mark.parametrize("mode", [0, 1, 2, 3])
 def test_every_mode_matches_an_independent_implementation(mode):
     rng = np.random.default_rng(9 + mode)
     p = dict(BASE, mode=mode, theta0=list(true_theta() * rng.uniform(0.5, 1.5, 8)), gravity=[0.8, -1.1],
              gamma=5e-4)
-    fmu, ref = controller(**as_fmu_params(p)), Reference(p)
+    fmu, ref = controller(**vector_params(p)), Reference(p)
     in_h, out_h = fmu.resolve(IN), fmu.resolve(OUT)
     worst, kinds = 0.0, set()
     for k in range(600):
@@ -248,7 +241,7 @@ def test_every_mode_matches_an_independent_implementation(mode):
 
 def test_inside_the_human_region_the_robot_applies_no_force():
     """v = 0 (xd = xd_r) and theta^ = 0: f = 0 exactly and region reads 0."""
-    fmu = controller(**as_fmu_params({"theta0": [0.0] * 8}))
+    fmu = controller(**vector_params({"theta0": [0.0] * 8}))
     q = np.array([0.5, 1.2])
     fmu.set_inputs(fmu.resolve(["q[1]", "q[2]"]), q)
     x = fmu.get(["z[1]", "z[2]"])  # x_ref = 0, so z = x
@@ -259,7 +252,7 @@ def test_inside_the_human_region_the_robot_applies_no_force():
 
 
 def test_outside_g_points_back_toward_the_region():
-    fmu = controller(K_s=[0.0, 0.0], **as_fmu_params({"theta0": [0.0] * 8}))
+    fmu = controller(K_s=[0.0, 0.0], **vector_params({"theta0": [0.0] * 8}))
     q = np.array([0.5, 1.2])
     fmu.set_inputs(fmu.resolve(["q[1]", "q[2]"]), q)
     x = fmu.get(["z[1]", "z[2]"])
@@ -327,7 +320,7 @@ def test_robust_to_a_ten_percent_model_error(scale):
     the human region, so with a passive hand "tracking" means: the arm is brought back
     to the human region's edge (|z| <= r + 1 cm after 2 s) and never crosses the barrier.
     (With the exact model and no disturbance it stays inside: 11.7 mm RMS.)"""
-    params = as_fmu_params({"model_l": [0.32 * scale, 0.28 * scale], "theta0": list(true_theta() * scale)})
+    params = vector_params({"model_l": [0.32 * scale, 0.28 * scale], "theta0": list(true_theta() * scale)})
     norms = closed_loop(3, seconds=6.0, disturbance=5.0, ctrl_params=params)
     print(f"model scaled by {scale}: |z| after 2 s at most {1e3 * norms[2000:].max():.1f} mm, "
           f"overall at most {1e3 * norms.max():.1f} mm")

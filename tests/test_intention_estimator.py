@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import fmu_path
+from conftest import fmu_path, vector_params
 from orchestrator.errors import ComponentError
 from orchestrator.fmu_backend import FmuComponent
 
@@ -76,19 +76,9 @@ DEFAULTS = dict(mode=0, K_e=[288.0, 288.0], B_e=[48.0, 48.0], accel_filter_time=
                 fd_b=[0.0, 0.0])
 
 
-def fmu_params(p):
-    out = {}
-    for k, v in p.items():
-        if isinstance(v, list):
-            out.update({f"{k}[{i + 1}]": val for i, val in enumerate(v)})
-        else:
-            out[k] = v
-    return out
-
-
 def estimator(p, x0):
     fmu = FmuComponent(fmu_path("intention_estimator"), "estimator")
-    fmu.set_parameters({**fmu_params(p), "x[1]": x0[0], "x[2]": x0[1]})
+    fmu.set_parameters({**vector_params(p), "x[1]": x0[0], "x[2]": x0[1]})
     fmu.initialize(0.0)
     return fmu
 
