@@ -85,7 +85,13 @@ $(BUILD)/testlib/$(1)_chain.so: tests/c/chain_testlib.c fmus/exo_arm/chain.c fmu
 endef
 $(foreach v,$(ARM_VARIANTS),$(eval $(call CHAIN_LIB_RULE,$(v))))
 
-fmus: $(FMU_FILES)
+# The orchestrator's C hot loop (orchestrator/native/stepper.c), loaded through ctypes.
+STEPPER := $(BUILD)/lib/libstepper.so
+$(STEPPER): orchestrator/native/stepper.c Makefile
+	@mkdir -p $(@D)
+	$(CC) $(FMU_CFLAGS) -o $@ $<
+
+fmus: $(FMU_FILES) $(STEPPER)
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
 

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import shutil
-from ctypes import byref
+from ctypes import POINTER, byref, c_double, c_uint, cast
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +12,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
-from .component import Component, PortInfo
+from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
@@ -55,9 +55,12 @@ class FmuComponent(Component):
                               modelIdentifier=self.model_description.coSimulation.modelIdentifier,
                               instanceName=name)
         self._call("fmi2Instantiate", lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
+        depends = {o.variable.name: tuple(d.name for d in (o.dependencies or []))
+                   for o in self.model_description.outputs}
         self._ports = {
             v.name: PortInfo(v.name, v.causality, getattr(v, "unit", None) or None,
-                             _float_or_none(v.min), _float_or_none(v.max), _float_or_none(v.start))
+                             _float_or_none(v.min), _float_or_none(v.max), _float_or_none(v.start),
+                             v.type, depends.get(v.name, ()))
             for v in self.model_description.modelVariables
         }
 
@@ -106,9 +109,15 @@ class FmuComponent(Component):
             self._call(f"set {name}", lambda: setter([var.valueReference], [cast(value)]))
 
     def initialize(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
+        self.enter_initialization(start_time, stop_time)
+        self.exit_initialization()
+
+    def enter_initialization(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self._time = start_time
         self._call("fmi2SetupExperiment", lambda: self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
         self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+
+    def exit_initialization(self) -> None:
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
 
     def set_inputs(self, handle: list[int], values) -> None:
@@ -116,6 +125,15 @@ class FmuComponent(Component):
 
     def get_outputs(self, handle: list[int]) -> np.ndarray:
         return np.array(self._call("fmi2GetReal", lambda: self._fmu.getReal(handle)))
+
+    def bind(self, inputs, in_index, outputs, signals, out_offset) -> "FmuBinding":
+        return FmuBinding(self, inputs, in_index, outputs, signals, out_offset)
+
+    def fail(self, call: str, status: int, time: float | None) -> None:
+        """Raise the ComponentError for a raw FMI call that returned `status`."""
+        self._time = time
+        raise ComponentError(self.name, call, time, _STATUS[status] if 0 <= status < 6 else str(status),
+                             self.messages[-20:])
 
     def get(self, names: list[str]) -> np.ndarray:
         return self.get_outputs(self.resolve(names))
@@ -158,6 +176,42 @@ class FmuComponent(Component):
 
     def __exit__(self, *exc):
         self.terminate()
+
+
+class FmuBinding(Binding):
+    """The FMU's hot loop straight on the FMU's C entry points: value-reference arrays
+    and buffers are built once, and outputs land in the master's signal vector with no
+    copy. Any status above Warning raises, naming the instance, the call and the time."""
+
+    def __init__(self, fmu: FmuComponent, inputs, in_index, outputs, signals, out_offset):
+        super().__init__(fmu, inputs, in_index, outputs, signals, out_offset)
+        dll = fmu._fmu.dll
+        self.fmu = fmu
+        self.instance = fmu._fmu.component
+        self.set_real, self.get_real, self.do_step = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
+        self.n_in, self.n_out = len(inputs), len(outputs)
+        self.in_vrs = (c_uint * max(self.n_in, 1))(*self._in_handle)
+        self.out_vrs = (c_uint * max(self.n_out, 1))(*self._out_handle)
+        self.in_ptr = self.in_buffer.ctypes.data_as(POINTER(c_double))
+        self.out_ptr = cast(signals.ctypes.data + 8 * out_offset, POINTER(c_double))
+
+    def push(self) -> None:
+        if self.n_in:
+            np.take(self._signals, self.in_index, out=self.in_buffer)
+            status = self.set_real(self.instance, self.in_vrs, self.n_in, self.in_ptr)
+            if status > 1:
+                self.fmu.fail("fmi2SetReal", status, self.fmu._time)
+
+    def pull(self) -> None:
+        if self.n_out:
+            status = self.get_real(self.instance, self.out_vrs, self.n_out, self.out_ptr)
+            if status > 1:
+                self.fmu.fail("fmi2GetReal", status, self.fmu._time)
+
+    def step(self, time: float, step_size: float) -> None:
+        status = self.do_step(self.instance, time, step_size, 1)
+        if status > 1:
+            self.fmu.fail("fmi2DoStep", status, time)
 
 
 def _float_or_none(x):

@@ -220,6 +220,20 @@ void model_update_outputs(Instance *c)
             }
         }
     }
+    if (V(kind) != 2 && t < V(fade_in)) {
+        /* blend from rest at the centre: c + s(t)(p - c), s the quintic smoothstep,
+           so position, velocity and acceleration all start at rest and stay continuous */
+        double u = t / V(fade_in), T = V(fade_in);
+        double s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u));
+        double s1 = 30.0 * u * u * (1.0 - u) * (1.0 - u) / T;
+        double s2 = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T);
+        for (k = 0; k < M; k++) {
+            double d = out[0][k] - V(centre)[k];
+            out[2][k] = s * out[2][k] + 2.0 * s1 * out[1][k] + s2 * d;
+            out[1][k] = s * out[1][k] + s1 * d;
+            out[0][k] = V(centre)[k] + s * d;
+        }
+    }
     for (k = 0; k < M; k++) {
         V(t)[k] = out[0][k];
         V(td)[k] = out[1][k];

@@ -1,0 +1,78 @@
+"""matplotlib figures shaped like paper A's Figs. 7, 9 and 10: task-space paths of the
+target and of every arm, tracking errors, and interaction forces. PNGs, written atomically."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .recorder import atomic_path
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def run_figure(path: Path, result) -> None:
+    """Three panels for one run: (a) paths of the target, the references and the end
+    effectors; (b) tracking errors |x - t| (solid) and |x - x_ref| (dashed); (c) the
+    cuff force-sensor magnitude of each arm."""
+    plt = _pyplot()
+    sc, tr = result.scenario, result.trace
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.4))
+    target = tr[sc.target] if sc.target else None
+    if target is not None:
+        ax1.plot(target[:, 0], target[:, 1], "k", lw=1.2, label="target")
+    for role, arm in sc.arms.items():
+        x = tr[f"{arm['arm']}.x"]
+        x_ref = tr[f"{arm['controller']}.x_ref"]
+        (line,) = ax1.plot(x[:, 0], x[:, 1], lw=1, label=f"{role} end effector")
+        if target is None or not np.allclose(x_ref, target):
+            ax1.plot(x_ref[:, 0], x_ref[:, 1], ":", color=line.get_color(), lw=1, label=f"{role} reference")
+        if target is not None:
+            ax2.plot(tr.time, 1e3 * np.linalg.norm(x - target, axis=1), color=line.get_color(), lw=0.8,
+                     label=f"{role} vs target")
+        ax2.plot(tr.time, 1e3 * np.linalg.norm(x - x_ref, axis=1), "--", color=line.get_color(), lw=0.8,
+                 label=f"{role} vs its reference")
+        ax3.plot(tr.time, np.linalg.norm(tr[f"{arm['arm']}.f_sensor"], axis=1), color=line.get_color(), lw=0.8,
+                 label=role)
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title=f"{sc.name}: task-space paths", aspect="equal")
+    ax2.set(xlabel="time [s]", ylabel="|e| [mm]", title="tracking errors")
+    ax3.set(xlabel="time [s]", ylabel="|f_sensor| [N]", title="interaction force (hand on arm)")
+    for ax in (ax1, ax2, ax3):
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def bar_figure(path: Path, table: dict, key: str, ylabel: str, title: str, paper: dict | None = None) -> None:
+    """Grouped bars: experiments on the x axis, one bar per group, the paper's averages as markers."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    experiments = list(table)
+    groups = sorted({g for ex in table.values() for g in ex})
+    width = 0.8 / max(len(groups), 1)
+    for i, g in enumerate(groups):
+        ax.bar(np.arange(len(experiments)) + (i - (len(groups) - 1) / 2) * width,
+               [table[ex][g][key] if g in table[ex] else np.nan for ex in experiments], width, label=g)
+    if paper:
+        ax2 = ax.twinx()
+        ax2.plot(range(len(experiments)), [paper.get(ex, np.nan) for ex in experiments], "kD--", label="paper A")
+        ax2.set_ylabel("paper A (its units)")
+        ax2.legend(loc="upper right", fontsize=8)
+    ax.set_xticks(range(len(experiments)), experiments)
+    ax.set(ylabel=ylabel, title=title)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def save(fig, path: Path) -> None:
+    plt = _pyplot()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,153 @@
+"""The stepping layer: a fixed-step co-simulation master with integer time.
+
+Time is ``t_k = k * h`` for an integer step count k; it is never accumulated.
+
+- **Gauss-Seidel** (default): at each macro step the components are stepped one by one
+  in the order the graph gives (``graph.derive_order``); each one first reads the
+  latest outputs of its sources, which for components earlier in the order are
+  already at ``t_{k+1}``.
+- **Jacobi**: every component reads its sources' outputs at ``t_k``, then all step.
+
+Before the first step, inside the FMUs' initialization mode, inputs and outputs are
+propagated twice through the order, so that initial states that depend on inputs (a
+human's memory of the target it has been seeing) and direct-feedthrough outputs at
+t = 0 are consistent.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from . import native_stepper
+from .fmu_backend import FmuBinding
+from .graph import System
+
+
+@dataclass
+class Trace:
+    """Recorded signals: one row per communication point, ``time[k] = k * step_size``."""
+    columns: list[str]
+    data: np.ndarray
+    step_size: float
+    order: list[str]
+    algorithm: str
+    order_note: str = ""
+    engine: str = "python"
+
+    @property
+    def time(self) -> np.ndarray:
+        return np.arange(self.data.shape[0]) * self.step_size
+
+    def __getitem__(self, ref: str) -> np.ndarray:
+        """``trace["arm.x"]`` -> (rows, 2); ``trace["ctrl.P"]`` or ``trace["arm.x[1]"]`` -> (rows,)."""
+        if ref in self._index:
+            return self.data[:, self._index[ref]]
+        cols = [i for c, i in self._index.items() if c.split("[")[0] == ref]
+        if not cols:
+            raise KeyError(f"{ref!r} was not recorded (recorded: {', '.join(sorted(self._base))})")
+        return self.data[:, cols]
+
+    def __contains__(self, ref: str) -> bool:
+        return ref in self._index or ref in self._base
+
+    def __post_init__(self):
+        self._index = {c: i for i, c in enumerate(self.columns)}
+        self._base = {c.split("[")[0] for c in self.columns}
+
+
+def run(system: System, record: list[str], *, stop_time: float | None = None, progress: bool = True,
+        label: str | None = None, engine: str = "auto") -> Trace:
+    """Step `system` from 0 to the scenario's stop time (or `stop_time`) and record the
+    signals named in `record` (``instance.port``; inputs resolve to their sources).
+
+    Parameters
+    ----------
+    system : a wired system from ``graph.build`` (not yet initialized)
+    record : signals to record
+    stop_time : override the scenario's stop time, s
+    progress : show a progress bar
+    label : the progress bar's label
+    engine : "native" (the C loop of ``native/stepper.c``; FMU components only), "python"
+        (any component), or "auto" (native when it can)
+    """
+    scenario = system.scenario
+    h = scenario.step_size
+    t_end = scenario.stop_time if stop_time is None else stop_time
+    steps = int(round(t_end / h))
+
+    # each component's outputs that are read by someone, as one contiguous slice
+    recorded = dict(item for ref in record for item in system.signal(ref))  # label -> source
+    needed = {(s, o) for s, o, _, _ in system.connections} | set(recorded.values())
+    slot: dict[tuple[str, str], int] = {}
+    layout = {}
+    for name in system.order:
+        outs = [p for p in system.ports[name] if (name, p) in needed]
+        layout[name] = (len(slot), outs)
+        for p in outs:
+            slot[(name, p)] = len(slot)
+    signals = np.zeros(max(len(slot), 1))
+
+    for name in system.order:
+        system.components[name].enter_initialization(0.0, t_end)
+    bindings = []
+    for name in system.order:
+        ins = [(i, slot[(s, o)]) for s, o, d, i in system.connections if d == name]
+        offset, outs = layout[name]
+        bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
+                                                      signals, offset))
+    for _ in range(2):  # inside initialization mode: initial inputs are seen as such
+        for b in bindings:
+            b.push()
+            b.pull()
+    for name in system.order:
+        system.components[name].exit_initialization()
+    for b in bindings:
+        b.pull()
+
+    rec_index = np.array([slot[p] for p in recorded.values()], dtype=np.intp)
+    data = np.empty((steps + 1, len(recorded)))
+    np.take(signals, rec_index, out=data[0])
+    jacobi = scenario.algorithm == "jacobi"
+    all_fmus = all(isinstance(b, FmuBinding) for b in bindings)
+    if engine == "auto":
+        engine = "native" if all_fmus and native_stepper.available() else "python"
+    if engine == "native":
+        if not all_fmus:
+            raise ValueError("the native engine drives FMU components only")
+        native = native_stepper.NativeLoop(bindings, signals, rec_index, jacobi)
+    chunk = 500
+    bar = tqdm(total=steps, desc=label or f"running {scenario.name}", unit="step", unit_scale=True,
+               disable=not progress, mininterval=0.5, leave=False)
+    try:
+        for k0 in range(0, steps, chunk):
+            n = min(chunk, steps - k0)
+            if engine == "native":
+                native.run(k0, n, h, data[k0 + 1:k0 + 1 + n])
+            else:
+                _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data)
+            bar.update(n)
+    finally:
+        bar.close()
+    columns = list(recorded)
+    return Trace(columns, data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+
+
+def _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data):
+    """The loop of native/stepper.c, in Python, for components that are not FMUs."""
+    for k in range(k0, k0 + n):
+        t = k * h
+        if jacobi:
+            for b in bindings:
+                b.push()
+            for b in bindings:
+                b.step(t, h)
+            for b in bindings:
+                b.pull()
+        else:
+            for b in bindings:
+                b.push()
+                b.step(t, h)
+                b.pull()
+        np.take(signals, rec_index, out=data[k + 1])

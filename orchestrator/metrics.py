@@ -1,0 +1,85 @@
+"""The papers' performance indices, as pure functions of sampled signals.
+
+Definitions (DESIGN.md, "Metrics"): for a signal sampled at times t with ``T = t[-1] - t[0]``,
+- ``L2[e] = sqrt(1/T * integral |e|^2 dt)`` (trapezoidal rule), |.| the Euclidean norm;
+- ``L2[tau]`` the same for the joint torques;
+- ``e_F = max |e|`` over the last 2 s;
+- ``U_m = max |tau|`` (Euclidean norm over the joints);
+- ``D`` the mean force-estimation error |f_hat - F| (paper B, Table I).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _norm(signal: np.ndarray) -> np.ndarray:
+    signal = np.asarray(signal, dtype=float)
+    return np.abs(signal) if signal.ndim == 1 else np.linalg.norm(signal, axis=1)
+
+
+def l2(time: np.ndarray, signal: np.ndarray) -> float:
+    """sqrt(1/T integral |signal|^2 dt), trapezoidal."""
+    time = np.asarray(time, dtype=float)
+    span = time[-1] - time[0]
+    if not span > 0:
+        raise ValueError("L2 needs a time span > 0")
+    return float(np.sqrt(np.trapezoid(_norm(signal) ** 2, time) / span))
+
+
+def final_error(time: np.ndarray, signal: np.ndarray, window: float = 2.0) -> float:
+    """max |signal| over the last `window` seconds."""
+    time = np.asarray(time, dtype=float)
+    return float(np.max(_norm(signal)[time >= time[-1] - window - 1e-12]))
+
+
+def peak(signal: np.ndarray) -> float:
+    return float(np.max(_norm(signal)))
+
+
+def rms(signal: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(_norm(signal) ** 2)))
+
+
+def mean_abs(signal: np.ndarray) -> float:
+    return float(np.mean(_norm(signal)))
+
+
+def arm_metrics(time, x, target, x_ref, tau, f_sensor, region, violation, f_hat=None) -> dict[str, float]:
+    """Every index of one arm. `region` is the controller's region flag (0 = human region),
+    `violation` its barrier-violation flag, `f_hat` the estimator's force estimate of
+    F = -f_sensor (the hand's force on the arm, exo_arm's sign convention) if one runs."""
+    h = float(time[1] - time[0])
+    e = np.asarray(x) - np.asarray(target)
+    out = {
+        "L2_e": l2(time, e),
+        "L2_e_ref": l2(time, np.asarray(x) - np.asarray(x_ref)),
+        "L2_tau": l2(time, tau),
+        "e_F": final_error(time, e),
+        "U_m": peak(tau),
+        "time_in_human_region": float(np.count_nonzero(np.asarray(region)[:-1] < 0.5) * h),
+        "fraction_in_human_region": float(np.mean(np.asarray(region) < 0.5)),
+        "barrier_violations": int(np.count_nonzero(np.asarray(violation) > 0.5)),
+        "rms_force": rms(f_sensor),
+    }
+    if f_hat is not None:
+        out["D"] = mean_abs(np.asarray(f_hat) + np.asarray(f_sensor))
+    return out
+
+
+def average(per_arm: dict[str, dict[str, float]]) -> dict[str, float]:
+    """The mean of each index over the arms (violations summed)."""
+    keys = set.intersection(*(set(m) for m in per_arm.values()))
+    out = {}
+    for k in sorted(keys):
+        values = [m[k] for m in per_arm.values()]
+        out[k] = int(sum(values)) if k == "barrier_violations" else float(np.mean(values))
+    return out
+
+
+def assign_roles(errors: dict[str, float]) -> tuple[str, str]:
+    """Paper A, Sec. II: the subject closer to the target (lower L2[e] when tracking alone)
+    is the master. A tie keeps the given order."""
+    if len(errors) != 2:
+        raise ValueError(f"role assignment needs two subjects, got {list(errors)}")
+    (a, ea), (b, eb) = errors.items()
+    return (a, b) if ea <= eb else (b, a)

@@ -1,0 +1,79 @@
+"""ctypes front of ``native/stepper.c``, the C build of the master's hot loop.
+
+Used when every component is an FMU: it calls the FMUs' entry points directly, so a
+step costs C calls rather than Python-level ctypes calls. ``make fmus`` builds it."""
+from __future__ import annotations
+
+import ctypes
+from ctypes import POINTER, Structure, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
+from pathlib import Path
+
+import numpy as np
+
+LIBRARY = Path(__file__).resolve().parent.parent / "build" / "lib" / "libstepper.so"
+CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+
+
+class Slot(Structure):
+    _fields_ = [("instance", c_void_p), ("set_real", c_void_p), ("get_real", c_void_p), ("do_step", c_void_p),
+                ("in_vr", POINTER(c_uint)), ("in_index", POINTER(c_long)), ("n_in", c_size_t),
+                ("in_buf", POINTER(c_double)), ("out_vr", POINTER(c_uint)), ("n_out", c_size_t),
+                ("out", POINTER(c_double))]
+
+
+class Failure(Structure):
+    _fields_ = [("slot", c_int), ("call", c_int), ("status", c_int), ("step", c_long)]
+
+
+_lib = None
+
+
+def available() -> bool:
+    return LIBRARY.is_file()
+
+
+def _library():
+    global _lib
+    if _lib is None:
+        _lib = ctypes.CDLL(str(LIBRARY))
+        _lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
+                                     POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure)]
+        _lib.stepper_run.restype = c_int
+    return _lib
+
+
+class NativeLoop:
+    """The slots of a list of ``FmuBinding`` objects, in stepping order."""
+
+    def __init__(self, bindings, signals: np.ndarray, rec_index: np.ndarray, jacobi: bool):
+        self._lib = _library()
+        self.bindings = bindings
+        self._keep = []
+        self.slots = (Slot * len(bindings))()
+        for slot, b in zip(self.slots, bindings):
+            in_index = np.ascontiguousarray(b.in_index, dtype=np.int64)
+            self._keep.append(in_index)
+            slot.instance = b.instance
+            slot.set_real = ctypes.cast(b.set_real, c_void_p).value
+            slot.get_real = ctypes.cast(b.get_real, c_void_p).value
+            slot.do_step = ctypes.cast(b.do_step, c_void_p).value
+            slot.in_vr, slot.n_in, slot.in_buf = b.in_vrs, b.n_in, b.in_ptr
+            slot.in_index = in_index.ctypes.data_as(POINTER(c_long))
+            slot.out_vr, slot.n_out, slot.out = b.out_vrs, b.n_out, b.out_ptr
+        self.signals = signals
+        self._signals_ptr = signals.ctypes.data_as(POINTER(c_double))
+        self.rec_index = np.ascontiguousarray(rec_index, dtype=np.int64)
+        self._rec_ptr = self.rec_index.ctypes.data_as(POINTER(c_long))
+        self.jacobi = int(jacobi)
+        self.failure = Failure()
+
+    def run(self, k0: int, n_steps: int, h: float, rows: np.ndarray) -> None:
+        """Steps k0 .. k0 + n_steps - 1, recording into `rows` (n_steps x n_rec, C order)."""
+        assert rows.flags.c_contiguous and rows.shape == (n_steps, self.rec_index.size)
+        status = self._lib.stepper_run(self.slots, len(self.bindings), self._signals_ptr, k0, n_steps, h,
+                                       self.jacobi, self._rec_ptr, int(self.rec_index.size),
+                                       rows.ctypes.data_as(POINTER(c_double)), ctypes.byref(self.failure))
+        if status:
+            f = self.failure
+            b = self.bindings[f.slot]
+            b.fmu.fail(CALLS[f.call], f.status, f.step * h)
