@@ -103,8 +103,8 @@ test: lint fmus ctests testlibs
 	$(PY) -m pytest -q tests
 
 run: fmus
-	$(PY) -m orchestrator simulate $(BUILD)/fmus/exo_arm.fmu --stop-time 10 --out results/exo_arm_demo \
-	  --input 'u[1]=4*cos(2*pi*0.25*t)' --input 'u[2]=4*sin(2*pi*0.25*t)'
+	$(PY) -m orchestrator reproduce --out results/reproduce
+	@echo "open results/reproduce/report.md"
 
 BENCH_VARIANTS := $(foreach v,$(FMU_VARIANTS),$(if $(wildcard bench/bench_$(call folder,$(v)).c),$(call variant,$(v))))
 bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)

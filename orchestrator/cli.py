@@ -1,4 +1,11 @@
-"""Command line: ``exo-cosim simulate FMU``, ``exo-cosim describe FMU``.
+"""Command line of the dual-arm exoskeleton co-simulation:
+
+  exo-cosim run SCENARIO            run one scenario file and write its results
+  exo-cosim reproduce               paper A's EX1-EX4 x 3 groups, tables, figures, report
+  exo-cosim export-ssp SCENARIO OUT write the scenario as an SSP 1.0 archive
+  exo-cosim describe FMU            an FMU's ports, units, bounds and start values
+  exo-cosim list                    the scenario files and the built FMUs
+  exo-cosim simulate FMU            one FMU on input profiles
 
 Errors are one line naming what is wrong, with exit code 2."""
 from __future__ import annotations
@@ -7,6 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from . import scenario as scenarios
 from .errors import CosimError
 from .fmu_backend import FmuComponent
 from .simulate import InputProfile, simulate
@@ -33,8 +41,26 @@ def _positive(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="exo-cosim", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="exo-cosim", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[1:]))
     sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one scenario file")
+    run.add_argument("scenario", help="a scenario file, or a name in scenarios/ (e.g. EX4)")
+    run.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
+    run.add_argument("--group", type=int, choices=(1, 2, 3), help="the subject group (overrides the file)")
+    run.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                     help="override a scenario field, e.g. instances.ctrl_m.parameters.r=0.01")
+    run.add_argument("--no-progress", action="store_true")
+    rep = sub.add_parser("reproduce", help="paper A's EX1-EX4 for the three groups, with the sensitivity variants")
+    rep.add_argument("--out", type=Path, default=Path("results/reproduce"), help="report folder")
+    rep.add_argument("--baseline-only", action="store_true", help="skip the sensitivity variants")
+    rep.add_argument("--no-progress", action="store_true")
+    ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (SystemStructure.ssd + FMUs)")
+    ssp.add_argument("scenario")
+    ssp.add_argument("out", type=Path)
+    ssp.add_argument("--group", type=int, choices=(1, 2, 3))
+    sub.add_parser("list", help="the scenario files and the built FMUs")
     sim = sub.add_parser("simulate", help="run one FMU on input profiles and write results")
     sim.add_argument("fmu", type=Path)
     sim.add_argument("--stop-time", type=_positive, default=10.0, help="s (default 10)")
@@ -62,10 +88,70 @@ def describe(fmu_path: Path) -> None:
         fmu.terminate()
 
 
+def _override(text: str) -> tuple[str, object]:
+    import tomllib
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise CosimError(f"--set {text!r}: expected FIELD=VALUE")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value  # a bare word is a string
+    return key.strip(), parsed
+
+
+def _load(args) -> "scenarios.Scenario":
+    scenario = scenarios.load(args.scenario)
+    overrides = dict(_override(t) for t in getattr(args, "overrides", []))
+    if args.group is not None:
+        if scenario.subjects is None:
+            raise CosimError(f"{scenario.source}: --group needs a [subjects] table in the scenario")
+        overrides["subjects.group"] = args.group
+    return scenario.with_overrides(overrides) if overrides else scenario
+
+
+def list_all() -> None:
+    print("scenarios (scenarios/):")
+    for path in scenarios.list_scenarios():
+        try:
+            sc = scenarios.load(path)
+            print(f"  {path.stem:10s} {sc.description}")
+        except CosimError as e:
+            print(f"  {path.stem:10s} INVALID: {e}")
+    print(f"FMUs ({scenarios.FMU_DIR}):")
+    built = sorted(scenarios.FMU_DIR.glob("*.fmu"))
+    for path in built:
+        print(f"  {path.stem}")
+    if not built:
+        print("  none built yet: run `make fmus`")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "simulate":
+        if args.command == "run":
+            from .experiments import run as run_experiment
+            scenario = _load(args)
+            out = args.out or Path("results") / scenario.name
+            result = run_experiment(scenario, out_dir=out, progress=not args.no_progress)
+            for role, m in result.metrics["arms"].items():
+                print(f"{role:10s} L2[e] {m['L2_e'] * 1e3:8.3f} mm (vs own reference {m['L2_e_ref'] * 1e3:.3f} mm)  "
+                      f"L2[tau] {m['L2_tau']:.4f} N.m  in human region {m['fraction_in_human_region']:.0%}  "
+                      f"barrier violations {m['barrier_violations']}")
+            print(f"results written to {out}/ (results.csv, metadata.json, metrics.json, figure.png)")
+        elif args.command == "reproduce":
+            from .reproduce import VARIANTS, format_console, reproduce
+            tables = reproduce(args.out, progress=not args.no_progress,
+                               variants=VARIANTS[:1] if args.baseline_only else None)
+            print(format_console(tables["baseline"]))
+            print(f"report: {args.out / 'report.md'} (metrics.json, figures and per-run results beside it)")
+        elif args.command == "export-ssp":
+            from .ssp import export
+            export(_load(args), args.out)
+            print(f"SSP written to {args.out}")
+        elif args.command == "list":
+            list_all()
+        elif args.command == "simulate":
             inputs = [InputProfile.parse(text) for text in args.input]
             simulate(args.fmu, stop_time=args.stop_time, step_size=args.step_size, inputs=inputs,
                      parameters=dict(args.param), out_dir=args.out, progress=not args.no_progress)

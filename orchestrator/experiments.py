@@ -40,7 +40,8 @@ def record_list(scenario: Scenario) -> list[str]:
     return list(dict.fromkeys(refs + scenario.record))
 
 
-def assign_subjects(scenario: Scenario, *, progress: bool = False) -> tuple[dict[str, str], dict]:
+def assign_subjects(scenario: Scenario, *, progress: bool = False, variant: "Variant | None" = None
+                    ) -> tuple[dict[str, str], dict]:
     """Human instance -> subject, and the calibration record when roles are "auto"."""
     sub = scenario.subjects
     if sub is None:
@@ -52,7 +53,7 @@ def assign_subjects(scenario: Scenario, *, progress: bool = False) -> tuple[dict
         overrides = {"subjects.group": sub.group, "subjects.roles": "none"}
         if sub.calibration_time:
             overrides["scenario.stop_time"] = sub.calibration_time
-        cal_result = run(cal.with_overrides(overrides), progress=progress)
+        cal_result = run(cal.with_overrides(overrides), progress=progress, variant=variant)
         errors = {}
         for role, arm in cal.arms.items():
             subject = cal_result.subjects[arm["human"]]
@@ -62,12 +63,37 @@ def assign_subjects(scenario: Scenario, *, progress: bool = False) -> tuple[dict
     return dict(zip(sub.humans, pair)), calibration
 
 
-def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True) -> RunResult:
+@dataclass(frozen=True)
+class Variant:
+    """A sensitivity variant: parameter overrides for every instance of an FMU, and a map
+    of the subjects' human_hand profiles. It applies to the calibration run too."""
+    name: str
+    description: str
+    fmu_parameters: dict = field(default_factory=dict)  # FMU name -> {parameter: value}
+    profile_map: object = None                          # callable(dict) -> dict, or None
+    only_if: object = None                              # callable(instance parameters) -> bool
+
+    def apply(self, scenario: Scenario) -> Scenario:
+        overrides = {}
+        for name, inst in scenario.instances.items():
+            params = self.fmu_parameters.get(inst.fmu.stem, {})
+            if params and (self.only_if is None or self.only_if(inst.parameters)):
+                overrides.update({("instances", name, "parameters", k): v for k, v in params.items()})
+        return scenario.with_overrides(overrides) if overrides else scenario
+
+
+def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
+        variant: Variant | None = None) -> RunResult:
     """Run one scenario; write results.csv, metadata.json, metrics.json and figure.png to
-    `out_dir` if given (each atomically: a killed run leaves no partial file)."""
-    assignment, calibration = assign_subjects(scenario, progress=progress)
+    `out_dir` if given (each atomically: a killed run leaves no partial file), under an
+    optional sensitivity `variant`."""
+    if variant is not None:
+        scenario = variant.apply(scenario)
+    assignment, calibration = assign_subjects(scenario, progress=progress, variant=variant)
     profiles = load_subjects() if assignment else {}
     extra = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
+    if variant is not None and variant.profile_map is not None:
+        extra = {inst: variant.profile_map(p) for inst, p in extra.items()}
     system = graph.build(scenario, extra)
     try:
         trace = master.run(system, record_list(scenario), progress=progress, label=f"{scenario.name}")

@@ -87,13 +87,15 @@ class Scenario:
     def steps(self) -> int:
         return int(round(self.stop_time / self.step_size))
 
-    def with_overrides(self, overrides: dict[str, object]) -> "Scenario":
-        """A copy with dotted-path overrides applied and validated again, e.g.
-        ``{"instances.ctrl_a.parameters.r": 0.01, "scenario.stop_time": 5}``."""
+    def with_overrides(self, overrides: dict) -> "Scenario":
+        """A copy with overrides applied and validated again. Keys are dotted paths, e.g.
+        ``{"instances.ctrl_a.parameters.r": 0.01, "scenario.stop_time": 5}``, or tuples of
+        keys for names that contain dots (``("instances", "arm", "parameters", "joint.q0")``)."""
         raw = copy.deepcopy(self.raw)
         for path, value in overrides.items():
             node = raw
-            keys = path.split(".")
+            keys = list(path) if isinstance(path, tuple) else path.split(".")
+            path = ".".join(keys)
             for key in keys[:-1]:
                 if not isinstance(node.get(key, {}), dict):
                     raise ScenarioError(self.source, path, f"{key} is not a table")
