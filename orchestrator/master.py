@@ -77,35 +77,8 @@ def run(system: System, record: list[str], *, stop_time: float | None = None, pr
     t_end = scenario.stop_time if stop_time is None else stop_time
     steps = int(round(t_end / h))
 
-    # each component's outputs that are read by someone, as one contiguous slice
     recorded = dict(item for ref in record for item in system.signal(ref))  # label -> source
-    needed = {(s, o) for s, o, _, _ in system.connections} | set(recorded.values())
-    slot: dict[tuple[str, str], int] = {}
-    layout = {}
-    for name in system.order:
-        outs = [p for p in system.ports[name] if (name, p) in needed]
-        layout[name] = (len(slot), outs)
-        for p in outs:
-            slot[(name, p)] = len(slot)
-    signals = np.zeros(max(len(slot), 1))
-
-    for name in system.order:
-        system.components[name].enter_initialization(0.0, t_end)
-    bindings = []
-    for name in system.order:
-        ins = [(i, slot[(s, o)]) for s, o, d, i in system.connections if d == name]
-        offset, outs = layout[name]
-        bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
-                                                      signals, offset))
-    for _ in range(2):  # inside initialization mode: initial inputs are seen as such
-        for b in bindings:
-            b.push()
-            b.pull()
-    for name in system.order:
-        system.components[name].exit_initialization()
-    for b in bindings:
-        b.pull()
-
+    bindings, signals, slot = _initialize(system, set(recorded.values()), t_end)
     rec_index = np.array([slot[p] for p in recorded.values()], dtype=np.intp)
     data = np.empty((steps + 1, len(recorded)))
     np.take(signals, rec_index, out=data[0])
@@ -132,6 +105,46 @@ def run(system: System, record: list[str], *, stop_time: float | None = None, pr
         bar.close()
     columns = list(recorded)
     return Trace(columns, data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+
+
+def _initialize(system: System, observed: set, t_end: float):
+    """Bind every component to one signal vector, and propagate initial values inside
+    initialization mode. Returns the bindings in order, the signals and their slots."""
+    # each component's outputs that are read by someone, as one contiguous slice
+    needed = {(s, o) for s, o, _, _ in system.connections} | observed
+    slot: dict[tuple[str, str], int] = {}
+    layout = {}
+    for name in system.order:
+        outs = [p for p in system.ports[name] if (name, p) in needed]
+        layout[name] = (len(slot), outs)
+        for p in outs:
+            slot[(name, p)] = len(slot)
+    signals = np.zeros(max(len(slot), 1))
+    for name in system.order:
+        system.components[name].enter_initialization(0.0, t_end)
+    bindings = []
+    for name in system.order:
+        ins = [(i, slot[(s, o)]) for s, o, d, i in system.connections if d == name]
+        offset, outs = layout[name]
+        bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
+                                                      signals, offset))
+    for _ in range(2):  # inside initialization mode: initial inputs are seen as such
+        for b in bindings:
+            b.push()
+            b.pull()
+    for name in system.order:
+        system.components[name].exit_initialization()
+    for b in bindings:
+        b.pull()
+    return bindings, signals, slot
+
+
+def initial_inputs(system: System) -> dict[tuple[str, str], float]:
+    """The value every connected input has at t = 0 after the master's initial
+    propagation (for runners that do not propagate, e.g. as SSP start values).
+    Initializes the system's components; terminate them afterwards."""
+    _, signals, slot = _initialize(system, set(), system.scenario.step_size)
+    return {(d, i): float(signals[slot[(s, o)]]) for s, o, d, i in system.connections}
 
 
 def _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data):

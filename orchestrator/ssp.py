@@ -1,0 +1,113 @@
+"""SSP 1.0 export: ``SystemStructure.ssd`` plus the FMUs in ``resources/``, one archive.
+
+The SSD holds the same graph as the scenario: every instance with its parameters
+(subject profiles already applied), every scalar connection, the default experiment and
+the fixed step in both the OSP (libcosim) and OMSimulator annotations. Other runners do
+not propagate initial values through connections the way our master does inside
+initialization mode, so every connected input also gets, as its start value, the value
+our master propagates to it at t = 0; without that a human_hand would start its visual
+delay buffer on a zero target.
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from . import graph, master
+from .experiments import assign_subjects
+from .recorder import atomic_path
+from .scenario import Scenario, load_subjects
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+
+
+def _value(type_name: str, value) -> str:
+    if type_name == "Boolean":
+        return f'<ssv:Boolean value="{"true" if value else "false"}"/>'
+    if type_name == "Integer":
+        return f'<ssv:Integer value="{int(value)}"/>'
+    if type_name == "String":
+        return f"<ssv:String value={quoteattr(str(value))}/>"
+    return f'<ssv:Real value="{float(value)!r}"/>'
+
+
+def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
+    """The SSD text, and the FMU files it references by their archive names."""
+    assignment, _ = assign_subjects(scenario)
+    profiles = load_subjects() if assignment else {}
+    extra = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
+    system = graph.build(scenario, extra)
+    try:
+        parameters = system.parameters
+        starts = master.initial_inputs(system)
+        ports = system.ports
+    finally:
+        system.terminate()
+    h = scenario.step_size
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f'<ssd:SystemStructureDescription xmlns:ssd="{SSD}" xmlns:ssc="{SSC}" xmlns:ssv="{SSV}" '
+             f'xmlns:osp="{OSP}" xmlns:oms="{OMS}" version="1.0" name={quoteattr(scenario.name)}>',
+             f'  <ssd:System name={quoteattr(scenario.name)} description={quoteattr(scenario.description)}>',
+             "    <ssd:Elements>"]
+    files = {}
+    for name, inst in scenario.instances.items():
+        archive_name = f"resources/{inst.fmu.name}"
+        files[archive_name] = inst.fmu
+        lines.append(f'      <ssd:Component name={quoteattr(name)} type="application/x-fmu-sharedlibrary" '
+                     f'source={quoteattr(archive_name)}>')
+        lines.append("        <ssd:Connectors>")
+        for port, info in ports[name].items():
+            if info.causality in ("input", "output") and info.type == "Real":
+                lines.append(f"          <ssd:Connector name={quoteattr(port)} kind=\"{info.causality}\"><ssc:Real/>"
+                             "</ssd:Connector>")
+        lines.append("        </ssd:Connectors>")
+        values = dict(parameters[name])
+        values.update({i: v for (d, i), v in starts.items() if d == name})
+        if values:
+            lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
+                      "            <ssd:ParameterValues>",
+                      f"              <ssv:ParameterSet version=\"1.0\" name={quoteattr(name + '_parameters')}>",
+                      "                <ssv:Parameters>"]
+            for pname, v in values.items():
+                lines.append(f"                  <ssv:Parameter name={quoteattr(pname)}>"
+                             f"{_value(ports[name][pname].type, v)}</ssv:Parameter>")
+            lines += ["                </ssv:Parameters>", "              </ssv:ParameterSet>",
+                      "            </ssd:ParameterValues>", "          </ssd:ParameterBinding>",
+                      "        </ssd:ParameterBindings>"]
+        lines.append("      </ssd:Component>")
+    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
+    for s, o, d, i in system.connections:
+        lines.append(f"      <ssd:Connection startElement={quoteattr(s)} startConnector={quoteattr(o)} "
+                     f"endElement={quoteattr(d)} endConnector={quoteattr(i)}/>")
+    lines += ["    </ssd:Connections>", "  </ssd:System>",
+              f'  <ssd:DefaultExperiment startTime="0" stopTime="{scenario.stop_time!r}">',
+              "    <ssd:Annotations>",
+              '      <ssc:Annotation type="com.opensimulationplatform">',
+              f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{h!r}"/></osp:Algorithm>',
+              "      </ssc:Annotation>",
+              '      <ssc:Annotation type="org.openmodelica">',
+              "        <oms:Annotations><oms:SimulationInformation>",
+              f'          <oms:FixedStepMaster description="oms-ma" stepSize="{h!r}"/>',
+              "        </oms:SimulationInformation></oms:Annotations>",
+              "      </ssc:Annotation>",
+              "    </ssd:Annotations>",
+              "  </ssd:DefaultExperiment>",
+              "</ssd:SystemStructureDescription>"]
+    return "\n".join(lines) + "\n", files
+
+
+def export(scenario: Scenario, out: Path) -> Path:
+    """Write `scenario` as an SSP archive at `out` (atomically)."""
+    ssd, files = system_structure(scenario)
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", ssd)
+            for archive_name, path in files.items():
+                z.write(path, archive_name)
+    return out
