@@ -109,6 +109,7 @@ run: fmus
 BENCH_VARIANTS := $(foreach v,$(FMU_VARIANTS),$(if $(wildcard bench/bench_$(call folder,$(v)).c),$(call variant,$(v))))
 bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 	@for v in $(BENCH_VARIANTS); do $(BUILD)/bench/$${v}_bench; done
+	$(PY) bench/bench_cosim.py
 
 clean:
 	rm -rf $(BUILD)

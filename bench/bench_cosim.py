@@ -1,0 +1,69 @@
+"""EX4 real-time factor (8 FMU instances at 1 ms), with where the time goes.
+
+Medians of repeated 10 s runs. The breakdown per macro step:
+- FMU compute: the FMUs' fmi2DoStep alone (the same C loop with the inputs and outputs
+  switched off);
+- FMI call overhead: fmi2SetReal / fmi2GetReal and the signal copies of the C loop;
+- Python master: everything outside the C loop (chunking, progress, recording setup),
+  with FMU loading and initialization excluded.
+"""
+import statistics
+import time
+
+from orchestrator import experiments, graph, master, native_stepper
+from orchestrator.scenario import load
+
+SECONDS, REPEATS = 10.0, 5
+
+
+def one_run(io: bool):
+    sc = load("EX4").with_overrides({"scenario.stop_time": SECONDS, "subjects.roles": "fixed"})
+    system = graph.build(sc, {})
+    inside = [0.0]
+    original = native_stepper.NativeLoop.run
+
+    def timed(self, k0, n, h, rows):
+        if not io:
+            for slot in self.slots:
+                slot.n_in = slot.n_out = 0
+        t0 = time.perf_counter()
+        original(self, k0, n, h, rows)
+        inside[0] += time.perf_counter() - t0
+
+    native_stepper.NativeLoop.run = timed
+    start = [0.0]
+    original_init = master._initialize
+
+    def init(*a):
+        out = original_init(*a)
+        start[0] = time.perf_counter()
+        return out
+
+    master._initialize = init
+    try:
+        master.run(system, experiments.record_list(sc), progress=False, engine="native")
+        total = time.perf_counter() - start[0]
+    finally:
+        native_stepper.NativeLoop.run = original
+        master._initialize = original_init
+        system.terminate()
+    return total, inside[0]
+
+
+def main():
+    steps = SECONDS * 1000
+    full = [one_run(True) for _ in range(REPEATS)]
+    compute = [one_run(False)[1] for _ in range(REPEATS)]
+    total = statistics.median(t for t, _ in full)
+    loop = statistics.median(i for _, i in full)
+    fmu = statistics.median(compute)
+    print(f"EX4 real-time factor: {SECONDS / total:.0f}")
+    print(f"  per macro step (8 FMUs): {total / steps * 1e6:.2f} us")
+    print(f"    FMU compute (fmi2DoStep):        {fmu / steps * 1e6:6.2f} us")
+    print(f"    FMI call overhead (set/get/copy): {(loop - fmu) / steps * 1e6:6.2f} us")
+    print(f"    Python master:                    {(total - loop) / steps * 1e6:6.2f} us")
+    print(f"  per FMU-step: {total / steps / 8 * 1e6:.2f} us")
+
+
+if __name__ == "__main__":
+    main()
