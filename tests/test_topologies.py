@@ -112,8 +112,7 @@ def test_ex4_wiring_and_graph_derived_order():
         assert system.source_of("arm_f", "u[2]") == ("human_f", "u[2]")
         order = system.order
         # every component comes after the sources of its direct-feedthrough inputs
-        assert order.index("arm_m") < order.index("ctrl_m") < order.index("arm_f") or \
-            order.index("arm_m") < order.index("ctrl_m")
+        assert order.index("arm_m") < order.index("ctrl_m")
         assert order.index("arm_m") < order.index("estimator") < order.index("ctrl_f")
         assert order.index("arm_f") < order.index("ctrl_f")
         assert system.order_note == ""
