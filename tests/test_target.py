@@ -23,7 +23,8 @@ def record(seconds, **params):
 
 
 @pytest.mark.parametrize("params", [{"kind": 0}, {"kind": 0, "seed": 7, "components": 9, "f_max": 0.8},
-                                    {"kind": 1}, {"kind": 2}])
+                                    {"kind": 1}, {"kind": 2}, {"kind": 0, "fade_in": 2.0},
+                                    {"kind": 1, "fade_in": 1.5}])
 def test_analytic_derivatives_match_central_differences(params):
     # the table (20 s) is checked strictly inside its time range: at its ends the
     # target stops, a documented jump in velocity
@@ -33,8 +34,22 @@ def test_analytic_derivatives_match_central_differences(params):
     fd_acc = (vel[2:] - vel[:-2]) / (2 * STEP)
     # central differences are exact to O(h^2) times the next derivative
     assert np.max(np.abs(fd_vel - vel[1:-1])) <= 1e-6 * max(1.0, np.max(np.abs(vel)))
-    assert np.max(np.abs(fd_acc - acc[1:-1])) <= 1e-5 * max(1.0, np.max(np.abs(acc)))
+    # the quintic fade-in is C2: its jerk jumps at t = fade_in, where a central
+    # difference of the acceleration is off by h/4 times the jump; skip that sample
+    smooth = np.ones(len(fd_acc), bool)
+    if params.get("fade_in"):
+        k_end = int(round(params["fade_in"] / STEP)) - 2  # index into the differenced rows
+        smooth[k_end - 1:k_end + 2] = False
+    assert np.max(np.abs(fd_acc - acc[1:-1])[smooth]) <= 1e-5 * max(1.0, np.max(np.abs(acc)))
     assert np.ptp(pos[:, 0]) > 0.01  # it moves
+
+
+@pytest.mark.parametrize("kind", [0, 1])
+def test_fade_in_starts_at_rest_on_the_centre_and_ends_on_the_plain_motion(kind):
+    blended, plain = record(3.0, kind=kind, fade_in=2.0), record(3.0, kind=kind)
+    np.testing.assert_allclose(blended[0], [0.15, 0.40, 0, 0, 0, 0], atol=1e-15)
+    assert np.max(np.abs(plain[0, 2:4])) > 1e-3  # without the blend it starts moving
+    np.testing.assert_array_equal(blended[2001:], plain[2001:])  # t > 2 s: the plain motion
 
 
 def test_default_multisine_stays_inside_the_reachable_workspace():
