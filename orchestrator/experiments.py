@@ -63,6 +63,17 @@ def assign_subjects(scenario: Scenario, *, progress: bool = False, variant: "Var
     return dict(zip(sub.humans, pair)), calibration
 
 
+def subject_parameters(scenario: Scenario, *, progress: bool = False, variant: "Variant | None" = None):
+    """The subject assignment, the calibration record, and the human_hand parameters
+    (instance -> parameters) that the assigned subjects' profiles give."""
+    assignment, calibration = assign_subjects(scenario, progress=progress, variant=variant)
+    profiles = load_subjects() if assignment else {}
+    extra = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
+    if variant is not None and variant.profile_map is not None:
+        extra = {inst: variant.profile_map(p) for inst, p in extra.items()}
+    return assignment, calibration, extra
+
+
 @dataclass(frozen=True)
 class Variant:
     """A sensitivity variant: parameter overrides for every instance of an FMU, and a map
@@ -89,11 +100,7 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = Tru
     optional sensitivity `variant`."""
     if variant is not None:
         scenario = variant.apply(scenario)
-    assignment, calibration = assign_subjects(scenario, progress=progress, variant=variant)
-    profiles = load_subjects() if assignment else {}
-    extra = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
-    if variant is not None and variant.profile_map is not None:
-        extra = {inst: variant.profile_map(p) for inst, p in extra.items()}
+    assignment, calibration, extra = subject_parameters(scenario, progress=progress, variant=variant)
     system = graph.build(scenario, extra)
     try:
         trace = master.run(system, record_list(scenario), progress=progress, label=f"{scenario.name}")

@@ -9,7 +9,8 @@ import numpy as np
 from .recorder import atomic_path
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -20,7 +21,7 @@ def run_figure(path: Path, result) -> None:
     """Three panels for one run: (a) paths of the target, the references and the end
     effectors; (b) tracking errors |x - t| (solid) and |x - x_ref| (dashed); (c) the
     cuff force-sensor magnitude of each arm."""
-    plt = _pyplot()
+    plt = pyplot()
     sc, tr = result.scenario, result.trace
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.4))
     target = tr[sc.target] if sc.target else None
@@ -51,7 +52,7 @@ def run_figure(path: Path, result) -> None:
 
 def bar_figure(path: Path, table: dict, key: str, ylabel: str, title: str, paper: dict | None = None) -> None:
     """Grouped bars: experiments on the x axis, one bar per group, the paper's averages as markers."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     experiments = list(table)
     groups = sorted({g for ex in table.values() for g in ex})
@@ -72,7 +73,7 @@ def bar_figure(path: Path, table: dict, key: str, ylabel: str, title: str, paper
 
 
 def save(fig, path: Path) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)

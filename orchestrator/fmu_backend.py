@@ -212,6 +212,7 @@ class FmuBinding(Binding):
         status = self.do_step(self.instance, time, step_size, 1)
         if status > 1:
             self.fmu.fail("fmi2DoStep", status, time)
+        self.fmu._time = time + step_size  # what a failing set or get afterwards reports
 
 
 def _float_or_none(x):

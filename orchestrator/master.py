@@ -49,9 +49,6 @@ class Trace:
             raise KeyError(f"{ref!r} was not recorded (recorded: {', '.join(sorted(self._base))})")
         return self.data[:, cols]
 
-    def __contains__(self, ref: str) -> bool:
-        return ref in self._index or ref in self._base
-
     def __post_init__(self):
         self._index = {c: i for i, c in enumerate(self.columns)}
         self._base = {c.split("[")[0] for c in self.columns}

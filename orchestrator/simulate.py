@@ -14,7 +14,8 @@ from tqdm import tqdm
 
 from .errors import CosimError
 from .fmu_backend import FmuComponent
-from .recorder import atomic_path, git_revision, write_csv, write_json
+from .figures import pyplot, save
+from .recorder import git_revision, write_csv, write_json
 
 _SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
                                                "minimum", "maximum", "clip", "where")}
@@ -122,9 +123,7 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
 
 def plot_arm(path: Path, columns: list[str], data: np.ndarray) -> None:
     """End-effector and hand paths, and the cuff force, when those ports were recorded."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     col = {c: i for i, c in enumerate(columns)}
     if not all(k in col for k in ("x[1]", "x[2]")):
@@ -141,6 +140,4 @@ def plot_arm(path: Path, columns: list[str], data: np.ndarray) -> None:
     ax2.set(xlabel="time [s]", ylabel="force [N]", title="Cuff force sensor (hand on end effector)")
     ax2.legend()
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save(fig, path)

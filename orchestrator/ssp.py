@@ -15,9 +15,9 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from . import graph, master
-from .experiments import assign_subjects
+from .experiments import subject_parameters
 from .recorder import atomic_path
-from .scenario import Scenario, load_subjects
+from .scenario import Scenario
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -38,9 +38,7 @@ def _value(type_name: str, value) -> str:
 
 def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
     """The SSD text, and the FMU files it references by their archive names."""
-    assignment, _ = assign_subjects(scenario)
-    profiles = load_subjects() if assignment else {}
-    extra = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
+    _, _, extra = subject_parameters(scenario)
     system = graph.build(scenario, extra)
     try:
         parameters = system.parameters
