@@ -60,6 +60,26 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("scenario")
     ssp.add_argument("out", type=Path)
     ssp.add_argument("--group", type=int, choices=(1, 2, 3))
+    hil = sub.add_parser("hil", help="run a scenario whose arms have backend = \"can\" against the hardware",
+                         description="Hardware in the loop at the scenario's step (1 kHz). Without --arm the drives "
+                         "are configured and checked, then left disabled.")
+    hil.add_argument("scenario")
+    hil.add_argument("--arm", action="store_true", help="enable the drives and run (the explicit arm step)")
+    hil.add_argument("--simulate", action="store_true",
+                     help="answer each bus with the simulated exoskeleton (exo_arm + human_hand FMUs)")
+    hil.add_argument("--fault", action="append", default=[], metavar="ARM.FAULT=VALUE",
+                     help="inject a fault (simulated exoskeleton): e.g. arm_a.drop=0.01, arm_a.burst=[2000,50]; "
+                     "the list is hw_bridge.sim.FaultPlan")
+    pace = hil.add_mutually_exclusive_group()
+    pace.add_argument("--paced", dest="paced", action="store_true", default=None,
+                      help="pace at the scenario's step in real time (the default, except with --simulate)")
+    pace.add_argument("--unpaced", dest="paced", action="store_false",
+                      help="run as fast as the bus answers (the default with --simulate: the simulated devices, "
+                      "Python on this machine, answer a SYNC in 0.5-1.5 ms, too slow for a 1 ms deadline)")
+    hil.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
+    hil.add_argument("--group", type=int, choices=(1, 2, 3))
+    hil.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
+    hil.add_argument("--no-progress", action="store_true")
     sub.add_parser("list", help="the scenario files and the built FMUs")
     sim = sub.add_parser("simulate", help="run one FMU on input profiles and write results")
     sim.add_argument("fmu", type=Path)
@@ -126,6 +146,38 @@ def list_all() -> None:
         print("  none built yet: run `make fmus`")
 
 
+def _hil(args) -> int:
+    from hw_bridge import hil
+    from hw_bridge.sim import FaultPlan
+    scenario = _load(args)
+    faults: dict[str, dict] = {}
+    for text in args.fault:
+        key, value = _override(text)
+        arm, _, field = key.partition(".")
+        if not field:
+            raise CosimError(f"--fault {text!r}: expected ARM.FAULT=VALUE")
+        faults.setdefault(arm, {})[field] = value
+    try:
+        plans = {arm: FaultPlan.from_dict(table) for arm, table in faults.items()}
+    except (TypeError, ValueError) as e:
+        raise CosimError(f"--fault: {e}") from None
+    out = args.out or Path("results") / scenario.name
+    result = hil.run(scenario, out_dir=out if args.arm else None, simulate=args.simulate, arm=args.arm,
+                     faults=plans, paced=(not args.simulate) if args.paced is None else args.paced,
+                     progress=not args.no_progress)
+    if not args.arm:
+        for name, load in result.report["bus_load"].items():
+            print(f"{name}: configured; bus load {load}")
+        print("dry run: the drives are configured and disabled; pass --arm to enable them and run")
+        return 0
+    print(hil.format_report(result.report))
+    for role, m in result.metrics["arms"].items():
+        print(f"{role:10s} L2[e] {m['L2_e'] * 1e3:8.3f} mm  L2[tau] {m['L2_tau']:.4f} N.m")
+    print(f"results written to {out}/ (results.csv, metadata.json with the HIL events and timing, events.json)")
+    tripped = [b for b in result.report["bridges"].values() if b["tripped"]]
+    return 3 if tripped else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -149,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             from .ssp import export
             export(_load(args), args.out)
             print(f"SSP written to {args.out}")
+        elif args.command == "hil":
+            return _hil(args)
         elif args.command == "list":
             list_all()
         elif args.command == "simulate":

@@ -85,10 +85,17 @@ class Component(ABC):
 
 
 class Binding:
-    """A component's hot-loop I/O, resolved once, with preallocated buffers."""
+    """A component's hot-loop I/O, resolved once, with preallocated buffers.
+
+    A ``deferred`` binding splits its step into ``begin`` (e.g. send on a bus) and
+    ``finish`` (wait for the answer, then ``pull``), so that the master can finish it
+    only when its outputs are read."""
+
+    deferred = False
 
     def __init__(self, component: Component, inputs, in_index, outputs, signals, out_offset):
         self.component = component
+        self.out_slots = range(out_offset, out_offset + len(outputs))
         self.in_index = np.asarray(in_index, dtype=np.intp)
         self.in_buffer = np.zeros(len(inputs))
         self._in_handle = component.resolve(list(inputs))
@@ -107,3 +114,9 @@ class Binding:
 
     def step(self, time: float, step_size: float) -> None:
         self.component.step(time, step_size)
+
+    def begin(self, time: float, step_size: float) -> None:
+        self.step(time, step_size)
+
+    def finish(self) -> None:
+        self.pull()

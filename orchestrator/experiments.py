@@ -14,7 +14,7 @@ import numpy as np
 
 from . import graph, master, metrics
 from .recorder import git_revision, write_csv, write_json
-from .scenario import Scenario, group_pair, load, load_subjects
+from .scenario import Scenario, ScenarioError, group_pair, load, load_subjects
 
 
 @dataclass
@@ -98,6 +98,10 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = Tru
     """Run one scenario; write results.csv, metadata.json, metrics.json and figure.png to
     `out_dir` if given (each atomically: a killed run leaves no partial file), under an
     optional sensitivity `variant`."""
+    for name, inst in scenario.instances.items():
+        if inst.backend != "fmu":
+            raise ScenarioError(scenario.source, f"instances.{name}.backend", f"{inst.backend!r} drives hardware; "
+                                "run this scenario with `exo-cosim hil`")
     if variant is not None:
         scenario = variant.apply(scenario)
     assignment, calibration, extra = subject_parameters(scenario, progress=progress, variant=variant)

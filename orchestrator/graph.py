@@ -78,7 +78,7 @@ def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -
     components: dict[str, Component] = {}
     try:
         for name, inst in scenario.instances.items():
-            components[name] = FmuComponent(inst.fmu, name)
+            components[name] = _component(scenario, name, inst)
         system = _wire(scenario, components, extra_parameters or {})
         for name, params in system.parameters.items():
             components[name].set_parameters(params)
@@ -87,6 +87,15 @@ def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -
         for c in components.values():
             c.terminate()
         raise
+
+
+def _component(scenario: Scenario, name: str, inst) -> Component:
+    if inst.backend == "can":  # the bridge to a real arm (hw_bridge); imported only when used
+        from hw_bridge.bridge import CanArm
+        from hw_bridge.config import parse
+        return CanArm(name, parse(inst.options, scenario.source, f"instances.{name}.can"),
+                      step_size=scenario.step_size)
+    return FmuComponent(inst.fmu, name)
 
 
 def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str, dict]) -> System:
@@ -101,7 +110,9 @@ def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str,
         s_names, d_names = expand(ports[si], sp), expand(ports[di], dp)
         for inst, port, names in ((si, sp, s_names), (di, dp, d_names)):
             if not names:
-                raise ScenarioError(src, where, f"{inst} ({scenario.instances[inst].fmu.name}) has no port {port!r}")
+                kind = ("the CAN bridge; the hardware measures only q, qd, f_sensor and tau_applied"
+                        if scenario.instances[inst].backend == "can" else scenario.instances[inst].fmu.name)
+                raise ScenarioError(src, where, f"{inst} ({kind}) has no port {port!r}")
         s_caus = {ports[si][n].causality for n in s_names}
         d_caus = {ports[di][n].causality for n in d_names}
         if s_caus != {"output"}:

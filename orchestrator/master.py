@@ -55,7 +55,7 @@ class Trace:
 
 
 def run(system: System, record: list[str], *, stop_time: float | None = None, progress: bool = True,
-        label: str | None = None, engine: str = "auto") -> Trace:
+        label: str | None = None, engine: str = "auto", on_start=None, should_stop=None) -> Trace:
     """Step `system` from 0 to the scenario's stop time (or `stop_time`) and record the
     signals named in `record` (``instance.port``; inputs resolve to their sources).
 
@@ -68,6 +68,10 @@ def run(system: System, record: list[str], *, stop_time: float | None = None, pr
     label : the progress bar's label
     engine : "native" (the C loop of ``native/stepper.c``; FMU components only), "python"
         (any component), or "auto" (native when it can)
+    on_start : called once after initialization, before the first step (the HIL runner
+        arms the drives here)
+    should_stop : checked after every step (python engine); True ends the run early and
+        the trace holds the steps done
     """
     scenario = system.scenario
     h = scenario.step_size
@@ -82,11 +86,13 @@ def run(system: System, record: list[str], *, stop_time: float | None = None, pr
     jacobi = scenario.algorithm == "jacobi"
     all_fmus = all(isinstance(b, FmuBinding) for b in bindings)
     if engine == "auto":
-        engine = "native" if all_fmus and native_stepper.available() else "python"
+        engine = "native" if all_fmus and native_stepper.available() and should_stop is None else "python"
     if engine == "native":
         if not all_fmus:
             raise ValueError("the native engine drives FMU components only")
         native = native_stepper.NativeLoop(bindings, signals, rec_index, jacobi)
+    if on_start is not None:
+        on_start()
     chunk = 500
     bar = tqdm(total=steps, desc=label or f"running {scenario.name}", unit="step", unit_scale=True,
                disable=not progress, mininterval=0.5, leave=False)
@@ -96,7 +102,11 @@ def run(system: System, record: list[str], *, stop_time: float | None = None, pr
             if engine == "native":
                 native.run(k0, n, h, data[k0 + 1:k0 + 1 + n])
             else:
-                _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data)
+                done = _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data, should_stop)
+                if done < n:
+                    bar.update(done)
+                    data = data[:k0 + done + 1]
+                    break
             bar.update(n)
     finally:
         bar.close()
@@ -144,20 +154,77 @@ def initial_inputs(system: System) -> dict[tuple[str, str], float]:
     return {(d, i): float(signals[slot[(s, o)]]) for s, o, d, i in system.connections}
 
 
-def _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data):
-    """The loop of native/stepper.c, in Python, for components that are not FMUs."""
+def _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data, should_stop=None) -> int:
+    """The loop of native/stepper.c, in Python, for components that are not FMUs.
+    Returns the number of steps done (fewer than `n` when `should_stop` says so)."""
+    needs = _deferred_needs(bindings)
     for k in range(k0, k0 + n):
-        t = k * h
-        if jacobi:
-            for b in bindings:
-                b.push()
-            for b in bindings:
-                b.step(t, h)
-            for b in bindings:
-                b.pull()
-        else:
-            for b in bindings:
-                b.push()
-                b.step(t, h)
-                b.pull()
+        _macro_step(bindings, k * h, h, jacobi, needs)
         np.take(signals, rec_index, out=data[k + 1])
+        if should_stop is not None and should_stop():
+            return k + 1 - k0
+    return n
+
+
+def _macro_step(bindings, t, h, jacobi, needs=None):
+    """One macro step. In Gauss-Seidel, a deferred binding (one that waits on something
+    outside the process, like a bus) begins its step in order and finishes it only when
+    a later component reads its outputs, or at the end of the step: the same values
+    reach the same readers, and the wait overlaps the other components' work."""
+    if jacobi:
+        for b in bindings:
+            b.push()
+        for b in bindings:
+            b.step(t, h)
+        for b in bindings:
+            b.pull()
+    elif not needs:
+        for b in bindings:
+            b.push()
+            b.step(t, h)
+            b.pull()
+    else:
+        pending = []
+        for i, b in enumerate(bindings):
+            for p in [p for p in pending if p in needs[i]]:
+                bindings[p].finish()
+                pending.remove(p)
+            b.push()
+            if b.deferred:
+                b.begin(t, h)
+                pending.append(i)
+            else:
+                b.step(t, h)
+                b.pull()
+        for p in pending:
+            bindings[p].finish()
+
+
+def _deferred_needs(bindings) -> list[set[int]] | None:
+    """For each binding, the deferred bindings (by index) whose outputs it reads."""
+    if not any(b.deferred for b in bindings):
+        return None
+    owner = {}
+    for i, b in enumerate(bindings):
+        if b.deferred:
+            owner.update({slot: i for slot in b.out_slots})
+    return [{owner[int(s)] for s in b.in_index if int(s) in owner} for b in bindings]
+
+
+class Stepper:
+    """One macro step at a time, for a loop that something else paces (the simulated
+    exoskeleton steps its arm and human once per SYNC). Same algorithm as ``run``."""
+
+    def __init__(self, system: System, observed: list[tuple[str, str]]):
+        self.system = system
+        scenario = system.scenario
+        self.h, self.jacobi, self.k = scenario.step_size, scenario.algorithm == "jacobi", 0
+        self._bindings, self.signals, self._slot = _initialize(system, set(observed), scenario.stop_time)
+
+    def step(self) -> None:
+        _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, _deferred_needs(self._bindings))
+        self.k += 1
+
+    def index(self, instance: str, ports: list[str]) -> np.ndarray:
+        """Slots of observed outputs in ``signals``."""
+        return np.array([self._slot[(instance, p)] for p in ports], dtype=np.intp)

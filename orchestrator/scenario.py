@@ -9,9 +9,11 @@ unknown key is an error, not ignored)::
     [subjects]      group (1..3), roles ("none" | "fixed" | "auto"), humans (instance names,
                     in role order: master first), calibration (scenario file run alone first
                     when roles = "auto"), calibration_time (s)
-    [instances.N]   fmu (name in build/fmus, or a path to a .fmu), backend ("fmu"),
+    [instances.N]   fmu (name in build/fmus, or a path to a .fmu), backend ("fmu" | "can"),
                     parameters = { name = value | [values] }, open_inputs (inputs
-                    deliberately left unconnected, held at their start values)
+                    deliberately left unconnected, held at their start values),
+                    can = { ... } (backend = "can" only: the bus, drives and force
+                    sensor of the real arm; schema in ``hw_bridge/config.py``)
     [wiring]        connections = list of ["src.port", "dst.port"]; vector ports expand
                     element-wise
     [arms.ROLE]     arm, controller, human, estimator: instances whose signals the
@@ -36,7 +38,7 @@ SUBJECTS_FILE = SCENARIO_DIR / "subjects.toml"
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ROLE_MODES = ("none", "fixed", "auto")
-BACKENDS = ("fmu",)
+BACKENDS = ("fmu", "can")
 ARM_KEYS = ("arm", "controller", "human", "estimator")
 
 
@@ -55,6 +57,7 @@ class Instance:
     backend: str = "fmu"
     parameters: dict = field(default_factory=dict)
     open_inputs: list[str] = field(default_factory=list)
+    options: dict = field(default_factory=dict)  # backend-specific table (``can`` for "can")
 
 
 @dataclass
@@ -233,14 +236,20 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
         where = f"instances.{iname}"
         if not isinstance(spec, dict):
             raise ScenarioError(src, where, "must be a table")
-        _no_unknown(src, spec, ("fmu", "backend", "parameters", "open_inputs"), where)
+        _no_unknown(src, spec, ("fmu", "backend", "parameters", "open_inputs", "can"), where)
         backend = _string(src, spec, "backend", where, default="fmu", choices=BACKENDS)
+        options = spec.get("can")
+        if backend == "can" and not isinstance(options, dict):
+            raise ScenarioError(src, f"{where}.can", "backend = \"can\" needs a can table (bus, drives, force "
+                                "sensor; see hw_bridge/config.py)" if options is None else "must be a table")
+        if options is not None and backend != "can":
+            raise ScenarioError(src, f"{where}.can", "only an instance with backend = \"can\" takes a can table")
         fmu = _fmu_path(src, _string(src, spec, "fmu", where), f"{where}.fmu")
         params = _parameters(src, _table(src, spec, "parameters", required=False), f"{where}.parameters")
         open_inputs = spec.get("open_inputs", [])
         if not (isinstance(open_inputs, list) and all(isinstance(p, str) for p in open_inputs)):
             raise ScenarioError(src, f"{where}.open_inputs", "must be a list of input port names")
-        instances[iname] = Instance(iname, fmu, backend, params, list(open_inputs))
+        instances[iname] = Instance(iname, fmu, backend, params, list(open_inputs), dict(options or {}))
 
     connections = []
     wiring = _table(src, raw, "wiring", required=False)

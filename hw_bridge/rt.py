@@ -1,0 +1,92 @@
+"""Real-time pacing of the 1 kHz cycle: sleep-then-spin on an integer schedule.
+
+Cycle k starts at ``t0 + k * period`` (never accumulated; after a cycle that starts
+more than a period late, t0 moves so that the missed slots are skipped, not
+burst through). The thread sleeps until
+``spin`` before the start, then spins on the monotonic clock. Under SCHED_FIFO (when the
+process may use it) this keeps the period error p99 under 0.05 ms here; plain sleep
+gives 0.1-0.4 ms (DESIGN.md). Every cycle that starts later than its deadline is a miss.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def enable_realtime(priority: int = 50) -> str:
+    """Put the calling thread under SCHED_FIFO if permitted, lower the GIL switch
+    interval so that the bus threads of this process are not starved by it, and say
+    what was done."""
+    sys.setswitchinterval(1e-4)
+    if os.environ.get("EXO_COSIM_NO_FIFO"):
+        return "SCHED_OTHER (EXO_COSIM_NO_FIFO is set)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO priority {priority}"
+    except (PermissionError, OSError, AttributeError) as e:
+        return f"SCHED_OTHER (SCHED_FIFO not permitted: {e})"
+
+
+def leave_realtime() -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (PermissionError, OSError, AttributeError):
+        pass
+
+
+@dataclass
+class Pacer:
+    """The shared clock of every bus in one run: the first caller at cycle k waits for
+    its start; later callers in the same cycle go at once."""
+    period: float
+    deadline: float = 0.8   # a cycle starting later than this fraction of a period is a miss
+    spin: float = 1e-4      # s spun before each start
+    paced: bool = True      # False: run as fast as the bus answers (tests, simulated devices)
+    unpaced_timeout: float = 0.02  # s an unpaced cycle waits for its answers
+    starts: list = field(default_factory=list)
+    misses: list = field(default_factory=list)  # cycles that started past their deadline
+    _t0: float | None = None
+    _cycle: int = -1
+
+    def wait(self, k: int) -> bool:
+        """Wait for the start of cycle `k`; False if it started past its deadline."""
+        if k == self._cycle:
+            return not (self.misses and self.misses[-1] == k)
+        self._cycle = k
+        now = time.perf_counter()
+        if self._t0 is None:
+            self._t0 = now - k * self.period
+        if not self.paced:
+            self.starts.append(now)
+            return True
+        target = self._t0 + k * self.period
+        if target - now > self.spin:
+            time.sleep(target - now - self.spin)
+        while (now := time.perf_counter()) < target:
+            pass
+        self.starts.append(now)
+        if now - target > self.deadline * self.period:
+            self.misses.append(k)
+            if now - target > self.period:  # skip the slots that are gone rather than burst to catch up
+                self._t0 = now - k * self.period
+            return False
+        return True
+
+    def cycle_deadline(self, k: int) -> float:
+        """perf_counter time by which cycle k's answers must be in."""
+        if not self.paced:
+            return time.perf_counter() + self.unpaced_timeout
+        return self._t0 + (k + self.deadline) * self.period
+
+    def report(self) -> dict:
+        """Period jitter (|actual period - nominal|) p50/p99/max in ms and the misses."""
+        periods = np.diff(np.asarray(self.starts))
+        jitter = np.abs(periods - self.period) * 1e3 if periods.size else np.zeros(1)
+        return {"cycles": len(self.starts), "paced": self.paced, "period_ms": self.period * 1e3,
+                "jitter_p50_ms": float(np.percentile(jitter, 50)), "jitter_p99_ms": float(np.percentile(jitter, 99)),
+                "jitter_max_ms": float(jitter.max()), "deadline_misses": len(self.misses),
+                "rate_hz": float(1.0 / periods.mean()) if periods.size else 0.0}

@@ -1,0 +1,89 @@
+"""Units on the wire and in the co-simulation, both directions.
+
+- Position and velocity: motor encoder counts (``encoder_lines`` x 4 per motor
+  revolution) through the gear ratio to joint rad and rad/s.
+- Torque: 0x6071/0x6077 are per-mille of the motor rated torque 0x6076 (mN.m); the
+  joint torque is the motor torque times the gear ratio (an ideal, lossless gear).
+- Force: the sensor's int16 counts to N through its DBC file (cantools).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import BusConfig, SensorConfig
+
+INT16, INT32 = (-(1 << 15), (1 << 15) - 1), (-(1 << 31), (1 << 31) - 1)
+
+
+class ScalingError(ValueError):
+    """A value cannot be represented on the wire."""
+
+
+class JointScaling:
+    """Per-joint conversions for one arm."""
+
+    def __init__(self, config: BusConfig):
+        self.counts_per_rad = np.array(config.counts_per_rad)
+        self.rated_joint = np.array(config.rated_torque) * np.array(config.gear_ratio)  # N.m per 1000 per-mille
+        self.rated_mNm = [int(round(t * 1000)) for t in config.rated_torque]
+        self.max_permille = [int(math.floor(m / r * 1000)) for m, r in zip(config.max_torque, self.rated_joint)]
+
+    def counts_to_rad(self, counts) -> np.ndarray:
+        return np.asarray(counts, dtype=float) / self.counts_per_rad
+
+    def rad_to_counts(self, rad) -> list[int]:
+        return [_fit(round(v), INT32, "position/velocity counts") for v in np.asarray(rad) * self.counts_per_rad]
+
+    def permille_to_torque(self, permille) -> np.ndarray:
+        return np.asarray(permille, dtype=float) * self.rated_joint / 1000.0
+
+    def torque_to_permille(self, tau) -> list[int]:
+        """Joint torque (N.m) to 0x6071 per-mille, rounded to the nearest step."""
+        return [_fit(round(v), INT16, "per-mille torque") for v in np.asarray(tau) / self.rated_joint * 1000.0]
+
+
+class ForceScaling:
+    """The force sensor's frame through its DBC: counts <-> N."""
+
+    OVERLOAD, FAULT = 0x01, 0x02
+
+    def __init__(self, config: SensorConfig):
+        import cantools
+        self.config = config
+        self.message = cantools.database.load_file(str(config.dbc)).get_message_by_name(config.frame)
+        self.frame_id, self.length = self.message.frame_id, self.message.length
+        signal = self.message.get_signal_by_name(config.signals[0])
+        self.full_scale = signal.maximum  # the DBC's physical range is the sensor's full scale
+
+    def decode(self, data: bytes) -> tuple[np.ndarray, int, int]:
+        """(force [2] N, counter, status) of one frame."""
+        values = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        force = np.array([values[s] for s in self.config.signals], dtype=float)
+        counter = int(values[self.config.counter]) if self.config.counter else -1
+        status = int(values[self.config.status]) if self.config.status else 0
+        return force, counter, status
+
+    def encode(self, force, counter: int, status: int = 0) -> bytes:
+        """One frame for `force` (N); beyond full scale the reading saturates and the
+        overload bit is set, as a real sensor does."""
+        force = np.asarray(force, dtype=float)
+        if not np.all(np.isfinite(force)):
+            raise ScalingError(f"non-finite force {force}")
+        if np.any(np.abs(force) > self.full_scale):
+            status |= self.OVERLOAD
+            force = np.clip(force, -self.full_scale, self.full_scale)
+        values = {s.name: 0 for s in self.message.signals}
+        values.update({name: float(f) for name, f in zip(self.config.signals, force)})
+        if self.config.counter:
+            values[self.config.counter] = counter % 256
+        if self.config.status:
+            values[self.config.status] = status
+        return self.message.encode(values, scaling=True, strict=True)
+
+
+def _fit(value: int, limits: tuple[int, int], what: str) -> int:
+    if not limits[0] <= value <= limits[1]:
+        raise ScalingError(f"{what} {value} is outside [{limits[0]}, {limits[1]}]")
+    return int(value)
