@@ -24,6 +24,7 @@ one cycle of latency more than the FMU arm, which answers within its step.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 
@@ -49,6 +50,7 @@ CW_ENABLE, CW_QUICK_STOP, CW_DISABLE_VOLTAGE = (State402.CW_OPERATION_ENABLED, S
 SW_FAULT = 0x0008
 NMT_OPERATIONAL = 0x05
 SDO_TIMEOUT = 0.3  # s per SDO request during configuration
+MAX_STOP_ATTEMPTS = 50  # cycles spent trying to get the quick stop out on a failing bus
 
 
 class EchoFilter(can.Listener):
@@ -136,15 +138,17 @@ class CanArm(Component):
         self.sent: list[tuple[int, int, tuple[int, ...]]] = []  # (cycle, controlword, per-mille torques)
         self.echo: EchoFilter | None = None
         self._cv = threading.Condition()
+        self._send_failures = 0
         self._pending: set = set()
         self._rx: dict = {}
         self._emcy: list = []
         self._heartbeat: dict[int, tuple[float, int]] = {}
+        self.heartbeat_gap: dict[int, float] = {}  # longest interval between a drive's heartbeats, s
         self._last_counter: int | None = None
-        self._stall = 0
+        self._counter_offset: int | None = None
         self._sync_counter_max = pdo.sync_overflow(config.status_every)
         self._status_start = [pdo.status_start(i, config.status_every) for i in range(n)]
-        self._heartbeat_every = max(1, round(config.safety.heartbeat_ms * 1e-3 / step_size))
+        self._heartbeat_period, self._heartbeat_sent = config.safety.heartbeat_ms * 1e-3, -math.inf
 
     # ---------------------------------------------------------------- component interface
     def ports(self) -> dict[str, PortInfo]:
@@ -254,8 +258,8 @@ class CanArm(Component):
         self._collect(k)
         self._watch(k)
         if sup.stopping:
-            sup.stop_left -= 1
-            self.stopped = sup.stop_left <= 0
+            self._count_stop_cycle(k)
+            self.stopped = sup.stop_left <= 0 or k - sup.tripped.cycle >= MAX_STOP_ATTEMPTS
         self._publish()
 
     def bind(self, inputs, in_index, outputs, signals, out_offset) -> "CanBinding":
@@ -280,19 +284,30 @@ class CanArm(Component):
     def emergency_stop(self, kind: str, detail: str, *, fault: bool = True) -> None:
         """Send quick stop + zero torque for the stop cycles now: Ctrl-C or an exception
         in the loop (`fault`), or the normal end of a run."""
-        k = self.cycles
+        k = getattr(self, "_k", self.cycles)  # the last cycle whose RPDO may have carried torque
         if not self.supervisor.stopping:
             if fault:
                 self.supervisor.trip(k, kind, detail)
             else:
                 self.supervisor.note(k, kind, detail)
                 self.supervisor.stop_left = self.supervisor.stop_cycles
-        while self.supervisor.stop_left > 0 and self.network is not None:
+        attempts = 0
+        while self.supervisor.stop_left > 0 and self.network is not None and attempts < MAX_STOP_ATTEMPTS:
             k += 1
+            attempts += 1
             self.pacer.wait(k)
             self._cycle(k, None)
-            self.supervisor.stop_left -= 1
+            self._count_stop_cycle(k)
+        if self.supervisor.stop_left > 0:
+            self.supervisor.note(k, "stop_unconfirmed", f"quick stop not sent in {attempts} cycles; the drives' "
+                                 "heartbeat consumers stop them")
         self.stopped = True
+        self._k = k
+
+    def _count_stop_cycle(self, k: int) -> None:
+        """A stop cycle counts only if its quick-stop RPDOs reached the bus."""
+        if self._send_failures == 0:
+            self.supervisor.stop_left -= 1
 
     def should_stop(self) -> bool:
         return self.stopped
@@ -322,7 +337,8 @@ class CanArm(Component):
             for i, node in enumerate(self.nodes):
                 self._send(k, self._command[i].cob_id, self._command_codec.pack(cw, permille[i]), "RPDO")
             self.sent.append((k, cw, tuple(permille)))
-            if k % self._heartbeat_every == 0:
+            if t_sync - self._heartbeat_sent >= self._heartbeat_period:  # by time: cycles may stretch
+                self._heartbeat_sent = t_sync
                 self._send(k, 0x700 + self.config.master_id, bytes([NMT_OPERATIONAL]), "heartbeat")
         self._t_sync = t_sync
 
@@ -346,18 +362,19 @@ class CanArm(Component):
         self.cycles = max(self.cycles, k)
 
     def _send(self, k: int, cob_id: int, data: bytes, what: str) -> None:
+        if cob_id == 0x080:
+            self._send_failures = 0  # counted per cycle, from its SYNC on
         try:
             self.network.send_message(cob_id, data)
-            self._send_failures = 0
         except can.CanError as e:
-            self._send_failures = getattr(self, "_send_failures", 0) + 1
+            self._send_failures += 1
             self.supervisor.count(k, safety.SEND_ERROR, True, self.config.safety.tpdo_missing_cycles,
                                   f"sending {what} failed: {e}")
 
     def _watch(self, k: int) -> None:
         """The watchdogs of one cycle, on what it received."""
         sup, cfg = self.supervisor, self.config.safety
-        if getattr(self, "_send_failures", 0) == 0:
+        if self._send_failures == 0:
             sup.count(k, safety.SEND_ERROR, False, cfg.tpdo_missing_cycles, "")
         for i, node in enumerate(self.nodes):
             sup.count(k, self._tpdo_kind[i], i in self._missing_motion, cfg.tpdo_missing_cycles,
@@ -393,10 +410,17 @@ class CanArm(Component):
             else:
                 self._f[:] = force
             if scfg.counter:
-                self._stall = self._stall + 1 if counter == self._last_counter else 0
+                # the counter advances once per SYNC: a frame with another count is a stalled
+                # sensor (the same count again) or a late frame of an earlier cycle
+                stalled = counter == self._last_counter
+                expected = None if self._counter_offset is None else (k + self._counter_offset) % 256
+                late = not stalled and expected is not None and counter != expected
+                if self._counter_offset is None or not late:
+                    self._counter_offset = (counter - k) % 256
                 self._last_counter = counter
-                sup.count(k, safety.SENSOR_STALLED, self._stall > 0, cfg.stall_cycles,
+                sup.count(k, safety.SENSOR_STALLED, stalled, cfg.stall_cycles,
                           lambda: f"force frame counter stuck at {counter}")
+                valid = not late
         sup.count(k, safety.SENSOR_MISSING, not valid, cfg.sensor_missing_cycles,
                   "no valid force frame by the deadline")
 
@@ -431,8 +455,7 @@ class CanArm(Component):
             node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT
             self.network.add_node(node)
             node.emcy.add_callback(lambda err, nid=nid: self._emcy.append((nid, err)))
-            node.nmt.add_heartbeat_callback(
-                lambda state, nid=nid: self._heartbeat.__setitem__(nid, (time.perf_counter(), state)))
+            node.nmt.add_heartbeat_callback(lambda state, nid=nid: self._on_heartbeat(nid, state))
             self.nodes.append(node)
         self.network.subscribe(self.force.frame_id, self._receiver("sensor", self.force.length))
 
@@ -489,6 +512,13 @@ class CanArm(Component):
                     self._cv.notify()
         return on_frame
 
+    def _on_heartbeat(self, node_id: int, state: int) -> None:
+        now = time.perf_counter()
+        last = self._heartbeat.get(node_id)
+        if last is not None:
+            self.heartbeat_gap[node_id] = max(self.heartbeat_gap.get(node_id, 0.0), now - last[0])
+        self._heartbeat[node_id] = (now, state)
+
     def _wait_heartbeats(self) -> None:
         timeout = time.perf_counter() + 3 * self.config.safety.heartbeat_ms * 1e-3 + 0.2
         while time.perf_counter() < timeout:
@@ -537,4 +567,5 @@ class CanArm(Component):
                 "cycles": self.cycles + 1, "bus_load": self.load.fraction, "bus_load_detail": self.load.describe(),
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
                 "latency_max_ms": float(lat.max()), "bad_length_frames": getattr(self, "_bad_frames", 0),
+                "heartbeat_max_gap_ms": {str(n): g * 1e3 for n, g in self.heartbeat_gap.items()},
                 "own_echoes_dropped": self.echo.dropped if self.echo else 0}

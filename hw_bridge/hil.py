@@ -13,6 +13,7 @@ in a private network namespace, in the end-to-end test).
 from __future__ import annotations
 
 import copy
+import gc
 import json
 import logging
 import os
@@ -59,6 +60,7 @@ class HilResult:
     report: dict
     subjects: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    device_logs: dict = field(default_factory=dict)  # arm -> one row per SYNC from its simulated exoskeleton
 
 
 def plan(scenario: Scenario, extra: dict) -> tuple[Scenario, list[HardwareArm]]:
@@ -149,6 +151,9 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
         if stall is not None:
             stopped = _stalling(stopped, pacer, stall)
         sched = enable_realtime() if paced else sched
+        gc.collect()
+        gc.freeze()    # what exists now is never scanned again,
+        gc.disable()   # and no collection pause lands inside the 1 kHz loop (they reached 100 ms here)
         try:
             trace = master.run(system, record, progress=progress, label=f"HIL {scenario.name}", engine="python",
                                on_start=lambda: [b.arm() for b in bridges], should_stop=stopped)
@@ -165,6 +170,8 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
                     b.emergency_stop(safety.EXCEPTION, f"{type(e).__name__}: {e}")
             raise
         finally:
+            gc.enable()
+            gc.unfreeze()
             if paced:
                 leave_realtime()
             _save_events(out_dir, bridges, pacer, sched)
@@ -172,15 +179,19 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
         if system is not None:
             system.terminate()
         sim_reports = {name: s.report() for name, s in sims}
+        device_logs = {name: s.log for name, s in sims}
         for _, s in sims:
             s.stop()
         sim_reports.update({name: _stop_child(child) for name, child in children})
+        device_logs.update({name: sim_reports[name].pop("log", []) for name, _ in children})
+        if out_dir is not None and device_logs:
+            write_json(Path(out_dir) / "device_log.json", device_logs)
     report = _report(bridges, pacer, sched, sim_reports)
     result_metrics = experiments.compute_metrics(reduced, trace)
     meta = {"scenario": scenario.name, "source": str(scenario.source), "hil": report, "subjects": assignment,
             "calibration": calibration, "steps": trace.data.shape[0] - 1, "step_size": scenario.step_size,
             "order": trace.order, "simulated": simulate, "parameters": system.parameters}
-    result = HilResult(reduced, trace, result_metrics, report, assignment, meta)
+    result = HilResult(reduced, trace, result_metrics, report, assignment, meta, device_logs)
     if out_dir is not None:
         experiments.save(result, Path(out_dir))
     return result

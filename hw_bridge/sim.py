@@ -144,7 +144,8 @@ class SimDrive:
         disable_voltage, quick_stop = (cw & 0x02) == 0, (cw & 0x06) == 0x02
         shutdown, switch_on, enable = (cw & 0x87) == 0x06, (cw & 0x8F) == 0x07, (cw & 0x8F) == 0x0F
         if s == "OPERATION ENABLED" and quick_stop:
-            self._set_state("QUICK STOP ACTIVE")  # 11: zero torque (CST quick stop)
+            self._set_state("QUICK STOP ACTIVE")  # 11: zero torque (CST quick stop); with option
+            # code 2 (0x605A, set by the bridge) the drive then leaves for switch on disabled
         elif disable_voltage or quick_stop:
             self._set_state("SWITCH ON DISABLED")  # 7, 9, 10, 12
         elif shutdown and s in ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED"):
@@ -341,6 +342,7 @@ class SimExoskeleton:
         f = self._measured[2 * n:2 * n + 2]
         self.log.append({"sync": self.syncs, "t": now, "counter": counter, "cycle": k if self.started else None,
                          "tau": list(self._tau), "permille": [d.applied for d in self.drives],
+                         "target": [d.target for d in self.drives],
                          "states": [d.state for d in self.drives], "q": self._measured[:n].tolist(),
                          "f": f.tolist()})
         frames = [(cob, data, pos) for d in self.drives for cob, data, pos in d.tpdo_frames(counter)]
@@ -400,13 +402,13 @@ class SimExoskeleton:
     def _sensor_frame(self, f, k: int) -> bytes | None:
         plan = self.faults
         started = self.started
+        self._sensor_counter += 1  # one sample per SYNC, sent or not
         if started and plan.sensor_silent is not None and k >= plan.sensor_silent:
             return None
         if started and plan.sensor_stall is not None and k >= plan.sensor_stall and self._last_sensor:
             return self._last_sensor
         if started and plan.sensor_spike == k:
             f = np.asarray(f) + 10 * self.force.full_scale
-        self._sensor_counter += 1
         self._last_sensor = self.force.encode(f, self._sensor_counter)
         return self._last_sensor
 

@@ -1,0 +1,298 @@
+"""hw_bridge protocol units on python-can's virtual bus: bus load, scaling, PDO packing,
+SDO configuration, the CiA 402 walk, the cycle, the torque gate, the scenario plumbing.
+
+The references are independent of the code under test: a bit-level CAN frame encoder
+with stuffing for the bus load, canopen's own PdoMap and State402 tables for PDOs and
+the state machine, struct for the DBC frame, the drive's object dictionary as the
+simulated device stores it."""
+from __future__ import annotations
+
+import math
+import random
+import struct
+
+import can
+import canopen
+import numpy as np
+import pytest
+from canopen.profiles.p402 import State402
+
+from hil_support import Sniffer, bridge_and_device, hil_scenario
+from hw_bridge import busload, config, hil, pdo, safety
+from hw_bridge.bridge import EchoFilter
+from hw_bridge.config import DRIVE_EDS
+from hw_bridge.scaling import ForceScaling, JointScaling
+from hw_bridge.sim import STATUSWORD, SimDrive
+from orchestrator import experiments, graph
+from orchestrator.scenario import ScenarioError, load
+
+ARM = dict(interface="virtual", channel="unit", node_ids=[1, 2], gear_ratio=[100, 100],
+           rated_torque=[0.128, 0.128], max_torque=[30.0, 20.0])
+
+
+def arm_config(**changes):
+    return config.parse({**ARM, **changes}, "test.toml", "instances.arm.can")
+
+
+# ---------------------------------------------------------------- bus load
+def _stuffed_frame_bits(can_id: int, data: bytes) -> int:
+    """Bits on the wire of one classical standard frame, built bit by bit: SOF, id, RTR,
+    IDE, r0, DLC, data, CRC-15 (stuffed), then CRC delimiter, ACK, EOF and interframe."""
+    bits = [0] + [(can_id >> i) & 1 for i in range(10, -1, -1)] + [0, 0, 0]
+    bits += [(len(data) >> i) & 1 for i in range(3, -1, -1)]
+    bits += [(byte >> i) & 1 for byte in data for i in range(7, -1, -1)]
+    crc = 0
+    for b in bits:
+        crc = ((crc << 1) ^ (0x4599 if ((crc >> 14) & 1) ^ b else 0)) & 0x7FFF
+    bits += [(crc >> i) & 1 for i in range(14, -1, -1)]
+    stuffed, run, last = 0, 0, None
+    for b in bits:
+        run = run + 1 if b == last else 1
+        last = b
+        if run == 5:
+            stuffed += 1
+            last, run = 1 - b, 1  # the stuff bit is the complement and starts a new run
+    return len(bits) + stuffed + 1 + 2 + 7 + 3
+
+
+def test_frame_bits_bound_every_real_frame():
+    rng = random.Random(7)
+    for n in range(9):
+        worst = max(_stuffed_frame_bits(rng.randrange(0x800), bytes(rng.choice((0, 0xFF, 0x0F, 0xF0, rng.randrange(256)))
+                                                                       for _ in range(n)))
+                    for _ in range(400))
+        plain = _stuffed_frame_bits(0x555, bytes([0x55] * n))  # alternating bits: no stuffing
+        assert plain == 47 + 8 * n or plain <= busload.frame_bits(n)
+        assert 47 + 8 * n <= worst <= busload.frame_bits(n)
+        assert busload.frame_bits(n) <= 47 + 8 * n + (34 + 8 * n) / 4
+
+
+def test_compact_mapping_fits_two_joints_and_a_sensor_the_full_one_is_refused():
+    cfg = arm_config()
+    frames = ([1] + [4, 4] + [8, 8]) + [8]  # SYNC, 2 RPDOs, 2 position TPDOs, the force frame
+    expected = sum(busload.frame_bits(n) for n in frames) + 2 * busload.frame_bits(4) / 10 \
+        + 3 * busload.frame_bits(1) / 20  # status TPDOs every 10th SYNC, heartbeats every 20 ms
+    load = busload.check(cfg, 1e-3)
+    assert load.bits_per_cycle == pytest.approx(expected)
+    assert load.fraction < 0.70
+    with pytest.raises(busload.BusLoadError, match=r"86\.0% of 1000 kbit/s at 1000 Hz.*limit of 70%"):
+        busload.check(cfg, 1e-3, layout=pdo.FULL)
+    with pytest.raises(busload.BusLoadError, match="bits per cycle"):
+        busload.check(arm_config(node_ids=[1, 2, 3], gear_ratio=[100] * 3, rated_torque=[0.1] * 3,
+                                 max_torque=[10] * 3), 1e-3)
+    heartbeats = 3 * busload.frame_bits(1) / 20  # per ms: twice as many per 2 ms cycle
+    half = busload.check(arm_config(bitrate=500_000), 2e-3).fraction
+    assert half == pytest.approx((expected + heartbeats) / (500_000 * 2e-3), rel=1e-9)
+
+
+# ---------------------------------------------------------------- scaling
+def test_joint_scaling_both_directions():
+    cfg = arm_config(gear_ratio=[100, 50], encoder_lines=2048)
+    js = JointScaling(cfg)
+    per_rad = [2048 * 4 * 100 / (2 * math.pi), 2048 * 4 * 50 / (2 * math.pi)]
+    q = np.array([0.4973, -1.5613])
+    counts = js.rad_to_counts(q)
+    assert counts == [round(q[0] * per_rad[0]), round(q[1] * per_rad[1])]
+    assert np.all(np.abs(js.counts_to_rad(counts) - q) <= 0.5 / np.array(per_rad))
+    rated_joint = np.array([0.128 * 100, 0.128 * 50])  # N.m per 1000 per-mille
+    tau = np.array([1.0, -0.37])
+    permille = js.torque_to_permille(tau)
+    assert permille == [round(1000 * 1.0 / rated_joint[0]), round(-1000 * 0.37 / rated_joint[1])]
+    assert np.all(np.abs(js.permille_to_torque(permille) - tau) <= rated_joint / 2000)
+    assert js.max_permille == [math.floor(30 / 12.8 * 1000), math.floor(20 / 6.4 * 1000)]
+
+
+def test_force_frame_through_the_dbc_matches_int16_counts():
+    fs = ForceScaling(arm_config().sensor)
+    frame = fs.encode([12.5, -3.25], counter=257)
+    fx, fy, fz, counter, status = struct.unpack("<hhhBB", frame)
+    scale = 200 / 16384  # JR3 style: counts x full scale / 16384
+    assert (round(12.5 / scale), round(-3.25 / scale), 0, 1, 0) == (fx, fy, fz, counter, status)
+    force, c, s = fs.decode(frame)
+    assert np.allclose(force, [fx * scale, fy * scale]) and (c, s) == (1, 0)
+    force, _, s = fs.decode(fs.encode([250.0, 0.0], 0))  # beyond full scale: saturated and flagged
+    assert force[0] == pytest.approx(200.0, abs=scale) and s & ForceScaling.OVERLOAD
+
+
+def test_pdo_codec_matches_canopen_packing():
+    node = canopen.RemoteNode(1, str(DRIVE_EDS))
+    rng = random.Random(3)
+    for layout, pdos in ((pdo.COMMAND, node.rpdo), (pdo.MOTION, node.tpdo), (pdo.STATUS, node.tpdo)):
+        m = pdos[layout.number]
+        m.clear()
+        for index, bits in layout.objects:
+            assert m.add_variable(index).length == bits
+        codec = layout.codec(node.object_dictionary)
+        assert codec.size == layout.bytes
+        for _ in range(50):
+            values = [rng.randrange(-(1 << (b - 1)), 1 << (b - 1)) if node.object_dictionary[i].data_type in (2, 3, 4)
+                      else rng.randrange(1 << b) for i, b in layout.objects]
+            for var, v in zip(m.map, values):
+                var.raw = v
+            assert bytes(m.data) == codec.pack(*values)
+            assert list(codec.unpack(bytes(m.data))) == [var.raw for var in m.map]
+
+
+# ---------------------------------------------------------------- SDO configuration, 402 walk, cycle
+@pytest.fixture()
+def rig():
+    scenario = hil_scenario()
+    arm, device, hw = bridge_and_device(scenario)
+    yield arm, device, hw
+    arm.terminate()
+    device.stop()
+
+
+def _od(drive: SimDrive, index: int, sub: int = 0, signed: bool = False) -> int:
+    return int.from_bytes(drive.node.get_data(index, sub), "little", signed=signed)
+
+
+def test_sdo_configuration_reaches_the_drives(rig):
+    arm, device, hw = rig
+    arm.initialize(0.0)
+    cfg = hw.config
+    for i, d in enumerate(device.drives):
+        assert _od(d, 0x6060, signed=True) == 10 and _od(d, 0x6061, signed=True) == 10
+        assert _od(d, 0x6076) == round(cfg.rated_torque[i] * 1000)  # mN.m: Elmo's default 0 is overwritten
+        assert _od(d, 0x6072) == math.floor(cfg.max_torque[i] / (cfg.rated_torque[i] * cfg.gear_ratio[i]) * 1000)
+        assert _od(d, 0x1017) == cfg.safety.heartbeat_ms
+        assert _od(d, 0x1016, 1) == (cfg.master_id << 16) | cfg.safety.heartbeat_timeout_ms
+        assert [_od(d, 0x1A00, s) for s in range(3)] == [2, 0x60640020, 0x606C0020]
+        assert [_od(d, 0x1A01, s) for s in range(3)] == [2, 0x60410010, 0x60770010]
+        assert [_od(d, 0x1600, s) for s in range(3)] == [2, 0x60400010, 0x60710010]
+        assert (_od(d, 0x1800, 1), _od(d, 0x1800, 2)) == (0x180 + d.id, 1)
+        assert (_od(d, 0x1801, 2), _od(d, 0x1801, 6)) == (10, [1, 6][i])
+        assert _od(d, 0x1400, 1) == 0x200 + d.id
+        assert d.node.nmt.state == "OPERATIONAL"
+        assert d.state == "SWITCH ON DISABLED"  # configured, not enabled: arming is a separate step
+    assert arm.get_outputs(arm.resolve(["q[1]", "q[2]"])) == pytest.approx([0.49731232, 1.56130958], abs=1e-5)
+
+
+def test_state_walk_needs_an_explicit_arm_and_refuses_a_faulted_drive(rig):
+    arm, device, _ = rig
+    arm.initialize(0.0)
+    with pytest.raises(safety.SafetyError, match="not armed"):
+        arm.step(0.0, 1e-3)
+    device.drives[1].fault(0x2310)
+    with pytest.raises(safety.SafetyError, match=r"drive 2 is in FAULT \(error code 0x2310\)"):
+        arm.arm()
+    device.drives[1].controlword(0x0080)  # fault reset: rising edge of bit 7
+    assert device.drives[1].state == "SWITCH ON DISABLED"
+    arm.arm()
+    assert [d.state for d in device.drives] == ["OPERATION ENABLED"] * 2
+
+
+@pytest.mark.parametrize("transition", sorted(State402.TRANSITIONTABLE.items()))
+def test_simulated_drive_follows_the_cia402_transition_table(transition):
+    (start, target), controlword = transition
+    if controlword == 0x00 and start in ("START", "NOT READY TO SWITCH ON", "FAULT REACTION ACTIVE"):
+        pytest.skip("automatic transition (the device makes it by itself)")
+    bus = can.Bus(interface="virtual", channel="cia402-table", receive_own_messages=False)
+    try:
+        drive = SimDrive(canopen.Network(bus), 5, 0, arm_config())
+        if start == "FAULT":
+            drive.fault(0x2310)  # with its EMCY on the bus
+        else:
+            drive._set_state(start)
+        drive.controlword(controlword)
+    finally:
+        bus.shutdown()
+    assert drive.state == target
+    mask, value = State402.SW_MASK[target]
+    assert STATUSWORD[target] & mask == value  # the statusword canopen decodes is the state
+
+
+def test_cycle_sends_sync_counter_and_scaled_torque_and_reads_back_the_arm(rig):
+    arm, device, hw = rig
+    sniffer = Sniffer(hw.config.channel)
+    try:
+        arm.initialize(0.0)
+        arm.arm()
+        tau = np.array([0.8, -0.3])
+        handle = arm.resolve(["tau[1]", "tau[2]", "violation"])
+        for k in range(25):
+            arm.set_inputs(handle, np.r_[tau, 0.0])
+            arm.step(k * 1e-3, 1e-3)
+    finally:
+        sniffer.close()
+    syncs = [m.data[0] for m in sniffer.frames if m.arbitration_id == 0x080]
+    assert syncs[-25:] == [k % 10 + 1 for k in range(25)]  # counter 1..10 (0x1019 = 10)
+    rpdo = [struct.unpack("<Hh", bytes(m.data)) for m in sniffer.frames if m.arbitration_id == 0x201]
+    assert rpdo[-1] == (0x000F, round(0.8 / 12.8 * 1000))
+    applied = [row["tau"] for row in device.log if row["cycle"] is not None]
+    assert applied[0] == [0.0, 0.0]  # the first enabled interval: nothing commanded yet
+    assert applied[5] == pytest.approx([round(0.8 / 12.8 * 1000) * 12.8 / 1000, round(-0.3 / 12.8 * 1000) * 12.8 / 1000])
+    q_bridge = arm.get_outputs(arm.resolve(["q[1]", "q[2]"]))
+    assert q_bridge == pytest.approx(device.log[-1]["q"], abs=1e-5)
+    x = arm.get_outputs(arm.resolve(["x[1]", "x[2]"]))
+    l1, l2 = hw.config.link_lengths
+    assert x == pytest.approx([l1 * math.cos(q_bridge[0]) + l2 * math.cos(q_bridge.sum()),
+                               l1 * math.sin(q_bridge[0]) + l2 * math.sin(q_bridge.sum())], abs=1e-12)
+    statusframes = {m.arbitration_id for m in sniffer.frames if 0x281 <= m.arbitration_id <= 0x282}
+    assert statusframes == {0x281, 0x282}
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 30.5])
+def test_torque_gate_sends_quick_stop_and_zero_instead(rig, bad):
+    arm, device, hw = rig
+    sniffer = Sniffer(hw.config.channel)
+    try:
+        arm.initialize(0.0)
+        arm.arm()
+        handle = arm.resolve(["tau[1]", "tau[2]", "violation"])
+        arm.set_inputs(handle, np.array([0.5, 0.1, 0.0]))
+        arm.step(0.0, 1e-3)
+        arm.set_inputs(handle, np.array([bad, 0.1, 0.0]))
+        arm.step(1e-3, 1e-3)
+    finally:
+        sniffer.close()
+    assert arm.supervisor.tripped.kind == safety.TORQUE_REJECTED and arm.supervisor.tripped.cycle == 1
+    rpdo = [struct.unpack("<Hh", bytes(m.data)) for m in sniffer.frames if m.arbitration_id == 0x201]
+    assert rpdo[-1] == (State402.CW_QUICK_STOP, 0)
+    assert all(abs(t) <= arm.joints.max_permille[0] for _, t in rpdo)
+
+
+def test_echo_filter_drops_only_own_frames():
+    cfg = arm_config()
+    seen = []
+
+    class Inner(can.Listener):
+        def on_message_received(self, msg):
+            seen.append(msg.arbitration_id)
+    f = EchoFilter(cfg.own_cob_ids(), Inner())
+    for cob in (0x080, 0x201, 0x202, 0x601, 0x77F, 0x000, 0x181, 0x282, 0x581, 0x701, 0x190, 0x081):
+        f.on_message_received(can.Message(arbitration_id=cob, data=b"\x00"))
+    assert seen == [0x181, 0x282, 0x581, 0x701, 0x190, 0x081] and f.dropped == 6
+
+
+# ---------------------------------------------------------------- scenario plumbing
+@pytest.mark.parametrize("change, field", [
+    ({"node_ids": [1, 1]}, "node_ids"), ({"gear_ratio": [100]}, "gear_ratio"), ({"colour": 1}, "colour"),
+    ({"rated_torque": [0.1, -1]}, "rated_torque"), ({"max_bus_load": 1.5}, "max_bus_load"),
+    ({"force_sensor": {"dbc": "nowhere.dbc"}}, "force_sensor.dbc"),
+    ({"force_sensor": {"signals": ["Fx", "Fw"]}}, "force_sensor.signals"),
+    ({"safety": {"heartbeat_ms": 200}}, "safety.heartbeat_timeout_ms"), ({"master_id": 2}, "master_id"),
+    ({"max_torque": [1e5, 20]}, "max_torque"),
+])
+def test_can_table_errors_name_the_field(change, field):
+    with pytest.raises(ScenarioError, match=rf"instances\.arm\.can\.{field}"):
+        arm_config(**change)
+
+
+def test_a_can_arm_runs_only_through_hil_and_its_human_is_in_the_hardware():
+    scenario = load("EX2_hil")
+    with pytest.raises(ScenarioError, match="exo-cosim hil"):
+        experiments.run(scenario, progress=False)
+    reduced, arms = hil.plan(scenario, {})
+    assert "human_a" not in reduced.instances and "human_b" in reduced.instances
+    assert ("ctrl_a.violation", "arm_a.violation") in reduced.connections
+    assert not any("human_a" in a or "human_a" in b for a, b in reduced.connections)
+    physics = arms[0].physics["scenario"]
+    assert set(physics["instances"]) == {"arm_a", "human_a", "target"}
+    assert physics["instances"]["arm_a"]["parameters"]["joint.q0"] == [0.49731232, 1.56130958]
+    with pytest.raises(ScenarioError, match=r"instances\.arm_a\.can: backend = \"can\" needs a can table"):
+        load("EX2").with_overrides({"instances.arm_a.backend": "can"})
+    wired_to_physics = reduced.with_overrides(
+        {"wiring.connections": reduced.raw["wiring"]["connections"] + [["arm_a.qdd", "human_b.tdd"]]})
+    with pytest.raises(ScenarioError, match=r"wiring\.connections\[\d+\].*CAN bridge.*no port 'qdd'"):
+        graph.build(wired_to_physics)
