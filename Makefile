@@ -110,6 +110,7 @@ BENCH_VARIANTS := $(foreach v,$(FMU_VARIANTS),$(if $(wildcard bench/bench_$(call
 bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 	@for v in $(BENCH_VARIANTS); do $(BUILD)/bench/$${v}_bench; done
 	$(PY) bench/bench_cosim.py
+	$(PY) bench/bench_hil.py
 
 clean:
 	rm -rf $(BUILD)

@@ -33,6 +33,7 @@ import canopen
 import numpy as np
 from canopen.network import MessageListener
 from canopen.profiles.p402 import BaseNode402, State402
+from canopen.sdo.exceptions import SdoError
 
 from orchestrator.component import Binding, Component, PortInfo
 from orchestrator.errors import ComponentError, UnknownPortError
@@ -70,7 +71,11 @@ class EchoFilter(can.Listener):
 def open_bus(config: BusConfig) -> can.BusABC:
     """A python-can bus for `config`; the bitrate only matters to real interfaces."""
     kwargs = {"interface": config.interface, "channel": config.channel, "receive_own_messages": False}
-    if config.interface not in ("virtual", "udp_multicast"):
+    if config.interface == "udp_multicast" and config.channel.rpartition(":")[2].isdigit():
+        # "group:port": every group on one port would hear the others' frames
+        group, _, port = config.channel.rpartition(":")
+        kwargs.update(channel=group, port=int(port))
+    elif config.interface != "virtual":
         kwargs["bitrate"] = config.bitrate
     try:
         return can.Bus(**kwargs)
@@ -135,7 +140,6 @@ class CanArm(Component):
         self.armed = self.stopped = False
         self.cycles = 0
         self.latency: list[float] = []       # SYNC to last expected frame, s
-        self.sent: list[tuple[int, int, tuple[int, ...]]] = []  # (cycle, controlword, per-mille torques)
         self.echo: EchoFilter | None = None
         self._cv = threading.Condition()
         self._send_failures = 0
@@ -222,7 +226,7 @@ class CanArm(Component):
                                          "clear the fault before arming")
             try:
                 node.state = "OPERATION ENABLED"
-            except (RuntimeError, ValueError, canopen.SdoError) as e:
+            except (RuntimeError, ValueError, SdoError) as e:
                 raise safety.SafetyError(f"{self.name}: drive {node.id} did not reach OPERATION ENABLED "
                                          f"from {state}: {e}") from None
             self._statusword[i] = node.statusword
@@ -336,7 +340,6 @@ class CanArm(Component):
                 cw, permille = CW_ENABLE, [round(t / r * 1000.0) for t, r in zip(tau, self._rated)]
             for i, node in enumerate(self.nodes):
                 self._send(k, self._command[i].cob_id, self._command_codec.pack(cw, permille[i]), "RPDO")
-            self.sent.append((k, cw, tuple(permille)))
             if t_sync - self._heartbeat_sent >= self._heartbeat_period:  # by time: cycles may stretch
                 self._heartbeat_sent = t_sync
                 self._send(k, 0x700 + self.config.master_id, bytes([NMT_OPERATIONAL]), "heartbeat")
@@ -491,7 +494,7 @@ class CanArm(Component):
             m.enabled = True
             try:
                 m.save()
-            except canopen.SdoError as e:
+            except SdoError as e:
                 raise ComponentError(self.name, "initialize", None, f"drive {node.id}: writing {layout.name} "
                                      f"failed: {e}") from None
             self.network.unsubscribe(m.cob_id)  # this bridge collects the cycle itself
@@ -538,14 +541,14 @@ class CanArm(Component):
     def _sdo_read(self, node, index: int, sub: int = 0, *, signed: bool = False) -> int:
         try:
             return int.from_bytes(node.sdo.upload(index, sub), "little", signed=signed)
-        except (canopen.SdoError, can.CanError) as e:
+        except (SdoError, can.CanError) as e:
             raise ComponentError(self.name, "initialize", None, f"drive {node.id}: SDO read 0x{index:04X}:{sub} on "
                                  f"{self.config.interface}:{self.config.channel} failed: {e}") from None
 
     def _sdo_write(self, node, index: int, sub: int, data: bytes) -> None:
         try:
             node.sdo.download(index, sub, data)
-        except (canopen.SdoError, can.CanError) as e:
+        except (SdoError, can.CanError) as e:
             raise ComponentError(self.name, "initialize", None, f"drive {node.id}: SDO write 0x{index:04X}:{sub} "
                                  f"failed: {e}") from None
 

@@ -4,7 +4,8 @@ Schema (every key is checked; unknown keys are errors naming the field)::
 
     [instances.ARM.can]
     interface     python-can interface: "socketcan", "virtual", "udp_multicast", ...
-    channel       e.g. "can0", a virtual channel name, or a multicast group
+    channel       e.g. "can0", a virtual channel name, or a multicast group ("group:port" gives
+                  udp_multicast buses their own port, so that they do not hear each other)
     bitrate       bit/s (default 1_000_000)
     node_ids      CANopen node id of each joint's drive, e.g. [1, 2]
     gear_ratio    joint : motor reduction per joint, e.g. [100, 100]

@@ -1,0 +1,71 @@
+"""End to end across processes: EX2 for 10 s with arm_a as the CAN bridge and the
+simulated exoskeleton in another process, on udp_multicast inside a private network
+namespace that this test creates (never the default namespace), against the same
+scenario with arm_a as the FMU.
+
+Tolerance: 0.1 mm on arm_a's end effector over the whole run. The bridge adds one cycle
+of latency (the torque of step k acts over step k + 1) and quantizes torque to
+per-mille of the rated torque (12.8 mN.m at the joint) and position to encoder counts
+(4.6 um at the hand); both are small against the controller's bandwidth. arm_b, which
+stays an FMU, must be bit-identical: the bridge changes nothing outside its arm.
+
+A real interface is used only when EXO_COSIM_CAN names one (e.g. "socketcan:can0")."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hw_bridge import netns
+from orchestrator import experiments
+from orchestrator.scenario import ROOT, load
+
+TOLERANCE = 1e-4  # m
+
+
+def _columns(path, names):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    header, data = rows[0], np.array(rows[1:], dtype=float)
+    return data[:, [header.index(n) for n in names]]
+
+
+def _hil(out, interface, channel, extra_args=()):
+    return [sys.executable, "-m", "orchestrator", "hil", "EX2_hil", "--simulate", "--arm", "--no-progress",
+            "--out", str(out), "--set", f'instances.arm_a.can.interface="{interface}"',
+            "--set", f'instances.arm_a.can.channel="{channel}"', "--set", "scenario.stop_time=10.0", *extra_args]
+
+
+@pytest.mark.skipif(netns.available() is not None, reason=f"no private network namespace: {netns.available()}")
+def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
+    out = tmp_path / "hil"
+    proc = subprocess.run(netns.command(_hil(out, "udp_multicast", "239.74.163.2")), cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert "SAFE STOP" not in proc.stdout
+    reference = experiments.run(load("EX2").with_overrides({"scenario.stop_time": 10.0}), progress=False)
+    hil_xa = _columns(out / "results.csv", ["arm_a.x[1]", "arm_a.x[2]"])
+    hil_xb = _columns(out / "results.csv", ["arm_b.x[1]", "arm_b.x[2]"])
+    assert hil_xa.shape == reference.trace["arm_a.x"].shape == (10001, 2)
+    deviation = np.linalg.norm(hil_xa - reference.trace["arm_a.x"], axis=1)
+    assert deviation.max() < TOLERANCE, f"max {deviation.max():.3g} m at step {deviation.argmax()}"
+    assert deviation.max() > 0  # the bridge is really in the loop
+    assert np.array_equal(hil_xb, reference.trace["arm_b.x"])
+    hil_meta = json.loads((out / "metadata.json").read_text())["hil"]
+    bridge = hil_meta["bridges"]["arm_a"]
+    assert bridge["tripped"] is None and bridge["own_echoes_dropped"] > 10_000  # udp echoes every own frame
+
+
+@pytest.mark.skipif(not os.environ.get("EXO_COSIM_CAN"), reason="set EXO_COSIM_CAN=interface:channel for hardware")
+def test_real_interface_dry_run(tmp_path):
+    interface, _, channel = os.environ["EXO_COSIM_CAN"].partition(":")
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "hil", "EX2_hil",
+                           "--set", f'instances.arm_a.can.interface="{interface}"',
+                           "--set", f'instances.arm_a.can.channel="{channel}"'], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "drives are configured and disabled" in proc.stdout, proc.stderr
