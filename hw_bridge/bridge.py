@@ -52,6 +52,7 @@ SW_FAULT = 0x0008
 NMT_OPERATIONAL = 0x05
 SDO_TIMEOUT = 0.3  # s per SDO request during configuration
 MAX_STOP_ATTEMPTS = 50  # cycles spent trying to get the quick stop out on a failing bus
+WARMUP_CYCLES = 50      # unarmed cycles at initialization (a cold first cycle took 0.7 ms to answer)
 
 
 class EchoFilter(can.Listener):
@@ -142,6 +143,8 @@ class CanArm(Component):
         self.latency: list[float] = []       # SYNC to last expected frame, s
         self.echo: EchoFilter | None = None
         self._cv = threading.Condition()
+        self._pumping = False  # during the run the loop thread receives (see _pump)
+        self._k = -1           # the cycle begun last
         self._send_failures = 0
         self._pending: set = set()
         self._rx: dict = {}
@@ -195,7 +198,9 @@ class CanArm(Component):
                 self._configure(i, node)
             self.network.nmt.send_command(0x01)  # start remote nodes: PDOs flow on SYNC
             self._wait_heartbeats()
-            self._cycle(-1, None)
+            for _ in range(WARMUP_CYCLES):  # SYNCs without commands: both sides' cycle paths run once
+                self._cycle(-1, None)   # before the first one that counts, and the last one is the
+                time.sleep(self.h)      # initial measurement
             if self._missing_motion or self._rx.get("sensor") is None:
                 raise ComponentError(self.name, "initialize", start_time,
                                      f"no answer to the first SYNC from {self._missing_description()}")
@@ -231,6 +236,7 @@ class CanArm(Component):
                                          f"from {state}: {e}") from None
             self._statusword[i] = node.statusword
         self.armed = True
+        self._start_pumping()
         log.info("%s: armed: %d drives in OPERATION ENABLED, cyclic synchronous torque", self.name, self.n)
 
     def step(self, time_: float, step_size: float) -> None:
@@ -275,6 +281,7 @@ class CanArm(Component):
             if self.armed and self.network is not None:
                 if not self.stopped:
                     self.emergency_stop(safety.END, "the run is complete", fault=False)
+                self._stop_pumping()
                 for node in self.nodes:
                     try:
                         node.sdo.download(pdo.CONTROLWORD, 0, CW_DISABLE_VOLTAGE.to_bytes(2, "little"))
@@ -288,7 +295,7 @@ class CanArm(Component):
     def emergency_stop(self, kind: str, detail: str, *, fault: bool = True) -> None:
         """Send quick stop + zero torque for the stop cycles now: Ctrl-C or an exception
         in the loop (`fault`), or the normal end of a run."""
-        k = getattr(self, "_k", self.cycles)  # the last cycle whose RPDO may have carried torque
+        k = self._k  # the last cycle whose RPDO may have carried torque
         if not self.supervisor.stopping:
             if fault:
                 self.supervisor.trip(k, kind, detail)
@@ -328,6 +335,8 @@ class CanArm(Component):
         self._counter = counter
         due_status = {i for i, s in enumerate(self._status_start) if s == 0 or s == counter}
         expect = {("motion", i) for i in range(self.n)} | {("status", i) for i in due_status} | {"sensor"}
+        if self._pumping:
+            self._pump(None)  # frames that came after the last deadline are late: dropped with the old cycle
         with self._cv:
             self._pending = set(expect)
             self._rx_cycle = {}
@@ -348,8 +357,12 @@ class CanArm(Component):
     def _collect(self, k: int) -> None:
         t_sync = self._t_sync
         deadline = self.pacer.cycle_deadline(k) if k >= 0 else t_sync + 0.05
+        if self._pumping:
+            self._pump(deadline)
+        else:
+            with self._cv:
+                self._cv.wait_for(lambda: not self._pending, timeout=max(0.0, deadline - time.perf_counter()))
         with self._cv:
-            self._cv.wait_for(lambda: not self._pending, timeout=max(0.0, deadline - time.perf_counter()))
             got, missing = dict(self._rx_cycle), set(self._pending)
         if got:
             self.latency.append(max(t for _, t in got.values()) - t_sync)
@@ -363,6 +376,28 @@ class CanArm(Component):
                 self._tau_applied[i] = torque * self._rated[i] / 1000.0
         self._rx = {"sensor": got.get("sensor", (None,))[0]}
         self.cycles = max(self.cycles, k)
+
+    def _pump(self, deadline: float | None) -> None:
+        """Receive in the loop's own thread (no handoff from a notifier thread): until the
+        cycle's frames are in or the deadline passes; with no deadline, drain what is queued."""
+        while True:
+            timeout = 0.0 if deadline is None else deadline - time.perf_counter()
+            if timeout < 0 or (deadline is not None and not self._pending):
+                return
+            msg = self.bus.recv(timeout)
+            if msg is None:
+                return
+            self.echo.on_message_received(msg)
+
+    def _start_pumping(self) -> None:
+        """The run's cycles receive in the loop thread; SDO needs the notifier back after."""
+        self.network.notifier.stop(1.0)
+        self._pumping = True
+
+    def _stop_pumping(self) -> None:
+        if self._pumping and self.network is not None:
+            self._pumping = False
+            self.network.notifier = can.Notifier(self.bus, self.network.listeners, self.network.NOTIFIER_CYCLE)
 
     def _send(self, k: int, cob_id: int, data: bytes, what: str) -> None:
         if cob_id == 0x080:
@@ -442,6 +477,7 @@ class CanArm(Component):
         if self.bus is None:
             self.bus = open_bus(cfg)
         self.network = canopen.Network(self.bus)
+        self.network.NOTIFIER_CYCLE = 0.05  # the notifier stops within this when the run starts
         self.echo = EchoFilter(cfg.own_cob_ids(), MessageListener(self.network))
         self.network.listeners = [self.echo]
         self.network.connect()

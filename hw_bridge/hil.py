@@ -141,7 +141,8 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
             if buses and b.name in buses:
                 b.bus = buses[b.name]
             if plan_.send_errors:
-                b.bus = FaultyBus(b.bus or open_bus(b.config), *plan_.send_errors)
+                b.bus = FaultyBus(b.bus or open_bus(b.config), *plan_.send_errors,
+                                  cycle=lambda b=b: b._k if b.armed else -1)
             if plan_.loop_stall:
                 stall = plan_.loop_stall
         record = experiments.record_list(reduced)
@@ -245,21 +246,18 @@ def format_report(report: dict) -> str:
 
 # ---------------------------------------------------------------- injected bus faults
 class FaultyBus(can.BusABC):
-    """The bridge's bus with send errors: every send in cycles [first, first + cycles)
-    raises ``can.CanOperationError`` (a cycle starts with the bridge's SYNC)."""
+    """The bridge's bus with send errors: every send in run cycles [first, first + cycles)
+    raises ``can.CanOperationError``; `cycle` tells the bridge's current run cycle."""
 
-    def __init__(self, inner: can.BusABC, first: int, cycles: int):
-        self.inner, self.first, self.cycles = inner, first, cycles
-        self.cycle = -2  # the first SYNC is the initial latch (-1)
+    def __init__(self, inner: can.BusABC, first: int, cycles: int, cycle):
+        self.inner, self.first, self.cycles, self.cycle = inner, first, cycles, cycle
         self.failed = 0
         super().__init__(channel=getattr(inner, "channel_info", "faulty"))
 
     def send(self, msg: can.Message, timeout=None) -> None:
-        if msg.arbitration_id == 0x080:
-            self.cycle += 1
-        if self.first <= self.cycle < self.first + self.cycles:
+        if self.first <= self.cycle() < self.first + self.cycles:
             self.failed += 1
-            raise can.CanOperationError(f"injected send error in cycle {self.cycle}")
+            raise can.CanOperationError(f"injected send error in cycle {self.cycle()}")
         self.inner.send(msg, timeout)
 
     def _recv_internal(self, timeout):

@@ -3,6 +3,7 @@ plan, and a bridge + simulated exoskeleton pair on one python-can virtual channe
 from __future__ import annotations
 
 import itertools
+import time
 
 import can
 
@@ -50,5 +51,6 @@ class Sniffer(can.Listener):
         self.frames.append(msg)
 
     def close(self):
+        time.sleep(0.2)  # let the notifier thread take what is still queued
         self.notifier.stop()
         self.bus.shutdown()
