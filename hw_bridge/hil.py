@@ -147,7 +147,7 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
                 stall = plan_.loop_stall
         record = experiments.record_list(reduced)
         if not arm:
-            return _dry_run(reduced, system, bridges, record)
+            return _dry_run(reduced, system, bridges)
         stopped = lambda: any(b.should_stop() for b in bridges)  # noqa: E731
         if stall is not None:
             stopped = _stalling(stopped, pacer, stall)
@@ -198,11 +198,11 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
     return result
 
 
-def _dry_run(reduced, system, bridges, record):
-    system_ports = {b.name: b.load.describe() for b in bridges}
-    master.initial_inputs(system)  # initializes every component: the drives are configured, not enabled
-    report = {"dry_run": True, "bus_load": system_ports, "armed": False}
-    trace = master.Trace(record and [], np.zeros((1, 0)), reduced.step_size, list(system.order), reduced.algorithm)
+def _dry_run(reduced, system, bridges):
+    """Configure and check every drive (initialization), enable none, take no step."""
+    master.initial_inputs(system)
+    report = {"dry_run": True, "bus_load": {b.name: b.load.describe() for b in bridges}, "armed": False}
+    trace = master.Trace([], np.zeros((1, 0)), reduced.step_size, list(system.order), reduced.algorithm)
     return HilResult(reduced, trace, {}, report)
 
 

@@ -22,6 +22,7 @@ silent or implausible sensor, a lost heartbeat.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import random
@@ -480,6 +481,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with SimExoskeleton(config, spec["physics"], FaultPlan.from_dict(spec.get("faults", {}))) as sim:
+        gc.collect()
+        gc.freeze()
+        gc.disable()  # a device answers within a cycle: no collection pause (its log only grows)
         print("ready", flush=True)
         stop.wait()
         report = sim.report()

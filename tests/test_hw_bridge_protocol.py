@@ -296,3 +296,17 @@ def test_a_can_arm_runs_only_through_hil_and_its_human_is_in_the_hardware():
         {"wiring.connections": reduced.raw["wiring"]["connections"] + [["arm_a.qdd", "human_b.tdd"]]})
     with pytest.raises(ScenarioError, match=r"wiring\.connections\[\d+\].*CAN bridge.*no port 'qdd'"):
         graph.build(wired_to_physics)
+
+
+def test_cli_dry_run_configures_without_enabling_and_bad_input_exits_2(capsys):
+    from orchestrator import cli
+    channel = f'instances.arm_a.can.channel="{hil_scenario().raw["instances"]["arm_a"]["can"]["channel"]}"'
+    assert cli.main(["hil", "EX2_hil", "--simulate", "--no-progress", "--set", channel]) == 0
+    out = capsys.readouterr().out
+    assert "bus load 68.9% of 1000 kbit/s" in out and "drives are configured and disabled" in out
+    assert cli.main(["hil", "EX2_hil", "--simulate", "--fault", "arm_a.colour=1"]) == 2
+    assert "unknown fault(s) ['colour']" in capsys.readouterr().err
+    assert cli.main(["hil", "EX2"]) == 2
+    assert 'no instance has backend = "can"' in capsys.readouterr().err
+    assert cli.main(["hil", "EX2_hil", "--set", "instances.arm_a.can.node_ids=[1, 1]"]) == 2
+    assert "instances.arm_a.can.node_ids: node ids must be distinct" in capsys.readouterr().err
