@@ -452,7 +452,7 @@ def physics_scenario(scenario, arm: str, human: str | None, extra: dict) -> dict
         keep |= {a.split(".")[0] for a, b in conns if b.split(".")[0] == human}
     sub_conns = [[a, b] for a, b in conns if a.split(".")[0] in keep and b.split(".")[0] in keep]
     instances = {}
-    for name in keep:
+    for name in (n for n in raw["instances"] if n in keep):  # declaration order: it breaks Gauss-Seidel ties
         spec = {k: v for k, v in raw["instances"][name].items() if k not in ("backend", "can")}
         spec["fmu"] = str(scenario.instances[name].fmu)
         instances[name] = spec
