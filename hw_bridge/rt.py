@@ -89,4 +89,5 @@ class Pacer:
         return {"cycles": len(self.starts), "paced": self.paced, "period_ms": self.period * 1e3,
                 "jitter_p50_ms": float(np.percentile(jitter, 50)), "jitter_p99_ms": float(np.percentile(jitter, 99)),
                 "jitter_max_ms": float(jitter.max()), "deadline_misses": len(self.misses),
+                "deadline_miss_cycles": list(self.misses),
                 "rate_hz": float(1.0 / periods.mean()) if periods.size else 0.0}

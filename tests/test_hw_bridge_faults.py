@@ -183,7 +183,8 @@ def test_deadline_overruns(tmp_path):
     result, out = run_with(tmp_path, FaultPlan(loop_stall=(100, 50, 0.012)), paced=True, stop_time=1.0,
                            **{"scenario.step_size": 0.004})
     trip = check(result, out, safety.DEADLINE_OVERRUN, 100, 6)
-    assert result.report["timing"]["deadline_misses"] >= 5
+    misses = result.report["timing"]["deadline_miss_cycles"]
+    assert set(range(trip["cycle"] - 4, trip["cycle"] + 1)) <= set(misses)  # the 5 in a row, each recorded
 
 
 def test_ctrl_c_ends_in_a_safe_stop(tmp_path):
