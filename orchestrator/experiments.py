@@ -98,10 +98,7 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = Tru
     """Run one scenario; write results.csv, metadata.json, metrics.json and figure.png to
     `out_dir` if given (each atomically: a killed run leaves no partial file), under an
     optional sensitivity `variant`."""
-    for name, inst in scenario.instances.items():
-        if inst.backend != "fmu":
-            raise ScenarioError(scenario.source, f"instances.{name}.backend", f"{inst.backend!r} drives hardware; "
-                                "run this scenario with `exo-cosim hil`")
+    require_fmus(scenario)
     if variant is not None:
         scenario = variant.apply(scenario)
     assignment, calibration, extra = subject_parameters(scenario, progress=progress, variant=variant)
@@ -128,6 +125,14 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = Tru
     if out_dir is not None:
         save(result, Path(out_dir))
     return result
+
+
+def require_fmus(scenario: Scenario) -> None:
+    """A scenario with a hardware backend runs only through ``exo-cosim hil``."""
+    for name, inst in scenario.instances.items():
+        if inst.backend != "fmu":
+            raise ScenarioError(scenario.source, f"instances.{name}.backend", f"{inst.backend!r} drives hardware; "
+                                "run this scenario with `exo-cosim hil`")
 
 
 def compute_metrics(scenario: Scenario, trace: master.Trace) -> dict:

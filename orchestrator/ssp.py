@@ -15,7 +15,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from . import graph, master
-from .experiments import subject_parameters
+from .experiments import require_fmus, subject_parameters
 from .recorder import atomic_path
 from .scenario import Scenario
 
@@ -100,7 +100,8 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
 
 
 def export(scenario: Scenario, out: Path) -> Path:
-    """Write `scenario` as an SSP archive at `out` (atomically)."""
+    """Write `scenario` as an SSP archive at `out` (atomically). FMU instances only."""
+    require_fmus(scenario)
     ssd, files = system_structure(scenario)
     out = Path(out)
     with atomic_path(out) as tmp:

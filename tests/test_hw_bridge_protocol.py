@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import random
 import struct
+from pathlib import Path
 
 import can
 import canopen
@@ -283,6 +284,9 @@ def test_a_can_arm_runs_only_through_hil_and_its_human_is_in_the_hardware():
     scenario = load("EX2_hil")
     with pytest.raises(ScenarioError, match="exo-cosim hil"):
         experiments.run(scenario, progress=False)
+    from orchestrator.ssp import export
+    with pytest.raises(ScenarioError, match=r"instances\.arm_a\.backend: 'can' drives hardware"):
+        export(scenario, Path("/nonexistent/never-written.ssp"))
     reduced, arms = hil.plan(scenario, {})
     assert "human_a" not in reduced.instances and "human_b" in reduced.instances
     assert ("ctrl_a.violation", "arm_a.violation") in reduced.connections
