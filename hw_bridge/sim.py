@@ -261,6 +261,7 @@ class SimExoskeleton:
         self.log: list[dict] = []  # one row per SYNC
         self.injected: list[dict] = []
         self._sensor_counter = 0
+        self._encoded: tuple[int, bytes] = (-1, b"")
         self._last_sensor: bytes | None = None
         self._lock = threading.RLock()
         self._advanced = False
@@ -355,18 +356,20 @@ class SimExoskeleton:
             d.fresh = False
         n = self.config.joints
         f = self._measured[2 * n:2 * n + 2]
-        self.log.append({"sync": self.syncs, "t": now, "counter": counter, "cycle": k if self.started else None,
-                         "tau": list(self._tau), "permille": [d.applied for d in self.drives],
-                         "target": [d.target for d in self.drives],
-                         "states": [d.state for d in self.drives], "q": self._measured[:n].tolist(),
-                         "f": f.tolist()})
         frames = [(cob, data, pos) for d in self.drives for cob, data, pos in d.tpdo_frames(counter)]
         frames.append((self.force.frame_id, self._sensor_frame(f, k), False))
-        if self.started:
+        started = self.started
+        if started:
             self.cycle += 1
         for cob, data, is_position in frames:
             self._transmit(k, cob, data, is_position)
-        self.log[-1]["t_sent"] = time.perf_counter()
+        sent = time.perf_counter()
+        # the log after the answer: it is not on the SYNC-to-TPDO path
+        self.log.append({"sync": self.syncs, "t": now, "t_sent": sent, "counter": counter,
+                         "cycle": k if started else None, "tau": list(self._tau),
+                         "permille": [d.applied for d in self.drives], "target": [d.target for d in self.drives],
+                         "states": [d.state for d in self.drives], "q": self._measured[:n].tolist(),
+                         "f": f.tolist()})
 
     def _on_command(self, drive: SimDrive, entries, data):
         """An RPDO: the drive takes it; once every drive has its command for this
@@ -390,6 +393,9 @@ class SimExoskeleton:
     def _measure(self):
         self._measured = self.stepper.signals[self._slots]
         n = self.config.joints
+        # the force frame of the next SYNC, encoded now rather than on the SYNC-to-TPDO path
+        self._encoded = (self._sensor_counter + 1, self.force.encode(self._measured[2 * n:2 * n + 2],
+                                                                     self._sensor_counter + 1))
         for i, d in enumerate(self.drives):
             counts = self.joints.counts_per_rad[i]
             d._store(pdo.POSITION_ACTUAL, round(self._measured[i] * counts), 4, signed=True)
@@ -424,7 +430,11 @@ class SimExoskeleton:
             return self._last_sensor
         if started and plan.sensor_spike == k:
             f = np.asarray(f) + 10 * self.force.full_scale
-        self._last_sensor = self.force.encode(f, self._sensor_counter)
+            self._last_sensor = self.force.encode(f, self._sensor_counter)
+        elif self._encoded[0] == self._sensor_counter:
+            self._last_sensor = self._encoded[1]  # encoded when the physics ran ahead
+        else:
+            self._last_sensor = self.force.encode(f, self._sensor_counter)
         return self._last_sensor
 
     def _transmit(self, k: int, cob: int, data: bytes | None, is_position: bool):
