@@ -147,7 +147,7 @@ class CanArm(Component):
         self._k = -1           # the cycle begun last
         self._send_failures = 0
         self._pending: set = set()
-        self._rx: dict = {}
+        self._sensor_data: bytes | None = None  # the cycle's force frame
         self._emcy: list = []
         self._heartbeat: dict[int, tuple[float, int]] = {}
         self.heartbeat_gap: dict[int, float] = {}  # longest interval between a drive's heartbeats, s
@@ -163,7 +163,7 @@ class CanArm(Component):
 
     def resolve(self, names: list[str]) -> object:
         for n in names:
-            if n not in self._ports or self._ports[n].causality == "parameter":
+            if n not in self._ports:
                 raise UnknownPortError(f"{self.name}: no port {n!r} (the CAN arm has {', '.join(self._ports)})")
         return [("in", self._in_names.index(n)) if n in self._in_names else ("out", self._out_names.index(n))
                 for n in names]
@@ -201,9 +201,9 @@ class CanArm(Component):
             for _ in range(WARMUP_CYCLES):  # SYNCs without commands: both sides' cycle paths run once
                 self._cycle(-1, None)   # before the first one that counts, and the last one is the
                 time.sleep(self.h)      # initial measurement
-            if self._missing_motion or self._rx.get("sensor") is None:
+            if self._missing_motion or self._sensor_data is None:
                 raise ComponentError(self.name, "initialize", start_time,
-                                     f"no answer to the first SYNC from {self._missing_description()}")
+                                     f"no answer to SYNC from {self._missing_description()}")
             for i, node in enumerate(self.nodes):
                 self._statusword[i] = self._sdo_read(node, pdo.STATUSWORD)
             self._publish()
@@ -332,7 +332,6 @@ class CanArm(Component):
 
     def _send_cycle(self, k: int, tau) -> None:
         counter = k % self._sync_counter_max + 1 if k >= 0 else 1
-        self._counter = counter
         due_status = {i for i, s in enumerate(self._status_start) if s == 0 or s == counter}
         expect = {("motion", i) for i in range(self.n)} | {("status", i) for i in due_status} | {"sensor"}
         if self._pumping:
@@ -346,7 +345,7 @@ class CanArm(Component):
             if tau is None:
                 cw, permille = CW_QUICK_STOP, [0] * self.n
             else:
-                cw, permille = CW_ENABLE, [round(t / r * 1000.0) for t, r in zip(tau, self._rated)]
+                cw, permille = CW_ENABLE, [self.joints.permille(i, t) for i, t in enumerate(tau)]
             for i, node in enumerate(self.nodes):
                 self._send(k, self._command[i].cob_id, self._command_codec.pack(cw, permille[i]), "RPDO")
             if t_sync - self._heartbeat_sent >= self._heartbeat_period:  # by time: cycles may stretch
@@ -370,11 +369,11 @@ class CanArm(Component):
         for i in range(self.n):
             if ("motion", i) in got:
                 position, velocity = self._motion_codec.unpack(got[("motion", i)][0])
-                self._q[i], self._qd[i] = position / self._counts[i], velocity / self._counts[i]
+                self._q[i], self._qd[i] = self.joints.rad(i, position), self.joints.rad(i, velocity)
             if ("status", i) in got:
                 self._statusword[i], torque = self._status_codec.unpack(got[("status", i)][0])
-                self._tau_applied[i] = torque * self._rated[i] / 1000.0
-        self._rx = {"sensor": got.get("sensor", (None,))[0]}
+                self._tau_applied[i] = self.joints.torque(i, torque)
+        self._sensor_data = got["sensor"][0] if "sensor" in got else None
         self.cycles = max(self.cycles, k)
 
     def _pump(self, deadline: float | None) -> None:
@@ -414,6 +413,7 @@ class CanArm(Component):
         sup, cfg = self.supervisor, self.config.safety
         if self._send_failures == 0:
             sup.count(k, safety.SEND_ERROR, False, cfg.tpdo_missing_cycles, "")
+        now = time.perf_counter()
         for i, node in enumerate(self.nodes):
             sup.count(k, self._tpdo_kind[i], i in self._missing_motion, cfg.tpdo_missing_cycles,
                       lambda nid=node.id: f"no position TPDO from drive {nid} by the deadline")
@@ -421,7 +421,6 @@ class CanArm(Component):
                 sup.trip(k, safety.DRIVE_FAULT, f"drive {node.id} statusword 0x{self._statusword[i]:04X} has the "
                          "fault bit")
             seen = self._heartbeat.get(node.id)
-            now = time.perf_counter()
             if seen is None or now - seen[0] > cfg.heartbeat_timeout_ms * 1e-3:
                 age = "never" if seen is None else f"{(now - seen[0]) * 1e3:.0f} ms ago"
                 sup.trip(k, safety.HEARTBEAT_LOST, f"drive {node.id}: last heartbeat {age} "
@@ -438,7 +437,7 @@ class CanArm(Component):
 
     def _watch_sensor(self, k: int) -> None:
         sup, cfg, scfg = self.supervisor, self.config.safety, self.config.sensor
-        data = self._rx.get("sensor")
+        data = self._sensor_data
         valid = data is not None
         if valid:
             force, counter, status = self.force.decode(data)
@@ -486,8 +485,6 @@ class CanArm(Component):
         od = canopen.import_od(str(DRIVE_EDS))
         self._command_codec, self._motion_codec, self._status_codec = (
             layout.codec(od) for layout in (pdo.COMMAND, pdo.MOTION, pdo.STATUS))
-        self._counts = [float(c) for c in self.joints.counts_per_rad]
-        self._rated = [float(r) for r in self.joints.rated_joint]
         self._tpdo_kind = [f"{safety.TPDO_MISSING}:{nid}" for nid in cfg.node_ids]
         for i, nid in enumerate(cfg.node_ids):
             node = BaseNode402(nid, str(DRIVE_EDS))
@@ -570,7 +567,7 @@ class CanArm(Component):
 
     def _missing_description(self) -> str:
         parts = [f"drive {self.nodes[i].id}" for i in self._missing_motion]
-        if self._rx.get("sensor") is None:
+        if self._sensor_data is None:
             parts.append(f"the force sensor (frame 0x{self.force.frame_id:03X})")
         return ", ".join(parts)
 

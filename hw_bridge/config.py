@@ -182,9 +182,9 @@ def _sensor(table, source, where) -> SensorConfig:
     except Exception as e:  # cantools raises its own parse errors
         raise err("dbc", f"cannot read {config.dbc}: {e}") from None
     names = {s.name for s in frame.signals}
-    for key, sig in (("signals", s) for s in config.signals):
+    for sig in config.signals:
         if sig not in names:
-            raise err(key, f"{sig!r} is not a signal of {config.frame} (has {', '.join(sorted(names))})")
+            raise err("signals", f"{sig!r} is not a signal of {config.frame} (has {', '.join(sorted(names))})")
     for key in ("counter", "status"):
         if getattr(config, key) and getattr(config, key) not in names:
             raise err(key, f"{getattr(config, key)!r} is not a signal of {config.frame}")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import copy
 import gc
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -37,16 +36,12 @@ from .config import BusConfig, parse as parse_can
 from .rt import Pacer, enable_realtime, leave_realtime
 from .sim import FaultPlan, SimExoskeleton, physics_scenario
 
-log = logging.getLogger("hw_bridge")
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @dataclass
 class HardwareArm:
     name: str
-    role: str | None
-    human: str | None
-    controller: str | None
     config: BusConfig
     physics: dict       # the simulated exoskeleton's part of the scenario
     options: dict       # the raw can table (for a child process)
@@ -75,8 +70,7 @@ def plan(scenario: Scenario, extra: dict) -> tuple[Scenario, list[HardwareArm]]:
         role = next((r for r, a in scenario.arms.items() if a["arm"] == name), None)
         arm = scenario.arms.get(role, {})
         human, controller = arm.get("human"), arm.get("controller")
-        hardware.append(HardwareArm(name, role, human, controller, config,
-                                    physics_scenario(scenario, name, human, extra), dict(inst.options)))
+        hardware.append(HardwareArm(name, config, physics_scenario(scenario, name, human, extra), dict(inst.options)))
         raw["instances"][name].pop("parameters", None)  # the hardware's own; the simulated exoskeleton uses them
         if human:
             others = [c for c in raw["wiring"]["connections"] if human in (c[0].split(".")[0], c[1].split(".")[0])
@@ -101,8 +95,7 @@ def plan(scenario: Scenario, extra: dict) -> tuple[Scenario, list[HardwareArm]]:
 
 
 def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = False, arm: bool = False,
-        faults: dict[str, FaultPlan] | None = None, paced: bool = True, progress: bool = True,
-        buses: dict[str, can.BusABC] | None = None) -> HilResult:
+        faults: dict[str, FaultPlan] | None = None, paced: bool = True, progress: bool = True) -> HilResult:
     """Run `scenario` against its CAN arms.
 
     Parameters
@@ -112,7 +105,6 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
         left disabled (a dry run), and no step is taken
     faults : arm instance -> faults injected by its simulated exoskeleton and bus
     paced : pace at the scenario's step in real time (False: as fast as the bus answers)
-    buses : arm instance -> an open bus for the bridge (tests inject one)
     """
     faults = faults or {}
     sys.setswitchinterval(1e-4)  # the bus threads share this process: do not let the GIL starve them
@@ -138,8 +130,6 @@ def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = Fal
         for b in bridges:
             b.pacer = pacer
             plan_ = faults.get(b.name, FaultPlan())
-            if buses and b.name in buses:
-                b.bus = buses[b.name]
             if plan_.send_errors:
                 b.bus = FaultyBus(b.bus or open_bus(b.config), *plan_.send_errors,
                                   cycle=lambda b=b: b._k if b.armed else -1)
@@ -212,7 +202,7 @@ def _stalling(stopped, pacer: Pacer, stall):
     first, cycles, seconds = stall
 
     def check():
-        if first <= pacer._cycle < first + cycles:
+        if first <= pacer.cycle < first + cycles:
             time.sleep(seconds)
         return stopped()
     return check

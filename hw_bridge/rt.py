@@ -76,6 +76,11 @@ class Pacer:
             return False
         return True
 
+    @property
+    def cycle(self) -> int:
+        """The cycle started last."""
+        return self._cycle
+
     def cycle_deadline(self, k: int) -> float:
         """perf_counter time by which cycle k's answers must be in."""
         if not self.paced:

@@ -22,26 +22,29 @@ class ScalingError(ValueError):
 
 
 class JointScaling:
-    """Per-joint conversions for one arm."""
+    """Per-joint conversions for one arm. Scalars, joint by joint: they run in the 1 kHz
+    loop (the bridge's and the simulated drives'), where numpy's per-call cost dominates."""
 
     def __init__(self, config: BusConfig):
-        self.counts_per_rad = np.array(config.counts_per_rad)
-        self.rated_joint = np.array(config.rated_torque) * np.array(config.gear_ratio)  # N.m per 1000 per-mille
+        self.counts_per_rad = [float(c) for c in config.counts_per_rad]
+        self.rated_joint = [t * n for t, n in zip(config.rated_torque, config.gear_ratio)]  # N.m per 1000 per-mille
         self.rated_mNm = [int(round(t * 1000)) for t in config.rated_torque]
         self.max_permille = [int(math.floor(m / r * 1000)) for m, r in zip(config.max_torque, self.rated_joint)]
 
-    def counts_to_rad(self, counts) -> np.ndarray:
-        return np.asarray(counts, dtype=float) / self.counts_per_rad
+    def rad(self, joint: int, counts: int) -> float:
+        """Encoder counts (0x6064, 0x606C) to rad or rad/s at the joint."""
+        return counts / self.counts_per_rad[joint]
 
-    def rad_to_counts(self, rad) -> list[int]:
-        return [_fit(round(v), INT32, "position/velocity counts") for v in np.asarray(rad) * self.counts_per_rad]
+    def counts(self, joint: int, rad: float) -> int:
+        return _fit(round(rad * self.counts_per_rad[joint]), INT32, "position/velocity counts")
 
-    def permille_to_torque(self, permille) -> np.ndarray:
-        return np.asarray(permille, dtype=float) * self.rated_joint / 1000.0
+    def torque(self, joint: int, permille: int) -> float:
+        """Per-mille of the rated torque (0x6071, 0x6077) to N.m at the joint."""
+        return permille * self.rated_joint[joint] / 1000.0
 
-    def torque_to_permille(self, tau) -> list[int]:
+    def permille(self, joint: int, tau: float) -> int:
         """Joint torque (N.m) to 0x6071 per-mille, rounded to the nearest step."""
-        return [_fit(round(v), INT16, "per-mille torque") for v in np.asarray(tau) / self.rated_joint * 1000.0]
+        return _fit(round(tau / self.rated_joint[joint] * 1000.0), INT16, "per-mille torque")
 
 
 class ForceScaling:

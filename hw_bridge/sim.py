@@ -26,11 +26,10 @@ import gc
 import json
 import logging
 import random
-import struct
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import can
@@ -306,12 +305,6 @@ class SimExoskeleton:
         finally:
             self.system.terminate()
 
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
-
     # -- bus handlers (the network's notifier thread)
     def _on_nmt(self, drive: SimDrive):
         for cob, callback in drive.rpdo_subscriptions:
@@ -397,9 +390,8 @@ class SimExoskeleton:
         self._encoded = (self._sensor_counter + 1, self.force.encode(self._measured[2 * n:2 * n + 2],
                                                                      self._sensor_counter + 1))
         for i, d in enumerate(self.drives):
-            counts = self.joints.counts_per_rad[i]
-            d._store(pdo.POSITION_ACTUAL, round(self._measured[i] * counts), 4, signed=True)
-            d._store(pdo.VELOCITY_ACTUAL, round(self._measured[n + i] * counts), 4, signed=True)
+            d._store(pdo.POSITION_ACTUAL, self.joints.counts(i, self._measured[i]), 4, signed=True)
+            d._store(pdo.VELOCITY_ACTUAL, self.joints.counts(i, self._measured[n + i]), 4, signed=True)
 
     def _inject_state_faults(self, k: int):
         plan = self.faults

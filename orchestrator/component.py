@@ -87,9 +87,9 @@ class Component(ABC):
 class Binding:
     """A component's hot-loop I/O, resolved once, with preallocated buffers.
 
-    A ``deferred`` binding splits its step into ``begin`` (e.g. send on a bus) and
-    ``finish`` (wait for the answer, then ``pull``), so that the master can finish it
-    only when its outputs are read."""
+    A ``deferred`` binding also has ``begin(time, step_size)`` (e.g. send on a bus) and
+    ``finish()`` (wait for the answer, then ``pull``), so that the master can finish its
+    step only when its outputs are read."""
 
     deferred = False
 
@@ -114,9 +114,3 @@ class Binding:
 
     def step(self, time: float, step_size: float) -> None:
         self.component.step(time, step_size)
-
-    def begin(self, time: float, step_size: float) -> None:
-        self.step(time, step_size)
-
-    def finish(self) -> None:
-        self.pull()

@@ -72,13 +72,19 @@ class System:
             c.terminate()
 
 
-def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -> System:
+def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None,
+          components: dict[str, Component] | None = None) -> System:
     """Load the scenario's components and check the wiring. `extra_parameters` (instance ->
-    parameters, e.g. a subject profile) are applied first; the scenario's own parameters win."""
-    components: dict[str, Component] = {}
+    parameters, e.g. a subject profile) are applied first; the scenario's own parameters win.
+    `components` gives ready components for some instances (test doubles) instead of
+    loading them; the system owns and terminates them like the rest."""
+    given = dict(components or {})
+    components = {}
     try:
         for name, inst in scenario.instances.items():
-            components[name] = _component(scenario, name, inst)
+            components[name] = given.pop(name) if name in given else _component(scenario, name, inst)
+        if given:
+            raise ScenarioError(scenario.source, "instances", f"components given for unknown instances {sorted(given)}")
         system = _wire(scenario, components, extra_parameters or {})
         for name, params in system.parameters.items():
             components[name].set_parameters(params)

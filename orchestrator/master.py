@@ -220,9 +220,10 @@ class Stepper:
         scenario = system.scenario
         self.h, self.jacobi, self.k = scenario.step_size, scenario.algorithm == "jacobi", 0
         self._bindings, self.signals, self._slot = _initialize(system, set(observed), scenario.stop_time)
+        self._needs = _deferred_needs(self._bindings)
 
     def step(self) -> None:
-        _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, _deferred_needs(self._bindings))
+        _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, self._needs)
         self.k += 1
 
     def index(self, instance: str, ports: list[str]) -> np.ndarray:

@@ -22,7 +22,7 @@ import threading
 import pytest
 
 from hil_support import hil_scenario
-from hw_bridge import hil, safety
+from hw_bridge import config, hil, safety
 from hw_bridge.sim import FaultPlan
 
 AT = 200  # injection cycle
@@ -52,7 +52,8 @@ def check(result, out, kind: str, first: int, bound: int):
     assert after, "the device saw no cycle after the trip"
     assert all(row["tau"] == [0.0, 0.0] for row in after), "torque after the quick stop"
     assert all(s in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED", "FAULT") for s in after[0]["states"])
-    limits = [math.floor(m / (r * g) * 1000) for m, r, g in zip((30.0, 20.0), (0.128, 0.128), (100, 100))]
+    cfg = config.parse(result.scenario.instances["arm_a"].options, result.scenario.source, "arm_a.can")
+    limits = [math.floor(m / (r * g) * 1000) for m, r, g in zip(cfg.max_torque, cfg.rated_torque, cfg.gear_ratio)]
     for row in result.device_logs["arm_a"]:
         assert all(isinstance(t, int) and abs(t) <= lim for t, lim in zip(row["target"], limits)), row
     events = json.loads((out / "events.json").read_text())["events"]

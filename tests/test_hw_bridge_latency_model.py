@@ -9,6 +9,7 @@ engine add nothing else. Without the latency the reference is 5e-5 rad away."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hil_support import hardware, hil_scenario
 from hw_bridge import hil
@@ -16,8 +17,7 @@ from hw_bridge.scaling import ForceScaling
 from orchestrator import graph, master
 from orchestrator.component import Component, PortInfo
 from orchestrator.experiments import subject_parameters
-from orchestrator.fmu_backend import FmuComponent
-from orchestrator.scenario import load
+from orchestrator.scenario import ScenarioError, load
 
 STEPS = 2000
 
@@ -105,16 +105,14 @@ def _reference(hw, latency=True):
     conns += [["ctrl_a.tau", "act.tau_cmd"], ["act.tau", "arm_a.tau"], ["arm_a.q", "sense.q_in"],
               ["arm_a.qd", "sense.qd_in"], ["arm_a.f_sensor", "sense.f_in"], ["sense.q", "ctrl_a.q"],
               ["sense.qd", "ctrl_a.qd"], ["sense.f", "ctrl_a.f_sensor"]]
+    # the doubles' `fmu` only satisfies the schema: graph.build takes the components given
     scenario = base.with_overrides({"wiring.connections": conns, "instances.act": {"fmu": "target"},
                                     "instances.sense": {"fmu": "target"}, "scenario.stop_time": STEPS * 1e-3})
     _, _, extra = subject_parameters(scenario, progress=False)
     cfg = hw.config
-    components = {n: FmuComponent(i.fmu, n) for n, i in scenario.instances.items() if n not in ("act", "sense")}
-    components["act"] = Actuation("act", [round(t * 1000) for t in cfg.rated_torque], cfg.gear_ratio, latency)
-    components["sense"] = Sensing("sense", list(cfg.counts_per_rad), ForceScaling(cfg.sensor))
-    system = graph._wire(scenario, components, extra)
-    for name, params in system.parameters.items():
-        components[name].set_parameters(params)
+    doubles = {"act": Actuation("act", [round(t * 1000) for t in cfg.rated_torque], cfg.gear_ratio, latency),
+               "sense": Sensing("sense", list(cfg.counts_per_rad), ForceScaling(cfg.sensor))}
+    system = graph.build(scenario, extra, components=doubles)
     try:
         return master.run(system, ["arm_a.q"], progress=False, engine="python")["arm_a.q"], system.order
     finally:
@@ -135,3 +133,8 @@ def test_hil_physics_equals_the_fmu_arm_with_one_cycle_of_latency_and_the_wire_q
     without_latency, _ = _reference(hw, latency=False)
     assert np.abs(physics - without_latency[1:STEPS + 1]).max() > 1e-6  # the latency is really there
     assert np.abs(physics[-1] - physics[0]).max() > 1e-3  # and the arm moved
+
+
+def test_components_for_unknown_instances_are_refused():
+    with pytest.raises(ScenarioError, match=r"components given for unknown instances \['nobody'\]"):
+        graph.build(load("EX2"), components={"nobody": Actuation("nobody", [128, 128], [100, 100])})

@@ -22,7 +22,7 @@ from hil_support import Sniffer, bridge_and_device, hil_scenario
 from hw_bridge import busload, config, hil, pdo, safety
 from hw_bridge.bridge import EchoFilter
 from hw_bridge.config import DRIVE_EDS
-from hw_bridge.scaling import ForceScaling, JointScaling
+from hw_bridge.scaling import ForceScaling, JointScaling, ScalingError
 from hw_bridge.sim import STATUSWORD, SimDrive
 from orchestrator import experiments, graph
 from orchestrator.scenario import ScenarioError, load
@@ -91,16 +91,18 @@ def test_joint_scaling_both_directions():
     cfg = arm_config(gear_ratio=[100, 50], encoder_lines=2048)
     js = JointScaling(cfg)
     per_rad = [2048 * 4 * 100 / (2 * math.pi), 2048 * 4 * 50 / (2 * math.pi)]
-    q = np.array([0.4973, -1.5613])
-    counts = js.rad_to_counts(q)
+    q = [0.4973, -1.5613]
+    counts = [js.counts(i, v) for i, v in enumerate(q)]
     assert counts == [round(q[0] * per_rad[0]), round(q[1] * per_rad[1])]
-    assert np.all(np.abs(js.counts_to_rad(counts) - q) <= 0.5 / np.array(per_rad))
-    rated_joint = np.array([0.128 * 100, 0.128 * 50])  # N.m per 1000 per-mille
-    tau = np.array([1.0, -0.37])
-    permille = js.torque_to_permille(tau)
+    assert all(abs(js.rad(i, c) - v) <= 0.5 / per_rad[i] for i, (c, v) in enumerate(zip(counts, q)))
+    rated_joint = [0.128 * 100, 0.128 * 50]  # N.m per 1000 per-mille
+    tau = [1.0, -0.37]
+    permille = [js.permille(i, t) for i, t in enumerate(tau)]
     assert permille == [round(1000 * 1.0 / rated_joint[0]), round(-1000 * 0.37 / rated_joint[1])]
-    assert np.all(np.abs(js.permille_to_torque(permille) - tau) <= rated_joint / 2000)
+    assert all(abs(js.torque(i, p) - t) <= rated_joint[i] / 2000 for i, (p, t) in enumerate(zip(permille, tau)))
     assert js.max_permille == [math.floor(30 / 12.8 * 1000), math.floor(20 / 6.4 * 1000)]
+    with pytest.raises(ScalingError, match="per-mille torque"):
+        js.permille(0, 1e4)  # beyond int16: refused, never wrapped
 
 
 def test_force_frame_through_the_dbc_matches_int16_counts():
