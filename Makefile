@@ -85,9 +85,9 @@ $(BUILD)/testlib/$(1)_chain.so: tests/c/chain_testlib.c fmus/exo_arm/chain.c fmu
 endef
 $(foreach v,$(ARM_VARIANTS),$(eval $(call CHAIN_LIB_RULE,$(v))))
 
-# The orchestrator's C hot loop (orchestrator/native/stepper.c), loaded through ctypes.
+# The engine's C hot loop (orchestrator/cosim/native/stepper.c), loaded through ctypes.
 STEPPER := $(BUILD)/lib/libstepper.so
-$(STEPPER): orchestrator/native/stepper.c Makefile
+$(STEPPER): orchestrator/cosim/native/stepper.c Makefile
 	@mkdir -p $(@D)
 	$(CC) $(FMU_CFLAGS) -o $@ $<
 

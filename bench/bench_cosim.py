@@ -10,8 +10,8 @@ Medians of repeated 10 s runs. The breakdown per macro step:
 import statistics
 import time
 
-from orchestrator import experiments, graph, master, native_stepper
-from orchestrator.scenario import load
+from orchestrator import experiments
+from orchestrator.cosim import graph, load, master, native
 
 SECONDS, REPEATS = 10.0, 5
 
@@ -20,7 +20,7 @@ def one_run(io: bool):
     sc = load("EX4").with_overrides({"scenario.stop_time": SECONDS, "subjects.roles": "fixed"})
     system = graph.build(sc, {})
     inside = [0.0]
-    original = native_stepper.NativeLoop.run
+    original = native.NativeLoop.run
 
     def timed(self, k0, n, h, rows):
         if not io:
@@ -30,7 +30,7 @@ def one_run(io: bool):
         original(self, k0, n, h, rows)
         inside[0] += time.perf_counter() - t0
 
-    native_stepper.NativeLoop.run = timed
+    native.NativeLoop.run = timed
     start = [0.0]
     original_init = master._initialize
 
@@ -44,7 +44,7 @@ def one_run(io: bool):
         master.run(system, experiments.record_list(sc), progress=False, engine="native")
         total = time.perf_counter() - start[0]
     finally:
-        native_stepper.NativeLoop.run = original
+        native.NativeLoop.run = original
         master._initialize = original_init
         system.terminate()
     return total, inside[0]

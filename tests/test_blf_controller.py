@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import fmu_path, urdf_chain, urdf_path, vector_params
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 IN = ["q[1]", "q[2]", "qd[1]", "qd[2]", "f_sensor[1]", "f_sensor[2]", "x_ref[1]", "x_ref[2]", "xd_ref[1]",

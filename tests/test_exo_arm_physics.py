@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from conftest import fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 

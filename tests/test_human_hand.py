@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 sys.path.insert(0, str(ROOT / "tools"))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import ARM_FMUS, fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import fmu_path, vector_params
-from orchestrator.errors import ComponentError
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import ComponentError
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 IN = ["x[1]", "x[2]", "xd[1]", "xd[2]", "f_sensor[1]", "f_sensor[2]"]

@@ -14,7 +14,8 @@ from fmpy import read_model_description
 from scipy.integrate import solve_ivp
 
 from conftest import fmu_path
-from orchestrator import experiments, scenario
+from orchestrator import experiments
+from orchestrator.cosim import scenario
 from reference_arm import ReferenceArm
 from test_blf_controller import Reference
 

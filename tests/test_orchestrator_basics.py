@@ -7,9 +7,9 @@ import pytest
 
 from conftest import fmu_path
 from orchestrator.cli import main
-from orchestrator.errors import ComponentError, UnknownPortError
-from orchestrator.fmu_backend import FmuComponent
-from orchestrator.simulate import InputExpressionError, InputProfile, simulate
+from orchestrator.cosim import ComponentError, UnknownPortError
+from orchestrator.cosim import FmuComponent
+from orchestrator.cosim.simulate import InputExpressionError, InputProfile, simulate
 
 
 def test_component_errors_name_instance_call_time_and_variable():

@@ -8,7 +8,7 @@ from libcosimpy.CosimSlave import CosimLocalSlave
 from fmpy import read_model_description
 
 from conftest import ALL_FMUS, fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEPS = 2000
 STEP = 1e-3

@@ -10,7 +10,7 @@ from libcosimpy.CosimObserver import CosimObserver
 
 from orchestrator import experiments
 from orchestrator.cli import main
-from orchestrator.scenario import load
+from orchestrator.cosim import load
 
 SECONDS = 10.0
 NS = 1_000_000  # libcosim's step, 1 ms in ns (its from_ssp_file needs it explicitly)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from conftest import fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 
 STEP = 1e-3
 OUT = ["t[1]", "t[2]", "td[1]", "td[2]", "tdd[1]", "tdd[2]"]

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from orchestrator import experiments, graph, master, metrics
+from orchestrator import experiments
 from orchestrator.cli import main
-from orchestrator.reproduce import EXPERIMENTS, VARIANTS, reproduce
-from orchestrator.scenario import ScenarioError, load, parse
+from orchestrator.cosim import FmuComponent, ScenarioError, graph, load, master, parse
+from orchestrator.experiments import metrics
+from orchestrator.experiments.reproduce import EXPERIMENTS, VARIANTS, reproduce
+from orchestrator.experiments.subjects import assign_roles
 
 EX2_TEXT = (ROOT / "scenarios" / "EX2.toml").read_text()
 
@@ -224,11 +226,11 @@ def test_metrics_match_hand_computed_values_on_synthetic_signals():
 
 
 def test_role_assignment_rule():
-    assert metrics.assign_roles({"s1": 0.02, "s2": 0.01}) == ("s2", "s1")
-    assert metrics.assign_roles({"s1": 0.01, "s2": 0.02}) == ("s1", "s2")
-    assert metrics.assign_roles({"s1": 0.01, "s2": 0.01}) == ("s1", "s2")
+    assert assign_roles({"s1": 0.02, "s2": 0.01}) == ("s2", "s1")
+    assert assign_roles({"s1": 0.01, "s2": 0.02}) == ("s1", "s2")
+    assert assign_roles({"s1": 0.01, "s2": 0.01}) == ("s1", "s2")
     with pytest.raises(ValueError):
-        metrics.assign_roles({"s1": 0.01})
+        assign_roles({"s1": 0.01})
 
 
 # ------------------------------------------------------------------ what the models must do
@@ -242,18 +244,21 @@ def group2_runs():
 
 def test_auto_roles_pick_the_subject_with_the_lower_solo_error(group2_runs):
     ex2 = group2_runs["EX2"]
-    solo = {ex2.subjects[arm["human"]]: ex2.metrics["arms"][role]["L2_e"] for role, arm in ex2.scenario.arms.items()}
+    subjects = experiments.subjects_of(ex2)
+    solo = {subjects[arm["human"]]: ex2.metrics["arms"][role]["L2_e"]
+            for role, arm in experiments.tables_of(ex2.scenario).arms.items()}
     better = min(solo, key=solo.get)
     for ex in ("EX3", "EX4"):
         cal = group2_runs[ex].metadata["calibration"]
-        assert cal["master"] == better and group2_runs[ex].subjects["human_m"] == better
+        assert cal["master"] == better and experiments.subjects_of(group2_runs[ex])["human_m"] == better
         assert cal["L2_e_alone"] == pytest.approx(solo)
 
 
 def test_the_masters_arm_does_not_depend_on_the_follower(group2_runs):
     ex2 = group2_runs["EX2"]
-    master_subject = group2_runs["EX3"].subjects["human_m"]
-    solo_arm = next(a["arm"] for a in ex2.scenario.arms.values() if ex2.subjects[a["human"]] == master_subject)
+    master_subject = experiments.subjects_of(group2_runs["EX3"])["human_m"]
+    solo_arm = next(a["arm"] for a in experiments.tables_of(ex2.scenario).arms.values()
+                    if experiments.subjects_of(ex2)[a["human"]] == master_subject)
     for ex in ("EX3", "EX4"):
         np.testing.assert_array_equal(group2_runs[ex].trace["arm_m.x"], ex2.trace[f"{solo_arm}.x"])
     # while the followers differ between the two models
@@ -284,7 +289,7 @@ def test_the_barrier_holds_in_every_run(group2_runs):
     hard = VARIANTS[[v.name for v in VARIANTS].index("friction high")]
     runs = list(group2_runs.values()) + [experiments.run(short("EX1", 8.0), progress=False, variant=hard)]
     for result in runs:
-        for role, arm in result.scenario.arms.items():
+        for role, arm in experiments.tables_of(result.scenario).arms.items():
             margin = result.trace[f"{arm['controller']}.barrier_margin"]
             assert np.all(margin > 0), (result.scenario.name, role)
             assert result.metrics["arms"][role]["barrier_violations"] == 0
@@ -321,3 +326,24 @@ def test_reproduce_writes_metrics_json_of_the_documented_shape_and_a_report(tmp_
     assert "Table III" in report and "0.03036" not in report and "30.36" in report
     for ex in EXPERIMENTS:
         assert (tmp_path / "runs" / ex / "figure.png").is_file()
+
+
+@pytest.mark.parametrize("name", ["EX1", "EX2", "EX3", "EX4"])
+def test_every_arm_starts_with_its_end_effector_on_the_target_centre(name):
+    """The scenario headers say joint.q0 is the elbow-up inverse kinematics of the
+    target's centre: check it with the arm FMU's own kinematics."""
+    sc = load(name)
+    with FmuComponent(sc.instances["target"].fmu, "target") as target:
+        centre = [target.ports()[f"centre[{i}]"].start for i in (1, 2)]
+    arms = [n for n, inst in sc.instances.items() if inst.fmu.stem == "exo_arm"]
+    assert arms
+    for arm in arms:
+        fmu = FmuComponent(sc.instances[arm].fmu, arm)
+        try:
+            q0 = sc.instances[arm].parameters["joint.q0"]
+            fmu.set_parameters({"joint[1].q0": q0[0], "joint[2].q0": q0[1]})
+            fmu.initialize(0.0, 1.0)
+            x = fmu.get(["x[1]", "x[2]"])
+        finally:
+            fmu.terminate()
+        assert np.allclose(x, centre, atol=1e-7), (arm, x, centre)

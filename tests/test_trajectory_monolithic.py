@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from conftest import fmu_path
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim import FmuComponent
 from reference_arm import ReferenceArm
 
 STEP = 1e-3

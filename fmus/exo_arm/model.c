@@ -3,7 +3,7 @@
  * The arm's rigid-body dynamics (paper A eq. (10), paper B eq. (20)), the hand
  * point mass of paper A eq. (3) and the cuff spring-damper between them are
  * integrated together by RK4: the cuff is far too stiff to be split across FMUs
- * (see DESIGN.md, "Why the human-exo mechanics live inside exo_arm").
+ * (see docs/physics.md, "The measurement that set the rule").
  *
  * Sign convention, used everywhere: f_cuff = K_c (x_hand - x) + B_c (xd_hand - xd)
  * is the force of the hand ON the end effector, in the base frame. The arm feels

@@ -6,23 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .recorder import atomic_path
+from ..cosim import pyplot, save_figure
+from .tables import ExperimentTables
 
 
-def pyplot():
-    """matplotlib.pyplot on the file-only Agg backend."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def run_figure(path: Path, result) -> None:
+def run_figure(path: Path, tables: ExperimentTables, result) -> None:
     """Three panels for one run: (a) paths of the target, the references and the end
     effectors; (b) tracking errors |x - t| (solid) and |x - x_ref| (dashed); (c) the
     cuff force-sensor magnitude of each arm."""
     plt = pyplot()
-    sc, tr = result.scenario, result.trace
+    sc, tr = tables, result.trace
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.4))
     target = tr[sc.target] if sc.target else None
     if target is not None:
@@ -40,14 +33,14 @@ def run_figure(path: Path, result) -> None:
                  label=f"{role} vs its reference")
         ax3.plot(tr.time, np.linalg.norm(tr[f"{arm['arm']}.f_sensor"], axis=1), color=line.get_color(), lw=0.8,
                  label=role)
-    ax1.set(xlabel="x [m]", ylabel="y [m]", title=f"{sc.name}: task-space paths", aspect="equal")
+    ax1.set(xlabel="x [m]", ylabel="y [m]", title=f"{result.scenario.name}: task-space paths", aspect="equal")
     ax2.set(xlabel="time [s]", ylabel="|e| [mm]", title="tracking errors")
     ax3.set(xlabel="time [s]", ylabel="|f_sensor| [N]", title="interaction force (hand on arm)")
     for ax in (ax1, ax2, ax3):
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    save(fig, path)
+    save_figure(fig, path)
 
 
 def bar_figure(path: Path, table: dict, key: str, ylabel: str, title: str, paper: dict | None = None) -> None:
@@ -69,11 +62,4 @@ def bar_figure(path: Path, table: dict, key: str, ylabel: str, title: str, paper
     ax.set(ylabel=ylabel, title=title)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    save(fig, path)
-
-
-def save(fig, path: Path) -> None:
-    plt = pyplot()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

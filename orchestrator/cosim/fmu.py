@@ -91,6 +91,9 @@ class FmuComponent(Component):
     def ports(self) -> dict[str, PortInfo]:
         return dict(self._ports)
 
+    def describe(self) -> str:
+        return self.path.name
+
     def resolve(self, names: list[str]) -> list[int]:
         vrs = []
         for n in names:

@@ -1,12 +1,12 @@
 """SSP 1.0 export: ``SystemStructure.ssd`` plus the FMUs in ``resources/``, one archive.
 
 The SSD holds the same graph as the scenario: every instance with its parameters
-(subject profiles already applied), every scalar connection, the default experiment and
-the fixed step in both the OSP (libcosim) and OMSimulator annotations. Other runners do
-not propagate initial values through connections the way our master does inside
-initialization mode, so every connected input also gets, as its start value, the value
-our master propagates to it at t = 0; without that a human_hand would start its visual
-delay buffer on a zero target.
+(with the extensions' preparation applied), every scalar connection, the default
+experiment and the fixed step in both the OSP (libcosim) and OMSimulator annotations.
+Other runners do not propagate initial values through connections the way our master
+does inside initialization mode, so every connected input also gets, as its start
+value, the value our master propagates to it at t = 0; without that a component whose
+initial state depends on its inputs (a delay buffer) would start from zero inputs.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from . import graph, master
-from .experiments import require_fmus, subject_parameters
+from .execution import prepare, require_simulation
 from .recorder import atomic_path
 from .scenario import Scenario
 
@@ -38,8 +38,7 @@ def _value(type_name: str, value) -> str:
 
 def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
     """The SSD text, and the FMU files it references by their archive names."""
-    _, _, extra = subject_parameters(scenario)
-    system = graph.build(scenario, extra)
+    system = graph.build(scenario, prepare(scenario).parameters)
     try:
         parameters = system.parameters
         starts = master.initial_inputs(system)
@@ -101,7 +100,7 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
 
 def export(scenario: Scenario, out: Path) -> Path:
     """Write `scenario` as an SSP archive at `out` (atomically). FMU instances only."""
-    require_fmus(scenario)
+    require_simulation(scenario)
     ssd, files = system_structure(scenario)
     out = Path(out)
     with atomic_path(out) as tmp:

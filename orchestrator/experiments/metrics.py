@@ -1,6 +1,6 @@
 """The papers' performance indices, as pure functions of sampled signals.
 
-Definitions (DESIGN.md, "Metrics"): for a signal sampled at times t with ``T = t[-1] - t[0]``,
+Definitions (docs/papers.md, "Metrics"): for a signal sampled at times t with ``T = t[-1] - t[0]``,
 - ``L2[e] = sqrt(1/T * integral |e|^2 dt)`` (trapezoidal rule), |.| the Euclidean norm;
 - ``L2[tau]`` the same for the joint torques;
 - ``e_F = max |e|`` over the last 2 s;
@@ -74,12 +74,3 @@ def average(per_arm: dict[str, dict[str, float]]) -> dict[str, float]:
         values = [m[k] for m in per_arm.values()]
         out[k] = int(sum(values)) if k == "barrier_violations" else float(np.mean(values))
     return out
-
-
-def assign_roles(errors: dict[str, float]) -> tuple[str, str]:
-    """Paper A, Sec. II: the subject closer to the target (lower L2[e] when tracking alone)
-    is the master. A tie keeps the given order."""
-    if len(errors) != 2:
-        raise ValueError(f"role assignment needs two subjects, got {list(errors)}")
-    (a, ea), (b, eb) = errors.items()
-    return (a, b) if ea <= eb else (b, a)

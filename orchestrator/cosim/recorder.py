@@ -1,6 +1,6 @@
-"""Results on disk: CSV of the recorded signals plus a metadata JSON, each written
-to a temporary file and renamed into place, so a run killed midway leaves no
-partial results file."""
+"""Results on disk: CSV of the recorded signals, JSON, figures, each written to a
+temporary file and renamed into place (``atomic_path``, the one atomic-write helper),
+so a run killed midway leaves no partial results file."""
 from __future__ import annotations
 
 import json
@@ -11,6 +11,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from .paths import SOURCE_TREE
 
 
 @contextmanager
@@ -40,7 +42,7 @@ def write_json(path: Path, payload: dict) -> None:
 
 def git_revision() -> str:
     try:
-        root = Path(__file__).resolve().parent.parent
+        root = SOURCE_TREE
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
         rev = out.stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
@@ -48,3 +50,19 @@ def git_revision() -> str:
         return (rev + ("-dirty" if dirty else "")) if rev else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, path: Path) -> None:
+    """Write `fig` as a PNG at `path` (atomically) and close it."""
+    plt = pyplot()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

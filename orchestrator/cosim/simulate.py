@@ -1,4 +1,4 @@
-"""Run one component on input profiles: the main job until the topologies exist.
+"""Run one FMU on input profiles (``exo-cosim simulate``), without a scenario.
 
 Time is an integer step count times the step size; inputs are sampled at the
 start of each step and held over it (zero-order hold), as a 1 kHz controller does.
@@ -13,9 +13,8 @@ import numpy as np
 from tqdm import tqdm
 
 from .errors import CosimError
-from .fmu_backend import FmuComponent
-from .figures import pyplot, save
-from .recorder import git_revision, write_csv, write_json
+from .fmu import FmuComponent
+from .recorder import git_revision, pyplot, save_figure, write_csv, write_json
 
 _SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
                                                "minimum", "maximum", "clip", "where")}
@@ -71,7 +70,7 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
     inputs : input profiles, sampled at the start of every step
     parameters : start values of parameters or inputs
     record : outputs to record (default: every output)
-    out_dir : where to write results.csv, metadata.json and trajectory.png (None: nowhere)
+    out_dir : where to write results.csv, metadata.json and outputs.png (None: nowhere)
     progress : show a progress bar
 
     Returns
@@ -117,27 +116,29 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
             "steps": steps, "master": "single component, zero-order-hold inputs",
             "inputs": {p.port: p.expression for p in inputs}, "parameters": dict(parameters or {}),
             "git_revision": git_revision()})
-        plot_arm(out_dir / "trajectory.png", columns, data)
+        plot_outputs(out_dir / "outputs.png", columns, data)
     return columns, data
 
 
-def plot_arm(path: Path, columns: list[str], data: np.ndarray) -> None:
-    """End-effector and hand paths, and the cuff force, when those ports were recorded."""
+def plot_outputs(path: Path, columns: list[str], data: np.ndarray, *, most: int = 12) -> None:
+    """Every recorded output against time (the first `most`), one panel per port."""
     plt = pyplot()
-
-    col = {c: i for i, c in enumerate(columns)}
-    if not all(k in col for k in ("x[1]", "x[2]")):
+    groups: dict[str, list[int]] = {}
+    for i, c in enumerate(columns[1:], 1):
+        groups.setdefault(c.split("[")[0], []).append(i)
+    names = list(groups)[:most]
+    if not names:
         return
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
-    ax1.plot(data[:, col["x[1]"]], data[:, col["x[2]"]], label="end effector x")
-    if "x_hand[1]" in col:
-        ax1.plot(data[:, col["x_hand[1]"]], data[:, col["x_hand[2]"]], "--", label="hand x_hand")
-    ax1.set(xlabel="x [m]", ylabel="y [m]", title="Task-space paths", aspect="equal")
-    ax1.legend()
-    for k in (1, 2, 3):
-        if f"f_sensor[{k}]" in col:
-            ax2.plot(data[:, 0], data[:, col[f"f_sensor[{k}]"]], label=f"f_sensor[{k}]")
-    ax2.set(xlabel="time [s]", ylabel="force [N]", title="Cuff force sensor (hand on end effector)")
-    ax2.legend()
+    cols = min(3, len(names))
+    rows = (len(names) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.8 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, names):
+        for i in groups[name]:
+            ax.plot(data[:, 0], data[:, i], lw=0.9, label=columns[i])
+        ax.set(xlabel="time [s]", title=name)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
     fig.tight_layout()
-    save(fig, path)
+    save_figure(fig, path)

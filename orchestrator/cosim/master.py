@@ -10,7 +10,7 @@ Time is ``t_k = k * h`` for an integer step count k; it is never accumulated.
 
 Before the first step, inside the FMUs' initialization mode, inputs and outputs are
 propagated twice through the order, so that initial states that depend on inputs (a
-human's memory of the target it has been seeing) and direct-feedthrough outputs at
+delay buffer filled with what its input has been) and direct-feedthrough outputs at
 t = 0 are consistent.
 """
 from __future__ import annotations
@@ -18,11 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
-from . import native_stepper
-from .fmu_backend import FmuBinding
+from . import native
+from .fmu import FmuBinding
 from .graph import System
+from .observers import Execution, ProgressBar, TimeSeriesRecorder
 
 
 @dataclass
@@ -54,64 +54,90 @@ class Trace:
         self._base = {c.split("[")[0] for c in self.columns}
 
 
-def run(system: System, record: list[str], *, stop_time: float | None = None, progress: bool = True,
-        label: str | None = None, engine: str = "auto", on_start=None, should_stop=None) -> Trace:
+def run(system: System, record=(), *, observers=(), stop_time: float | None = None, progress: bool = False,
+        label: str | None = None, engine: str = "auto") -> Trace:
     """Step `system` from 0 to the scenario's stop time (or `stop_time`) and record the
     signals named in `record` (``instance.port``; inputs resolve to their sources).
 
     Parameters
     ----------
     system : a wired system from ``graph.build`` (not yet initialized)
-    record : signals to record
+    record : signals to record (a ``TimeSeriesRecorder`` observer)
+    observers : further observers of the run (``observers.Observer``), called in order
+        after the recorder
     stop_time : override the scenario's stop time, s
-    progress : show a progress bar
+    progress : show a progress bar (a ``ProgressBar`` observer)
     label : the progress bar's label
-    engine : "native" (the C loop of ``native/stepper.c``; FMU components only), "python"
-        (any component), or "auto" (native when it can)
-    on_start : called once after initialization, before the first step (the HIL runner
-        arms the drives here)
-    should_stop : checked after every step (python engine); True ends the run early and
-        the trace holds the steps done
+    engine : "native" (the C loop of ``native/stepper.c``; FMU components only, observers
+        told once per chunk), "python" (any component, observers told every step), or
+        "auto" (native when it can)
+
+    Returns
+    -------
+    The recorded trace; after an observer's ``should_stop``, it holds the steps done.
     """
     scenario = system.scenario
     h = scenario.step_size
     t_end = scenario.stop_time if stop_time is None else stop_time
     steps = int(round(t_end / h))
-
-    recorded = dict(item for ref in record for item in system.signal(ref))  # label -> source
-    bindings, signals, slot = _initialize(system, set(recorded.values()), t_end)
-    rec_index = np.array([slot[p] for p in recorded.values()], dtype=np.intp)
-    data = np.empty((steps + 1, len(recorded)))
-    np.take(signals, rec_index, out=data[0])
-    jacobi = scenario.algorithm == "jacobi"
+    recorder = TimeSeriesRecorder(record)
+    watchers = [recorder, *observers]
+    if progress:
+        watchers.append(ProgressBar(label or f"running {scenario.name}"))
+    observed = {pair for o in watchers for pair in o.observed(system)}
+    bindings, signals, slot = _initialize(system, observed, t_end)
+    every_step = any(o.every_step for o in watchers)
     all_fmus = all(isinstance(b, FmuBinding) for b in bindings)
     if engine == "auto":
-        engine = "native" if all_fmus and native_stepper.available() and should_stop is None else "python"
-    if engine == "native":
-        if not all_fmus:
-            raise ValueError("the native engine drives FMU components only")
-        native = native_stepper.NativeLoop(bindings, signals, rec_index, jacobi)
-    if on_start is not None:
-        on_start()
-    chunk = 500
-    bar = tqdm(total=steps, desc=label or f"running {scenario.name}", unit="step", unit_scale=True,
-               disable=not progress, mininterval=0.5, leave=False)
+        engine = "native" if all_fmus and native.available() and not every_step else "python"
+    if engine == "native" and not all_fmus:
+        raise ValueError("the native engine drives FMU components only")
+    if engine == "native" and every_step:
+        raise ValueError("an observer needs every step; the native engine reports once per chunk")
+    loop = native.NativeLoop(bindings, signals, recorder.index_for(system, slot), scenario.algorithm == "jacobi") \
+        if engine == "native" else None
+    execution = Execution(system, signals, slot, steps, h)
+    for o in watchers:
+        o.initialized(execution)
+    error = None
     try:
-        for k0 in range(0, steps, chunk):
-            n = min(chunk, steps - k0)
-            if engine == "native":
-                native.run(k0, n, h, data[k0 + 1:k0 + 1 + n])
-            else:
-                done = _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data, should_stop)
-                if done < n:
-                    bar.update(done)
-                    data = data[:k0 + done + 1]
-                    break
-            bar.update(n)
+        if loop is not None:
+            _native_steps(loop, recorder, watchers, steps, h)
+        else:
+            _python_steps(bindings, watchers, steps, h, scenario.algorithm == "jacobi")
+    except BaseException as e:
+        error = e
+        raise
     finally:
-        bar.close()
-    columns = list(recorded)
-    return Trace(columns, data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+        for o in watchers:
+            o.finished(error)
+    return Trace(recorder.columns, recorder.data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+
+
+CHUNK = 500  # steps the native loop takes between two calls to the observers
+
+
+def _native_steps(loop, recorder: TimeSeriesRecorder, watchers, steps: int, h: float) -> None:
+    for k0 in range(0, steps, CHUNK):
+        n = min(CHUNK, steps - k0)
+        loop.run(k0, n, h, recorder.rows(k0, n))
+        recorder.filled_native(k0 + n)
+        for o in watchers:
+            o.step_complete(k0 + n, (k0 + n) * h)
+        if any(o.should_stop() for o in watchers):
+            return
+
+
+def _python_steps(bindings, watchers, steps: int, h: float, jacobi: bool) -> None:
+    """The loop of native/stepper.c, in Python, for components that are not FMUs and
+    for observers that see every step."""
+    needs = _deferred_needs(bindings)
+    for k in range(steps):
+        _macro_step(bindings, k * h, h, jacobi, needs)
+        for o in watchers:
+            o.step_complete(k + 1, (k + 1) * h)
+        if any(o.should_stop() for o in watchers):
+            return
 
 
 def _initialize(system: System, observed: set, t_end: float):
@@ -152,18 +178,6 @@ def initial_inputs(system: System) -> dict[tuple[str, str], float]:
     Initializes the system's components; terminate them afterwards."""
     _, signals, slot = _initialize(system, set(), system.scenario.step_size)
     return {(d, i): float(signals[slot[(s, o)]]) for s, o, d, i in system.connections}
-
-
-def _python_steps(bindings, signals, rec_index, k0, n, h, jacobi, data, should_stop=None) -> int:
-    """The loop of native/stepper.c, in Python, for components that are not FMUs.
-    Returns the number of steps done (fewer than `n` when `should_stop` says so)."""
-    needs = _deferred_needs(bindings)
-    for k in range(k0, k0 + n):
-        _macro_step(bindings, k * h, h, jacobi, needs)
-        np.take(signals, rec_index, out=data[k + 1])
-        if should_stop is not None and should_stop():
-            return k + 1 - k0
-    return n
 
 
 def _macro_step(bindings, t, h, jacobi, needs=None):
@@ -213,7 +227,7 @@ def _deferred_needs(bindings) -> list[set[int]] | None:
 
 class Stepper:
     """One macro step at a time, for a loop that something else paces (the simulated
-    exoskeleton steps its arm and human once per SYNC). Same algorithm as ``run``."""
+    device steps its physics once per SYNC). Same algorithm as ``run``."""
 
     def __init__(self, system: System, observed: list[tuple[str, str]]):
         self.system = system

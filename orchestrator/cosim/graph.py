@@ -8,9 +8,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+from .backends import get_backend
 from .component import Component, PortInfo
-from .fmu_backend import FmuComponent
-from .scenario import Scenario, ScenarioError
+from .errors import ScenarioError
+from .scenario import PortRef, Scenario
 
 _INDEX = re.compile(r"\[(\d+)\]")
 
@@ -48,10 +49,14 @@ class System:
                 return s, o
         return None
 
-    def signal(self, ref: str) -> list[tuple[str, tuple[str, str]]]:
+    def signal(self, ref: PortRef | str) -> list[tuple[str, tuple[str, str]]]:
         """The scalars behind 'instance.port' as (label, (instance, output)); an input
         keeps its own label and resolves to the output that drives it."""
-        inst, port = ref.split(".")
+        if not isinstance(ref, PortRef):
+            ref = PortRef.parse(ref, self.scenario.source, "record")
+        inst, port = ref.instance, ref.port
+        if inst not in self.ports:
+            raise ScenarioError(self.scenario.source, str(ref), f"no instance {inst!r}")
         names = expand(self.ports[inst], port)
         if not names:
             raise ScenarioError(self.scenario.source, ref, f"{inst} has no port {port!r}")
@@ -75,7 +80,7 @@ class System:
 def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None,
           components: dict[str, Component] | None = None) -> System:
     """Load the scenario's components and check the wiring. `extra_parameters` (instance ->
-    parameters, e.g. a subject profile) are applied first; the scenario's own parameters win.
+    parameters, e.g. an extension's preparation) are applied first; the scenario's own parameters win.
     `components` gives ready components for some instances (test doubles) instead of
     loading them; the system owns and terminates them like the rest."""
     given = dict(components or {})
@@ -96,12 +101,7 @@ def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None,
 
 
 def _component(scenario: Scenario, name: str, inst) -> Component:
-    if inst.backend == "can":  # the bridge to a real arm (hw_bridge); imported only when used
-        from hw_bridge.bridge import CanArm
-        from hw_bridge.config import parse
-        return CanArm(name, parse(inst.options, scenario.source, f"instances.{name}.can"),
-                      step_size=scenario.step_size)
-    return FmuComponent(inst.fmu, name)
+    return get_backend(inst.backend).create(inst, scenario)
 
 
 def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str, dict]) -> System:
@@ -112,13 +112,13 @@ def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str,
     driven: dict[tuple[str, str], str] = {}
     for i, (a, b) in enumerate(scenario.connections):
         where = f"wiring.connections[{i}]"
-        (si, sp), (di, dp) = a.split("."), b.split(".")
+        (si, sp), (di, dp) = (a.instance, a.port), (b.instance, b.port)
         s_names, d_names = expand(ports[si], sp), expand(ports[di], dp)
         for inst, port, names in ((si, sp, s_names), (di, dp, d_names)):
             if not names:
-                kind = ("the CAN bridge; the hardware measures only q, qd, f_sensor and tau_applied"
-                        if scenario.instances[inst].backend == "can" else scenario.instances[inst].fmu.name)
-                raise ScenarioError(src, where, f"{inst} ({kind}) has no port {port!r}")
+                hint = components[inst].missing_port_hint(port)
+                raise ScenarioError(src, where, f"{inst} ({components[inst].describe()}) has no port {port!r}"
+                                    + (f": {hint}" if hint else ""))
         s_caus = {ports[si][n].causality for n in s_names}
         d_caus = {ports[di][n].causality for n in d_names}
         if s_caus != {"output"}:
@@ -162,7 +162,7 @@ def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str,
 def _scalar_parameters(src, instance: str, ports: dict[str, PortInfo], params: dict, own: set) -> dict:
     out = {}
     for key, value in params.items():
-        where = f"instances.{instance}.parameters.{key}" if key in own else f"subject profile for {instance}: {key}"
+        where = f"instances.{instance}.parameters.{key}" if key in own else f"prepared parameters for {instance}: {key}"
         names = expand(ports, key)
         if not names:
             raise ScenarioError(src, where, f"{instance} has no parameter {key!r}")

@@ -1,7 +1,7 @@
 """The component interface: what the stepping layer needs from any backend.
 
-An FMU (``fmu_backend.FmuComponent``), the CAN bridge to a real arm and test
-doubles all implement it, so a scenario swaps hardware for simulation without
+An FMU (``fmu.FmuComponent``), a plug-in backend (a bus to hardware, registered
+through ``backends``) and test doubles all implement it, so a scenario swaps hardware for simulation without
 code changes. Call sequence (as libcosim's slave.hpp):
 ``set_parameters* -> initialize -> (set_inputs*, step, get_outputs*)* -> terminate``, where
 ``initialize`` may be split into ``enter_initialization -> (set_inputs | get_outputs)* ->
@@ -74,6 +74,15 @@ class Component(ABC):
     @abstractmethod
     def terminate(self) -> None:
         """End the run and release resources."""
+
+    def describe(self) -> str:
+        """What this component is, for error messages (e.g. the FMU file)."""
+        return type(self).__name__
+
+    def missing_port_hint(self, port: str) -> str | None:
+        """Why `port` is not a port here, if the component knows (e.g. a hardware
+        backend that does not measure what the model it replaces computes)."""
+        return None
 
     def bind(self, inputs: list[str], in_index: np.ndarray, outputs: list[str], signals: np.ndarray,
              out_offset: int) -> "Binding":

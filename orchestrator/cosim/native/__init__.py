@@ -1,16 +1,17 @@
-"""ctypes front of ``native/stepper.c``, the C build of the master's hot loop.
+"""ctypes front of ``stepper.c``, the C build of the master's hot loop.
 
 Used when every component is an FMU: it calls the FMUs' entry points directly, so a
-step costs C calls rather than Python-level ctypes calls. ``make fmus`` builds it."""
+step costs C calls rather than Python-level ctypes calls. ``make fmus`` builds it into
+``build/lib``; ``paths.native_library`` says where it is looked for."""
 from __future__ import annotations
 
 import ctypes
 from ctypes import POINTER, Structure, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
-from pathlib import Path
 
 import numpy as np
 
-LIBRARY = Path(__file__).resolve().parent.parent / "build" / "lib" / "libstepper.so"
+from ..paths import native_library
+
 CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 
 
@@ -29,13 +30,13 @@ _lib = None
 
 
 def available() -> bool:
-    return LIBRARY.is_file()
+    return native_library() is not None
 
 
 def _library():
     global _lib
     if _lib is None:
-        _lib = ctypes.CDLL(str(LIBRARY))
+        _lib = ctypes.CDLL(str(native_library()))
         _lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
                                      POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure)]
         _lib.stepper_run.restype = c_int

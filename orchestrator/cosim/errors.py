@@ -1,8 +1,12 @@
-"""Exception types of the orchestrator. Each carries the context a user needs."""
+"""Exception types of the engine. Each carries the context a user needs: which
+component, which call and when, or which file and which field."""
+from __future__ import annotations
+
+from pathlib import Path
 
 
 class CosimError(Exception):
-    """Base of every orchestrator error."""
+    """Base of every error of the engine and of its plug-ins."""
 
 
 class ComponentError(CosimError):
@@ -22,3 +26,17 @@ class ComponentError(CosimError):
 
 class UnknownPortError(CosimError):
     """A port or parameter name does not exist on a component."""
+
+
+class ScenarioError(CosimError):
+    """A file (scenario, plug-in table, sweep) is malformed. The message names the
+    file, the field and the reason."""
+
+    def __init__(self, source: str | Path, field_name: str, reason: str):
+        self.source, self.field, self.reason = str(source), field_name, reason
+        super().__init__(f"{source}: {field_name}: {reason}")
+
+
+class NotFoundError(CosimError):
+    """A file the engine needs (an FMU, the native library, a scenario) is in none of
+    the places it looks; the message lists them."""

@@ -1,0 +1,200 @@
+"""Subcommands of ``exo-cosim``. Each is a ``Command``; the engine's own are here
+(run, list, describe, simulate, export-ssp), plug-ins register theirs under the
+entry-point group ``exo_cosim.commands`` (the papers' ``reproduce``, the bridge's
+``hil``), and the CLI composes them all. Commands that load a scenario share
+``add_scenario_arguments`` / ``load_scenario``: the file, ``--set FIELD=VALUE`` and the
+options that extensions add (e.g. ``--group``)."""
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+
+from . import execution, extensions, paths, scenario as scenarios
+from .errors import CosimError, NotFoundError
+from .fmu import FmuComponent
+from .registry import Registry
+from .simulate import InputProfile, simulate
+
+
+class Command:
+    """One subcommand: its name and help, its arguments, and what it does."""
+
+    name = ""
+    help = ""
+    description: str | None = None
+    order = 50  # where it is listed in --help
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        pass
+
+    def run(self, args: argparse.Namespace) -> int:
+        raise NotImplementedError
+
+
+COMMANDS: Registry[Command] = Registry("exo_cosim.commands", "command")
+
+
+def register_command(command: Command) -> None:
+    COMMANDS.register(command.name, command)
+
+
+# ---------------------------------------------------------------------- shared arguments
+def add_scenario_arguments(parser: argparse.ArgumentParser, *, overrides: bool = True) -> None:
+    parser.add_argument("scenario", help="a scenario file, or a name in the scenario folder (e.g. EX4)")
+    if overrides:
+        parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                            help="override a scenario field, e.g. instances.ctrl_m.parameters.r=0.01")
+    for ext in extensions.EXTENSIONS.all().values():
+        ext_args = getattr(ext, "add_arguments", None)
+        if ext_args:
+            ext_args(parser)
+
+
+def parse_override(text: str, flag: str = "--set") -> tuple[str, object]:
+    """``FIELD=VALUE`` with the value read as TOML (a bare word is a string)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise CosimError(f"{flag} {text!r}: expected FIELD=VALUE")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value
+    return key.strip(), parsed
+
+
+def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
+    """The scenario of `args` with its overrides (``--set`` and the extensions' options)."""
+    scenario = scenarios.load(args.scenario)
+    overrides = dict(parse_override(t) for t in getattr(args, "overrides", []))
+    for ext in extensions.EXTENSIONS.all().values():
+        ext_overrides = getattr(ext, "overrides", None)
+        if ext_overrides:
+            overrides.update(ext_overrides(args, scenario))
+    return scenario.with_overrides(overrides) if overrides else scenario
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text} must be > 0")
+    return value
+
+
+def _parameter(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: {value!r} is not a number") from None
+
+
+# ---------------------------------------------------------------------- the engine's commands
+class Run(Command):
+    name, help, order = "run", "run one scenario file and write its results", 10
+
+    def add_arguments(self, parser):
+        add_scenario_arguments(parser)
+        parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
+        parser.add_argument("--no-progress", action="store_true")
+
+    def run(self, args):
+        scenario = load_scenario(args)
+        execution.require_simulation(scenario)
+        out = args.out or Path("results") / scenario.name
+        result = execution.run_scenario(scenario, out_dir=out, progress=not args.no_progress)
+        for ext in extensions.active(scenario):
+            for line in ext.summary(result):
+                print(line)
+        print(f"results written to {out}/ (results.csv, metadata.json, metrics.json and the extensions' files)")
+        return 0
+
+
+class ExportSsp(Command):
+    name, help, order = "export-ssp", "write a scenario as an SSP 1.0 archive (SystemStructure.ssd + FMUs)", 30
+
+    def add_arguments(self, parser):
+        add_scenario_arguments(parser)
+        parser.add_argument("out", type=Path)
+
+    def run(self, args):
+        from .ssp import export
+        export(load_scenario(args), args.out)
+        print(f"SSP written to {args.out}")
+        return 0
+
+
+class Describe(Command):
+    name, help, order = "describe", "list an FMU's ports with units, bounds and start values", 40
+
+    def add_arguments(self, parser):
+        parser.add_argument("fmu", type=Path)
+
+    def run(self, args):
+        fmu = FmuComponent(args.fmu, args.fmu.stem)
+        try:
+            md = fmu.model_description
+            print(f"{md.modelName}: {md.description}\nGUID {md.guid}")
+            for port in fmu.ports().values():
+                lo = port.min if port.min is not None else "-inf"
+                hi = port.max if port.max is not None else "inf"
+                start = "" if port.start is None else f"start {port.start:g}"
+                print(f"  {port.causality:9s} {port.name:28s} {port.unit or '':10s} {f'[{lo}, {hi}]':22s} {start}")
+        finally:
+            fmu.terminate()
+        return 0
+
+
+class List(Command):
+    name, help, order = "list", "the scenario files and the built FMUs", 45
+
+    def run(self, args):
+        print(f"scenarios ({paths.scenario_dir()}):")
+        for path in scenarios.list_scenarios():
+            try:
+                sc = scenarios.load(path)
+                print(f"  {path.stem:10s} {sc.description}")
+            except CosimError as e:
+                print(f"  {path.stem:10s} INVALID: {e}")
+        try:
+            folder = paths.fmu_dir()
+        except NotFoundError as e:
+            print(f"FMUs: {e}")
+            return 0
+        print(f"FMUs ({folder}):")
+        built = sorted(folder.glob("*.fmu"))
+        for path in built:
+            print(f"  {path.stem}")
+        if not built:
+            print("  none built yet: run `make fmus`")
+        return 0
+
+
+class Simulate(Command):
+    name, help, order = "simulate", "run one FMU on input profiles and write results", 48
+
+    def add_arguments(self, parser):
+        parser.add_argument("fmu", type=Path)
+        parser.add_argument("--stop-time", type=_positive, default=10.0, help="s (default 10)")
+        parser.add_argument("--step-size", type=_positive, default=1e-3, help="communication step, s (default 0.001)")
+        parser.add_argument("--input", action="append", default=[], metavar="PORT=EXPR",
+                            help="input profile as an expression of t, e.g. 'u[1]=3*cos(2*pi*0.5*t)'")
+        parser.add_argument("--param", action="append", default=[], type=_parameter, metavar="NAME=VALUE")
+        parser.add_argument("--out", type=Path, default=Path("results/simulate"), help="results folder")
+        parser.add_argument("--no-progress", action="store_true")
+
+    def run(self, args):
+        inputs = [InputProfile.parse(text) for text in args.input]
+        simulate(args.fmu, stop_time=args.stop_time, step_size=args.step_size, inputs=inputs,
+                 parameters=dict(args.param), out_dir=args.out, progress=not args.no_progress)
+        print(f"results written to {args.out}/ (results.csv, metadata.json, outputs.png)")
+        return 0
+
+
+for _command in (Run(), ExportSsp(), Describe(), List(), Simulate()):
+    register_command(_command)

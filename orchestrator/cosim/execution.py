@@ -1,0 +1,124 @@
+"""The one run pipeline: every run, simulated or with hardware in the loop, goes
+through ``run_scenario``, so its results carry the same metadata (scenario, git
+revision, FMU GUIDs, step, order, seeds) and the same files.
+
+    prepare (extensions: e.g. subject profiles) -> graph.build -> master.run with the
+    observers -> metadata -> evaluate (extensions: metrics) -> files
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import extensions, graph, master
+from .backends import get_backend
+from .errors import ScenarioError
+from .extensions import Preparation
+from .recorder import git_revision, write_csv, write_json
+from .scenario import Scenario
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    trace: master.Trace
+    metrics: dict                       # what the extensions evaluated (metrics.json)
+    metadata: dict = field(repr=False, default_factory=dict)
+    files: dict = field(repr=False, default_factory=dict)  # observers' extra JSON files
+
+
+def prepare(scenario: Scenario, *, progress: bool = False) -> Preparation:
+    """Every active extension's parameters and metadata, merged (later extensions win
+    on the same instance parameter)."""
+    merged = Preparation()
+    for ext in extensions.active(scenario):
+        p = ext.prepare(scenario, progress=progress)
+        for inst, params in p.parameters.items():
+            merged.parameters.setdefault(inst, {}).update(params)
+        merged.metadata.update(p.metadata)
+    return merged
+
+
+def record_list(scenario: Scenario) -> list[str]:
+    """What the extensions read, then the scenario's own ``[record]`` signals."""
+    refs = [ref for ext in extensions.active(scenario) for ref in ext.record(scenario)]
+    return list(dict.fromkeys(refs + [str(r) for r in scenario.record]))
+
+
+def require_simulation(scenario: Scenario) -> None:
+    """Refuse a scenario with a hardware backend: its backend's command runs it."""
+    for name, inst in scenario.instances.items():
+        backend = get_backend(inst.backend)
+        if backend.hardware:
+            raise ScenarioError(scenario.source, f"instances.{name}.backend", f"{inst.backend!r} drives hardware; "
+                                f"run this scenario with `exo-cosim {backend.command}`")
+
+
+def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
+                 prepared: Preparation | None = None, components: dict | None = None, observers=(),
+                 engine: str = "auto", label: str | None = None) -> RunResult:
+    """Run one scenario and, with `out_dir`, write its results there.
+
+    Parameters
+    ----------
+    scenario : the validated scenario
+    out_dir : where results.csv, metadata.json, metrics.json, the extensions' files and
+        the observers' files go (each atomically)
+    progress : show progress bars
+    prepared : the extensions' preparation, if done already (``prepare``)
+    components : ready components for some instances (``graph.build``)
+    observers : observers of the run besides the recorder and the progress bar
+    engine : the master's engine ("auto", "native", "python")
+    label : the progress bar's label (default: the scenario's name)
+    """
+    prepared = prepare(scenario, progress=progress) if prepared is None else prepared
+    system = graph.build(scenario, prepared.parameters, components)
+    try:
+        trace = master.run(system, record_list(scenario), observers=observers, progress=progress,
+                           label=label or scenario.name, engine=engine)
+        metadata = _metadata(scenario, system, trace, prepared, observers)
+    finally:
+        system.terminate()
+    metrics = {}
+    for ext in extensions.active(scenario):
+        metrics.update(ext.evaluate(scenario, trace))
+    files = {name: payload for o in observers for name, payload in o.files().items()}
+    result = RunResult(scenario, trace, metrics, metadata, files)
+    if out_dir is not None:
+        save(result, Path(out_dir))
+    return result
+
+
+def _metadata(scenario: Scenario, system: graph.System, trace: master.Trace, prepared: Preparation,
+              observers) -> dict:
+    parameters = system.parameters
+    meta = {
+        "scenario": scenario.name, "source": str(scenario.source), "description": scenario.description,
+        "git_revision": git_revision(), "step_size": scenario.step_size, "stop_time": scenario.stop_time,
+        "steps": trace.data.shape[0] - 1, "algorithm": trace.algorithm, "order": trace.order,
+        "order_note": trace.order_note, "engine": trace.engine,
+        "fmus": {n: {"fmu": str(i.fmu), "backend": i.backend, "guid": getattr(system.components[n], "guid", None)}
+                 for n, i in scenario.instances.items()},
+        "seeds": {n: {k: v for k, v in p.items() if "seed" in k} for n, p in parameters.items()
+                  if any("seed" in k for k in p)},
+        "parameters": parameters,
+    }
+    meta.update(prepared.metadata)
+    for o in observers:
+        meta.update(o.metadata())
+    return meta
+
+
+def save(result: RunResult, out_dir: Path) -> None:
+    """results.csv, metadata.json, metrics.json, the observers' files, then each
+    extension's files."""
+    trace = result.trace
+    write_csv(out_dir / "results.csv", ["time"] + trace.columns, np.column_stack([trace.time, trace.data]))
+    write_json(out_dir / "metadata.json", result.metadata)
+    write_json(out_dir / "metrics.json", result.metrics)
+    for name, payload in result.files.items():
+        write_json(out_dir / name, payload)
+    for ext in extensions.active(result.scenario):
+        ext.save(result, out_dir)

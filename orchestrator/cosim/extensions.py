@@ -1,0 +1,86 @@
+"""Scenario extensions: top-level tables of a scenario file that a plug-in owns.
+
+The engine reads ``[scenario]``, ``[instances]``, ``[wiring]`` and ``[record]``. Any
+other table belongs to an extension registered under the entry-point group
+``exo_cosim.extensions`` (the papers' experiments own ``[subjects]``, ``[arms]`` and
+``[metrics]``). An extension validates its tables when the scenario loads, and takes
+part in every run through the one pipeline (``execution``): it prepares parameters
+(e.g. subject profiles), names signals to record, evaluates the trace, and writes its
+files.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .registry import Registry
+
+if TYPE_CHECKING:
+    from .execution import RunResult
+    from .master import Trace
+    from .scenario import Scenario
+    from .schema import Table
+
+
+@dataclass
+class Preparation:
+    """What an extension adds before a run: parameters per instance (applied before the
+    scenario's own, which win) and metadata for the results."""
+    parameters: dict[str, dict] = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+
+
+class Extension:
+    """Base of an extension; every hook has a neutral default."""
+
+    tables: tuple[str, ...] = ()
+
+    def parse(self, tables: dict[str, "Table"], scenario: "Scenario") -> object:
+        """Validate the extension's tables present in the file (name -> Table). The
+        scenario's engine part is already validated."""
+        return None
+
+    def without(self, tables: dict[str, dict], instance: str) -> dict[str, dict]:
+        """The raw tables with every reference to `instance` dropped (graph edits)."""
+        return tables
+
+    def prepare(self, scenario: "Scenario", *, progress: bool = False) -> Preparation:
+        return Preparation()
+
+    def record(self, scenario: "Scenario") -> list[str]:
+        """Signals (``instance.port``) the extension reads from the trace."""
+        return []
+
+    def evaluate(self, scenario: "Scenario", trace: "Trace") -> dict:
+        """Results of one run (written as metrics.json)."""
+        return {}
+
+    def save(self, result: "RunResult", out_dir: Path) -> None:
+        """Extra files of one run (e.g. a figure), written atomically."""
+
+    def summary(self, result: "RunResult") -> list[str]:
+        """Lines the ``run`` command prints."""
+        return []
+
+
+EXTENSIONS: Registry[Extension] = Registry("exo_cosim.extensions", "extension")
+
+
+def register_extension(name: str, extension: Extension) -> None:
+    EXTENSIONS.register(name, extension)
+
+
+def owners() -> dict[str, tuple[str, Extension]]:
+    """Top-level table name -> (extension name, extension)."""
+    out = {}
+    for name, ext in EXTENSIONS.all().items():
+        for table in ext.tables:
+            out[table] = (name, ext)
+    return out
+
+
+def active(scenario: "Scenario") -> list[Extension]:
+    """The extensions whose tables the scenario uses, in registry order."""
+    all_ = EXTENSIONS.all()
+    return [all_[name] for name in all_ if name in scenario.extensions]

@@ -1,0 +1,135 @@
+"""Observers of a run, in the style of libcosim's observer interface: the recorder,
+the progress bar, and the plug-ins' pacing, arming and stopping are observers of one
+runner (``master.run``), not flags and hooks on it.
+
+Call sequence: ``initialized(execution)`` once, after the initial values are
+propagated and before the first step; ``step_complete(step, time)`` after steps (each
+step when any observer sets ``every_step``, which also makes the master step in
+Python; otherwise at least once per chunk of steps of the native loop, with the last
+step done); ``should_stop()`` after each ``step_complete``; ``finished(error)`` once,
+also when the run fails (`error` is the exception, or None).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from tqdm import tqdm
+
+if TYPE_CHECKING:
+    from .graph import System
+
+
+@dataclass
+class Execution:
+    """What observers may read of a run in progress."""
+    system: "System"
+    signals: np.ndarray                  # the master's signal vector (outputs that are read)
+    slot: dict[tuple[str, str], int]     # (instance, output) -> index in `signals`
+    steps: int                           # steps the run will take
+    step_size: float
+
+
+class Observer:
+    """Base of every observer; each hook does nothing by default."""
+
+    every_step = False
+
+    def observed(self, system: "System") -> list[tuple[str, str]]:
+        """(instance, output) pairs this observer reads from ``Execution.signals``."""
+        return []
+
+    def initialized(self, execution: Execution) -> None:
+        pass
+
+    def step_complete(self, step: int, time: float) -> None:
+        pass
+
+    def should_stop(self) -> bool:
+        return False
+
+    def finished(self, error: BaseException | None) -> None:
+        pass
+
+    def metadata(self) -> dict:
+        """Entries for the run's metadata.json."""
+        return {}
+
+    def files(self) -> dict[str, object]:
+        """Extra JSON files of the run (file name -> payload), written atomically with
+        the results."""
+        return {}
+
+
+class TimeSeriesRecorder(Observer):
+    """Records signals (``instance.port``; inputs resolve to their sources) at every
+    communication point: row k is ``t = k * step_size``. The native loop writes rows
+    straight into its buffer (``rows``)."""
+
+    def __init__(self, refs):
+        self.refs = list(refs)
+        self.columns: list[str] = []
+        self.data = np.zeros((1, 0))
+        self.index = np.zeros(0, dtype=np.intp)
+        self._filled = 0
+        self._signals = None
+
+    def sources(self, system: "System") -> dict[str, tuple[str, str]]:
+        """label -> (instance, output), in recording order."""
+        return dict(item for ref in self.refs for item in system.signal(ref))
+
+    def observed(self, system: "System") -> list[tuple[str, str]]:
+        return list(self.sources(system).values())
+
+    def initialized(self, execution: Execution) -> None:
+        recorded = self.sources(execution.system)
+        self.columns = list(recorded)
+        self.index = np.array([execution.slot[s] for s in recorded.values()], dtype=np.intp)
+        self.data = np.empty((execution.steps + 1, len(recorded)))
+        self._signals = execution.signals
+        np.take(self._signals, self.index, out=self.data[0])
+        self._filled = 0
+
+    def index_for(self, system: "System", slot: dict) -> np.ndarray:
+        """The slots of the recorded signals (before ``initialized``)."""
+        return np.array([slot[s] for s in self.sources(system).values()], dtype=np.intp)
+
+    def rows(self, first: int, count: int) -> np.ndarray:
+        """The buffer rows of steps first+1 .. first+count, for the native loop to fill."""
+        return self.data[first + 1:first + 1 + count]
+
+    def step_complete(self, step: int, time: float) -> None:
+        if step > self._filled:
+            if step == self._filled + 1:  # stepped in Python: copy this row
+                np.take(self._signals, self.index, out=self.data[step])
+            self._filled = step
+
+    def filled_native(self, last_step: int) -> None:
+        """The native loop has written every row up to `last_step`."""
+        self._filled = last_step
+
+    def finished(self, error: BaseException | None) -> None:
+        self.data = self.data[:self._filled + 1]
+
+
+class ProgressBar(Observer):
+    """A tqdm bar over the run's steps."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self._bar = None
+        self._done = 0
+
+    def initialized(self, execution: Execution) -> None:
+        self._bar = tqdm(total=execution.steps, desc=self.label, unit="step", unit_scale=True,
+                         mininterval=0.5, leave=False)
+
+    def step_complete(self, step: int, time: float) -> None:
+        if step - self._done >= 500 or step == self._bar.total:
+            self._bar.update(step - self._done)
+            self._done = step
+
+    def finished(self, error: BaseException | None) -> None:
+        if self._bar is not None:
+            self._bar.close()

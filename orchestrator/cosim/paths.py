@@ -1,0 +1,62 @@
+"""Where the engine finds what it does not carry: the built FMUs, the native stepping
+library and the scenario files. The installed package does not depend on a checkout's
+layout; each is looked up in a documented order:
+
+1. an environment variable (``EXO_COSIM_FMU_DIR``, ``EXO_COSIM_LIB_DIR``,
+   ``EXO_COSIM_SCENARIO_DIR``): when set, only there;
+2. the ``build/`` (or ``scenarios/``) folder of the current directory;
+3. the same folder of the source tree this package was installed from (an editable
+   install, as ``make`` does).
+
+A missing FMU or scenario folder is a ``NotFoundError`` naming every place looked in.
+The native library is optional: without it the master steps in Python.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import NotFoundError
+
+FMU_DIR_ENV, LIB_DIR_ENV, SCENARIO_DIR_ENV = "EXO_COSIM_FMU_DIR", "EXO_COSIM_LIB_DIR", "EXO_COSIM_SCENARIO_DIR"
+SOURCE_TREE = Path(__file__).resolve().parents[2]
+NATIVE_LIBRARY = "libstepper.so"
+
+
+def _candidates(env: str, relative: str) -> list[Path]:
+    if os.environ.get(env):
+        return [Path(os.environ[env]).expanduser()]
+    found = [Path.cwd() / relative, SOURCE_TREE / relative]
+    return list(dict.fromkeys(p.resolve() for p in found))
+
+
+def _first_dir(env: str, relative: str, what: str, hint: str) -> Path:
+    places = _candidates(env, relative)
+    for place in places:
+        if place.is_dir():
+            return place
+    raise NotFoundError(f"no {what} folder: looked in {', '.join(map(str, places))} "
+                        f"(set {env}, or {hint})")
+
+
+def fmu_dir() -> Path:
+    """The folder of the built FMUs (``<name>.fmu``)."""
+    return _first_dir(FMU_DIR_ENV, "build/fmus", "FMU", "build them with `make fmus`")
+
+
+def fmu_search_note() -> str:
+    """Where FMUs are looked for, for error messages."""
+    return f"{FMU_DIR_ENV} or {' then '.join(map(str, _candidates(FMU_DIR_ENV, 'build/fmus')))}"
+
+
+def native_library() -> Path | None:
+    """The C stepping loop, or None when it is not built (the Python loop is used)."""
+    for place in _candidates(LIB_DIR_ENV, "build/lib"):
+        if (place / NATIVE_LIBRARY).is_file():
+            return place / NATIVE_LIBRARY
+    return None
+
+
+def scenario_dir() -> Path:
+    """The folder of the scenario files (``<name>.toml``)."""
+    return _first_dir(SCENARIO_DIR_ENV, "scenarios", "scenario", "pass a scenario file's path")

@@ -1,0 +1,330 @@
+"""Scenario files: a topology as data (instances, parameters, connections, the run).
+
+Loading is strict. Every malformed file raises ``ScenarioError`` with the file, the
+field and the reason, before any FMU is loaded. The engine's schema (every key is
+checked; an unknown key is an error, not ignored)::
+
+    [scenario]      name, description, stop_time (s, > 0), step_size (s, > 0, default 0.001),
+                    algorithm ("gauss-seidel" | "jacobi"), notes
+    [instances.N]   fmu (name of a built FMU, or a path to a .fmu), backend ("fmu" or a
+                    registered plug-in backend, e.g. "can"), parameters = { name = value |
+                    [values] }, open_inputs (inputs deliberately left unconnected, held at
+                    their start values), and a table named like the backend for its
+                    options (``[instances.arm_a.can]``; the backend's own schema)
+    [wiring]        connections = list of ["src.port", "dst.port"]; vector ports expand
+                    element-wise
+    [record]        signals = ["instance.port", ...] recorded besides what extensions need
+
+Any other top-level table belongs to a registered extension (``extensions``), which
+validates it. Port references are parsed once, into ``PortRef``.
+
+A scenario is immutable; edits give a new, validated scenario: ``with_overrides``
+(dotted paths, as the CLI's ``--set``), ``without`` (an instance and everything that
+refers to it), ``subsystem`` (some instances and the connections among them),
+``connect`` and ``with_open_inputs``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import extensions, paths
+from .backends import get_backend, BACKENDS
+from .errors import NotFoundError, ScenarioError
+from .schema import Table
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+ENGINE_TABLES = ("scenario", "instances", "wiring", "record")
+INSTANCE_KEYS = ("fmu", "backend", "parameters", "open_inputs")
+
+
+@dataclass(frozen=True)
+class PortRef:
+    """``instance.port``, parsed once. `port` may be a vector's base name (``x``) or a
+    scalar (``x[1]``)."""
+    instance: str
+    port: str
+
+    @classmethod
+    def parse(cls, text, source, where: str) -> "PortRef":
+        if not isinstance(text, str) or text.count(".") != 1 or not all(text.split(".")):
+            raise ScenarioError(source, where, f"{text!r} is not 'instance.port'")
+        return cls(*text.split("."))
+
+    def __str__(self) -> str:
+        return f"{self.instance}.{self.port}"
+
+
+@dataclass(frozen=True)
+class Instance:
+    name: str
+    fmu: Path
+    backend: str = "fmu"
+    parameters: dict = field(default_factory=dict)
+    open_inputs: tuple[str, ...] = ()
+    options: object = None                           # the backend's parsed options table
+    raw_options: dict = field(default_factory=dict)  # the same table as written
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``raw`` keeps the parsed table, from which every edit
+    re-validates; ``extensions`` holds each active extension's parsed tables."""
+    source: Path
+    name: str
+    description: str
+    stop_time: float
+    step_size: float
+    algorithm: str
+    instances: dict[str, Instance]
+    connections: tuple[tuple[PortRef, PortRef], ...]
+    record: tuple[PortRef, ...]
+    extensions: dict[str, object] = field(default_factory=dict)
+    raw: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.stop_time / self.step_size))
+
+    # ------------------------------------------------------------------ edits
+    def with_overrides(self, overrides: dict) -> "Scenario":
+        """A copy with overrides applied and validated again. Keys are dotted paths, e.g.
+        ``{"instances.ctrl_a.parameters.r": 0.01, "scenario.stop_time": 5}``, or tuples of
+        keys for names that contain dots (``("instances", "arm", "parameters", "joint.q0")``)."""
+        raw = copy.deepcopy(self.raw)
+        for path, value in overrides.items():
+            node = raw
+            keys = list(path) if isinstance(path, tuple) else path.split(".")
+            path = ".".join(keys)
+            for key in keys[:-1]:
+                if not isinstance(node.get(key, {}), dict):
+                    raise ScenarioError(self.source, path, f"{key} is not a table")
+                node = node.setdefault(key, {})
+            node[keys[-1]] = value
+        return parse(raw, self.source)
+
+    def connections_of(self, instance: str) -> list[tuple[PortRef, PortRef]]:
+        return [(a, b) for a, b in self.connections if instance in (a.instance, b.instance)]
+
+    def without(self, instance: str) -> "Scenario":
+        """The scenario without `instance`, its connections and recorded signals; every
+        extension drops its references too."""
+        self._known(instance, "without")
+        raw = copy.deepcopy(self.raw)
+        del raw["instances"][instance]
+        wiring = raw.get("wiring", {})
+        if "connections" in wiring:
+            wiring["connections"] = [[a, b] for (a, b), (pa, pb) in zip(wiring["connections"], self.connections)
+                                     if instance not in (pa.instance, pb.instance)]
+        if "signals" in raw.get("record", {}):
+            raw["record"]["signals"] = [s for s, p in zip(raw["record"]["signals"], self.record)
+                                        if p.instance != instance]
+        for name in self.extensions:
+            ext = extensions.EXTENSIONS.get(name)
+            tables = {t: raw[t] for t in ext.tables if t in raw}
+            for t, value in ext.without(copy.deepcopy(tables), instance).items():
+                raw[t] = value
+        return parse(raw, self.source)
+
+    def subsystem(self, names, *, name: str | None = None, stop_time: float | None = None) -> "Scenario":
+        """The instances `names` (in declaration order) and the connections among them,
+        as a scenario of its own without extensions or recorded signals."""
+        keep = set(names)
+        for n in keep:
+            self._known(n, "subsystem")
+        raw = {"scenario": {"name": name or f"{self.name}-subsystem",
+                            "stop_time": self.stop_time if stop_time is None else stop_time,
+                            "step_size": self.step_size, "algorithm": self.algorithm},
+               "instances": {n: copy.deepcopy(self.raw["instances"][n]) for n in self.instances if n in keep},
+               "wiring": {"connections": [[str(a), str(b)] for a, b in self.connections
+                                          if a.instance in keep and b.instance in keep]}}
+        for spec, inst in zip(raw["instances"].values(), (self.instances[n] for n in raw["instances"])):
+            spec["fmu"] = str(inst.fmu)  # resolved: the subsystem may be parsed from elsewhere
+        return parse(raw, self.source)
+
+    def connect(self, source: str, destination: str) -> "Scenario":
+        """The scenario with one more connection ``source -> destination``."""
+        raw = copy.deepcopy(self.raw)
+        raw.setdefault("wiring", {}).setdefault("connections", []).append([source, destination])
+        return parse(raw, self.source)
+
+    def with_open_inputs(self, instance: str, ports) -> "Scenario":
+        """The scenario with `ports` of `instance` deliberately left unconnected."""
+        self._known(instance, "with_open_inputs")
+        raw = copy.deepcopy(self.raw)
+        spec = raw["instances"][instance]
+        spec["open_inputs"] = list(dict.fromkeys([*spec.get("open_inputs", []), *ports]))
+        return parse(raw, self.source)
+
+    def with_backend(self, instance: str, backend: str, options: dict | None = None) -> "Scenario":
+        """The scenario with `instance` on another backend (its options table replaced)."""
+        self._known(instance, "with_backend")
+        raw = copy.deepcopy(self.raw)
+        spec = raw["instances"][instance]
+        spec.pop(self.instances[instance].backend, None)
+        spec["backend"] = backend
+        if options is not None:
+            spec[backend] = copy.deepcopy(options)
+        return parse(raw, self.source)
+
+    def _known(self, instance: str, what: str) -> None:
+        if instance not in self.instances:
+            raise ScenarioError(self.source, "instances", f"{what}: no instance {instance!r}")
+
+
+# ---------------------------------------------------------------------- files
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file. A bare name is looked up in the scenario
+    folder (``paths.scenario_dir``)."""
+    path = resolve_path(path)
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise ScenarioError(path, "file", "does not exist (see `exo-cosim list`)") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(path, "TOML", str(e)) from None
+    return parse(raw, path)
+
+
+def resolve_path(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.exists() and not path.is_absolute() and len(path.parts) == 1:
+        try:
+            candidate = paths.scenario_dir() / (path.name if path.suffix else path.name + ".toml")
+        except NotFoundError:
+            return path
+        if candidate.exists():
+            return candidate
+    return path
+
+
+def list_scenarios() -> list[Path]:
+    """The scenario files of the scenario folder (data files such as subject profiles,
+    which have no [scenario] table, are left out)."""
+    out = []
+    for p in sorted(paths.scenario_dir().glob("*.toml")):
+        try:
+            with open(p, "rb") as f:
+                if "scenario" in tomllib.load(f):
+                    out.append(p)
+        except (OSError, tomllib.TOMLDecodeError):
+            out.append(p)  # listed, and reported as invalid
+    return out
+
+
+# ---------------------------------------------------------------------- validation
+def _fmu_path(src: Path, text: str, where: str) -> Path:
+    path = Path(text)
+    if path.suffix != ".fmu":
+        try:
+            folder = paths.fmu_dir()
+        except NotFoundError as e:
+            raise ScenarioError(src, where, f"FMU {text!r}: {e}") from None
+        path = folder / f"{text}.fmu"
+        if not path.is_file():
+            raise ScenarioError(src, where, f"FMU {path} does not exist (build them with `make fmus`; "
+                                f"FMUs are looked for in {paths.fmu_search_note()})")
+    elif not path.is_absolute():
+        path = (src.parent / path).resolve()
+    if not path.is_file():
+        raise ScenarioError(src, where, f"FMU {path} does not exist (check the path)")
+    return path
+
+
+def _parameters(table: Table) -> dict:
+    params = {}
+    for key, value in table.value.items():
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise table.error(key, "empty list")
+        for v in values:
+            if not isinstance(v, (bool, int, float, str)):
+                raise table.error(key, f"must be a number, boolean, string or a list of them, got {v!r}")
+            if isinstance(v, float) and not math.isfinite(v):
+                raise table.error(key, f"must be finite, got {v}")
+        params[key] = value
+    return params
+
+
+def _instance(src: Path, name: str, spec: Table) -> Instance:
+    backend_name = spec.string("backend", default="fmu")
+    backend = get_backend(backend_name)
+    if backend is None:
+        raise spec.error("backend", f"{backend_name!r} is not a backend (known: {', '.join(BACKENDS.names())})")
+    options_key = [backend_name] if backend_name != "fmu" else []
+    for key in spec.keys():
+        if key not in INSTANCE_KEYS and key != backend_name and get_backend(key) is not None:
+            raise spec.error(key, f"only an instance with backend = {key!r} takes a {key} table")
+    spec.only(*INSTANCE_KEYS, *options_key)
+    fmu = _fmu_path(src, spec.string("fmu"), spec.field("fmu"))
+    params = _parameters(spec.table("parameters"))
+    open_inputs = spec.strings("open_inputs", default=[])
+    options_raw = spec.value.get(backend_name) if backend_name != "fmu" else None
+    options = backend.parse_options(spec.table(backend_name) if options_key else None, options_raw is not None)
+    return Instance(name, fmu, backend_name, params, tuple(open_inputs), options, dict(options_raw or {}))
+
+
+def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
+    """Validate a parsed scenario table (see the module docstring for the schema)."""
+    src = Path(source)
+    top = Table(raw, src)
+    owned = extensions.owners()
+    for key in top.keys():
+        if key not in ENGINE_TABLES and key not in owned:
+            raise top.error(key, f"unknown key (allowed: {', '.join([*ENGINE_TABLES, *owned])})")
+    head = top.table("scenario", required=True)
+    head.only("name", "description", "stop_time", "step_size", "algorithm", "notes")
+    name = head.string("name")
+    description = head.string("description", default="")
+    head.string("notes", default="")
+    stop_time = head.number("stop_time", positive=True)
+    step_size = head.number("step_size", default=1e-3, positive=True)
+    steps = round(stop_time / step_size)
+    if abs(steps * step_size - stop_time) > 1e-9 * stop_time:
+        raise head.error("stop_time", f"{stop_time} s is not a whole number of {step_size} s steps")
+    algorithm = head.string("algorithm", default="gauss-seidel", choices=ALGORITHMS)
+
+    inst_table = top.table("instances", required=True)
+    if not inst_table.value:
+        raise top.error("instances", "no instances")
+    instances = {iname: _instance(src, iname, inst_table.table(iname)) for iname in inst_table.keys()}
+
+    wiring = top.table("wiring")
+    wiring.only("connections")
+    conn_list = wiring.value.get("connections", [])
+    if not isinstance(conn_list, list):
+        raise wiring.error("connections", "must be a list of [\"src.port\", \"dst.port\"] pairs")
+    connections = []
+    for i, pair in enumerate(conn_list):
+        where = f"wiring.connections[{i}]"
+        if not (isinstance(pair, list) and len(pair) == 2):
+            raise ScenarioError(src, where, f"must be a pair [\"src.port\", \"dst.port\"], got {pair!r}")
+        a, b = (PortRef.parse(p, src, where) for p in pair)
+        for ref in (a, b):
+            if ref.instance not in instances:
+                raise ScenarioError(src, where, f"unknown instance {ref.instance!r} in {str(ref)!r}")
+        connections.append((a, b))
+
+    rec = top.table("record")
+    rec.only("signals")
+    signals = rec.value.get("signals", [])
+    if not isinstance(signals, list):
+        raise rec.error("signals", "must be a list of 'instance.port'")
+    record = tuple(PortRef.parse(s, src, f"record.signals[{i}]") for i, s in enumerate(signals))
+    for i, ref in enumerate(record):
+        if ref.instance not in instances:
+            raise ScenarioError(src, f"record.signals[{i}]", f"unknown instance {ref.instance!r} in {str(ref)!r}")
+
+    scenario = Scenario(src, name, description, stop_time, step_size, algorithm, instances, tuple(connections),
+                        record, {}, raw=copy.deepcopy(raw))
+    by_extension: dict[str, dict[str, Table]] = {}
+    for key in top.keys():
+        if key in owned:
+            by_extension.setdefault(owned[key][0], {})[key] = top.table(key)
+    for ext_name, tables in by_extension.items():
+        scenario.extensions[ext_name] = extensions.EXTENSIONS.get(ext_name).parse(tables, scenario)
+    return scenario

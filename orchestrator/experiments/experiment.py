@@ -1,0 +1,157 @@
+"""Running a scenario as one of the papers' experiments: its subjects and roles, the
+run through the engine's one pipeline, and its metrics.
+
+``run`` is ``cosim.run_scenario`` with an optional sensitivity ``Variant``, which
+changes FMU parameters and the subjects' profiles of the run and of its calibration.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..cosim import Preparation, RunResult, Scenario, Trace, require_simulation, run_scenario
+from . import metrics
+from .subjects import assign_roles, group_pair, load_subjects
+from .tables import ExperimentTables
+
+DATA = Path(__file__).resolve().parent / "data"
+EXTENSION = "experiments"  # the name this extension is registered under
+
+
+def tables_of(scenario: Scenario) -> ExperimentTables:
+    """The experiment tables of a scenario (empty if it has none)."""
+    return scenario.extensions.get(EXTENSION) or ExperimentTables()
+
+
+def paper_data(name: str = "paper_a") -> dict:
+    with open(DATA / f"{name}.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+# ---------------------------------------------------------------------- variants
+def _profile_map(spec: dict):
+    """A profile map of data/paper_a.toml as a function of one human_hand profile."""
+    def apply(profile: dict) -> dict:
+        p = dict(profile)
+        p.update(spec.get("set", {}))
+        if "deficit_from" in spec:
+            src = spec["deficit_from"]
+            d = (p[src["parameter"]] - src["base"]) / src["slope"]
+            for name, (base, slope) in spec["linear"].items():
+                p[name] = base + slope * d
+            for name, low in spec.get("floor", {}).items():
+                p[name] = max(low, p[name])
+        return p
+    return apply
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A sensitivity variant: parameter overrides for every instance of an FMU, and a map
+    of the subjects' human_hand profiles. It applies to the calibration run too."""
+    name: str
+    description: str
+    fmu_parameters: dict = field(default_factory=dict)  # FMU name -> {parameter: value}
+    profile_map: object = None                          # callable(dict) -> dict, or None
+    only_if: dict | None = None                         # {parameter, default, above}
+
+    def applies_to(self, parameters: dict) -> bool:
+        if self.only_if is None:
+            return True
+        c = self.only_if
+        return parameters.get(c["parameter"], c["default"]) > c["above"]
+
+    def apply(self, scenario: Scenario) -> Scenario:
+        overrides = {}
+        for name, inst in scenario.instances.items():
+            params = self.fmu_parameters.get(inst.fmu.stem, {})
+            if params and self.applies_to(inst.parameters):
+                overrides.update({("instances", name, "parameters", k): v for k, v in params.items()})
+        return scenario.with_overrides(overrides) if overrides else scenario
+
+    @classmethod
+    def all(cls, data: dict | None = None) -> list["Variant"]:
+        """The variants of data/paper_a.toml, baseline first."""
+        data = data or paper_data()
+        maps = data.get("profile_maps", {})
+        return [cls(v["name"], v["description"], v.get("fmu_parameters", {}),
+                    _profile_map(maps[v["profile_map"]]) if "profile_map" in v else None, v.get("only_if"))
+                for v in data["variants"]]
+
+
+# ---------------------------------------------------------------------- subjects
+def prepare_subjects(scenario: Scenario, *, progress: bool = False, variant: Variant | None = None) -> Preparation:
+    """The subject assignment (after the calibration run when roles are "auto") and the
+    human_hand parameters that the assigned subjects' profiles give."""
+    sub = tables_of(scenario).subjects
+    if sub is None:
+        return Preparation(metadata={"subjects": {}, "calibration": {}})
+    pair = group_pair(sub.group)
+    calibration = {}
+    if sub.roles == "auto":
+        from ..cosim import load
+        cal = load(sub.calibration)
+        overrides = {"subjects.group": sub.group, "subjects.roles": "none"}
+        if sub.calibration_time:
+            overrides["scenario.stop_time"] = sub.calibration_time
+        cal_result = run(cal.with_overrides(overrides), progress=progress, variant=variant)
+        errors = {}
+        for role, arm in tables_of(cal).arms.items():
+            subject = cal_result.metadata["subjects"][arm["human"]]
+            errors[subject] = cal_result.metrics["arms"][role]["L2_e"]
+        pair = list(assign_roles(errors))
+        calibration = {"scenario": str(cal.source), "L2_e_alone": errors, "master": pair[0], "follower": pair[1]}
+    assignment = dict(zip(sub.humans, pair))
+    profiles = load_subjects()
+    parameters = {inst: dict(profiles[subj]["human_hand"]) for inst, subj in assignment.items()}
+    if variant is not None and variant.profile_map is not None:
+        parameters = {inst: variant.profile_map(p) for inst, p in parameters.items()}
+    return Preparation(parameters, {"subjects": assignment, "calibration": calibration})
+
+
+def subjects_of(result: RunResult) -> dict[str, str]:
+    """Human instance -> subject of a run."""
+    return result.metadata.get("subjects", {})
+
+
+# ---------------------------------------------------------------------- runs and metrics
+def record_list(scenario: Scenario) -> list[str]:
+    """What the metrics and figures read."""
+    t = tables_of(scenario)
+    refs = [t.target] if t.target else []
+    for arm in t.arms.values():
+        a, c = arm["arm"], arm["controller"]
+        refs += [f"{a}.x", f"{a}.f_sensor", f"{c}.x_ref", f"{c}.tau", f"{c}.region", f"{c}.violation",
+                 f"{c}.barrier_margin"]
+        if "human" in arm:
+            refs.append(f"{arm['human']}.u")
+        if "estimator" in arm:
+            refs += [f"{arm['estimator']}.t_hat", f"{arm['estimator']}.f_hat"]
+    return refs
+
+
+def compute_metrics(scenario: Scenario, trace: Trace) -> dict:
+    """Every index of every arm, and their mean over the arms."""
+    t = tables_of(scenario)
+    per_arm = {}
+    target = trace[t.target] if t.target else None
+    for role, arm in t.arms.items():
+        a, c = arm["arm"], arm["controller"]
+        x = trace[f"{a}.x"]
+        per_arm[role] = metrics.arm_metrics(
+            trace.time, x, target if target is not None else trace[f"{c}.x_ref"], trace[f"{c}.x_ref"],
+            trace[f"{c}.tau"], trace[f"{a}.f_sensor"], trace[f"{c}.region"], trace[f"{c}.violation"],
+            trace[f"{arm['estimator']}.f_hat"] if "estimator" in arm else None)
+    return {"arms": per_arm, "mean": metrics.average(per_arm) if per_arm else {}}
+
+
+def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
+        variant: Variant | None = None) -> RunResult:
+    """Run one scenario under an optional sensitivity `variant`; write results.csv,
+    metadata.json, metrics.json and figure.png to `out_dir` if given."""
+    require_simulation(scenario)
+    if variant is not None:
+        scenario = variant.apply(scenario)
+    prepared = prepare_subjects(scenario, progress=progress, variant=variant)
+    return run_scenario(scenario, out_dir=out_dir, progress=progress, prepared=prepared)

@@ -1,0 +1,53 @@
+"""The papers' experiments as an extension of the engine: the ``[subjects]``,
+``[arms]`` and ``[metrics]`` tables of a scenario, the subjects' profiles before a run,
+the signals the metrics read, the metrics after it, and the run's figure. Registered
+under the entry-point group ``exo_cosim.extensions`` as ``experiments``; every run
+of such a scenario, through ``exo-cosim run``, ``reproduce`` or a plug-in's command
+(``hil``), gets its metrics this way."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..cosim import CosimError, Extension, Preparation, RunResult, Scenario, Trace
+from . import experiment, tables
+from .figures import run_figure
+
+
+class PaperExperiments(Extension):
+    tables = ("subjects", "arms", "metrics")
+
+    def parse(self, raw_tables, scenario: Scenario):
+        return tables.parse(raw_tables, scenario)
+
+    def without(self, raw_tables, instance: str):
+        return tables.without(raw_tables, instance)
+
+    def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
+        return experiment.prepare_subjects(scenario, progress=progress)
+
+    def record(self, scenario: Scenario) -> list[str]:
+        return experiment.record_list(scenario)
+
+    def evaluate(self, scenario: Scenario, trace: Trace) -> dict:
+        return experiment.compute_metrics(scenario, trace)
+
+    def save(self, result: RunResult, out_dir: Path) -> None:
+        run_figure(out_dir / "figure.png", experiment.tables_of(result.scenario), result)
+
+    def summary(self, result: RunResult) -> list[str]:
+        return [f"{role:10s} L2[e] {m['L2_e'] * 1e3:8.3f} mm (vs own reference {m['L2_e_ref'] * 1e3:.3f} mm)  "
+                f"L2[tau] {m['L2_tau']:.4f} N.m  in human region {m['fraction_in_human_region']:.0%}  "
+                f"barrier violations {m['barrier_violations']}"
+                for role, m in result.metrics.get("arms", {}).items()]
+
+    # options of every command that loads a scenario
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--group", type=int, choices=(1, 2, 3), help="the subject group (overrides the file)")
+
+    def overrides(self, args: argparse.Namespace, scenario: Scenario) -> dict:
+        if getattr(args, "group", None) is None:
+            return {}
+        if experiment.tables_of(scenario).subjects is None:
+            raise CosimError(f"{scenario.source}: --group needs a [subjects] table in the scenario")
+        return {"subjects.group": args.group}

@@ -1,0 +1,90 @@
+"""The experiments' scenario tables: ``[subjects]``, ``[arms.ROLE]`` and ``[metrics]``.
+
+Schema (every key is checked)::
+
+    [subjects]      group (1..3), roles ("none" | "fixed" | "auto"), humans (two
+                    instance names, in role order: master first), calibration (scenario
+                    file run alone first when roles = "auto"), calibration_time (s)
+    [arms.ROLE]     arm, controller, human, estimator: instances whose signals the
+                    metrics read
+    [metrics]       target = "instance.port" (the true target)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..cosim import PortRef, Scenario, Table
+from ..cosim.scenario import resolve_path
+from .subjects import ROLE_MODES, Subjects
+
+ARM_KEYS = ("arm", "controller", "human", "estimator")
+
+
+@dataclass(frozen=True)
+class ExperimentTables:
+    subjects: Subjects | None = None
+    arms: dict[str, dict[str, str]] = field(default_factory=dict)
+    target: str | None = None
+
+
+def parse(tables: dict[str, Table], scenario: Scenario) -> ExperimentTables:
+    instances = scenario.instances
+    arms = {}
+    if "arms" in tables:
+        for role in tables["arms"].keys():
+            spec = tables["arms"].table(role)
+            spec.only(*ARM_KEYS)
+            for key in ("arm", "controller"):
+                spec.string(key)
+            for key in spec.keys():
+                if spec.string(key) not in instances:
+                    raise spec.error(key, f"unknown instance {spec.value[key]!r}")
+            arms[role] = dict(spec.value)
+
+    target = None
+    if "metrics" in tables:
+        metrics = tables["metrics"]
+        metrics.only("target")
+        if "target" in metrics:
+            ref = PortRef.parse(metrics.value["target"], scenario.source, metrics.field("target"))
+            if ref.instance not in instances:
+                raise metrics.error("target", f"unknown instance in {str(ref)!r}")
+            target = str(ref)
+
+    subjects = None
+    if "subjects" in tables:
+        sub = tables["subjects"]
+        sub.only("group", "roles", "humans", "calibration", "calibration_time")
+        group = sub.integer("group", lo=1, hi=3)
+        roles = sub.string("roles", default="none", choices=ROLE_MODES)
+        humans = sub.value.get("humans")
+        if not (isinstance(humans, list) and len(humans) == 2 and all(isinstance(h, str) and h in instances
+                                                                        for h in humans)):
+            raise sub.error("humans", f"must name two human_hand instances, got {humans!r}")
+        calibration = None
+        if roles == "auto":
+            calibration = resolve_path(scenario.source.parent / sub.string("calibration"))
+            if not calibration.is_file():
+                raise sub.error("calibration", f"{calibration} does not exist")
+        ctime = sub.number("calibration_time", positive=True) if "calibration_time" in sub else None
+        subjects = Subjects(group, roles, tuple(humans), calibration, ctime)
+    return ExperimentTables(subjects, arms, target)
+
+
+def without(tables: dict[str, dict], instance: str) -> dict[str, dict]:
+    """Drop `instance` from the tables: an arm's optional members that name it, a
+    metrics target on it; an arm whose arm or controller it is, or a subjects table
+    whose humans include it, cannot stand without it and go too."""
+    out = dict(tables)
+    if "arms" in out:
+        arms = {}
+        for role, spec in out["arms"].items():
+            if instance in (spec.get("arm"), spec.get("controller")):
+                continue
+            arms[role] = {k: v for k, v in spec.items() if v != instance}
+        out["arms"] = arms
+    if "metrics" in out and str(out["metrics"].get("target", "")).split(".")[0] == instance:
+        out["metrics"] = {k: v for k, v in out["metrics"].items() if k != "target"}
+    if "subjects" in out and instance in out["subjects"].get("humans", []):
+        del out["subjects"]
+    return out
