@@ -21,16 +21,19 @@ BENCH_CFLAGS := $(WARN) -O3
 
 COMMON_DIR := fmus/common
 COMMON_SRC := $(wildcard $(COMMON_DIR)/*.c)
-COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h) $(COMMON_DIR)/fmugen.py Makefile
+COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h $(COMMON_DIR)/fmugen/*.py) Makefile
+# the generator: a package in fmus/common (python -m fmugen)
+FMUGEN := PYTHONPATH=$(COMMON_DIR) $(PY) -m fmugen
 
-# Every FMU as variant:folder. One folder may build several variants.
+# Every FMU as variant:folder. One folder may build several variants. The one list:
+# tests/conftest.py reads it through `make -s print-variants`.
 FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test fmus bench venv sysdeps ctests testlibs lint clean
+.PHONY: run test fmus bench venv sysdeps ctests testlibs lint clean print-variants
 
 # ---------------------------------------------------------------- environment
 sysdeps:
@@ -54,7 +57,7 @@ venv: $(STAMP)
 # a ctypes library of the dynamics for the pinocchio tests, and a benchmark.
 define FMU_RULES
 $(BUILD)/gen/$(1)/model_vars.h: fmus/$(2)/variables.toml $$(wildcard fmus/$(2)/*.py fmus/$(2)/*.html fmus/*/urdf/*) $(COMMON_DEPS) | $(STAMP)
-	$(PY) $(COMMON_DIR)/fmugen.py generate fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1)
+	$(FMUGEN) generate fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1)
 
 $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
@@ -62,7 +65,7 @@ $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c f
 	  $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
 $(BUILD)/fmus/$(1).fmu: $(BUILD)/bin/$(1).so $$(wildcard fmus/$(2)/resources/*)
-	$(PY) $(COMMON_DIR)/fmugen.py package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) $$< $$@
+	$(FMUGEN) package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) $$< $$@
 
 $(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
@@ -94,6 +97,10 @@ $(STEPPER): orchestrator/cosim/native/stepper.c Makefile
 fmus: $(FMU_FILES) $(STEPPER)
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
+
+# one variant:folder a line, for tests/conftest.py
+print-variants:
+	@printf '%s\n' $(FMU_VARIANTS)
 
 # ---------------------------------------------------------------- jobs
 lint: | $(STAMP)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import ctypes
 import importlib.util
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -11,14 +13,28 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = ROOT / "build"
-ARM_VARIANTS = {"exo_arm": "urdf/exo_arm2.urdf", "exo_arm5": "urdf/exo_arm5.urdf"}
-ARM_FMUS = ["exo_arm", "exo_arm5"]
-ALL_FMUS = ARM_FMUS + ["human_hand", "target", "intention_estimator", "blf_controller"]
-FOLDER = {"exo_arm": "exo_arm", "exo_arm5": "exo_arm", "human_hand": "human_hand", "target": "target",
-          "intention_estimator": "intention_estimator", "blf_controller": "blf_controller"}
 
 sys.path.insert(0, str(ROOT / "fmus" / "common"))
 import fmugen  # noqa: E402,F401  (re-exported to the tests)
+
+
+def _fmu_variants() -> dict[str, str]:
+    """variant -> folder, in build order, from the Makefile's FMU_VARIANTS (the one list)."""
+    # a make running this conftest (make test) must not hand its jobserver or flags down
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+    proc = subprocess.run(["make", "-s", "--no-print-directory", "print-variants"], cwd=ROOT, env=env,
+                          capture_output=True, text=True)
+    if proc.returncode != 0 or not proc.stdout.split():
+        raise RuntimeError(f"`make -s print-variants` failed in {ROOT}: {proc.stderr.strip()}")
+    return dict(item.split(":", 1) for item in proc.stdout.split())
+
+
+FOLDER = _fmu_variants()
+ALL_FMUS = list(FOLDER)
+ARM_FMUS = [name for name, folder in FOLDER.items() if folder == "exo_arm"]
+# variant -> URDF (relative to fmus/exo_arm), from the arm's variable table
+_ARM_TABLE = fmugen.read_table(ROOT / "fmus" / "exo_arm" / "variables.toml")
+ARM_VARIANTS = {name: _ARM_TABLE["variants"][name]["urdf"] for name in ARM_FMUS}
 
 
 def _load_urdf_chain():

@@ -1,6 +1,7 @@
 """Each .fmu ships what its variable table generates, validates cleanly, documents
 its ports, and rebuilds from its own sources/ with `fmpy compile`."""
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -11,7 +12,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from conftest import ALL_FMUS, FOLDER, ROOT, fmu_path, fmugen
-from orchestrator.fmu_backend import FmuComponent
+from orchestrator.cosim.fmu import FmuComponent
 
 # per FMU: start values that make it move, and outputs to compare
 RUN = {
@@ -78,6 +79,85 @@ def test_table_errors_name_the_field(tmp_path):
     bad.write_text('[fmu]\nname = "x"\ninternal_step = "h"\n[variants.x]\n'
                    '[[var]]\nname = "h"\ncausality = "parameter"\nstart = 0.001\nunits = "s"\n')
     with pytest.raises(fmugen.TableError, match=r"var\[0\] \(h\): unknown keys \['units'\]"):
+        fmugen.load_model(bad, "x")
+
+
+def _named_value_enums(header: str) -> dict[str, dict[str, int]]:
+    """variable -> {constant: value} from model_vars.h's "Named values of" enums."""
+    blocks = re.findall(r"/\* Named values of (\S+) \(variables.toml: values\) \*/\nenum \{\n(.*?)\n\};",
+                        header, re.S)
+    return {var: {c: int(v) for c, v in re.findall(r"^\s+([A-Z0-9_]+) = (-?\d+),?$", body, re.M)}
+            for var, body in blocks}
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_named_value_constants_match_the_table(name):
+    model = table_model(name)
+    with zipfile.ZipFile(fmu_path(name)) as zf:
+        header = zf.read("sources/model_vars.h").decode()
+    expected = {v.name: {v.value_constant(n): value for n, value in v.values.items()}
+                for v in model.variables if v.values}
+    assert _named_value_enums(header) == expected
+    md = {v.name: v for v in read_model_description(str(fmu_path(name))).modelVariables}
+    for var in model.variables:
+        for vname, value in var.values.items():
+            assert f"{value} = {vname}" in md[var.name].description
+        if var.values:  # the C code compares with the names, not with numbers
+            for src in (ROOT / "fmus" / FOLDER[name]).glob("*.c"):
+                magic = re.findall(rf"V\({var.c_name}\)\s*[!=<>]=?\s*-?\d", src.read_text())
+                assert not magic, f"{src.name}: {magic}"
+
+
+def test_the_named_values_cover_the_integer_selectors():
+    """The enumerations in use: a renamed value breaks the C code, so it should break here first."""
+    names = {(name, var.name): dict(var.values) for name in ALL_FMUS
+             for var in table_model(name).variables if var.values}
+    assert names == {
+        ("target", "kind"): {"multisine": 0, "circle": 1, "table": 2},
+        ("intention_estimator", "mode"): {"goal_integration": 0, "adaptive_impedance": 1},
+        ("blf_controller", "mode"): {"region_blf": 0, "impedance": 1, "pd": 2, "tan_blf": 3},
+    }
+
+
+# a variable "mode" (Integer parameter, start 0, bounds [0, 3]) with these fields changed
+BAD_VALUES = [
+    ({"values": "{ 2bad = 0, ok = 1 }"}, r"values: name '2bad' is not a C identifier"),
+    ({"values": "{ a = 0, b = 0 }"}, r"values: b and a both have the value 0"),
+    ({"values": "{ a = 0, A = 1 }"}, r"values: names 'a' and 'A' give the same constant"),
+    ({"values": "{ a = 0, b = 5 }"}, r"values: b = 5 outside \[0, 3\]"),
+    ({"values": "{ a = 0, b = true }"}, r"values: b = True is not an integer"),
+    ({"values": "{ a = 0, b = 1.5 }"}, r"values: b = 1.5 is not an integer"),
+    ({"values": "{}"}, r"values: must be a non-empty table"),
+    ({"values": "[0, 1]"}, r"values: must be a non-empty table"),
+    ({"values": "{ a = 1, b = 2 }"}, r"var\[1\] \(mode\): start value 0 is none of the named values \[1, 2\]"),
+    ({"values": "{ a = 0 }", "type": '"Real"'}, r"values: only Integer variables take named values, not Real"),
+    ({"values": "{ num_scalars = 0 }", "name": '"model"'},
+     r"var model: values: num_scalars: constant MODEL_NUM_SCALARS clashes"),
+]
+
+
+@pytest.mark.parametrize("fields, message", BAD_VALUES)
+def test_malformed_named_values_are_rejected(tmp_path, fields, message):
+    var = {"name": '"mode"', "type": '"Integer"', "causality": '"parameter"', "start": "0",
+           "min": "0", "max": "3"} | fields
+    bad = tmp_path / "variables.toml"
+    bad.write_text('[fmu]\nname = "x"\ninternal_step = "h"\n[variants.x]\n'
+                   '[[var]]\nname = "h"\ncausality = "parameter"\nstart = 0.001\n'
+                   "[[var]]\n" + "".join(f"{k} = {v}\n" for k, v in var.items()))
+    with pytest.raises(fmugen.TableError, match=message) as err:
+        fmugen.load_model(bad, "x")
+    assert str(bad) in str(err.value)
+
+
+def test_two_variables_may_not_share_a_constant(tmp_path):
+    bad = tmp_path / "variables.toml"
+    bad.write_text('[fmu]\nname = "x"\ninternal_step = "h"\n[variants.x]\n'
+                   '[[var]]\nname = "h"\ncausality = "parameter"\nstart = 0.001\n'
+                   '[[var]]\nname = "a_b"\ntype = "Integer"\ncausality = "parameter"\nstart = 0\n'
+                   'values = { c = 0 }\n'
+                   '[[var]]\nname = "a"\ntype = "Integer"\ncausality = "parameter"\nstart = 0\n'
+                   'values = { b_c = 0 }\n')
+    with pytest.raises(fmugen.TableError, match=r"var a: values: b_c: constant A_B_C is also a_b.c's"):
         fmugen.load_model(bad, "x")
 
 

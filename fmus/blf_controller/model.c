@@ -144,7 +144,7 @@ static void tan_blf(const Instance *c, Control *o, double t)
     b1 *= b1;
     b2 *= b2;
     o->P = 0.0;
-    o->region = 1; /* the robot leads everywhere in this mode */
+    o->region = 1; /* the robot leads everywhere in MODE_TAN_BLF */
     o->margin = eps - e1n;
     o->violation = s >= 0.5 || hi * e2sq >= rho * rho || b1 < 1e-12;
     o->V1 = eps * eps / M_PI_VALUE * tan(M_PI_VALUE * fmin(s, 0.5 - 1e-12));
@@ -183,7 +183,7 @@ static void compute(const Instance *c, Control *o, double t)
         o->z[i] = o->x[i] - V(x_ref)[i];
         o->zd[i] = o->xd[i] - V(xd_ref)[i];
     }
-    if (V(mode) == 3) {
+    if (V(mode) == MODE_TAN_BLF) {
         tan_blf(c, o, t);
         saturate(c, o);
         return;
@@ -208,11 +208,11 @@ static void compute(const Instance *c, Control *o, double t)
     /* V1 stays finite past the barrier: the denominator is floored */
     o->V1 = 0.5 * log(kd * kd / fmax(kd * kd - o->P * o->P, 1e-30 * kd * kd));
     for (i = 0; i < 2; i++) {
-        if (V(mode) == 1) { /* target impedance M_d zdd + B_d zd + K_d z = f_e, by computed torque */
+        if (V(mode) == MODE_IMPEDANCE) { /* target impedance M_d zdd + B_d zd + K_d z = f_e, by computed torque */
             o->alpha[i] = o->xd[i];
             o->alphad[i] = V(xdd_ref)[i] + (V(f_sensor)[i] - V(B_d)[i] * o->zd[i] - V(K_d)[i] * o->z[i]) / V(M_d)[i];
         } else {
-            double b = V(mode) == 0 ? V(beta) : 0.0;
+            double b = V(mode) == MODE_REGION_BLF ? V(beta) : 0.0;
             o->alpha[i] = V(xd_ref)[i] - b * o->dP[i];
             o->alphad[i] = V(xdd_ref)[i] - b * (o->d2P[i][0] * o->zd[0] + o->d2P[i][1] * o->zd[1]);
         }
@@ -229,14 +229,14 @@ static void compute(const Instance *c, Control *o, double t)
     for (i = 0; i < 2; i++) {
         double model = 0.0;
         for (j = 0; j < K; j++) model += o->Yd[i][j] * S(theta)[j];
-        if (V(mode) == 0 && o->violation) { /* bounded restoring force toward the reference */
+        if (V(mode) == MODE_REGION_BLF && o->violation) { /* bounded restoring force toward the reference */
             double nz = sqrt(zz);
             o->f[i] = -V(restore_force) * o->z[i] / nz - V(K_s)[i] * o->zd[i];
-        } else if (V(mode) == 0) {
+        } else if (V(mode) == MODE_REGION_BLF) {
             o->f[i] = o->g[i] - V(K_s)[i] * o->v[i] + model - (o->region ? 1.0 : 0.0) * V(f_sensor)[i];
-        } else if (V(mode) == 1) {
+        } else if (V(mode) == MODE_IMPEDANCE) {
             o->f[i] = model - V(f_sensor)[i]; /* M_x a_d + C_x xd + G_x - f_e */
-        } else {
+        } else { /* MODE_PD */
             o->f[i] = -V(K_p)[i] * o->z[i] - V(K_v)[i] * o->zd[i];
         }
     }
@@ -276,7 +276,7 @@ fmi2Status model_substep(Instance *c, double t, double h)
     Control o;
     double next[K];
     int j;
-    if (V(mode) == 3) {
+    if (V(mode) == MODE_TAN_BLF) {
         double c_next[4];
         compute(c, &o, t);
         if (o.violation) return fmi2OK; /* no adaptation while restoring */
@@ -287,7 +287,7 @@ fmi2Status model_substep(Instance *c, double t, double h)
         memcpy(S(c_hat), c_next, sizeof c_next);
         return fmi2OK;
     }
-    if (V(mode) != 0 || V(gamma) == 0.0) return fmi2OK;
+    if (V(mode) != MODE_REGION_BLF || V(gamma) == 0.0) return fmi2OK;
     compute(c, &o, t);
     if (o.violation) return fmi2OK; /* no adaptation while restoring */
     for (j = 0; j < K; j++) { /* eq. (24), forward Euler over the sample */

@@ -1,6 +1,6 @@
 """Start values of the blf_controller's own arm model, from the exo_arm's 2-DOF URDF:
 the link lengths and the planar base parameters theta (see doc.html), so that the
-default controller model matches the default arm. fmugen.py calls start_values()."""
+default controller model matches the default arm. fmugen calls start_values()."""
 from __future__ import annotations
 
 import importlib.util

@@ -1,7 +1,7 @@
 /* The FMI 2.0 co-simulation glue, written once and compiled into every FMU.
  *
  * An FMU folder provides:
- *   - variables.toml, from which fmugen.py generates model_vars.h
+ *   - variables.toml, from which fmugen (fmus/common/fmugen/) generates model_vars.h
  *     (ModelVariables, the VR_* enum, MODEL_VARIABLES[] and start values);
  *   - model.h, defining ModelState (all internal state, plain data, no pointers)
  *     and including model_vars.h;

@@ -1,6 +1,6 @@
 """Read a serial-chain URDF into the exo_arm FMU's parameter start values.
 
-fmugen.py calls :func:`start_values` while generating each variant, so the URDF
+fmugen calls :func:`start_values` while generating each variant, so the URDF
 files in ``urdf/`` are the single source of the default geometry, inertia and
 limits. The tests load the same files into pinocchio.
 

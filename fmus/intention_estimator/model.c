@@ -41,7 +41,7 @@ static AxisEstimate estimate(const Instance *c, int i, double t)
 {
     AxisEstimate a;
     double x = V(x)[i], xd = V(xd)[i], F = -V(f_sensor)[i];
-    if (V(mode) == 0) {
+    if (V(mode) == MODE_GOAL_INTEGRATION) {
         a.t_hat = S(th)[i];
         a.td_hat = xd + (V(K_e)[i] * (x - S(th)[i]) - F) / V(B_e)[i];
         a.e = a.q = 0.0;
@@ -70,7 +70,7 @@ fmi2Status model_validate(Instance *c)
     for (i = 0; i < M; i++) {
         st = fmu_worst(st, fmu_require(c, V(K_e)[i] > 0.0, VR_K_e + i, "must be > 0"));
         st = fmu_worst(st, fmu_require(c, V(B_e)[i] > 0.0, VR_B_e + i, "must be > 0"));
-        if (V(mode) == 1) {
+        if (V(mode) == MODE_ADAPTIVE_IMPEDANCE) {
             st = fmu_worst(st, fmu_require(c, V(K_e)[i] >= V(K_min) && V(K_e)[i] <= V(K_max), VR_K_e + i,
                                            "the initial stiffness must lie in [K_min, K_max]"));
             st = fmu_worst(st, fmu_require(c, V(B_e)[i] >= V(B_min) && V(B_e)[i] <= V(B_max), VR_B_e + i,
@@ -106,7 +106,7 @@ fmi2Status model_substep(Instance *c, double t, double h)
     for (i = 0; i < M; i++) {
         AxisEstimate a = estimate(c, i, t);
         double x = V(x)[i], xd = V(xd)[i];
-        if (V(mode) == 0) { /* exact solution of t^' = -(K/B) t^ + b, b held */
+        if (V(mode) == MODE_GOAL_INTEGRATION) { /* exact solution of t^' = -(K/B) t^ + b, b held */
             double rate = V(K_e)[i] / V(B_e)[i];
             double b = xd + (V(K_e)[i] * x + V(f_sensor)[i]) / V(B_e)[i];
             next.th[i] = b / rate + (S(th)[i] - b / rate) * exp(-rate * h);
@@ -137,8 +137,8 @@ void model_update_outputs(Instance *c)
         V(t_hat)[i] = a.t_hat;
         V(td_hat)[i] = a.td_hat;
         V(tdd_hat)[i] = (a.td_hat - S(vel_lp)[i]) / V(accel_filter_time);
-        V(K_hat)[i] = V(mode) == 0 ? V(K_e)[i] : S(K)[i];
-        V(B_hat)[i] = V(mode) == 0 ? V(B_e)[i] : S(B)[i];
+        V(K_hat)[i] = V(mode) == MODE_GOAL_INTEGRATION ? V(K_e)[i] : S(K)[i];
+        V(B_hat)[i] = V(mode) == MODE_GOAL_INTEGRATION ? V(B_e)[i] : S(B)[i];
         V(Xi_hat)[i] = S(Xi)[i];
         V(f_hat)[i] = a.f_hat;
     }

@@ -1,11 +1,11 @@
 /* target: the moving target of the tracking task, with analytic t, td and tdd.
  *
- * kind 0, seeded random multi-sine (the papers say only "randomly moving"; a sum of
- * sines is the usual choice in the human-human tracking literature, Takagi et al.
- * 2017): per axis, t = c + sum_i (A/n) sin(w_i t + phi_i), with w_i uniform in
+ * KIND_MULTISINE (0), seeded random multi-sine (the papers say only "randomly
+ * moving"; a sum of sines is the usual choice in the human-human tracking
+ * literature, Takagi et al. 2017): per axis, t = c + sum_i (A/n) sin(w_i t + phi_i), with w_i uniform in
  * [f_min, f_max] (times 2 pi) and phi_i uniform in [0, 2 pi), so |t - c| <= A.
- * kind 1, circle: t = c + r (cos 2 pi f t, sin 2 pi f t).
- * kind 2, table: a natural cubic spline through the (time, x, y) rows of a CSV
+ * KIND_CIRCLE (1), circle: t = c + r (cos 2 pi f t, sin 2 pi f t).
+ * KIND_TABLE (2), table: a natural cubic spline through the (time, x, y) rows of a CSV
  * file, so td and tdd are continuous; before the first and after the last row the
  * target holds still. */
 #include <ctype.h>
@@ -153,7 +153,7 @@ fmi2Status model_initialize(Instance *c)
             S(freq)[k][i] = TWO_PI * (V(f_min) + (V(f_max) - V(f_min)) * rng_uniform(&rng));
             S(phase)[k][i] = TWO_PI * rng_uniform(&rng);
         }
-    return V(kind) == 2 ? load_table(c) : fmi2OK;
+    return V(kind) == KIND_TABLE ? load_table(c) : fmi2OK;
 }
 
 fmi2Status model_substep(Instance *c, double t, double h)
@@ -197,9 +197,9 @@ void model_update_outputs(Instance *c)
 {
     double t = fmu_time(c), out[3][M];
     int k, i;
-    if (V(kind) == 2) {
+    if (V(kind) == KIND_TABLE) {
         spline_at(c, t, out);
-    } else if (V(kind) == 1) {
+    } else if (V(kind) == KIND_CIRCLE) {
         double w = TWO_PI * V(frequency), cs = cos(w * t), sn = sin(w * t), r = V(radius);
         out[0][0] = V(centre)[0] + r * cs;
         out[0][1] = V(centre)[1] + r * sn;
@@ -220,7 +220,7 @@ void model_update_outputs(Instance *c)
             }
         }
     }
-    if (V(kind) != 2 && t < V(fade_in)) {
+    if (V(kind) != KIND_TABLE && t < V(fade_in)) {
         /* blend from rest at the centre: c + s(t)(p - c), s the quintic smoothstep,
            so position, velocity and acceleration all start at rest and stay continuous */
         double u = t / V(fade_in), T = V(fade_in);

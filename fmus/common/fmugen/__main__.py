@@ -1,0 +1,33 @@
+"""Command line: PYTHONPATH=fmus/common python -m fmugen ...
+
+    python -m fmugen variants TABLE                      # print the variant names
+    python -m fmugen generate TABLE VARIANT OUTDIR       # model_vars.h, modelDescription.xml, index.html
+    python -m fmugen package TABLE VARIANT GENDIR SO OUT # zip everything into OUT.fmu
+"""
+from __future__ import annotations
+
+import sys
+
+from .package import generate, package
+from .table import TableError, variant_names
+
+
+def main(argv: list[str]) -> int:
+    try:
+        if len(argv) == 2 and argv[0] == "variants":
+            print(" ".join(variant_names(argv[1])))
+        elif len(argv) == 4 and argv[0] == "generate":
+            generate(*argv[1:])
+        elif len(argv) == 6 and argv[0] == "package":
+            package(*argv[1:])
+        else:
+            print(__doc__, file=sys.stderr)
+            return 2
+    except TableError as e:
+        print(f"fmugen: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
