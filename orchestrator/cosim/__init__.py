@@ -30,13 +30,13 @@ from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .recorder import atomic_path, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
-from .schema import Table
+from .schema import Table, load_toml
 
 __all__ = [
     "Backend", "Binding", "Component", "ComponentError", "CosimError", "Execution", "Extension", "FmuComponent",
     "Instance", "NotFoundError", "Observer", "PortInfo", "PortRef", "Preparation", "ProgressBar", "RunResult",
     "Scenario", "ScenarioError", "Stepper", "System", "Table", "TimeSeriesRecorder", "Trace", "UnknownPortError",
-    "atomic_path", "build", "expand", "get_backend", "git_revision", "initial_inputs", "load", "parse", "prepare",
-    "pyplot", "record_list", "register_backend", "register_extension", "require_simulation", "run",
-    "run_scenario", "save_figure", "write_csv", "write_json",
+    "atomic_path", "build", "expand", "get_backend", "git_revision", "initial_inputs", "load", "load_toml",
+    "parse", "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
+    "run", "run_scenario", "save_figure", "write_csv", "write_json",
 ]

@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import extensions, paths
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
-from .schema import Table
+from .schema import Table, load_toml
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ENGINE_TABLES = ("scenario", "instances", "wiring", "record")
@@ -180,14 +179,7 @@ def load(path: str | Path) -> Scenario:
     """Read and validate a scenario file. A bare name is looked up in the scenario
     folder (``paths.scenario_dir``)."""
     path = resolve_path(path)
-    try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except FileNotFoundError:
-        raise ScenarioError(path, "file", "does not exist (see `exo-cosim list`)") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(path, "TOML", str(e)) from None
-    return parse(raw, path)
+    return parse(load_toml(path, "see `exo-cosim list`"), path)
 
 
 def resolve_path(path: str | Path) -> Path:
@@ -208,10 +200,9 @@ def list_scenarios() -> list[Path]:
     out = []
     for p in sorted(paths.scenario_dir().glob("*.toml")):
         try:
-            with open(p, "rb") as f:
-                if "scenario" in tomllib.load(f):
-                    out.append(p)
-        except (OSError, tomllib.TOMLDecodeError):
+            if "scenario" in load_toml(p):
+                out.append(p)
+        except ScenarioError:
             out.append(p)  # listed, and reported as invalid
     return out
 

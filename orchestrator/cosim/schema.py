@@ -9,11 +9,29 @@ that raise ``ScenarioError`` naming the file and the dotted field.
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 from .errors import ScenarioError
 
 _MISSING = object()
+
+
+def load_toml(path: str | Path, what: str = "file") -> dict:
+    """Read a TOML file: the one file-loading helper. A missing file or bad TOML is a
+    ``ScenarioError`` naming the file (`what` says what it should have been)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ScenarioError(path, "file", f"does not exist ({what})") from None
+    except IsADirectoryError:
+        raise ScenarioError(path, "file", f"is a folder, not a TOML file ({what})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(path, "TOML", str(e)) from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(path, "TOML", f"not UTF-8 text: {e}") from None
 
 
 class Table:

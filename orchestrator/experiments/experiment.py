@@ -6,11 +6,11 @@ changes FMU parameters and the subjects' profiles of the run and of its calibrat
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..cosim import Preparation, RunResult, Scenario, Trace, require_simulation, run_scenario
+from ..cosim.schema import load_toml
 from . import metrics
 from .subjects import assign_roles, group_pair, load_subjects
 from .tables import ExperimentTables
@@ -25,8 +25,7 @@ def tables_of(scenario: Scenario) -> ExperimentTables:
 
 
 def paper_data(name: str = "paper_a") -> dict:
-    with open(DATA / f"{name}.toml", "rb") as f:
-        return tomllib.load(f)
+    return load_toml(DATA / f"{name}.toml", "the experiments' paper data")
 
 
 # ---------------------------------------------------------------------- variants

@@ -8,12 +8,12 @@ lower L2[e] becomes the master.
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..cosim import ScenarioError
 from ..cosim.paths import scenario_dir
+from ..cosim.schema import load_toml
 
 ROLE_MODES = ("none", "fixed", "auto")
 SUBJECTS_FILE_NAME = "subjects.toml"
@@ -35,13 +35,7 @@ def subjects_file() -> Path:
 def load_subjects(path: Path | None = None) -> dict[str, dict]:
     """The subject profiles: name -> {group, fim, ..., human_hand: {parameters}}."""
     path = path or subjects_file()
-    try:
-        with open(path, "rb") as f:
-            table = tomllib.load(f)
-    except FileNotFoundError:
-        raise ScenarioError(path, "file", "the subject profiles do not exist") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(path, "TOML", str(e)) from None
+    table = load_toml(path, "the subject profiles")
     if not isinstance(table.get("subjects"), dict):
         raise ScenarioError(path, "subjects", "missing table of subjects")
     return table["subjects"]
