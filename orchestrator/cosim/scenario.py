@@ -124,8 +124,11 @@ class Scenario:
         for name in self.extensions:
             ext = extensions.EXTENSIONS.get(name)
             tables = {t: raw[t] for t in ext.tables if t in raw}
-            for t, value in ext.without(copy.deepcopy(tables), instance).items():
-                raw[t] = value
+            kept = ext.without(copy.deepcopy(tables), instance)
+            for t in ext.tables:
+                raw.pop(t, None)
+                if t in kept:
+                    raw[t] = kept[t]
         return parse(raw, self.source)
 
     def subsystem(self, names, *, name: str | None = None, stop_time: float | None = None) -> "Scenario":

@@ -1,0 +1,262 @@
+"""The engine on its own: backends by name, scenario edits, observers of the one
+runner, and where files are found. A pure-Python test double stands behind a
+registered backend, so these tests also show that a component which is not an FMU
+satisfies the interface."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from orchestrator import experiments
+from orchestrator.cosim import (Backend, Component, CosimError, Observer, PortInfo, ScenarioError, build, load,
+                                parse, register_backend, run, run_scenario)
+from orchestrator.cosim import paths
+from orchestrator.cosim.registry import Registry
+
+
+class Integrator(Component):
+    """y' = gain * u, stepped exactly (u held over the step); y has no feedthrough."""
+
+    def __init__(self, name, gain=1.0, fail_at=None):
+        self.name, self.gain, self.fail_at = name, gain, fail_at
+        self.y, self.u, self.steps = 0.0, 0.0, 0
+
+    def ports(self):
+        return {"u": PortInfo("u", "input", "1", None, None, 0.0),
+                "y": PortInfo("y", "output", "1", None, None, None),
+                "gain": PortInfo("gain", "parameter", "1", 0.0, 10.0, 1.0)}
+
+    def resolve(self, names):
+        return list(names)
+
+    def set_parameters(self, values):
+        self.gain = float(values.get("gain", self.gain))
+        self.u = float(values.get("u", self.u))
+
+    def initialize(self, start_time, stop_time=None):
+        pass
+
+    def set_inputs(self, handle, values):
+        for n, v in zip(handle, values):
+            self.u = float(v)
+
+    def get_outputs(self, handle):
+        return np.array([self.y for _ in handle])
+
+    def step(self, time, step_size):
+        if self.fail_at is not None and self.steps == self.fail_at:
+            raise CosimError(f"{self.name}: planted failure at step {self.steps}")
+        self.y += self.gain * self.u * step_size
+        self.steps += 1
+
+    def terminate(self):
+        pass
+
+    def describe(self):
+        return "a test integrator"
+
+
+class IntegratorBackend(Backend):
+    def parse_options(self, table, present):
+        if not present:
+            return {"fail_at": None}
+        table.only("fail_at")
+        return {"fail_at": table.integer("fail_at", lo=0, hi=10**6)}
+
+    def create(self, instance, scenario):
+        return Integrator(instance.name, fail_at=instance.options["fail_at"])
+
+
+register_backend("integrator", IntegratorBackend())
+
+
+def chain(fmu_dir, **extra) -> dict:
+    """source (an integrator fed by a constant open input) -> sink (an integrator of it)."""
+    fmu = str(fmu_dir / "target.fmu")  # the model a backend stands for: any FMU file
+    raw = {"scenario": {"name": "chain", "stop_time": 0.01, "step_size": 0.001},
+           "instances": {"source": {"fmu": fmu, "backend": "integrator", "open_inputs": ["u"],
+                                    "parameters": {"u": 2.0}},
+                         "sink": {"fmu": fmu, "backend": "integrator"}},
+           "wiring": {"connections": [["source.y", "sink.u"]]}}
+    for key, value in extra.items():
+        raw["instances"]["sink"][key] = value
+    return raw
+
+
+@pytest.fixture
+def fmu_dir():
+    return paths.fmu_dir()
+
+
+def test_a_registered_backend_is_found_by_name_and_runs_under_the_master(fmu_dir):
+    sc = parse(chain(fmu_dir), "chain.toml")
+    trace = run(build(sc), ["source.y", "sink.y"])
+    t = trace.time
+    assert trace.engine == "python"  # not FMUs: the Python loop
+    # Gauss-Seidel in the declared order: sink reads source's y at t_{k+1}
+    assert np.allclose(trace["source.y"], 2.0 * t, atol=1e-15)
+    assert np.allclose(trace["sink.y"], 2.0 * (t ** 2 / 2 + 0.001 * t / 2), atol=1e-15)
+
+
+def test_unknown_backends_and_foreign_option_tables_name_the_field(fmu_dir):
+    raw = chain(fmu_dir)
+    raw["instances"]["sink"]["backend"] = "warp"
+    with pytest.raises(ScenarioError, match=r"instances\.sink\.backend: 'warp' is not a backend \(known: .*fmu"):
+        parse(raw, "chain.toml")
+    raw = chain(fmu_dir)
+    raw["instances"]["sink"].update(backend="fmu", integrator={"fail_at": 1})
+    with pytest.raises(ScenarioError, match=r"instances\.sink\.integrator: only an instance with backend = "
+                                            r"'integrator' takes a integrator table"):
+        parse(raw, "chain.toml")
+    with pytest.raises(ScenarioError, match=r"instances\.sink\.integrator\.fail_at: must be an integer"):
+        parse(chain(fmu_dir, integrator={"fail_at": -1}), "chain.toml")
+
+
+def test_a_missing_port_names_the_component_as_it_describes_itself(fmu_dir):
+    raw = chain(fmu_dir)
+    raw["wiring"]["connections"].append(["source.q", "sink.u"])
+    with pytest.raises(ScenarioError, match=r"wiring\.connections\[1\]: source \(a test integrator\) has no port 'q'"):
+        build(parse(raw, "chain.toml"))
+
+
+# ---------------------------------------------------------------------- scenario edits
+def test_without_drops_an_instance_its_wiring_and_the_extensions_references():
+    ex2 = load("EX2")
+    reduced = ex2.without("human_a")
+    assert "human_a" not in reduced.instances
+    assert not [c for c in reduced.connections if "human_a" in (c[0].instance, c[1].instance)]
+    assert len(reduced.connections) == len(ex2.connections) - len(ex2.connections_of("human_a"))
+    tables = experiments.tables_of(reduced)
+    assert "human" not in tables.arms["a"] and tables.arms["b"]["human"] == "human_b"
+    assert tables.subjects is None  # a pair of humans cannot stand without one of them
+    assert reduced.raw != ex2.raw and "human_a" in ex2.instances  # the original is untouched
+
+
+def test_subsystem_keeps_the_connections_among_its_instances_and_needs_its_open_inputs_declared():
+    ex2 = load("EX2")
+    sub = ex2.subsystem(["target", "human_a", "arm_a"], name="worn arm")
+    assert list(sub.instances) == ["target", "arm_a", "human_a"]  # declaration order, not the argument's
+    assert all({a.instance, b.instance} <= {"target", "human_a", "arm_a"} for a, b in sub.connections)
+    assert sub.extensions == {}
+    with pytest.raises(ScenarioError, match=r"instances\.arm_a: input tau\[1\] is not connected"):
+        build(sub).terminate()
+    build(sub.with_open_inputs("arm_a", ["tau"])).terminate()
+
+
+def test_connect_validates_what_it_adds():
+    ex2 = load("EX2").without("human_a")
+    assert any(str(a) == "target.t" and str(b) == "arm_a.u" for a, b in ex2.connect("target.t", "arm_a.u").connections)
+    with pytest.raises(ScenarioError, match=r"unknown instance 'nobody'"):
+        ex2.connect("nobody.y", "arm_a.u")
+    with pytest.raises(ScenarioError, match=r"without: no instance 'nobody'"):
+        ex2.without("nobody")
+
+
+# ---------------------------------------------------------------------- observers
+class Watch(Observer):
+    def __init__(self, stop_after=None, every_step=False):
+        self.every_step, self.stop_after = every_step, stop_after
+        self.calls, self.error = [], "not called"
+
+    def initialized(self, execution):
+        self.calls.append(("initialized", execution.steps))
+
+    def step_complete(self, step, time):
+        self.calls.append(("step", step))
+        assert time == step * 0.001
+
+    def should_stop(self):
+        return self.stop_after is not None and self.calls[-1] == ("step", self.stop_after)
+
+    def finished(self, error):
+        self.error = error
+
+
+def test_an_observer_that_stops_the_run_leaves_the_steps_done(fmu_dir):
+    watch = Watch(stop_after=7, every_step=True)
+    trace = run(build(parse(chain(fmu_dir), "chain.toml")), ["sink.y"], observers=[watch])
+    assert trace.data.shape[0] == 8 and watch.error is None
+    assert watch.calls == [("initialized", 10)] + [("step", k) for k in range(1, 8)]
+
+
+def test_finished_hears_the_error_that_ended_the_run(fmu_dir):
+    watch = Watch()
+    system = build(parse(chain(fmu_dir, integrator={"fail_at": 3}), "chain.toml"))
+    with pytest.raises(CosimError, match="planted failure at step 3"):
+        run(system, ["sink.y"], observers=[watch])
+    assert isinstance(watch.error, CosimError) and watch.calls[-1] == ("step", 3)
+
+
+def test_the_native_loop_tells_observers_once_per_chunk_and_an_every_step_observer_forces_python():
+    sc = load("EX1").with_overrides({"scenario.stop_time": 1.2})
+    watch = Watch()
+    trace = run(build(sc), ["arm_a.x"], observers=[watch])
+    assert trace.engine == "native" and watch.calls == [("initialized", 1200), ("step", 500), ("step", 1000),
+                                                        ("step", 1200)]
+    every = Watch(every_step=True)
+    python = run(build(sc), ["arm_a.x"], observers=[every])
+    assert python.engine == "python" and len(every.calls) == 1201
+    assert np.array_equal(python.data, trace.data)  # the same algorithm, to the bit
+    with pytest.raises(ValueError, match="every step"):
+        run(build(sc), ["arm_a.x"], observers=[Watch(every_step=True)], engine="native")
+
+
+def test_a_run_carries_its_metadata_and_the_observers_files(fmu_dir, tmp_path):
+    class Events(Observer):
+        def metadata(self):
+            return {"events_seen": 0}
+
+        def files(self):
+            return {"events.json": {"events": []}}
+
+    result = run_scenario(parse(chain(fmu_dir), "chain.toml"), out_dir=tmp_path, progress=False, observers=[Events()])
+    meta = result.metadata
+    assert meta["fmus"]["sink"]["backend"] == "integrator" and meta["steps"] == 10 and meta["events_seen"] == 0
+    assert meta["git_revision"] and meta["order"] == ["source", "sink"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events.json", "metadata.json", "metrics.json",
+                                                          "results.csv"]
+
+
+# ---------------------------------------------------------------------- where files are found
+def test_the_fmu_folder_comes_from_the_environment_first(monkeypatch, tmp_path):
+    parse(chain(paths.fmu_dir()), "chain.toml")
+    raw = chain(paths.fmu_dir())  # absolute paths: found wherever the folder is
+    monkeypatch.setenv(paths.FMU_DIR_ENV, str(tmp_path))
+    assert paths.fmu_dir() == tmp_path
+    raw["instances"]["sink"]["fmu"] = "exo_arm"
+    with pytest.raises(ScenarioError, match=rf"instances\.sink\.fmu: FMU {tmp_path}/exo_arm\.fmu does not exist"
+                                            rf".*{paths.FMU_DIR_ENV}"):
+        parse(raw, "chain.toml")
+
+
+def test_no_fmu_folder_anywhere_is_one_error_naming_every_place(monkeypatch, tmp_path):
+    monkeypatch.delenv(paths.FMU_DIR_ENV, raising=False)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(paths, "SOURCE_TREE", tmp_path / "elsewhere")
+    with pytest.raises(CosimError) as err:
+        paths.fmu_dir()
+    text = str(err.value)
+    assert str(tmp_path / "build" / "fmus") in text and str(tmp_path / "elsewhere" / "build" / "fmus") in text
+    assert paths.FMU_DIR_ENV in text
+    monkeypatch.setenv(paths.LIB_DIR_ENV, str(tmp_path))
+    assert paths.native_library() is None  # optional: the master then steps in Python
+
+
+def test_a_plugin_that_fails_to_load_is_skipped_with_a_warning(monkeypatch):
+    registry = Registry("exo_cosim.test-only", "test")
+
+    class Broken:
+        name = "broken"
+
+        def load(self):
+            raise ImportError("No module named 'gone'")
+
+    monkeypatch.setattr(registry, "_entry_points", lambda: {"broken": Broken()})
+    registry.register("fine", object())
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        found = registry.all()
+    assert list(found) == ["fine"]
+    assert "test plug-in 'broken' (exo_cosim.test-only) failed to load: No module named 'gone'" in str(caught[0].message)
