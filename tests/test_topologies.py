@@ -214,15 +214,35 @@ def test_metrics_match_hand_computed_values_on_synthetic_signals():
     violation[[10, 20, 30]] = 1
     target = np.zeros_like(e)
     f = np.column_stack([np.ones_like(t), np.zeros_like(t)])
-    m = metrics.arm_metrics(t, e, target, e * 0.5, tau, f, region, violation, f_hat=-f + [0.3, 0.4])
+    margin = 0.08 - np.linalg.norm(e, axis=1)
+    margin[7000] = -0.001
+    m = metrics.arm_metrics(t, e, target, e * 0.5, tau, f, region, violation, f_hat=f + [0.3, 0.4], z=e,
+                            barrier_margin=margin)
     assert m["L2_e"] == pytest.approx(A) and m["L2_e_ref"] == pytest.approx(A / 2)
     # one trapezoid sample at |tau| = 10 adds (100 - 25) h to the integral of |tau|^2 = 25
     assert m["U_m"] == 10.0 and m["L2_tau"] == pytest.approx(math.sqrt(25 + 75 * 1e-3 / 10), rel=1e-12)
     assert m["e_F"] == pytest.approx(A)
     assert m["time_in_human_region"] == pytest.approx(4.0) and m["barrier_violations"] == 3
-    assert m["rms_force"] == pytest.approx(1.0) and m["D"] == pytest.approx(0.5)
+    assert m["rms_force"] == pytest.approx(1.0) and m["D"] == pytest.approx(0.5)  # |(0.3, 0.4)|
+    assert m["fraction_in_robot_region"] == pytest.approx(6001 / 10001) and m["region_switches"] == 1
+    assert m["fraction_past_r_safe"] == pytest.approx(1 / 10001) and m["min_barrier_margin"] == -0.001
+    assert m["barrier_used"] == pytest.approx(A / 0.08)  # the median recovers r_safe past the outlier
     avg = metrics.average({"a": m, "b": {**m, "L2_e": 3 * A, "barrier_violations": 1}})
-    assert avg["L2_e"] == pytest.approx(2 * A) and avg["barrier_violations"] == 4
+    assert avg["L2_e"] == pytest.approx(2 * A) and avg["barrier_violations"] == 4 and avg["region_switches"] == 2
+
+
+def test_the_force_estimation_metric_is_paper_bs_d():
+    """Paper B, Table I: D = (1/N) sum sqrt((F_m1 - F^_m1)^2 + (F_m2 - F^_m2)^2); zero
+    when the estimate equals the measurement."""
+    t = np.arange(0, 1.0 + 1e-12, 1e-3)
+    f = np.column_stack([np.sin(t), np.cos(3 * t)])
+    zeros = np.zeros((t.size, 2))
+    args = (t, zeros, zeros, zeros, zeros, f, np.zeros_like(t), np.zeros_like(t))
+    assert metrics.arm_metrics(*args, f_hat=f)["D"] == 0.0
+    f_hat = f + np.column_stack([t, 2 * t])  # the error grows linearly: |e| = sqrt(5) t
+    expected = sum(math.sqrt((f[k, 0] - f_hat[k, 0]) ** 2 + (f[k, 1] - f_hat[k, 1]) ** 2) for k in range(t.size))
+    assert metrics.arm_metrics(*args, f_hat=f_hat)["D"] == pytest.approx(expected / t.size, rel=1e-12)
+    assert expected / t.size == pytest.approx(math.sqrt(5) / 2, rel=1e-12)
 
 
 def test_role_assignment_rule():

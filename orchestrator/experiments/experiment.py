@@ -122,7 +122,7 @@ def record_list(scenario: Scenario) -> list[str]:
     for arm in t.arms.values():
         a, c = arm["arm"], arm["controller"]
         refs += [f"{a}.x", f"{a}.f_sensor", f"{c}.x_ref", f"{c}.tau", f"{c}.region", f"{c}.violation",
-                 f"{c}.barrier_margin"]
+                 f"{c}.barrier_margin", f"{c}.z"]
         if "human" in arm:
             refs.append(f"{arm['human']}.u")
         if "estimator" in arm:
@@ -141,7 +141,8 @@ def compute_metrics(scenario: Scenario, trace: Trace) -> dict:
         per_arm[role] = metrics.arm_metrics(
             trace.time, x, target if target is not None else trace[f"{c}.x_ref"], trace[f"{c}.x_ref"],
             trace[f"{c}.tau"], trace[f"{a}.f_sensor"], trace[f"{c}.region"], trace[f"{c}.violation"],
-            trace[f"{arm['estimator']}.f_hat"] if "estimator" in arm else None)
+            trace[f"{arm['estimator']}.f_hat"] if "estimator" in arm else None,
+            z=trace[f"{c}.z"], barrier_margin=trace[f"{c}.barrier_margin"])
     return {"arms": per_arm, "mean": metrics.average(per_arm) if per_arm else {}}
 
 
