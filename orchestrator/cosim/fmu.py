@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import shutil
+from functools import lru_cache
 from ctypes import POINTER, byref, c_double, c_uint, cast
 from pathlib import Path
 
@@ -223,3 +224,23 @@ def _float_or_none(x):
         return None if x is None else float(x)
     except (TypeError, ValueError):
         return None
+
+
+@lru_cache(maxsize=64)
+def _model_starts(path: str, mtime: float) -> dict[str, tuple]:
+    starts: dict[str, list] = {}
+    for v in read_model_description(path).modelVariables:
+        base = v.name.split("[")[0]
+        starts.setdefault(base, []).append(v.start)
+    return {k: tuple(vals) for k, vals in starts.items()}
+
+
+def start_values(fmu_path: str | Path, name: str):
+    """The start value of a variable of an FMU (a list for a vector, by its base name),
+    from the model description, without instantiating it."""
+    path = Path(fmu_path)
+    starts = _model_starts(str(path), path.stat().st_mtime)
+    if name not in starts:
+        raise UnknownPortError(f"{path.name} has no variable {name!r}")
+    values = [_float_or_none(v) for v in starts[name]]
+    return values if len(values) > 1 else values[0]

@@ -7,7 +7,8 @@ from ..cosim.commands import Command
 
 
 class Reproduce(Command):
-    name, help, order = "reproduce", "paper A's EX1-EX4 for the three groups, with the sensitivity variants", 20
+    name, order = "reproduce", 20
+    help = "paper A's EX1-EX4 for the three groups, in the nominal and the paper regime, with the sensitivity variants"
 
     def add_arguments(self, parser):
         parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="report folder")
@@ -19,6 +20,8 @@ class Reproduce(Command):
         from .reproduce import VARIANTS, reproduce
         tables = reproduce(args.out, progress=not args.no_progress,
                            variants=VARIANTS[:1] if args.baseline_only else None)
-        print(format_console(tables["baseline"]))
+        for regime, table in tables.items():
+            print(f"{regime} regime:")
+            print(format_console(table["baseline"]))
         print(f"report: {args.out / 'report.md'} (metrics.json, figures and per-run results beside it)")
         return 0

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..cosim import Preparation, RunResult, Scenario, Trace, require_simulation, run_scenario
 from ..cosim.schema import load_toml
 from . import metrics
+from .regimes import NOMINAL, Regime
 from .subjects import assign_roles, group_pair, load_subjects
 from .tables import ExperimentTables
 
@@ -47,13 +48,18 @@ def _profile_map(spec: dict):
 
 @dataclass(frozen=True)
 class Variant:
-    """A sensitivity variant: parameter overrides for every instance of an FMU, and a map
-    of the subjects' human_hand profiles. It applies to the calibration run too."""
+    """A sensitivity variant: parameter overrides for every instance of an FMU, a map of
+    the subjects' human_hand profiles, factors on the regime's parameters, and flips of
+    the regime's target seeding and theta0 (``regimes``). It applies to the calibration
+    run too."""
     name: str
     description: str
     fmu_parameters: dict = field(default_factory=dict)  # FMU name -> {parameter: value}
     profile_map: object = None                          # callable(dict) -> dict, or None
     only_if: dict | None = None                         # {parameter, default, above}
+    fmu_scale: dict = field(default_factory=dict)       # FMU name -> {parameter: factor}
+    flip_target_seeds: bool = False
+    flip_theta0: bool = False
 
     def applies_to(self, parameters: dict) -> bool:
         if self.only_if is None:
@@ -75,12 +81,14 @@ class Variant:
         data = data or paper_data()
         maps = data.get("profile_maps", {})
         return [cls(v["name"], v["description"], v.get("fmu_parameters", {}),
-                    _profile_map(maps[v["profile_map"]]) if "profile_map" in v else None, v.get("only_if"))
+                    _profile_map(maps[v["profile_map"]]) if "profile_map" in v else None, v.get("only_if"),
+                    v.get("fmu_scale", {}), v.get("flip_target_seeds", False), v.get("flip_theta0", False))
                 for v in data["variants"]]
 
 
 # ---------------------------------------------------------------------- subjects
-def prepare_subjects(scenario: Scenario, *, progress: bool = False, variant: Variant | None = None) -> Preparation:
+def prepare_subjects(scenario: Scenario, *, progress: bool = False, variant: Variant | None = None,
+                     regime: Regime = NOMINAL) -> Preparation:
     """The subject assignment (after the calibration run when roles are "auto") and the
     human_hand parameters that the assigned subjects' profiles give."""
     sub = tables_of(scenario).subjects
@@ -94,7 +102,7 @@ def prepare_subjects(scenario: Scenario, *, progress: bool = False, variant: Var
         overrides = {"subjects.group": sub.group, "subjects.roles": "none"}
         if sub.calibration_time:
             overrides["scenario.stop_time"] = sub.calibration_time
-        cal_result = run(cal.with_overrides(overrides), progress=progress, variant=variant)
+        cal_result = run(cal.with_overrides(overrides), progress=progress, variant=variant, regime=regime)
         errors = {}
         for role, arm in tables_of(cal).arms.items():
             subject = cal_result.metadata["subjects"][arm["human"]]
@@ -147,11 +155,14 @@ def compute_metrics(scenario: Scenario, trace: Trace) -> dict:
 
 
 def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
-        variant: Variant | None = None) -> RunResult:
-    """Run one scenario under an optional sensitivity `variant`; write results.csv,
-    metadata.json, metrics.json and figure.png to `out_dir` if given."""
+        variant: Variant | None = None, regime: Regime = NOMINAL) -> RunResult:
+    """Run one scenario in a `regime` (``regimes``; nominal: the files as they are) under
+    an optional sensitivity `variant`; write results.csv, metadata.json, metrics.json and
+    figure.png to `out_dir` if given."""
     require_simulation(scenario)
+    scenario = regime.apply(scenario, variant)
     if variant is not None:
         scenario = variant.apply(scenario)
-    prepared = prepare_subjects(scenario, progress=progress, variant=variant)
+    prepared = prepare_subjects(scenario, progress=progress, variant=variant, regime=regime)
+    prepared.metadata["regime"] = regime.name
     return run_scenario(scenario, out_dir=out_dir, progress=progress, prepared=prepared)

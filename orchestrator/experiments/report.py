@@ -79,29 +79,53 @@ def format_console(table: dict) -> str:
     return "\n".join(lines)
 
 
-def report(tables: dict, variants) -> str:
-    """The whole report.md."""
-    base = tables["baseline"]
-    sh = shape(base)
-    viol = sum(table[ex][g]["barrier_violations"] for table in tables.values() for ex in table for g in table[ex])
-    out = [f"# Paper A, EX1-EX4 reproduced\n\ngit revision `{git_revision()}`. Every number below comes from "
-           "this run; nothing was tuned on EX2-EX4. Errors are averaged over both arms of a run and over the "
-           "three groups.\n",
-           "## Table III: average tracking error and control effort\n", format_table_iii(base), "",
-           "The paper's control input is motor current (A); ours is joint torque (N.m). Only the ordering "
-           "can be compared.\n",
-           "## Table IV: tracking error per group (against the target)\n", format_table_iv(base), "",
-           "## Does paper A's shape hold?\n",
-           "| check | against the target | against each arm's own reference (A(6)/(9)) |", "|---|---|---|"]
+def mechanism(table: dict) -> dict:
+    """How much of paper A's region mechanism a table's runs used (EX2-EX4, where the
+    human region has a radius): per run and overall."""
+    runs = {f"{ex} {g}": table[ex][g] for ex in ("EX2", "EX3", "EX4") if ex in table for g in table[ex]}
+    robot = max((r["fraction_in_robot_region"] for r in runs.values()), default=0.0)
+    switches = sum(r["region_switches"] for r in runs.values())
+    return {"runs": runs, "max_fraction_in_robot_region": robot, "region_switches": switches,
+            "max_fraction_past_r_safe": max((r.get("fraction_past_r_safe", 0.0) for r in runs.values()), default=0.0),
+            "max_barrier_used": max((r.get("barrier_used", 0.0) for r in runs.values()), default=0.0),
+            "exercised": robot > 0.01 and switches > 0}
+
+
+def format_mechanism(table: dict) -> str:
+    m = mechanism(table)
+    rows = ["| run | in human region | in robot region | past r_safe | omega switches | barrier used |",
+            "|---|---|---|---|---|---|"]
+    for name, r in m["runs"].items():
+        rows.append(f"| {name} | {r['fraction_in_human_region']:.1%} | {r['fraction_in_robot_region']:.1%} | "
+                    f"{r.get('fraction_past_r_safe', 0.0):.2%} | {r['region_switches']} | "
+                    f"{r.get('barrier_used', float('nan')):.0%} |")
+    verdict = ("**exercised**: the arms leave the human region and omega switches" if m["exercised"] else
+               "**not exercised**: the arms stay inside the human region (under 1 % of any run outside it, "
+               "or no switch), so the region switch, the barrier term g and the cancellation of A(28)-(29) "
+               "never act")
+    rows += ["", f"Paper A's region mechanism in this regime: {verdict} (largest share of a run in the robot "
+             f"region {m['max_fraction_in_robot_region']:.1%}, {m['region_switches']} switches in all, largest "
+             f"share past r_safe {m['max_fraction_past_r_safe']:.2%}, largest share of the barrier used "
+             f"{m['max_barrier_used']:.0%})."]
+    return "\n".join(rows)
+
+
+def format_shape(table: dict) -> list[str]:
+    sh = shape(table)
+    out = ["| check | against the target | against each arm's own reference (A(6)/(9)) |", "|---|---|---|"]
     for check in sh["L2_e"]:
         out.append(f"| {check} | {'yes' if sh['L2_e'][check] else 'no'} | {'yes' if sh['L2_e_ref'][check] else 'no'} |")
-    out += ["", f"Barrier violations over every run of every variant: {viol}.\n",
-            "## Sensitivity: what the shape depends on\n",
-            "L2[e] against the target (mm) / against the own reference (mm) / L2[tau] (N.m), averaged over "
-            "groups and arms.\n",
-            "| variant | " + " | ".join(EXPERIMENTS) + " | EX1 best | EX2 worst | EX1 most effort |",
-            "|---|" + "---|" * (len(EXPERIMENTS) + 3)]
+    return out
+
+
+def format_sensitivity(tables: dict, variants) -> list[str]:
+    out = ["L2[e] against the target (mm) / against the own reference (mm) / L2[tau] (N.m), averaged over "
+           "groups and arms.\n",
+           "| variant | " + " | ".join(EXPERIMENTS) + " | EX1 best | EX2 worst | EX1 most effort |",
+           "|---|" + "---|" * (len(EXPERIMENTS) + 3)]
     for v in variants:
+        if v.name not in tables:
+            continue
         t = tables[v.name]
         e, er, tau = averaged(t, "L2_e"), averaged(t, "L2_e_ref"), averaged(t, "L2_tau")
         s = shape(t)
@@ -109,16 +133,53 @@ def report(tables: dict, variants) -> str:
         flags = [f"{'yes' if s['L2_e'][c] else 'no'} ({'yes' if s['L2_e_ref'][c] else 'no'})"
                  for c in ("EX1 best", "EX2 worst", "EX1 most effort")]
         out.append(f"| {v.name}: {v.description} | " + " | ".join(cells) + " | " + " | ".join(flags) + " |")
-    out += ["", "Flags: against the target (against the own reference).\n",
-            "## Figures\n", "![tracking error](tracking_error.png)\n", "![control effort](control_effort.png)\n"]
-    for ex in EXPERIMENTS:
-        out.append(f"{ex}, group 1 (paths, errors, interaction forces; like paper A's Figs. 7, 9 and 10):\n\n"
-                   f"![{ex}](runs/{ex}/figure.png)\n")
-    out += ["## What we find, and why\n",
-            "Each finding is checked on this run's numbers: **holds**, **does not hold**, or *not evaluated* "
-            "when the variant it needs did not run.\n", format_findings(findings(tables))]
-    return "\n".join(out) + "\n"
+    out += ["", "Flags: against the target (against the own reference).\n"]
+    return out
 
+
+def report(tables: dict, variants, regimes) -> str:
+    """The whole report.md: `tables` is regime name -> variant name -> table."""
+    out = [f"# Paper A, EX1-EX4 reproduced\n\ngit revision `{git_revision()}`. Every number below comes from "
+           "this run. Two regimes run the same scenarios: "
+           + "; ".join(f"**{r.name}**, {r.description}" for r in regimes)
+           + ". The paper regime was calibrated on EX1 alone (its file's header says how); EX2-EX4 are "
+           "predictions in both. Errors are averaged over both arms of a run and over the three groups.\n",
+           "## Table III: average tracking error and control effort\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", format_table_iii(tables[r.name]["baseline"]), ""]
+    out += ["The paper's control input is motor current (A); ours is joint torque (N.m). Only the ordering "
+            "can be compared.\n", "## Table IV: tracking error per group (against the target)\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", format_table_iv(tables[r.name]["baseline"]), ""]
+    out += ["## Does paper A's shape hold?\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", *format_shape(tables[r.name]["baseline"]), ""]
+    out += ["## Is paper A's region mechanism exercised?\n",
+            "Per run of EX2-EX4 (r = 0.04 m, r_safe = 0.08 m): the share of time inside the human region, in the "
+            "robot region (omega = 1) and past r_safe, how often omega switches, and the largest share of the "
+            "barrier's radius the tracking error reached.\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", format_mechanism(tables[r.name]["baseline"]), ""]
+    viol = sum(t[ex][g]["barrier_violations"] for reg in tables.values() for t in reg.values() for ex in t
+               for g in t[ex])
+    out += [f"Barrier violations over every run of every variant and regime: {viol} samples.\n",
+            "## Sensitivity: what the shape depends on\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", *format_sensitivity(tables[r.name], variants)]
+    out += ["## Figures\n"]
+    for r in regimes:
+        prefix = "" if r.name == "nominal" else f"{r.name}_regime/"
+        out += [f"### {r.name} regime\n", f"![tracking error]({prefix}tracking_error.png)\n",
+                f"![control effort]({prefix}control_effort.png)\n"]
+        for ex in EXPERIMENTS:
+            out.append(f"{ex}, group 1 (paths, errors, interaction forces; like paper A's Figs. 7, 9 and 10):\n\n"
+                       f"![{ex}]({prefix}runs/{ex}/figure.png)\n")
+    out += ["## What we find, and why\n",
+            "Each finding is checked on this run's numbers, in each regime: **holds**, **does not hold**, or "
+            "*not evaluated* when the variant it needs did not run.\n"]
+    for r in regimes:
+        out += [f"### {r.name} regime\n", format_findings(findings(tables[r.name]))]
+    return "\n".join(out) + "\n"
 
 
 @dataclass(frozen=True)
