@@ -15,6 +15,7 @@ from orchestrator import experiments
 from orchestrator.cli import main
 from orchestrator.cosim import FmuComponent, ScenarioError, graph, load, master, parse
 from orchestrator.experiments import metrics
+from orchestrator.experiments.regimes import NOMINAL
 from orchestrator.experiments.reproduce import EXPERIMENTS, VARIANTS, reproduce
 from orchestrator.experiments.subjects import assign_roles
 
@@ -329,7 +330,7 @@ def test_ex4_estimate_converges_without_noise_under_the_sign_convention():
 
 # ------------------------------------------------------------------ reproduce
 def test_reproduce_writes_metrics_json_of_the_documented_shape_and_a_report(tmp_path):
-    reproduce(tmp_path, progress=False, variants=VARIANTS[:1])
+    reproduce(tmp_path, progress=False, variants=VARIANTS[:1], regimes=[NOMINAL])
     table = json.loads((tmp_path / "metrics.json").read_text())
     assert list(table) == list(EXPERIMENTS)
     for ex, groups in table.items():
