@@ -65,7 +65,9 @@ BAD_PARAMETERS["blf_controller"] = [
     "epsilon=0",
     "rho=0",
     "omega_a=0",
-    "M_d[2]=0@M_d",
+    "M_d[2]=0,B_d[2]=0@B_d",
+    "M_d[1]=0,K_adm[1]=0@K_adm",
+    "lambda_max=0.05,lambda_min=0.08@lambda_min",
 ]
 
 

@@ -19,10 +19,24 @@
  *   theta^' = -gamma Y_d^T v (24), tau = J^T f.
  * alphad = xdd_r - beta d2P/dz2 zd, analytically. f_e is +f_sensor (eq. (14)).
  *
+ * Viscous joint friction in the regressor (friction_regressor, default false): the
+ * plant's joint friction is not in eqs. (14)-(15), so theta cannot hold it. The option
+ * appends one column per joint, Y_q[i][K + i] = qd_r,i, with its own estimate
+ * theta_f^ (output theta_friction_hat), adapted like eq. (24):
+ *   theta_f^' = -gamma_friction Y_df^T v, Y_df = J^-T diag(qd_r).
+ *
+ * Impedance (mode 1), per axis: M_d > 0 renders M_d zdd + B_d zd + K_d z = f_e by
+ * computed torque, a_d = xdd_r + (f_e - B_d zd - K_d z) / M_d. M_d = 0 (paper B's
+ * value) renders the first-order admittance B_d zd + K_d z = f_e: its velocity
+ * reference zd_c = (f_e - K_d z) / B_d is tracked with gain K_adm,
+ *   a_d = xdd_r + zd_c' + K_adm (zd_c - zd), zd_c' = -K_d zd / B_d (f_e' is neglected),
+ * which with an exact model gives (B_d/K_adm) zdd + (B_d + K_d/K_adm) zd + K_d z = f_e.
+ *
  * tan-BLF adaptive robust control (paper B eqs. (23)-(29)), for this square arm
  * (J^+ = J^-1, A = I): e1 = x - x_d, s = e1.e1 / (2 eps^2), c = cos^2(pi s),
  *   vartheta = J^-1 (-c K1 e1 + xd_d) (23), e2 = qd - vartheta,
- *   beta1,2 = cos^2(pi lambda_max,min(H) e2.e2 / (2 rho^2)),
+ *   beta1,2 = cos^2(pi lambda_max,min e2.e2 / (2 rho^2)), lambda_max,min the constants
+ *   lambda_max, lambda_min when > 0 (paper B's 3.5336, 0.08), else the eigenvalues of H(q),
  *   tau = -beta1 J^T e1 / c - beta2 K2 e2 (28)
  *         - beta2/beta1 sum_i |c^_i| Phi_i^2 e2 / (Phi_i |e2| + beta1 omega_i) (29),
  *   Phi = [|vartheta'|, |qd| |vartheta|, 1, 1],
@@ -45,6 +59,7 @@ typedef struct {
     double z[2], zd[2], P, dP[2], d2P[2][2], V1, margin;
     double alpha[2], alphad[2], v[2], g[2];
     double Yd[2][K], f[2], tau_raw[2], tau[2];
+    double Ydf[2][2]; /* friction_regressor: J^-T diag(qd_r), the viscous columns */
     double c_rate[4]; /* tan-BLF: c^_i' */
     int region, violation, saturated;
 } Control;
@@ -139,6 +154,8 @@ static void tan_blf(const Instance *c, Control *o, double t)
     e2sq = e2[0] * e2[0] + e2[1] * e2[1];
     e2n = sqrt(e2sq);
     model_inertia_eigenvalues(c, &lo, &hi);
+    if (V(lambda_max) > 0.0) hi = V(lambda_max); /* paper B's printed constants, when given */
+    if (V(lambda_min) > 0.0) lo = V(lambda_min);
     b1 = cos(M_PI_VALUE * hi * e2sq / (2.0 * rho * rho));
     b2 = cos(M_PI_VALUE * lo * e2sq / (2.0 * rho * rho));
     b1 *= b1;
@@ -208,9 +225,13 @@ static void compute(const Instance *c, Control *o, double t)
     /* V1 stays finite past the barrier: the denominator is floored */
     o->V1 = 0.5 * log(kd * kd / fmax(kd * kd - o->P * o->P, 1e-30 * kd * kd));
     for (i = 0; i < 2; i++) {
-        if (V(mode) == MODE_IMPEDANCE) { /* target impedance M_d zdd + B_d zd + K_d z = f_e, by computed torque */
+        if (V(mode) == MODE_IMPEDANCE && V(M_d)[i] > 0.0) { /* M_d zdd + B_d zd + K_d z = f_e, by computed torque */
             o->alpha[i] = o->xd[i];
             o->alphad[i] = V(xdd_ref)[i] + (V(f_sensor)[i] - V(B_d)[i] * o->zd[i] - V(K_d)[i] * o->z[i]) / V(M_d)[i];
+        } else if (V(mode) == MODE_IMPEDANCE) { /* M_d = 0: the admittance B_d zd + K_d z = f_e */
+            double zdc = (V(f_sensor)[i] - V(K_d)[i] * o->z[i]) / V(B_d)[i]; /* velocity reference of z */
+            o->alpha[i] = o->xd[i];
+            o->alphad[i] = V(xdd_ref)[i] - V(K_d)[i] * o->zd[i] / V(B_d)[i] + V(K_adm)[i] * (zdc - o->zd[i]);
         } else {
             double b = V(mode) == MODE_REGION_BLF ? V(beta) : 0.0;
             o->alpha[i] = V(xd_ref)[i] - b * o->dP[i];
@@ -226,9 +247,13 @@ static void compute(const Instance *c, Control *o, double t)
     joint_regressor(c, qdr, qddr, Yq);
     for (i = 0; i < 2; i++) /* Y_d = J^-T Y_q */
         for (j = 0; j < K; j++) o->Yd[i][j] = o->Jinv[0][i] * Yq[0][j] + o->Jinv[1][i] * Yq[1][j];
+    for (i = 0; i < 2; i++) /* the viscous columns: Y_q[j][K + j] = qd_r,j */
+        for (j = 0; j < 2; j++) o->Ydf[i][j] = o->Jinv[j][i] * qdr[j];
     for (i = 0; i < 2; i++) {
         double model = 0.0;
         for (j = 0; j < K; j++) model += o->Yd[i][j] * S(theta)[j];
+        if (V(friction_regressor))
+            model += o->Ydf[i][0] * S(theta_f)[0] + o->Ydf[i][1] * S(theta_f)[1];
         if (V(mode) == MODE_REGION_BLF && o->violation) { /* bounded restoring force toward the reference */
             double nz = sqrt(zz);
             o->f[i] = -V(restore_force) * o->z[i] / nz - V(K_s)[i] * o->zd[i];
@@ -253,7 +278,13 @@ fmi2Status model_validate(Instance *c)
     st = fmu_worst(st, fmu_require(c, V(N) % 2 == 0, VR_N, "must be even (eq. (17))"));
     st = fmu_worst(st, fmu_require(c, V(model_l)[0] > 0.0 && V(model_l)[1] > 0.0, VR_model_l, "must be > 0"));
     st = fmu_worst(st, fmu_require(c, V(epsilon) > 0.0, VR_epsilon, "must be > 0"));
-    st = fmu_worst(st, fmu_require(c, V(M_d)[0] > 0.0 && V(M_d)[1] > 0.0, VR_M_d, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, (V(M_d)[0] > 0.0 || V(B_d)[0] > 0.0) && (V(M_d)[1] > 0.0 || V(B_d)[1] > 0.0),
+                                   VR_B_d, "must be > 0 on an axis where M_d = 0 (the admittance divides by it)"));
+    st = fmu_worst(st, fmu_require(c, (V(M_d)[0] > 0.0 || V(K_adm)[0] > 0.0) && (V(M_d)[1] > 0.0 || V(K_adm)[1] > 0.0),
+                                   VR_K_adm, "must be > 0 on an axis where M_d = 0, or the admittance's velocity "
+                                             "reference is not tracked"));
+    st = fmu_worst(st, fmu_require(c, !(V(lambda_max) > 0.0 && V(lambda_min) > V(lambda_max)), VR_lambda_min,
+                                   "must not exceed lambda_max (beta_1 <= beta_2)"));
     st = fmu_worst(st, fmu_require(c, V(rho) > 0.0, VR_rho, "must be > 0"));
     st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
     if (st <= fmi2Warning) {
@@ -267,6 +298,7 @@ fmi2Status model_validate(Instance *c)
 fmi2Status model_initialize(Instance *c)
 {
     memcpy(S(theta), V(theta0), sizeof S(theta));
+    memcpy(S(theta_f), V(theta_friction0), sizeof S(theta_f));
     S(k_d) = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
     return fmi2OK;
 }
@@ -274,8 +306,8 @@ fmi2Status model_initialize(Instance *c)
 fmi2Status model_substep(Instance *c, double t, double h)
 {
     Control o;
-    double next[K];
-    int j;
+    double next[K], next_f[2];
+    int j, friction = V(friction_regressor) && V(gamma_friction) != 0.0;
     if (V(mode) == MODE_TAN_BLF) {
         double c_next[4];
         compute(c, &o, t);
@@ -287,17 +319,27 @@ fmi2Status model_substep(Instance *c, double t, double h)
         memcpy(S(c_hat), c_next, sizeof c_next);
         return fmi2OK;
     }
-    if (V(mode) != MODE_REGION_BLF || V(gamma) == 0.0) return fmi2OK;
+    if (V(mode) != MODE_REGION_BLF || (V(gamma) == 0.0 && !friction)) return fmi2OK;
     compute(c, &o, t);
     if (o.violation) return fmi2OK; /* no adaptation while restoring */
     for (j = 0; j < K; j++) { /* eq. (24), forward Euler over the sample */
-        next[j] = S(theta)[j] - V(gamma) * h * (o.Yd[0][j] * o.v[0] + o.Yd[1][j] * o.v[1]);
+        next[j] = V(gamma) == 0.0 ? S(theta)[j]
+                                  : S(theta)[j] - V(gamma) * h * (o.Yd[0][j] * o.v[0] + o.Yd[1][j] * o.v[1]);
         if (!isfinite(next[j])) {
             LOG_WARNING(c, "fmi2DoStep: the parameter estimate became non-finite at t = %g; step discarded", t);
             return fmi2Discard;
         }
     }
+    for (j = 0; j < 2; j++) { /* the friction columns, adapted alike */
+        next_f[j] = !friction ? S(theta_f)[j]
+                              : S(theta_f)[j] - V(gamma_friction) * h * (o.Ydf[0][j] * o.v[0] + o.Ydf[1][j] * o.v[1]);
+        if (!isfinite(next_f[j])) {
+            LOG_WARNING(c, "fmi2DoStep: the friction estimate became non-finite at t = %g; step discarded", t);
+            return fmi2Discard;
+        }
+    }
     memcpy(S(theta), next, sizeof next);
+    memcpy(S(theta_f), next_f, sizeof next_f);
     return fmi2OK;
 }
 
@@ -320,4 +362,5 @@ void model_update_outputs(Instance *c)
     V(violation) = o.violation;
     memcpy(V(theta_hat), S(theta), sizeof S(theta));
     memcpy(V(c_hat), S(c_hat), sizeof S(c_hat));
+    memcpy(V(theta_friction_hat), S(theta_f), sizeof S(theta_f));
 }
