@@ -6,7 +6,9 @@ Errors are one line naming what is wrong, with exit code 2."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from .cosim.commands import COMMANDS
 from .cosim.errors import CosimError
@@ -26,11 +28,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that it unwinds as Ctrl-C does: every
+    cleanup runs and no partial result is published."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
         return args._command.run(args)
     except (CosimError, FileNotFoundError) as e:
         text = str(e).splitlines()[0] if isinstance(e, FileNotFoundError) else str(e)
         print(f"exo-cosim: error: {text}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
+        print(f"exo-cosim: interrupted by {name}; nothing partial was published", file=sys.stderr)
+        return 128 + (signal.SIGTERM if isinstance(e, Terminated) else signal.SIGINT)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)

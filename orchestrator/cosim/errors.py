@@ -19,8 +19,8 @@ class ComponentError(CosimError):
         self.messages = list(messages or [])
         where = f"{instance}: {call}" + (f" at t = {time:.6g} s" if time is not None else "")
         text = where + (f": {detail}" if detail else "")
-        if self.messages:
-            text += "\n  " + "\n  ".join(self.messages)
+        if self.messages:  # on the same line: an error is one line
+            text += " (" + "; ".join(m.strip() for m in self.messages) + ")"
         super().__init__(text)
 
 

@@ -7,6 +7,7 @@ revision, FMU GUIDs, step, order, seeds) and the same files.
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,9 +15,9 @@ import numpy as np
 
 from . import extensions, graph, master
 from .backends import get_backend
-from .errors import ScenarioError
+from .errors import CosimError, ScenarioError
 from .extensions import Preparation
-from .recorder import git_revision, write_csv, write_json
+from .recorder import fresh_folder, git_revision, write_csv, write_json
 from .scenario import Scenario
 
 
@@ -75,7 +76,15 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     """
     prepared = prepare(scenario, progress=progress) if prepared is None else prepared
     system = graph.build(scenario, prepared.parameters, components)
+    if out_dir is not None:
+        try:
+            _check_disk(system, record_list(scenario), Path(out_dir))
+        except BaseException:
+            system.terminate()
+            raise
     try:
+        for ext in extensions.active(scenario):
+            ext.check(scenario, system)
         trace = master.run(system, record_list(scenario), observers=observers, progress=progress,
                            label=label or scenario.name, engine=engine)
         metadata = _metadata(scenario, system, trace, prepared, observers)
@@ -89,6 +98,21 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     if out_dir is not None:
         save(result, Path(out_dir))
     return result
+
+
+CSV_BYTES_PER_VALUE = 24  # "%.17g" and a comma: at most 24 characters per value
+
+
+def _check_disk(system: graph.System, record: list[str], out_dir: Path) -> None:
+    """Refuse a run whose results.csv would not fit the disk, before it starts."""
+    columns = 1 + sum(len(system.signal(ref)) for ref in record)
+    need = (system.scenario.steps + 1) * columns * CSV_BYTES_PER_VALUE
+    folder = next(p for p in (out_dir, *out_dir.parents) if p.exists())
+    free = shutil.disk_usage(folder).free
+    if need > 0.9 * free:
+        raise CosimError(f"{system.scenario.source}: scenario.stop_time: results.csv would take up to "
+                         f"{need / 2**30:.1f} GiB ({system.scenario.steps + 1} rows x {columns} columns), more than "
+                         f"the {free / 2**30:.1f} GiB free at {folder}")
 
 
 def _metadata(scenario: Scenario, system: graph.System, trace: master.Trace, prepared: Preparation,
@@ -112,8 +136,13 @@ def _metadata(scenario: Scenario, system: graph.System, trace: master.Trace, pre
 
 
 def save(result: RunResult, out_dir: Path) -> None:
-    """results.csv, metadata.json, metrics.json, the observers' files, then each
-    extension's files."""
+    """results.csv, metadata.json, metrics.json, the observers' files and each
+    extension's files, written into a fresh folder that then replaces `out_dir` whole."""
+    with fresh_folder(out_dir) as folder:
+        _write(result, folder)
+
+
+def _write(result: RunResult, out_dir: Path) -> None:
     trace = result.trace
     write_csv(out_dir / "results.csv", ["time"] + trace.columns, np.column_stack([trace.time, trace.data]))
     write_json(out_dir / "metadata.json", result.metadata)

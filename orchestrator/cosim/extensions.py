@@ -18,6 +18,7 @@ from .registry import Registry
 
 if TYPE_CHECKING:
     from .execution import RunResult
+    from .graph import System
     from .master import Trace
     from .scenario import Scenario
     from .schema import Table
@@ -47,6 +48,10 @@ class Extension:
 
     def prepare(self, scenario: "Scenario", *, progress: bool = False) -> Preparation:
         return Preparation()
+
+    def check(self, scenario: "Scenario", system: "System") -> None:
+        """Check the tables against the wired system (port sizes are known only now),
+        before the first step; raise ``ScenarioError`` naming the field."""
 
     def record(self, scenario: "Scenario") -> list[str]:
         """Signals (``instance.port``) the extension reads from the trace."""

@@ -1,18 +1,18 @@
 """The FMU backend of the component interface, on fmpy's FMI 2.0 co-simulation API."""
 from __future__ import annotations
 
-import shutil
 from functools import lru_cache
-from ctypes import POINTER, byref, c_double, c_uint, cast
+from ctypes import POINTER, c_double, c_uint, cast
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
+from .archive import EXTRACTIONS, model_description
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
 
@@ -35,27 +35,35 @@ class FmuComponent(Component):
             raise FileNotFoundError(f"{name}: FMU {fmu_path} does not exist (build the FMUs with `make fmus`)")
         self.name = name
         self.path = fmu_path
-        self.model_description = read_model_description(str(fmu_path))
+        self._fmu = None
+        self._extraction = None
+        self.model_description = model_description(fmu_path)
         if self.model_description.coSimulation is None:
             raise ComponentError(name, "load", None, f"{fmu_path} has no co-simulation interface")
         self.guid = self.model_description.guid
         self._vars = {v.name: v for v in self.model_description.modelVariables}
         self.messages: list[str] = []
-        self._unzipdir = extract(str(fmu_path))
         self._time: float | None = None
+        # this instance's own logger: fmpy's native logger proxy keeps one global target, which
+        # sent every FMU's messages to the last instance created. Our glue formats its messages
+        # itself and escapes '%' (the logger treats the message as a format string).
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._extraction, unzipdir = EXTRACTIONS.acquire(fmu_path)
         try:
-            from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # pragma: no cover - fmpy without the proxy still works, unformatted
-            pass
-        self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=self._unzipdir,
-                              modelIdentifier=self.model_description.coSimulation.modelIdentifier,
-                              instanceName=name)
-        self._call("fmi2Instantiate", lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
+            self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=unzipdir,
+                                  modelIdentifier=self.model_description.coSimulation.modelIdentifier,
+                                  instanceName=name)
+            self._call("fmi2Instantiate",
+                       lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
+        except BaseException:
+            if self._fmu is not None:
+                self._fmu.freeLibrary()
+                self._fmu = None
+            self._release()
+            raise
         depends = {o.variable.name: tuple(d.name for d in (o.dependencies or []))
                    for o in self.model_description.outputs}
         self._ports = {
@@ -68,6 +76,7 @@ class FmuComponent(Component):
     # -------------------------------------------------------------- internals
     def _log(self, env, instance_name, status, category, message):
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        text = text.replace("%%", "%")
         self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
 
     def _call(self, call: str, fn):
@@ -165,7 +174,8 @@ class FmuComponent(Component):
         self._call("fmi2Reset", self._fmu.reset)
 
     def terminate(self) -> None:
-        if self._fmu is None:
+        if self._fmu is None or self._fmu.component is None:
+            self._release()
             return
         try:
             self._fmu.terminate()
@@ -173,7 +183,13 @@ class FmuComponent(Component):
             pass  # terminating from an error state: still free the instance
         self._fmu.freeInstance()
         self._fmu = None
-        shutil.rmtree(self._unzipdir, ignore_errors=True)
+        self._release()
+
+    def _release(self) -> None:
+        """Give back the shared extraction folder (removed with its last user)."""
+        if self._extraction is not None:
+            EXTRACTIONS.release(self._extraction)
+            self._extraction = None
 
     def __enter__(self):
         return self

@@ -14,6 +14,7 @@ from .errors import ScenarioError
 from .scenario import PortRef, Scenario
 
 _INDEX = re.compile(r"\[(\d+)\]")
+INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
 
 
 def expand(ports: dict[str, PortInfo], name: str) -> list[str]:
@@ -182,6 +183,8 @@ def _check_value(src, where, name, info: PortInfo, v):
     expected = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}[info.type]
     if isinstance(v, bool) != (info.type == "Boolean") or not isinstance(v, expected):
         raise ScenarioError(src, where, f"{name} is {info.type}, got {type(v).__name__} {v!r}")
+    if info.type == "Integer" and not INT32[0] <= v <= INT32[1]:
+        raise ScenarioError(src, where, f"{name} = {v} is outside the FMI Integer range [{INT32[0]}, {INT32[1]}]")
     if info.type in ("Real", "Integer"):
         if info.min is not None and v < info.min:
             raise ScenarioError(src, where, f"{name} = {v} is below its minimum {info.min:g}")

@@ -11,11 +11,15 @@ also when the run fails (`error` is the exception, or None).
 """
 from __future__ import annotations
 
+import shutil
+import tempfile
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
+
+from .errors import CosimError
 
 if TYPE_CHECKING:
     from .graph import System
@@ -62,6 +66,26 @@ class Observer:
         return {}
 
 
+MEMORY_LIMIT = 1 << 30  # bytes of trace kept in memory; a larger trace goes to a file on disk
+
+
+def trace_buffer(rows: int, columns: int, *, limit: int | None = None, folder: str | None = None) -> np.ndarray:
+    """Room for a trace: in memory up to `limit` bytes, else a memory-mapped file in
+    `folder` (the temporary folder), which the OS writes out as it fills, so memory stays
+    bounded. A trace that does not fit the disk either is refused before the run starts."""
+    need = rows * columns * 8
+    if need <= (MEMORY_LIMIT if limit is None else limit):
+        return np.empty((rows, columns))
+    folder = folder or tempfile.gettempdir()
+    free = shutil.disk_usage(folder).free
+    if need > 0.9 * free:
+        raise CosimError(f"the run would record {rows} steps x {columns} signals = {need / 2**30:.1f} GiB, more "
+                         f"than the {free / 2**30:.1f} GiB free in {folder}: shorten the run, record fewer signals, "
+                         "or lengthen the step")
+    handle = tempfile.NamedTemporaryFile(dir=folder, prefix="exo_cosim_trace_", suffix=".f64", delete=True)
+    return np.memmap(handle, dtype=np.float64, mode="w+", shape=(rows, columns))  # the file goes with the array
+
+
 class TimeSeriesRecorder(Observer):
     """Records signals (``instance.port``; inputs resolve to their sources) at every
     communication point: row k is ``t = k * step_size``. The native loop writes rows
@@ -86,7 +110,7 @@ class TimeSeriesRecorder(Observer):
         recorded = self.sources(execution.system)
         self.columns = list(recorded)
         self.index = np.array([execution.slot[s] for s in recorded.values()], dtype=np.intp)
-        self.data = np.empty((execution.steps + 1, len(recorded)))
+        self.data = trace_buffer(execution.steps + 1, len(recorded))
         self._signals = execution.signals
         np.take(self._signals, self.index, out=self.data[0])
         self._filled = 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import Preparation, RunResult, Scenario, Trace, require_simulation, run_scenario
+from ..cosim import Preparation, RunResult, Scenario, ScenarioError, Trace, require_simulation, run_scenario
 from ..cosim.schema import load_toml
 from . import metrics
 from .regimes import NOMINAL, Regime
@@ -102,7 +102,13 @@ def prepare_subjects(scenario: Scenario, *, progress: bool = False, variant: Var
         overrides = {"subjects.group": sub.group, "subjects.roles": "none"}
         if sub.calibration_time:
             overrides["scenario.stop_time"] = sub.calibration_time
-        cal_result = run(cal.with_overrides(overrides), progress=progress, variant=variant, regime=regime)
+        try:
+            cal = cal.with_overrides(overrides)
+        except ScenarioError as e:  # the value is this file's, not the calibration file's
+            field_name = "subjects.calibration_time" if e.field == "scenario.stop_time" else "subjects.calibration"
+            raise ScenarioError(scenario.source, field_name, f"{e.reason} (in the calibration scenario {cal.source})") \
+                from None
+        cal_result = run(cal, progress=progress, variant=variant, regime=regime)
         errors = {}
         for role, arm in tables_of(cal).arms.items():
             subject = cal_result.metadata["subjects"][arm["human"]]

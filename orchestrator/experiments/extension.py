@@ -26,6 +26,9 @@ class PaperExperiments(Extension):
     def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
         return experiment.prepare_subjects(scenario, progress=progress)
 
+    def check(self, scenario: Scenario, system) -> None:
+        tables.check(experiment.tables_of(scenario), scenario, system)
+
     def record(self, scenario: Scenario) -> list[str]:
         return experiment.record_list(scenario)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..cosim import PortRef, Scenario, Table
+from ..cosim import PortRef, Scenario, ScenarioError, Table, expand
 from ..cosim.scenario import resolve_path
 from .subjects import ROLE_MODES, Subjects
 
@@ -88,3 +88,19 @@ def without(tables: dict[str, dict], instance: str) -> dict[str, dict]:
     if "subjects" in out and instance in out["subjects"].get("humans", []):
         del out["subjects"]
     return out
+
+
+def check(t: ExperimentTables, scenario: Scenario, system) -> None:
+    """Port sizes, now that the components are loaded: the metrics compare the target with
+    every arm's end effector, so they must have as many elements."""
+    if t.target is None:
+        return
+    inst, port = t.target.split(".")
+    size = len(expand(system.ports[inst], port))
+    if size == 0:
+        raise ScenarioError(scenario.source, "metrics.target", f"{inst} has no port {port!r}")
+    for role, arm in t.arms.items():
+        n = len(expand(system.ports[arm["arm"]], "x"))
+        if n != size:
+            raise ScenarioError(scenario.source, "metrics.target", f"{t.target} has {size} element(s) but "
+                                f"arms.{role}'s {arm['arm']}.x has {n}; the target must be a position like x")

@@ -1,0 +1,117 @@
+"""FMU archives: checked before anything is extracted, extracted once per process and
+shared by every instance of the same file, removed when the last instance ends (and at
+exit, on every path).
+
+Checks, each a one-line ``ArchiveError`` naming the file:
+- it is a zip archive, with a ``modelDescription.xml`` that parses;
+- no member has an absolute path, a ``..`` part or is a symbolic link (zip slip);
+- the uncompressed total, from the archive's headers, stays under ``MAX_UNCOMPRESSED``
+  (a 2 MB archive that expands to 2 GiB is refused before one byte is written).
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import stat
+import tempfile
+import threading
+import zipfile
+from pathlib import Path, PurePosixPath
+
+from fmpy import read_model_description
+
+from .errors import CosimError
+
+MAX_UNCOMPRESSED = 512 * 2**20  # bytes: our FMUs are under 1 MB; a model with large tables fits
+
+
+class ArchiveError(CosimError):
+    """An FMU file is not a usable archive; the message names the file and why."""
+
+
+def check(path: Path) -> int:
+    """Validate the archive at `path` (see the module doc); its uncompressed size."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except zipfile.BadZipFile:
+        raise ArchiveError(f"{path}: not an FMU (not a zip archive)") from None
+    except OSError as e:
+        raise ArchiveError(f"{path}: cannot read: {e.strerror or e}") from None
+    total = 0
+    names = set()
+    for info in infos:
+        member = PurePosixPath(info.filename.replace("\\", "/"))
+        if member.is_absolute() or ".." in member.parts or (info.filename[1:2] == ":"):
+            raise ArchiveError(f"{path}: member {info.filename!r} would be extracted outside the FMU's folder")
+        if stat.S_ISLNK(info.external_attr >> 16):
+            raise ArchiveError(f"{path}: member {info.filename!r} is a symbolic link")
+        total += info.file_size
+        names.add(info.filename)
+    if total > MAX_UNCOMPRESSED:
+        raise ArchiveError(f"{path}: expands to {total / 2**20:.0f} MiB, above the limit of "
+                           f"{MAX_UNCOMPRESSED / 2**20:.0f} MiB (orchestrator.cosim.archive.MAX_UNCOMPRESSED)")
+    if "modelDescription.xml" not in names:
+        raise ArchiveError(f"{path}: not an FMU (no modelDescription.xml)")
+    return total
+
+
+def model_description(path: Path):
+    """fmpy's model description of a checked archive; malformed XML is an ArchiveError."""
+    check(path)
+    try:
+        return read_model_description(str(path))
+    except Exception as e:  # lxml's and fmpy's own validation errors
+        raise ArchiveError(f"{path}: modelDescription.xml: {str(e).splitlines()[0] if str(e) else type(e).__name__}") \
+            from None
+
+
+class _Extractions:
+    """Extracted archives by (path, size, mtime), with a count of their users."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._dirs: dict[tuple, list] = {}  # key -> [folder, users]
+
+    def acquire(self, path: Path) -> tuple[tuple, str]:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+        with self._lock:
+            entry = self._dirs.get(key)
+            if entry is None:
+                check(path)
+                folder = tempfile.mkdtemp(prefix="exo_cosim_fmu_")
+                try:
+                    with zipfile.ZipFile(path) as z:
+                        z.extractall(folder)
+                except BaseException:
+                    shutil.rmtree(folder, ignore_errors=True)
+                    raise
+                entry = self._dirs[key] = [folder, 0]
+            entry[1] += 1
+            return key, entry[0]
+
+    def release(self, key: tuple) -> None:
+        with self._lock:
+            entry = self._dirs.get(key)
+            if entry is None:
+                return
+            entry[1] -= 1
+            if entry[1] <= 0:
+                del self._dirs[key]
+                shutil.rmtree(entry[0], ignore_errors=True)
+
+    def clear(self) -> None:
+        with self._lock:
+            for folder, _ in self._dirs.values():
+                shutil.rmtree(folder, ignore_errors=True)
+            self._dirs.clear()
+
+    def folders(self) -> list[str]:
+        with self._lock:
+            return [folder for folder, _ in self._dirs.values() if os.path.isdir(folder)]
+
+
+EXTRACTIONS = _Extractions()
+atexit.register(EXTRACTIONS.clear)

@@ -1,0 +1,265 @@
+"""The orchestrator under hostile or careless input: FMU archives, parameters out of
+their FMI type, shapes and types checked at load, bounded memory and disk, whole result
+sets, and SIGTERM. The CLI's contract: exit 0, or one line naming the file and field with
+exit 2 (130/143 after SIGINT/SIGTERM), never a traceback."""
+from __future__ import annotations
+
+import copy
+import glob
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from conftest import ROOT, fmu_path
+from orchestrator.cli import main
+from orchestrator.cosim import CosimError, FmuComponent, ScenarioError, build, load, observers, run
+from orchestrator.cosim import archive
+from orchestrator.cosim.archive import EXTRACTIONS, ArchiveError
+
+
+def one_line_error(capsys, args, exit_code=2) -> str:
+    assert main(args) == exit_code
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in err if "UserWarning" not in line and "commands = sorted" not in line]
+    assert len(err) == 1 and err[0].startswith("exo-cosim: error:"), err
+    return err[0]
+
+
+def rebuilt(src: Path, dst: Path, *, rename=None, add=None, replace=None) -> Path:
+    """A copy of the FMU at `src` with members renamed, added or their text replaced."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            name = (rename or {}).get(info.filename, info.filename)
+            if replace and info.filename in replace:
+                data = replace[info.filename](data)
+            zout.writestr(name, data)
+        for name, data in (add or {}).items():
+            zout.writestr(name, data)
+    return dst
+
+
+# ---------------------------------------------------------------------- archives
+def test_a_file_that_is_no_zip_is_one_line(capsys, tmp_path):
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("not a zip")
+    assert f"{bad}: not an FMU (not a zip archive)" in one_line_error(capsys, ["describe", str(bad)])
+
+
+def test_a_member_outside_the_folder_is_refused_before_extraction(capsys, tmp_path):
+    bad = rebuilt(fmu_path("target"), tmp_path / "slip.fmu", add={"/etc/evil": b"x", "../up": b"y"})
+    assert "would be extracted outside the FMU's folder" in one_line_error(capsys, ["describe", str(bad)])
+
+
+def test_malformed_xml_is_one_line(capsys, tmp_path):
+    bad = rebuilt(fmu_path("target"), tmp_path / "xml.fmu",
+                  replace={"modelDescription.xml": lambda d: d[: len(d) // 2]})
+    assert f"{bad}: modelDescription.xml:" in one_line_error(capsys, ["describe", str(bad)])
+
+
+def test_an_archive_that_expands_past_the_limit_is_refused_from_its_headers(monkeypatch, tmp_path):
+    bomb = rebuilt(fmu_path("target"), tmp_path / "bomb.fmu", add={"resources/zeros": bytes(4 << 20)})
+    assert bomb.stat().st_size < 1 << 20  # deflated, the 4 MiB of zeros take a few kB
+    monkeypatch.setattr(archive, "MAX_UNCOMPRESSED", 2 << 20)
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*")))
+    with pytest.raises(ArchiveError, match=r"expands to 4 MiB, above the limit of 2 MiB"):
+        FmuComponent(bomb, "bomb")
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*"))) == before
+
+
+def test_instances_of_one_fmu_share_one_extraction_removed_with_the_last():
+    before = set(EXTRACTIONS.folders())
+    a = FmuComponent(fmu_path("exo_arm"), "a")
+    b = FmuComponent(fmu_path("exo_arm"), "b")
+    shared = set(EXTRACTIONS.folders()) - before
+    assert len(shared) == 1
+    a.terminate()
+    assert os.path.isdir(next(iter(shared)))
+    b.terminate()
+    assert not os.path.exists(next(iter(shared))) and set(EXTRACTIONS.folders()) == before
+
+
+def test_an_fmu_that_fails_to_instantiate_leaves_no_folder(tmp_path):
+    src = fmu_path("target")
+    wrong = rebuilt(src, tmp_path / "guid.fmu", replace={
+        "modelDescription.xml": lambda d: d.replace(b'guid="{', b'guid="{0', 1)})
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*")))
+    with pytest.raises(CosimError, match="fmi2Instantiate"):
+        FmuComponent(wrong, "wrong")
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*"))) == before
+
+
+# ---------------------------------------------------------------------- messages and values
+def test_each_instance_hears_its_own_fmus_messages(capsys, tmp_path):
+    """fmpy's native logger proxy is global: the messages went to the last instance made."""
+    msg = one_line_error(capsys, ["run", "EX2", "--no-progress", "--out", str(tmp_path / "r"),
+                                  "--set", "instances.arm_a.parameters.hand_mass=0"])
+    assert msg.startswith("exo-cosim: error: arm_a:")
+    err = capsys.readouterr().err
+    system_error = None
+    try:
+        build(load("EX2").with_overrides({"instances.arm_a.parameters.hand_mass": 0.0}))
+    except CosimError as e:
+        system_error = str(e)
+    if system_error is None:  # refused only once the values are used: run it
+        with pytest.raises(CosimError) as e:
+            run(build(load("EX2").with_overrides({"instances.arm_a.parameters.hand_mass": 0.0,
+                                                  "scenario.stop_time": 0.01})), ["arm_a.x"])
+        system_error = str(e.value)
+    assert system_error.startswith("arm_a:") and "parameter hand_mass: must be > 0" in system_error, system_error
+    assert "hand_mass" in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("instances.target.parameters.seed", "4294967297", r"instances\.target\.parameters\.seed: seed = 4294967297 is "
+                                                      r"outside the FMI Integer range"),
+    ("metrics.target", '"target.t[1]"', r"metrics\.target: target\.t\[1\] has 1 element\(s\) but arms\.a's arm_a\.x "
+                                         r"has 2"),
+    ("subjects.humans", '[["human_a"], "human_b"]', r"subjects\.humans: must name two human_hand instances"),
+])
+def test_values_of_the_wrong_type_or_shape_are_refused_at_load(capsys, tmp_path, field, value, message):
+    import re
+    msg = one_line_error(capsys, ["run", "EX2", "--no-progress", "--out", str(tmp_path / "r"),
+                                  "--set", f"{field}={value}"])
+    assert re.search(message, msg), msg
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_bad_calibration_time_is_reported_against_the_scenario_that_sets_it(capsys, tmp_path):
+    msg = one_line_error(capsys, ["run", "EX4", "--no-progress", "--out", str(tmp_path / "r"),
+                                  "--set", "subjects.calibration_time=0.0005"])
+    assert "EX4.toml: subjects.calibration_time: 0.0005 s is not a whole number" in msg
+
+
+# ---------------------------------------------------------------------- memory and disk
+def test_a_run_too_long_for_the_disk_is_refused_before_it_starts(capsys, tmp_path):
+    t0 = time.monotonic()
+    msg = one_line_error(capsys, ["run", "EX2", "--no-progress", "--out", str(tmp_path / "r"),
+                                  "--set", "scenario.stop_time=1e6"])
+    assert "scenario.stop_time: results.csv would take up to" in msg and time.monotonic() - t0 < 30
+    with pytest.raises(CosimError, match=r"more than the .* GiB free"):
+        observers.trace_buffer(10**12, 26)
+
+
+def test_a_trace_past_the_memory_limit_goes_to_disk_with_the_same_numbers(monkeypatch):
+    sc = load("EX1").with_overrides({"scenario.stop_time": 1.0})
+    in_memory = run(build(sc), ["arm_a.x", "ctrl_a.tau"])
+    monkeypatch.setattr(observers, "MEMORY_LIMIT", 1000)
+    spilled = run(build(sc), ["arm_a.x", "ctrl_a.tau"])
+    assert isinstance(spilled.data, np.memmap) and np.array_equal(spilled.data, in_memory.data)
+
+
+# ---------------------------------------------------------------------- whole result sets
+def test_a_run_replaces_its_folder_whole_and_a_failing_one_leaves_it_alone(monkeypatch, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "stale.txt").write_text("an older run's file")
+    assert main(["run", "EX1", "--no-progress", "--out", str(out), "--set", "scenario.stop_time=0.2"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["figure.png", "metadata.json", "metrics.json", "results.csv"]
+    published = {p.name: p.read_bytes() for p in out.iterdir()}
+    from orchestrator.experiments import extension
+
+    def broken(self, result, out_dir):
+        raise OSError("disk full (planted)")
+    monkeypatch.setattr(extension.PaperExperiments, "save", broken)
+    with pytest.raises(OSError, match="planted"):
+        main(["run", "EX1", "--no-progress", "--out", str(out), "--set", "scenario.stop_time=0.3"])
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == published
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no partial folder left
+
+
+@pytest.mark.parametrize("sig, code, name", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "SIGINT")])
+def test_a_signal_ends_the_run_with_one_line_and_publishes_nothing(tmp_path, sig, code, name):
+    out = tmp_path / "run"
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", "EX2", "--no-progress", "--out", str(out),
+                             "--set", "scenario.stop_time=2000"], cwd=ROOT, env=env, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(4.0)  # past loading, inside the run
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    lines = [line for line in err.strip().splitlines() if "Warning" not in line and "commands = sorted" not in line]
+    assert proc.returncode == code and lines == [f"exo-cosim: interrupted by {name}; nothing partial was published"]
+    assert not out.exists() and not list(tmp_path.glob(".run.partial-*"))
+    assert not list(tmp_path.glob("exo_cosim_fmu_*"))  # every extraction removed
+
+
+# ---------------------------------------------------------------------- the contract, by property
+EX2 = load("EX2")
+NASTY = st.one_of(st.none(), st.booleans(), st.integers(-2**40, 2**40), st.floats(allow_nan=True),
+                  st.text(max_size=8), st.lists(st.integers(), max_size=3), st.dictionaries(st.text(max_size=3),
+                                                                                            st.integers(), max_size=2))
+
+
+def _paths(node, prefix=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+
+
+PATHS = sorted(set(_paths(EX2.raw)), key=str)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(mutations=st.lists(st.tuples(st.sampled_from(PATHS), st.one_of(NASTY, st.just("<delete>"))), min_size=1,
+                          max_size=3))
+def test_mutated_scenarios_get_exit_0_or_one_line_with_exit_2(mutations, tmp_path_factory, capsys):
+    raw = copy.deepcopy(EX2.raw)
+    raw["scenario"]["stop_time"] = 0.02
+    for path, value in mutations:
+        node = raw
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+            if not isinstance(node, dict):
+                break
+        else:
+            if value == "<delete>":
+                node.pop(path[-1], None)
+            else:
+                node[path[-1]] = value
+    if isinstance(raw.get("scenario"), dict) and isinstance(raw["scenario"].get("stop_time"), (int, float)) \
+            and not isinstance(raw["scenario"]["stop_time"], bool) and raw["scenario"]["stop_time"] > 0.05:
+        raw["scenario"]["stop_time"] = 0.05  # keep each case short; long runs have their own test
+    folder = tmp_path_factory.mktemp("case")
+    scenario_file = folder / "mutant.toml"
+    scenario_file.write_text(_to_toml(raw))
+    code = main(["run", str(scenario_file), "--no-progress", "--out", str(folder / "out")])
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if "UserWarning" not in line and "commands = sorted" not in line]
+    assert code in (0, 2), (mutations, err)
+    if code == 2:
+        assert len(err) >= 1 and err[0].startswith("exo-cosim: error:") and "Traceback" not in "\n".join(err)
+
+
+def _to_toml(raw) -> str:
+    """A minimal TOML writer for the mutated tables (inline tables, JSON-like values)."""
+    import json
+    import math
+
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v if x is not None) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items() if x is not None) + " }"
+        return '""'
+
+    lines = [f"{json.dumps(k)} = {value(v)}" for k, v in raw.items() if v is not None]
+    return "\n".join(lines) + "\n"
