@@ -263,3 +263,21 @@ def _to_toml(raw) -> str:
 
     lines = [f"{json.dumps(k)} = {value(v)}" for k, v in raw.items() if v is not None]
     return "\n".join(lines) + "\n"
+
+
+def test_xml_entity_expansion_in_a_model_description_is_contained(tmp_path):
+    """A billion-laughs entity in modelDescription.xml (internal entities are legal in
+    attributes; external ones are not even well-formed there) must neither hang nor
+    expand: libxml2's amplification limit refuses it, and we say so in one line."""
+    levels = "".join(f'<!ENTITY e{i} "{f"&e{i - 1};" * 10}">' for i in range(1, 10))
+    doctype = f'<!DOCTYPE fmiModelDescription [<!ENTITY e0 "lol">{levels}]>\n'.encode()
+
+    def inject(data: bytes) -> bytes:
+        head, sep, rest = data.partition(b"?>")
+        return head + sep + b"\n" + doctype + rest.replace(b'description="', b'description="&e9;', 1)
+
+    bad = rebuilt(fmu_path("target"), tmp_path / "laughs.fmu", replace={"modelDescription.xml": inject})
+    t0 = time.monotonic()
+    with pytest.raises(ArchiveError, match=r"laughs\.fmu: modelDescription\.xml:"):
+        FmuComponent(bad, "laughs")
+    assert time.monotonic() - t0 < 10
