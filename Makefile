@@ -41,6 +41,8 @@ sysdeps:
 	  { echo "installing the C toolchain (build-essential, git)"; apt-get update -q && apt-get install -y -q build-essential git; }
 	@$(PYTHON) -c 'import venv, ensurepip' 2>/dev/null || \
 	  { echo "installing python3-venv"; apt-get update -q && apt-get install -y -q python3-venv; }
+	@ldconfig -p | grep -q 'libtbb.so.12 ' || \
+	  { echo "installing libtbb12 (ecospy's native library needs it)"; apt-get update -q && apt-get install -y -q libtbb12; }
 
 $(STAMP): pyproject.toml | sysdeps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -93,6 +95,12 @@ STEPPER := $(BUILD)/lib/libstepper.so
 $(STEPPER): orchestrator/cosim/native/stepper.c Makefile
 	@mkdir -p $(@D)
 	$(CC) $(FMU_CFLAGS) -o $@ $<
+
+# A scenario as one FMU, our master over its FMUs: make build/scenario_fmus/EX4.fmu
+SYSTEM_FMU_SRC := $(wildcard orchestrator/cosim/native/system/*) orchestrator/cosim/native/stepper.c \
+  orchestrator/cosim/fmu_export.py
+$(BUILD)/scenario_fmus/%.fmu: $(FMU_FILES) $(SYSTEM_FMU_SRC) $(COMMON_DEPS)
+	$(PY) -m orchestrator export-fmu $* $@
 
 fmus: $(FMU_FILES) $(STEPPER)
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)

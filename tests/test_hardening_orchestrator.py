@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import glob
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -76,10 +77,12 @@ def test_an_archive_that_expands_past_the_limit_is_refused_from_its_headers(monk
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*"))) == before
 
 
-def test_instances_of_one_fmu_share_one_extraction_removed_with_the_last():
+def test_instances_of_one_fmu_share_one_extraction_removed_with_the_last(tmp_path):
+    own = tmp_path / "exo_arm.fmu"  # a copy no other test holds open
+    shutil.copyfile(fmu_path("exo_arm"), own)
     before = set(EXTRACTIONS.folders())
-    a = FmuComponent(fmu_path("exo_arm"), "a")
-    b = FmuComponent(fmu_path("exo_arm"), "b")
+    a = FmuComponent(own, "a")
+    b = FmuComponent(own, "b")
     shared = set(EXTRACTIONS.folders()) - before
     assert len(shared) == 1
     a.terminate()

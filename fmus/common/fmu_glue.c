@@ -12,7 +12,7 @@
 #define ANY_BUT_FATAL (ALL_STATES & ~ST_FATAL)
 #define READABLE (ST_INIT_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)
 #define SNAPSHOT_MAGIC 0x45584f53u /* "EXOS" */
-#define SNAPSHOT_VERSION 1u
+#define SNAPSHOT_VERSION 2u
 
 typedef struct {
     uint32_t magic;
@@ -67,7 +67,7 @@ fmi2Status fmu_require(Instance *c, int ok, fmi2ValueReference vr, const char *w
 
 double fmu_time(const Instance *c)
 {
-    return c->core.t_start + (double)c->core.ticks * c->core.h_internal;
+    return c->core.t_start + (double)c->core.ticks * c->core.h_internal + c->core.offset;
 }
 
 /* ------------------------------------------------------------------ guards */
@@ -258,6 +258,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component)
     status = initialize(c);
     if (status > fmi2Warning) return finish(c, status);
     c->core.ticks = 0;
+    c->core.offset = 0.0;
     c->core.state = ST_STEP_COMPLETE;
     LOG_EVENT(c, "initialized at t = %g with internal step %g s", c->core.t_start, c->core.h_internal);
     return status;
@@ -592,11 +593,45 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component component, const fmi2Value
 }
 
 /* ------------------------------------------------------------------ stepping */
+/* Communication points and step sizes within STEP_TOLERANCE internal steps of the grid
+ * t_start + k h are taken as on it. A master that adds up its time in floating point
+ * ends a run with a sliver (1e-13 s at 10 s) or a step a hair short (h - 1.5e-12 s at
+ * 20 s), and drifts from the grid by 3e-9 h at 20 s and 1e-7 h at 100 s (h = 1 ms);
+ * 1e-6 h keeps such a run on the grid, bit for bit, for about 150 s. Beyond that its
+ * steps end between grid points by a few 1e-6 h and are taken as they come (below).
+ * A step can lose at most this much time: 1 ns at h = 1 ms. */
+#define STEP_TOLERANCE 1e-6
+
+/* Any step works (canHandleVariableCommunicationStepSize). Sub-steps always end on
+ * the grid t_start + k h, counted: a step from one grid point to another is whole
+ * internal steps. A communication point between two grid points is
+ *  - continuous model: reached by a partial sub-step from the grid point before it,
+ *    and left by the partial sub-step to the grid point after it; every sub-step is at
+ *    most h long, so the accuracy bound of a whole step holds;
+ *  - MODEL_SAMPLED model: a discrete-time system sampled at the grid points. A step
+ *    takes the samples whose instants fall inside [t, t + step) and nothing moves in
+ *    between, so its samples, their instants and its delays are those of the grid.
+ * The end of a step is the master's t + step, snapped to the grid within the
+ * tolerance, so a drifting master is followed, not fought. */
+static void step_end(const Instance *c, double t_end, uint64_t *ticks, double *offset)
+{
+    double h = c->core.h_internal, pos = (t_end - c->core.t_start) / h, k = floor(pos + 0.5);
+    if (fabs(pos - k) <= STEP_TOLERANCE) {
+        *ticks = (uint64_t)k;
+        *offset = 0.0;
+        return;
+    }
+    k = MODEL_SAMPLED ? ceil(pos) : floor(pos);
+    *ticks = (uint64_t)k;
+    *offset = t_end - (c->core.t_start + k * h);
+}
+
 fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    double t_now, h, n_real;
-    uint64_t n, k;
+    double t_now, h, end_offset;
+    uint64_t end_ticks, n_sub, ticks0;
+    double offset0;
     fmi2Status status = fmi2OK;
     InstanceCore before;
     GUARD("fmi2DoStep", ST_STEP_COMPLETE);
@@ -604,37 +639,53 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     h = c->core.h_internal;
     t_now = fmu_time(c);
     /* a master that skipped or repeated a step would silently desynchronize */
-    if (!isfinite(currentCommunicationPoint) || fabs(currentCommunicationPoint - t_now) > 1e-6 * h) {
+    if (!isfinite(currentCommunicationPoint) || fabs(currentCommunicationPoint - t_now) > STEP_TOLERANCE * h) {
         LOG_ERROR(c, "fmi2DoStep: currentCommunicationPoint %.17g does not continue from the previous "
-                     "communication point %.17g", currentCommunicationPoint, t_now);
+                     "communication point %.17g (tolerance %g s)", currentCommunicationPoint, t_now,
+                  STEP_TOLERANCE * h);
         return finish(c, fmi2Error);
     }
     if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
         LOG_ERROR(c, "fmi2DoStep: communicationStepSize %g must be > 0", communicationStepSize);
         return finish(c, fmi2Error);
     }
-    n_real = communicationStepSize / h;
-    n = (uint64_t)llround(n_real);
-    if (n < 1 || fabs((double)n * h - communicationStepSize) > 1e-9 * communicationStepSize) {
-        LOG_ERROR(c, "fmi2DoStep: communicationStepSize %.17g s is not an integer multiple of the internal "
-                     "step %s = %g s", communicationStepSize, fmu_var_name(MODEL_INTERNAL_STEP_VR), h);
-        return finish(c, fmi2Error);
+    step_end(c, currentCommunicationPoint + communicationStepSize, &end_ticks, &end_offset);
+    /* a sliver within the tolerance is zero internal steps: nothing moves */
+    if (communicationStepSize <= STEP_TOLERANCE * h ||
+        c->core.t_start + (double)end_ticks * h + end_offset <= t_now + STEP_TOLERANCE * h) {
+        LOG_EVENT(c, "fmi2DoStep: a step of %g s at t = %.17g is within the tolerance of no step",
+                  communicationStepSize, t_now);
+        return fmi2OK;
     }
+    ticks0 = c->core.ticks;
+    offset0 = c->core.offset;
+    n_sub = end_ticks - ticks0 + (!MODEL_SAMPLED && end_offset > 0.0);
     /* A failed substep leaves its own state untouched, so only a step of several
      * substeps needs a copy to roll back to (the copy can be tens of kB). */
-    if (n > 1) before = c->core;
-    for (k = 0; k < n; k++) {
-        status = fmu_worst(status, model_substep(c, c->core.t_start + (double)(c->core.ticks + k) * h, h));
+    if (n_sub > 1) before = c->core;
+    while (c->core.ticks < end_ticks || (!MODEL_SAMPLED && c->core.offset < end_offset)) {
+        double t = c->core.t_start + (double)c->core.ticks * h + (MODEL_SAMPLED ? 0.0 : c->core.offset);
+        int to_grid = c->core.ticks < end_ticks;
+        if (MODEL_SAMPLED) c->core.offset = 0.0;
+        status = fmu_worst(status, model_substep(c, t, to_grid ? h - c->core.offset : end_offset - c->core.offset));
         if (status > fmi2Warning) break;
+        if (to_grid) {
+            c->core.ticks++;
+            c->core.offset = 0.0;
+        } else {
+            c->core.offset = end_offset;
+        }
     }
     if (status > fmi2Warning) {
         /* leave the instance exactly as it was at the start of the step */
-        if (n > 1) c->core = before;
+        if (n_sub > 1) c->core = before;
+        c->core.ticks = ticks0;
+        c->core.offset = offset0;
         c->core.state = status == fmi2Discard ? ST_STEP_FAILED : ST_ERROR;
         return status;
     }
-    c->core.ticks += n;
-    model_end_step(c);
+    c->core.offset = end_offset;
+    if (n_sub > 0) model_end_step(c);
     model_update_outputs(c);
     c->core.outputs_dirty = 0;
     return status;

@@ -29,7 +29,9 @@ typedef enum {
 typedef struct {
     FmuMachineState state;
     double t_start;
-    uint64_t ticks;          /* internal steps since t_start: time = t_start + ticks * h */
+    uint64_t ticks;          /* internal steps since t_start: time = t_start + ticks * h + offset */
+    double offset;           /* 0 on the grid; a communication point between two internal steps is
+                                offset s after (continuous) or before (MODEL_SAMPLED) grid point ticks */
     double h_internal;       /* fixed at exit of initialization */
     int outputs_dirty;       /* inputs changed since the outputs were computed */
     ModelVariables v;
@@ -65,7 +67,7 @@ fmi2Status fmu_worst(fmi2Status a, fmi2Status b);
 fmi2Status fmu_require(Instance *c, int ok, fmi2ValueReference vr, const char *why);
 const char *fmu_var_name(fmi2ValueReference vr);
 
-/* Current simulation time, counted, never accumulated. */
+/* Current simulation time, counted, never accumulated: t_start + ticks * h + offset. */
 double fmu_time(const Instance *c);
 
 /* ---- hooks each FMU implements ---- */
@@ -73,8 +75,11 @@ double fmu_time(const Instance *c);
 fmi2Status model_validate(Instance *c);
 /* Derived data and the initial state, from the parameters. Called on exit of init. */
 fmi2Status model_initialize(Instance *c);
-/* Advance the internal state by one internal step h from time t.
- * Must leave the state untouched and return fmi2Discard if the step fails. */
+/* Advance the internal state by h from time t (fmu_time(c) == t during the call). h is
+ * the internal step, or less for the partial sub-step that takes a continuous model to a
+ * communication point between two grid points; a MODEL_SAMPLED model gets whole
+ * samples only (see fmi2DoStep). Must leave the state untouched and return
+ * fmi2Discard if the step fails. */
 fmi2Status model_substep(Instance *c, double t, double h);
 /* Called once at the end of each communication step (sample noise, etc.). */
 void model_end_step(Instance *c);

@@ -1,5 +1,5 @@
 """Subcommands of ``exo-cosim``. Each is a ``Command``; the engine's own are here
-(run, list, describe, simulate, export-ssp), plug-ins register theirs under the
+(run, list, describe, simulate, export-ssp, export-fmu), plug-ins register theirs under the
 entry-point group ``exo_cosim.commands`` (the papers' ``reproduce``, the bridge's
 ``hil``), and the CLI composes them all. Commands that load a scenario share
 ``add_scenario_arguments`` / ``load_scenario``: the file, ``--set FIELD=VALUE`` and the
@@ -196,5 +196,23 @@ class Simulate(Command):
         return 0
 
 
-for _command in (Run(), ExportSsp(), Describe(), List(), Simulate()):
+class ExportFmu(Command):
+    name, help, order = "export-fmu", "write a scenario as one co-simulation FMU (our master over its FMUs)", 32
+
+    def add_arguments(self, parser):
+        add_scenario_arguments(parser)
+        parser.add_argument("out", type=Path)
+        parser.add_argument("--output", action="append", default=None, metavar="INSTANCE.PORT",
+                            help="an output of the FMU (default: the scenario's recorded signals)")
+        parser.add_argument("--parameter", action="append", default=[], metavar="INSTANCE.NAME",
+                            help="also expose this parameter (those the scenario sets always are)")
+
+    def run(self, args):
+        from .fmu_export import export
+        export(load_scenario(args), args.out, outputs=args.output, parameters=args.parameter)
+        print(f"FMU written to {args.out}")
+        return 0
+
+
+for _command in (Run(), ExportSsp(), Describe(), List(), Simulate(), ExportFmu()):
     register_command(_command)

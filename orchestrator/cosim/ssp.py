@@ -2,7 +2,13 @@
 
 The SSD holds the same graph as the scenario: every instance with its parameters
 (with the extensions' preparation applied), every scalar connection, the default
-experiment and the fixed step in both the OSP (libcosim) and OMSimulator annotations.
+experiment and the fixed step, each annotation where its tool reads it: OMSimulator
+reads the system's type and step from ``ssd:System/ssd:Annotations``
+(``oms:SimulationInformation/oms:FixedStepMaster``), libcosim its algorithm from the
+``com.opensimulationplatform`` annotation of ``ssd:DefaultExperiment``
+(``osp:Algorithm/osp:FixedStepAlgorithm``). The root system is named apart from the
+model (``ROOT_SYSTEM``), so that tools that prefix signals with both read
+``EX4.root.arm_m.x[1]``. The SSD is valid against the SSP 1.0 schema.
 Other runners do not propagate initial values through connections the way our master
 does inside initialization mode, so every connected input also gets, as its start
 value, the value our master propagates to it at t = 0; without that a component whose
@@ -24,6 +30,10 @@ SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+ROOT_SYSTEM = "root"
+# every component's values are one parameter set of this name: libcosim applies a
+# component's first set, ecos the set named at initialization (init(parameter_set=...))
+PARAMETER_SET = "scenario"
 
 
 def _value(type_name: str, value) -> str:
@@ -49,7 +59,7 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssd:SystemStructureDescription xmlns:ssd="{SSD}" xmlns:ssc="{SSC}" xmlns:ssv="{SSV}" '
              f'xmlns:osp="{OSP}" xmlns:oms="{OMS}" version="1.0" name={quoteattr(scenario.name)}>',
-             f'  <ssd:System name={quoteattr(scenario.name)} description={quoteattr(scenario.description)}>',
+             f'  <ssd:System name="{ROOT_SYSTEM}" description={quoteattr(scenario.description)}>',
              "    <ssd:Elements>"]
     files = {}
     for name, inst in scenario.instances.items():
@@ -68,7 +78,7 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
         if values:
             lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
                       "            <ssd:ParameterValues>",
-                      f"              <ssv:ParameterSet version=\"1.0\" name={quoteattr(name + '_parameters')}>",
+                      f'              <ssv:ParameterSet version="1.0" name="{PARAMETER_SET}">',
                       "                <ssv:Parameters>"]
             for pname, v in values.items():
                 lines.append(f"                  <ssv:Parameter name={quoteattr(pname)}>"
@@ -81,16 +91,19 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
     for s, o, d, i in system.connections:
         lines.append(f"      <ssd:Connection startElement={quoteattr(s)} startConnector={quoteattr(o)} "
                      f"endElement={quoteattr(d)} endConnector={quoteattr(i)}/>")
-    lines += ["    </ssd:Connections>", "  </ssd:System>",
-              f'  <ssd:DefaultExperiment startTime="0" stopTime="{scenario.stop_time!r}">',
+    lines += ["    </ssd:Connections>",
               "    <ssd:Annotations>",
-              '      <ssc:Annotation type="com.opensimulationplatform">',
-              f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{h!r}"/></osp:Algorithm>',
-              "      </ssc:Annotation>",
               '      <ssc:Annotation type="org.openmodelica">',
               "        <oms:Annotations><oms:SimulationInformation>",
               f'          <oms:FixedStepMaster description="oms-ma" stepSize="{h!r}"/>',
               "        </oms:SimulationInformation></oms:Annotations>",
+              "      </ssc:Annotation>",
+              "    </ssd:Annotations>",
+              "  </ssd:System>",
+              f'  <ssd:DefaultExperiment startTime="0" stopTime="{scenario.stop_time!r}">',
+              "    <ssd:Annotations>",
+              '      <ssc:Annotation type="com.opensimulationplatform">',
+              f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{h!r}"/></osp:Algorithm>',
               "      </ssc:Annotation>",
               "    </ssd:Annotations>",
               "  </ssd:DefaultExperiment>",

@@ -253,8 +253,9 @@ static void test_step_sizes(void)
           "doStep that skips ahead of the last communication point");
     fmi2FreeInstance(c);
     c = initialized();
-    check(fmi2DoStep(c, 0.0, 1.5e-3, fmi2True) == fmi2Error && logged("integer multiple") && logged(step_name),
-          "communication step that is not a multiple of %s", step_name);
+    check(fmi2DoStep(c, 0.0, 1.5e-3, fmi2True) == fmi2OK && fmi2DoStep(c, 1.5e-3, 1e-13, fmi2True) == fmi2OK &&
+              fmi2DoStep(c, 1.5e-3, 0.5e-3, fmi2True) == fmi2OK && outputs_finite(c),
+          "steps of 1.5 and 0.5 %s and a sliver are taken (canHandleVariableCommunicationStepSize)", step_name);
     fmi2FreeInstance(c);
     c = initialized();
     check(fmi2DoStep(c, 0.0, 0.0, fmi2True) == fmi2Error && fmi2Reset(c) == fmi2OK, "zero communication step");

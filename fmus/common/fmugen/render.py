@@ -26,7 +26,7 @@ VARIABILITY_C = {"fixed": "VAR_FIXED", "tunable": "VAR_TUNABLE", "continuous": "
 
 def source_files(model: Model) -> list[Path]:
     """Every file that goes into the FMU's sources/ folder, flat."""
-    common = sorted(p for p in COMMON_DIR.iterdir() if p.suffix in (".c", ".h"))
+    common = sorted(p for p in COMMON_DIR.iterdir() if p.suffix in (".c", ".h")) if model.common_sources else []
     own = [model.fmu_dir / s for s in model.sources]
     return common + own
 
@@ -81,6 +81,7 @@ ${named_values}
 #define MODEL_INTERNAL_STEP(v) ((v)->${step})
 #define MODEL_INTERNAL_STEP_VR VR_${step}
 #define MODEL_NONFINITE_INPUT_DISCARD ${discard}
+#define MODEL_SAMPLED ${sampled}
 
 #ifdef MODEL_VARS_DEFINE_TABLES
 static const VariableInfo MODEL_VARIABLES[MODEL_NUM_SCALARS] = {
@@ -152,6 +153,8 @@ def render_header(model: Model) -> str:
         # a non-finite input: fmi2Error (the instance stops) or fmi2Discard (the value is
         # refused, the last one kept, and the run may go on)
         discard=int(model.nonfinite_inputs == "discard"),
+        # 1: the sub-step is a sample of a discrete-time system, taken on the grid only
+        sampled=int(model.sampled),
         # the tables are defined once, in the FMI glue's translation unit
         infos=_lines(_variable_info(*s) for s in model.scalars()),
         starts=_lines(_start_statement(v) for v in model.variables if v.start))
@@ -180,7 +183,6 @@ def _indent(elem: ET.Element, level: int = 0) -> None:
 def render_model_description(model: Model) -> str:
     scalars = list(model.scalars())
     index_of = {vr: i for i, (vr, _, _, _) in enumerate(scalars, start=1)}  # vr -> ScalarVariable index
-    by_name = {v.name: v for v in model.variables}
 
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": model.variant, "guid": model.guid,
@@ -188,8 +190,9 @@ def render_model_description(model: Model) -> str:
         "generationTool": "exo-cosim fmugen", "variableNamingConvention": "structured",
         "numberOfEventIndicators": "0"})
     cosim = _element(root, "CoSimulation", modelIdentifier=model.variant,
-                     canHandleVariableCommunicationStepSize="true", canGetAndSetFMUstate="true",
-                     canSerializeFMUstate="true", canInterpolateInputs="false",
+                     canHandleVariableCommunicationStepSize="true",
+                     canGetAndSetFMUstate=str(model.fmu_state).lower(),
+                     canSerializeFMUstate=str(model.fmu_state).lower(), canInterpolateInputs="false",
                      maxOutputDerivativeOrder="0")
     sources = _element(cosim, "SourceFiles")
     for src in source_c_files(model):
@@ -222,16 +225,16 @@ def render_model_description(model: Model) -> str:
                  max=_xml_number(v.max, v.type) if numeric and v.max is not None else None,
                  unit=v.unit)
 
+    # every output, at communication points and in initialization mode, with the inputs
+    # it depends on directly (an empty list: none); the knowns listed are inputs only
     structure = _element(root, "ModelStructure")
-    outputs = [(vr, v) for vr, v, _, _ in scalars if v.causality == "output"]
-    out_el = _element(structure, "Outputs")
-    for vr, v in outputs:
-        deps = [index_of[by_name[dep].first_vr + j] for dep in v.feedthrough for j in range(by_name[dep].count)]
-        _element(out_el, "Unknown", index=index_of[vr], dependencies=" ".join(map(str, deps)),
-                 dependenciesKind=" ".join("dependent" for _ in deps) if deps else None)
-    initial = _element(structure, "InitialUnknowns")
-    for vr, v in outputs:
-        _element(initial, "Unknown", index=index_of[vr])
+    outputs = [(vr, v, k) for vr, v, k, _ in scalars if v.causality == "output"]
+    for tag, initial in (("Outputs", False), ("InitialUnknowns", True)):
+        unknowns = _element(structure, tag)
+        for vr, v, k in outputs:
+            deps = [index_of[d] for d in model.dependencies(v, initial)[k]]
+            _element(unknowns, "Unknown", index=index_of[vr], dependencies=" ".join(map(str, deps)),
+                     dependenciesKind=" ".join("dependent" for _ in deps) if deps else None)
 
     _indent(root)
     # ElementTree ends an empty element with " />"; ">" inside attribute values is

@@ -12,6 +12,19 @@ model_vars.h gets one constant per name, the variable's C name and the value's n
 upper case (``mode``, ``pd`` -> ``MODE_PD``); a constant may not repeat another or
 start with a prefix the generated header or the glue uses (VR_, DIM_, MODEL_, ...).
 
+Dependencies: an output's ``feedthrough`` lists the inputs it depends on directly at
+communication points, and ``initial_feedthrough`` those it depends on in initialization
+mode (where the initial state may come from the inputs); without it, the initial
+dependencies are the ``feedthrough`` ones. An entry ``"tau"`` is every element of
+``tau``; ``"tau[i]"`` is the element with the output element's own index (the two have
+the same size). They become the ModelStructure's Outputs and InitialUnknowns.
+
+``[fmu] sampled = true`` says the model's sub-step is one sample of a discrete-time
+system: the glue takes it only at the grid points t_start + k solver_step, so a
+communication step that ends between two grid points runs the samples inside it and
+holds the state in between. Otherwise (the default) the model is continuous and such a
+step ends with a partial sub-step (fmu_glue.c, fmi2DoStep).
+
 The GUID is a SHA-256 of the exchanged interface, taken from the validated table,
 not from the rendered files: the variant, the version and, per variable, its name,
 type, dims, causality, variability, unit, start values, min and max. Descriptions and
@@ -64,7 +77,7 @@ STRING_CAPACITY = 256  # bytes per String variable, terminator included (fmu_typ
 CAUSALITIES = {"parameter", "input", "output", "local"}
 VARIABILITIES = {"fixed", "tunable", "continuous", "discrete"}
 KNOWN_KEYS = {"name", "type", "dims", "causality", "variability", "unit", "start",
-              "min", "max", "description", "feedthrough", "values"}
+              "min", "max", "description", "feedthrough", "initial_feedthrough", "values"}
 C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # prefixes of the identifiers model_vars.h, fmu_types.h and fmu_glue.h define: a
 # named-value constant may not start with one
@@ -87,7 +100,8 @@ class Variable:
     min: float | None
     max: float | None
     description: str
-    feedthrough: list[str] = field(default_factory=list)
+    feedthrough: list[str] = field(default_factory=list)         # at communication points
+    initial_feedthrough: list[str] | None = None                # in initialization mode (None: feedthrough)
     first_vr: int = 0
     values: dict[str, int] = field(default_factory=dict)  # an Integer's named values, {name: value} by value
 
@@ -146,6 +160,24 @@ class Model:
     internal_step: str | None
     doc_fragment: str
     nonfinite_inputs: str = "error"
+    sampled: bool = False
+    fmu_state: bool = True         # canGetAndSetFMUstate and canSerializeFMUstate
+    common_sources: bool = True    # the FMU's sources include fmus/common's C files
+    guid_extra: str = ""           # more of the interface to hash (a generated FMU's wiring)
+
+    def dependencies(self, output: Variable, initial: bool = False) -> list[list[int]]:
+        """Per scalar element of `output`, the value references of the inputs it depends
+        on directly (in initialization mode if `initial`), sorted."""
+        entries = output.feedthrough if not initial or output.initial_feedthrough is None \
+            else output.initial_feedthrough
+        by_name = {v.name: v for v in self.variables}
+        deps = [set() for _ in range(output.count)]
+        for entry in entries:
+            name, same = _dependency_entry(entry)
+            var = by_name[name]
+            for k in range(output.count):
+                deps[k].update([var.first_vr + k] if same else range(var.first_vr, var.first_vr + var.count))
+        return [sorted(d) for d in deps]
 
     def scalars(self):
         """(vr, variable, element index, structured name) for every scalar, by vr."""
@@ -161,7 +193,7 @@ class Model:
 
     def _interface_text(self) -> str:
         return repr([(v.name, v.type, v.dims, v.causality, v.variability, v.unit, v.start,
-                      v.min, v.max) for v in self.variables]) + self.variant + self.version
+                      v.min, v.max) for v in self.variables]) + self.variant + self.version + self.guid_extra
 
 
 def _fail(table: Path, where: str, why: str) -> None:
@@ -216,10 +248,20 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     extra = set(starts) - seen
     if extra:
         _fail(table_path, f"variants.{variant}.start", f"start values for unknown variables {sorted(extra)}")
+    by_name = {v.name: v for v in variables}
     for v in variables:
-        for dep in v.feedthrough:
-            if dep not in seen:
-                _fail(table_path, f"var {v.name}", f"feedthrough names unknown variable {dep!r}")
+        for key in ("feedthrough", "initial_feedthrough"):
+            for entry in getattr(v, key) or []:
+                name, same = _dependency_entry(entry)
+                dep = by_name.get(name)
+                if dep is None:
+                    _fail(table_path, f"var {v.name}", f"{key} names unknown variable {name!r}")
+                if v.causality != "output" or dep.causality != "input":
+                    _fail(table_path, f"var {v.name}", f"{key}: an output depends on inputs ({name} is a "
+                          f"{dep.causality}, {v.name} an {v.causality})")
+                if same and dep.count != v.count:
+                    _fail(table_path, f"var {v.name}", f"{key}: {entry!r} pairs elements, but {name} has "
+                          f"{dep.count} and {v.name} {v.count}")
     _check_value_constants(table_path, variables, dims)
     internal_step = fmu.get("internal_step")
     if internal_step not in seen:
@@ -227,13 +269,16 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     nonfinite = fmu.get("nonfinite_inputs", "error")
     if nonfinite not in ("error", "discard"):
         _fail(table_path, "[fmu] nonfinite_inputs", f"{nonfinite!r} is not 'error' or 'discard'")
+    sampled = fmu.get("sampled", False)
+    if not isinstance(sampled, bool):
+        _fail(table_path, "[fmu] sampled", f"{sampled!r} is not true or false")
     doc_path = fmu_dir / fmu.get("doc", "doc.html")
     return Model(table_path=table_path, fmu_dir=fmu_dir, name=fmu["name"], variant=variant,
                  description=vcfg.get("description", fmu.get("description", "")),
                  version=fmu.get("version", "0.1.0"), dims=dims,
                  sources=list(fmu.get("sources", [])),
                  default_experiment=dict(fmu.get("default_experiment", {})),
-                 variables=variables, internal_step=internal_step, nonfinite_inputs=nonfinite,
+                 variables=variables, internal_step=internal_step, nonfinite_inputs=nonfinite, sampled=sampled,
                  doc_fragment=doc_path.read_text() if doc_path.exists() else "")
 
 
@@ -266,7 +311,8 @@ def _load_variable(table_path: Path, where: str, raw: dict, dims: dict, starts: 
     var = Variable(name=name, type=vtype, dims=resolved_dims, causality=causality,
                    variability=variability, unit=unit, start=[], min=raw.get("min"),
                    max=raw.get("max"), description=raw.get("description", ""),
-                   feedthrough=list(raw.get("feedthrough", [])), first_vr=vr)
+                   feedthrough=list(raw.get("feedthrough", [])), first_vr=vr,
+                   initial_feedthrough=list(raw["initial_feedthrough"]) if "initial_feedthrough" in raw else None)
     if "values" in raw:
         var.values = _load_values(table_path, where, var, raw["values"])
     if var.has_start:
@@ -330,6 +376,11 @@ def _check_value_constants(table_path: Path, variables: list[Variable], dims: di
             if const in owner:
                 _fail(table_path, where, f"constant {const} is also {owner[const]}'s")
             owner[const] = f"{v.name}.{vname}"
+
+
+def _dependency_entry(entry: str) -> tuple[str, bool]:
+    """``"tau"`` -> ("tau", False), every element; ``"tau[i]"`` -> ("tau", True), the same element."""
+    return (entry[:-3], True) if entry.endswith("[i]") else (entry, False)
 
 
 def _flatten(value) -> list:
