@@ -5,7 +5,7 @@ deadline misses.
 
 The frame watchdogs are widened here so that the run lasts its 60 s: this measures the
 cycle, and the watchdogs have their own tests. Run by `make bench` (re-executes itself
-inside `unshare -n`)."""
+inside `unshare -n`). HIL_BENCH_SECONDS shortens the runs."""
 from __future__ import annotations
 
 import os
@@ -26,21 +26,21 @@ def bus(arm: str, group: str) -> dict:
 
 def main() -> int:
     from hw_bridge import hil
-    from orchestrator.scenario import load
+    from orchestrator.cosim import load
     base = load("EX2_hil")
-    can_b = dict(base.raw["instances"]["arm_a"]["can"], channel="239.74.163.3:43114")
+    can_b = dict(base.instances["arm_a"].raw_options, channel="239.74.163.3:43114")
     cases = [("1 arm, 1 bus", base.with_overrides(bus("arm_a", "239.74.163.2"))),
              ("2 arms, 2 buses", base.with_overrides({"instances.arm_b.backend": "can", "instances.arm_b.can": can_b})
               .with_overrides({**bus("arm_a", "239.74.163.2"), **bus("arm_b", "239.74.163.3:43114")}))]
     for label, scenario in cases:
         scenario = scenario.with_overrides({"scenario.stop_time": SECONDS})
-        result = hil.run(scenario, simulate=True, arm=True, paced=True, progress=False)
-        t = result.report["timing"]
-        print(f"HIL {label}, {SECONDS:g} s paced at 1 kHz ({result.report['scheduling']}):")
+        report = hil.run(scenario, simulate=True, paced=True, progress=False).metadata["hil"]
+        t = report["timing"]
+        print(f"HIL {label}, {SECONDS:g} s paced at 1 kHz ({report['scheduling']}):")
         print(f"  SYNC rate {t['rate_hz']:.1f} Hz over {t['cycles']} cycles; period jitter p50 {t['jitter_p50_ms']:.3f} "
               f"ms, p99 {t['jitter_p99_ms']:.3f} ms, max {t['jitter_max_ms']:.3f} ms; deadline misses "
               f"{t['deadline_misses']} ({t['deadline_misses'] / max(t['cycles'], 1):.1%})")
-        for name, b in result.report["bridges"].items():
+        for name, b in report["bridges"].items():
             if b["tripped"]:
                 print(f"  {name}: safe stop at cycle {b['tripped']['cycle']}: {b['tripped']['kind']}: "
                       f"{b['tripped']['detail']}")

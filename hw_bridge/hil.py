@@ -1,226 +1,283 @@
-"""Hardware in the loop: run a scenario whose arms have ``backend = "can"``.
+"""Hardware in the loop: run a scenario whose arms have ``backend = "can"``, through the
+engine's one run pipeline (``run_scenario``), so that its results carry the same
+metadata, metrics and files as any run, plus the HIL report and events.
 
-For each CAN arm, the human wearing it is part of the hardware: the scenario's
-``[arms.ROLE].human`` instance and its connections leave the co-simulation (its subject
-profile goes to the simulated exoskeleton, if one is used), the arm's FMU parameters go
-to the simulated exoskeleton too, and the controller's ``violation`` output is wired to
-the bridge's supervisor. Nothing else in the scenario changes.
+``plan`` splits the scenario with the engine's graph edits. For each CAN arm:
 
-With ``simulate``, a simulated exoskeleton answers on each arm's bus: in this process
-for the ``virtual`` interface, in a child process for any other (``udp_multicast``
-in a private network namespace, in the end-to-end test).
+- the **wearer** is the instance that drives the arm FMU's inputs the bridge does not
+  have (``u``, the human's force): a human wearing a real arm is part of the hardware.
+  It leaves the co-simulation with its connections (``Scenario.without``); with
+  ``--simulate`` it goes to the simulated exoskeleton, with the instances it watches
+  (the target on the screen) and its prepared parameters (its subject's profile);
+- the **controller** is the instance that drives the arm's ``tau``; its ``violation``
+  output, if it has one, is wired to the bridge's supervisor.
+
+Nothing else in the scenario changes. The run's observers arm the drives, stop the run
+after a trip, stop every arm safely at the end, pace it in real time, inject the loop
+faults, and keep the report (``metadata["hil"]``, ``events.json``) and the simulated
+devices' logs (``device_log.json``).
 """
 from __future__ import annotations
 
-import copy
-import gc
-import json
-import os
-import subprocess
-import sys
-import tempfile
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import can
-import numpy as np
+from orchestrator.cosim import (Observer, PortRef, RunResult, Scenario, ScenarioError, build, initial_inputs,
+                                prepare, run_scenario, write_json)
 
-from orchestrator import experiments, graph, master
-from orchestrator.recorder import write_json
-from orchestrator.scenario import Scenario, ScenarioError, parse
+from .files import fmu_ports
+from .protocol.config import BusConfig
+from .protocol.transport import open_bus
+from .runtime.bridge import CanArm
+from .runtime.observers import Arming, SafeStop
+from .runtime.rt import Pacer, RealTime, switch_interval
+from .sim.devices import SimulatedArms
+from .sim.faults import FaultPlan, FaultyBus, LoopStall
 
-from . import safety
-from .bridge import CanArm, open_bus
-from .config import BusConfig, parse as parse_can
-from .rt import Pacer, enable_realtime, leave_realtime
-from .sim import FaultPlan, SimExoskeleton, physics_scenario
-
-ROOT = Path(__file__).resolve().parent.parent
+PHYSICS_STOP = (10, 60.0)  # the simulated physics' stop time: a x the run's + b s (stop cycles step it too)
 
 
-@dataclass
+@dataclass(frozen=True)
 class HardwareArm:
+    """One CAN arm of a plan."""
     name: str
     config: BusConfig
-    physics: dict       # the simulated exoskeleton's part of the scenario
-    options: dict       # the raw can table (for a child process)
+    wearer: str | None      # the instance that wears it (taken out of the co-simulation)
+    controller: str | None  # the instance that drives its torque
+    physics: Scenario       # the simulated exoskeleton's part: the arm as its FMU, the wearer, what it watches
 
 
-@dataclass
-class HilResult:
-    scenario: Scenario
-    trace: master.Trace
-    metrics: dict
-    report: dict
-    subjects: dict = field(default_factory=dict)
-    metadata: dict = field(default_factory=dict)
-    device_logs: dict = field(default_factory=dict)  # arm -> one row per SYNC from its simulated exoskeleton
+@dataclass(frozen=True)
+class HilPlan:
+    """A scenario split for hardware in the loop (``plan``)."""
+    scenario: Scenario      # the co-simulated part, with the bridges
+    arms: tuple[HardwareArm, ...]
 
 
-def plan(scenario: Scenario, extra: dict) -> tuple[Scenario, list[HardwareArm]]:
-    """The co-simulated part of `scenario` and its hardware arms (see the module doc)."""
-    raw = copy.deepcopy(scenario.raw)
-    hardware = []
-    for name, inst in scenario.instances.items():
-        if inst.backend != "can":
-            continue
-        where = f"instances.{name}.can"
-        config = parse_can(inst.options, scenario.source, where)
-        role = next((r for r, a in scenario.arms.items() if a["arm"] == name), None)
-        arm = scenario.arms.get(role, {})
-        human, controller = arm.get("human"), arm.get("controller")
-        hardware.append(HardwareArm(name, config, physics_scenario(scenario, name, human, extra), dict(inst.options)))
-        raw["instances"][name].pop("parameters", None)  # the hardware's own; the simulated exoskeleton uses them
-        if human:
-            others = [c for c in raw["wiring"]["connections"] if human in (c[0].split(".")[0], c[1].split(".")[0])
-                      and name not in (c[0].split(".")[0], c[1].split(".")[0])
-                      and c[1].split(".")[0] != human]
-            if others:
-                raise ScenarioError(scenario.source, f"arms.{role}.human", f"{human} wears the CAN arm {name} but "
-                                    f"also drives {others[0][1]}; a human in the hardware can feed only its arm")
-            del raw["instances"][human]
-            raw["wiring"]["connections"] = [c for c in raw["wiring"]["connections"]
-                                            if human not in (c[0].split(".")[0], c[1].split(".")[0])]
-            del raw["arms"][role]["human"]
-            raw.get("record", {}).get("signals", [])[:] = [
-                s for s in raw.get("record", {}).get("signals", []) if s.split(".")[0] != human]
-        if controller:
-            raw["wiring"]["connections"].append([f"{controller}.violation", f"{name}.violation"])
-    if not hardware:
+# ---------------------------------------------------------------------- the plan
+def plan(scenario: Scenario) -> HilPlan:
+    """The co-simulated part of `scenario` and its hardware arms (see the module doc).
+
+    Raises
+    ------
+    ScenarioError
+        No instance has ``backend = "can"``, or a wearer also drives something else.
+    """
+    names = [n for n, inst in scenario.instances.items() if isinstance(inst.options, BusConfig)]
+    if not names:
         raise ScenarioError(scenario.source, "instances", "no instance has backend = \"can\"; run it with "
                             "`exo-cosim run`")
-    raw.pop("subjects", None)  # assigned already: the profiles travel in `extra`
-    return parse(raw, scenario.source), hardware
+    arms = []
+    for name in names:
+        wearer = _wearer(scenario, name)
+        arms.append(HardwareArm(name, scenario.instances[name].options, wearer, _controller(scenario, name),
+                                _physics(scenario, name, wearer)))
+    reduced = scenario
+    for hw in arms:
+        reduced = _bridged(reduced.without(hw.wearer) if hw.wearer else reduced, hw)
+    return HilPlan(reduced, tuple(arms))
 
 
-def run(scenario: Scenario, *, out_dir: Path | None = None, simulate: bool = False, arm: bool = False,
-        faults: dict[str, FaultPlan] | None = None, paced: bool = True, progress: bool = True) -> HilResult:
-    """Run `scenario` against its CAN arms.
+def _base(port: str) -> str:
+    return port.split("[")[0]
+
+
+def _fmu_inputs(scenario: Scenario, name: str) -> list[str]:
+    """The base names of the inputs of `name`'s FMU, in order."""
+    ports = fmu_ports(scenario.instances[name].fmu).values()
+    return list(dict.fromkeys(_base(p.name) for p in ports if p.causality == "input"))
+
+
+def _wearer(scenario: Scenario, arm: str) -> str | None:
+    """The instance driving the arm FMU's inputs that the bridge does not have."""
+    physical = set(_fmu_inputs(scenario, arm)) - set(CanArm.INPUTS)
+    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and _base(b.port) in physical}
+    if len(drivers) > 1:
+        raise ScenarioError(scenario.source, "wiring.connections", f"{' and '.join(sorted(drivers))} all drive "
+                            f"inputs of the CAN arm {arm} that are physics ({', '.join(sorted(physical))}); one "
+                            "instance, the human wearing it, may")
+    if not drivers:
+        return None
+    wearer = drivers.pop()
+    for i, (a, b) in enumerate(scenario.connections):
+        if a.instance == wearer and b.instance != arm:
+            raise ScenarioError(scenario.source, f"wiring.connections[{i}]", f"{wearer} wears the CAN arm {arm} but "
+                                f"also drives {b}; a human in the hardware can feed only its arm")
+    return wearer
+
+
+def _controller(scenario: Scenario, arm: str) -> str | None:
+    """The one instance driving the arm's torque, if there is one."""
+    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and _base(b.port) == "tau"}
+    return drivers.pop() if len(drivers) == 1 else None
+
+
+def _physics(scenario: Scenario, arm: str, wearer: str | None) -> Scenario:
+    """The part of `scenario` the hardware replaces: the arm (as its FMU), its wearer and
+    the instances the wearer watches, with the connections among them. The arm's
+    inputs that nothing there drives (its torque: the drives do) are left open."""
+    keep = {arm}
+    if wearer:
+        keep |= {wearer} | {a.instance for a, b in scenario.connections if b.instance == wearer}
+    a, b = PHYSICS_STOP
+    physics = scenario.with_backend(arm, "fmu").subsystem(keep, name=f"{scenario.name}-{arm}-hardware",
+                                                          stop_time=scenario.stop_time * a + b)
+    driven = {_base(d.port) for _, d in physics.connections if d.instance == arm}
+    return physics.with_open_inputs(arm, [p for p in _fmu_inputs(scenario, arm) if p not in driven])
+
+
+def _bridged(scenario: Scenario, hw: HardwareArm) -> Scenario:
+    """`scenario` with the bridge's own inputs accounted for: the controller's
+    ``violation`` wired to it (else left open), and no open input the bridge lacks."""
+    inst = scenario.instances[hw.name]
+    kept = [p for p in inst.open_inputs if _base(p) in CanArm.INPUTS]
+    if kept != list(inst.open_inputs):
+        scenario = scenario.with_overrides({("instances", hw.name, "open_inputs"): kept})
+    target = PortRef(hw.name, "violation")
+    if any(b == target for _, b in scenario.connections):
+        return scenario
+    ctrl = hw.controller
+    flag = fmu_ports(scenario.instances[ctrl].fmu).get("violation") if ctrl else None
+    if flag is not None and flag.causality == "output":
+        return scenario.connect(f"{ctrl}.violation", str(target))
+    return scenario.with_open_inputs(hw.name, ["violation"])
+
+
+# ---------------------------------------------------------------------- runs
+def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dict[str, FaultPlan] | None = None,
+        paced: bool = True, progress: bool = True) -> RunResult:
+    """Arm the drives and run `scenario` against its CAN arms (the explicit arm step:
+    ``dry_run`` leaves them disabled).
 
     Parameters
     ----------
+    scenario : a scenario with at least one ``backend = "can"`` arm
+    out_dir : where the results go (as for any run, plus events.json and, with
+        `simulate`, device_log.json); after a failure (Ctrl-C included) the HIL files
+        are still written there
     simulate : answer each bus with a simulated exoskeleton (FMU physics)
-    arm : enable the drives and run; without it the drives are configured, checked and
-        left disabled (a dry run), and no step is taken
-    faults : arm instance -> faults injected by its simulated exoskeleton and bus
+    faults : arm instance -> faults to inject (by its simulated exoskeleton and bus)
     paced : pace at the scenario's step in real time (False: as fast as the bus answers)
+    progress : show progress bars
+
+    Returns
+    -------
+    The engine's ``RunResult``; ``metadata["hil"]`` holds the HIL report (timing,
+    scheduling, each bridge's events, latency and bus load, the simulated devices),
+    ``files`` its ``events.json`` and ``device_log.json``.
     """
-    faults = faults or {}
-    sys.setswitchinterval(1e-4)  # the bus threads share this process: do not let the GIL starve them
-    assignment, calibration, extra = experiments.subject_parameters(scenario, progress=progress)
-    reduced, hardware = plan(scenario, extra)
-    unknown = set(faults) - {hw.name for hw in hardware}
-    if unknown:
-        raise ScenarioError(scenario.source, "faults", f"{sorted(unknown)} are not CAN arms")
-    pacer = Pacer(scenario.step_size, deadline=min(hw.config.safety.deadline for hw in hardware), paced=paced)
-    sims, children, system = [], [], None
-    stall = None
-    sched = "unpaced" if not paced else None
-    try:
-        if simulate:
-            for hw in hardware:
-                plan_ = faults.get(hw.name, FaultPlan())
-                if hw.config.interface == "virtual":
-                    sims.append((hw.name, SimExoskeleton(hw.config, hw.physics, plan_).start()))
-                else:
-                    children.append((hw.name, _spawn_sim(hw, plan_, scenario)))
-        system = graph.build(reduced, {k: v for k, v in extra.items() if k in reduced.instances})
-        bridges = [c for c in system.components.values() if isinstance(c, CanArm)]
-        for b in bridges:
-            b.pacer = pacer
-            plan_ = faults.get(b.name, FaultPlan())
-            if plan_.send_errors:
-                b.bus = FaultyBus(b.bus or open_bus(b.config), *plan_.send_errors,
-                                  cycle=lambda b=b: b._k if b.armed else -1)
-            if plan_.loop_stall:
-                stall = plan_.loop_stall
-        record = experiments.record_list(reduced)
-        if not arm:
-            return _dry_run(reduced, system, bridges)
-        stopped = lambda: any(b.should_stop() for b in bridges)  # noqa: E731
-        if stall is not None:
-            stopped = _stalling(stopped, pacer, stall)
-        sched = enable_realtime() if paced else sched
-        gc.collect()
-        gc.freeze()    # what exists now is never scanned again,
-        gc.disable()   # and no collection pause lands inside the 1 kHz loop (they reached 100 ms here)
+    hil = _planned(scenario, simulate)
+    faults = _faults(scenario, hil, faults)
+    prepared = prepare(scenario, progress=progress)
+    pacer = Pacer(scenario.step_size, deadline=min(hw.config.safety.deadline for hw in hil.arms), paced=paced)
+    with switch_interval(), _devices(hil, scenario, prepared, faults, simulate) as devices:
+        bridges = _bridges(hil, pacer, faults)
+        realtime = RealTime(paced)
+        record = HilRecord(bridges, pacer, realtime, devices)
+        stalls = [LoopStall(*faults[n].loop_stall, cycle=lambda: pacer.cycle) for n in bridges if faults[n].loop_stall]
+        # Observers are called in this order, at the start and at the end. Real time (its
+        # garbage collection included) is set up before arming, so that the drives' first
+        # cycle follows their enabling at once; the safe stop finishes before real time is
+        # left and before the simulated devices stop.
+        observers = [record, SafeStop(bridges.values()), realtime, Arming(bridges.values()), devices, *stalls]
         try:
-            trace = master.run(system, record, progress=progress, label=f"HIL {scenario.name}", engine="python",
-                               on_start=lambda: [b.arm() for b in bridges], should_stop=stopped)
-            for b in bridges:  # the run is complete: stop the arm at once, the same safe way as on a fault
-                b.emergency_stop(safety.END, "the run is complete", fault=False)
-        except KeyboardInterrupt:
-            for b in bridges:
-                if b.armed:
-                    b.emergency_stop(safety.INTERRUPTED, "Ctrl-C")
-            raise
-        except Exception as e:
-            for b in bridges:
-                if b.armed:
-                    b.emergency_stop(safety.EXCEPTION, f"{type(e).__name__}: {e}")
+            return run_scenario(hil.scenario, out_dir=out_dir, progress=progress, prepared=prepared,
+                                components=bridges, observers=observers, engine="python",
+                                label=f"HIL {scenario.name}")
+        except BaseException:
+            if out_dir is not None and record.ran:  # what happened, for a run that did not complete
+                for o in observers:
+                    for name, payload in o.files().items():
+                        write_json(Path(out_dir) / name, payload)
             raise
         finally:
-            gc.enable()
-            gc.unfreeze()
-            if paced:
-                leave_realtime()
-            _save_events(out_dir, bridges, pacer, sched)
-    finally:
-        if system is not None:
+            realtime.finished(None)  # the runner skips finished() when arming fails; a no-op otherwise
+
+
+def dry_run(scenario: Scenario, *, simulate: bool = False, progress: bool = True) -> dict:
+    """Configure and check every drive (the bridges' initialization), enable none, take
+    no step.
+
+    Returns
+    -------
+    ``{"dry_run": True, "armed": False, "bus_load": {arm: description}}``
+    """
+    hil = _planned(scenario, simulate)
+    prepared = prepare(scenario, progress=progress)
+    with switch_interval(), _devices(hil, scenario, prepared, {}, simulate):
+        bridges = _bridges(hil, Pacer(scenario.step_size, paced=False), {})
+        system = build(hil.scenario, prepared.parameters, bridges)
+        try:
+            initial_inputs(system)
+        finally:
             system.terminate()
-        sim_reports = {name: s.report() for name, s in sims}
-        device_logs = {name: s.log for name, s in sims}
-        for _, s in sims:
-            s.stop()
-        sim_reports.update({name: _stop_child(child) for name, child in children})
-        device_logs.update({name: sim_reports[name].pop("log", []) for name, _ in children})
-        if out_dir is not None and device_logs:
-            write_json(Path(out_dir) / "device_log.json", device_logs)
-    report = _report(bridges, pacer, sched, sim_reports)
-    result_metrics = experiments.compute_metrics(reduced, trace)
-    meta = {"scenario": scenario.name, "source": str(scenario.source), "hil": report, "subjects": assignment,
-            "calibration": calibration, "steps": trace.data.shape[0] - 1, "step_size": scenario.step_size,
-            "order": trace.order, "simulated": simulate, "parameters": system.parameters}
-    result = HilResult(reduced, trace, result_metrics, report, assignment, meta, device_logs)
-    if out_dir is not None:
-        experiments.save(result, Path(out_dir))
-    return result
+    return {"dry_run": True, "armed": False, "bus_load": {n: b.load.describe() for n, b in bridges.items()}}
 
 
-def _dry_run(reduced, system, bridges):
-    """Configure and check every drive (initialization), enable none, take no step."""
-    master.initial_inputs(system)
-    report = {"dry_run": True, "bus_load": {b.name: b.load.describe() for b in bridges}, "armed": False}
-    trace = master.Trace([], np.zeros((1, 0)), reduced.step_size, list(system.order), reduced.algorithm)
-    return HilResult(reduced, trace, {}, report)
+def _faults(scenario: Scenario, hil: HilPlan, faults) -> dict[str, FaultPlan]:
+    faults = dict(faults or {})
+    unknown = set(faults) - {hw.name for hw in hil.arms}
+    if unknown:
+        raise ScenarioError(scenario.source, "faults", f"{sorted(unknown)} are not CAN arms")
+    return {hw.name: faults.get(hw.name, FaultPlan()) for hw in hil.arms}
 
 
-def _stalling(stopped, pacer: Pacer, stall):
-    """Inject a loop overrun: after cycle `first`, the loop stalls `seconds` once per
-    cycle for `cycles` cycles (a slow computation in the loop)."""
-    first, cycles, seconds = stall
-
-    def check():
-        if first <= pacer.cycle < first + cycles:
-            time.sleep(seconds)
-        return stopped()
-    return check
+def _planned(scenario: Scenario, simulate: bool) -> HilPlan:
+    """The plan, refused early for a bus that nothing can answer."""
+    hil = plan(scenario)
+    for hw in hil.arms:
+        if hw.config.interface == "virtual" and not simulate:
+            raise ScenarioError(scenario.source, f"instances.{hw.name}.can.interface", "a virtual bus exists only "
+                                "within this process: nothing answers on it without --simulate")
+    return hil
 
 
-def _report(bridges, pacer, sched, sims) -> dict:
-    return {"timing": pacer.report(), "scheduling": sched, "bridges": {b.name: b.report() for b in bridges},
-            "simulated_exoskeletons": sims,
-            "events": [dict(e.as_dict(), arm=b.name) for b in bridges for e in b.supervisor.events]}
+def _devices(hil: HilPlan, scenario: Scenario, prepared, faults, simulate: bool) -> SimulatedArms:
+    """The run's simulated exoskeletons (none without `simulate`)."""
+    return SimulatedArms(hil.arms if simulate else (), scenario, prepared.parameters, faults)
 
 
-def _save_events(out_dir, bridges, pacer, sched) -> None:
-    """events.json first, so that a run that ends in an exception still leaves it."""
-    if out_dir is not None:
-        write_json(Path(out_dir) / "events.json", _report(bridges, pacer, sched, {}))
+def _bridges(hil: HilPlan, pacer: Pacer, faults: dict[str, FaultPlan]) -> dict[str, CanArm]:
+    """One bridge per arm on the run's clock; with send errors injected, on a faulty bus."""
+    bridges = {}
+    for hw in hil.arms:
+        errors = faults.get(hw.name, FaultPlan()).send_errors
+        bus = FaultyBus(open_bus(hw.config), *errors, cycle=lambda: pacer.cycle) if errors else None
+        bridges[hw.name] = CanArm.for_instance(hil.scenario.instances[hw.name], hil.scenario, pacer=pacer, bus=bus)
+    return bridges
+
+
+class HilRecord(Observer):
+    """The HIL report of a run: ``metadata["hil"]`` and ``events.json``. First among the
+    observers: ``ran`` says that the run got as far as arming."""
+
+    def __init__(self, bridges: dict[str, CanArm], pacer: Pacer, realtime: RealTime, devices: SimulatedArms):
+        self.bridges, self.pacer, self.realtime, self.devices = bridges, pacer, realtime, devices
+        self.ran = False
+
+    def initialized(self, execution) -> None:
+        self.ran = True
+
+    def report(self) -> dict:
+        return {"timing": self.pacer.report(), "scheduling": self.realtime.scheduling,
+                "bridges": {n: b.report() for n, b in self.bridges.items()},
+                "simulated_exoskeletons": self.devices.reports(),
+                "events": [dict(e.as_dict(), arm=n) for n, b in self.bridges.items() for e in b.supervisor.events]}
+
+    def metadata(self) -> dict:
+        return {"hil": self.report(), "simulated": bool(self.devices.arms)}
+
+    def files(self) -> dict[str, object]:
+        return {"events.json": self.report()}
+
+
+def tripped(report: dict) -> list[str]:
+    """The arms of a HIL report (``metadata["hil"]``) that made a safe stop on a fault."""
+    return [name for name, b in report["bridges"].items() if b["tripped"]]
 
 
 def format_report(report: dict) -> str:
+    """The console summary of a HIL report (``metadata["hil"]``)."""
     t = report["timing"]
     lines = [f"cycles {t['cycles']}, rate {t['rate_hz']:.1f} Hz, period jitter p50 {t['jitter_p50_ms']:.3f} ms, "
              f"p99 {t['jitter_p99_ms']:.3f} ms, max {t['jitter_max_ms']:.3f} ms, deadline misses "
@@ -232,63 +289,3 @@ def format_report(report: dict) -> str:
             tr = b["tripped"]
             lines.append(f"{name}: SAFE STOP at cycle {tr['cycle']} ({tr['kind']}: {tr['detail']})")
     return "\n".join(lines)
-
-
-# ---------------------------------------------------------------- injected bus faults
-class FaultyBus(can.BusABC):
-    """The bridge's bus with send errors: every send in run cycles [first, first + cycles)
-    raises ``can.CanOperationError``; `cycle` tells the bridge's current run cycle."""
-
-    def __init__(self, inner: can.BusABC, first: int, cycles: int, cycle):
-        self.inner, self.first, self.cycles, self.cycle = inner, first, cycles, cycle
-        self.failed = 0
-        super().__init__(channel=getattr(inner, "channel_info", "faulty"))
-
-    def send(self, msg: can.Message, timeout=None) -> None:
-        if self.first <= self.cycle() < self.first + self.cycles:
-            self.failed += 1
-            raise can.CanOperationError(f"injected send error in cycle {self.cycle()}")
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout):
-        return self.inner.recv(timeout), False
-
-    def shutdown(self) -> None:
-        self.inner.shutdown()
-        super().shutdown()
-
-
-# ---------------------------------------------------------------- simulated exoskeleton in a child process
-def _spawn_sim(hw: HardwareArm, faults: FaultPlan, scenario: Scenario):
-    spec = {"can": hw.options, "source": str(scenario.source), "where": f"instances.{hw.name}.can",
-            "physics": hw.physics, "faults": {k: v for k, v in asdict(faults).items()
-                                              if k not in ("send_errors", "loop_stall")}}
-    tmp = Path(tempfile.mkdtemp(prefix=f"simexo-{hw.name}-"))
-    spec_path = tmp / "spec.json"
-    spec_path.write_text(json.dumps(spec))
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    output = spec_path.with_suffix(".log")
-    with open(output, "w") as sink:  # a file, not a pipe: a full pipe would block the device mid-run
-        proc = subprocess.Popen([sys.executable, "-m", "hw_bridge.sim", str(spec_path)], stdout=sink,
-                                stderr=subprocess.STDOUT, text=True, env=env)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if "ready" in output.read_text().split():
-            return proc, spec_path
-        time.sleep(0.05)
-    proc.kill()
-    raise RuntimeError(f"the simulated exoskeleton for {hw.name} did not start: {output.read_text()[-2000:]}")
-
-
-def _stop_child(child) -> dict:
-    proc, spec_path = child
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return {"error": "did not stop"}
-    report = spec_path.with_suffix(".report.json")
-    if report.exists():
-        return json.loads(report.read_text())
-    return {"error": spec_path.with_suffix(".log").read_text()[-2000:]}

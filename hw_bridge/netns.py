@@ -1,7 +1,7 @@
 """A private network namespace for udp_multicast buses across processes.
 
 udp_multicast works across processes here only inside a namespace of its own
-(DESIGN.md): ``unshare -n``, then ``lo`` up with multicast on and a route for
+(docs/hardware.md): ``unshare -n``, then ``lo`` up with multicast on and a route for
 224.0.0.0/4 via lo. Nothing is ever sent in the default namespace.
 """
 from __future__ import annotations

@@ -8,11 +8,11 @@ import time
 import can
 
 from hw_bridge import hil
-from hw_bridge.bridge import CanArm
-from hw_bridge.rt import Pacer
-from hw_bridge.sim import FaultPlan, SimExoskeleton
-from orchestrator.experiments import subject_parameters
-from orchestrator.scenario import load
+from hw_bridge.runtime.bridge import CanArm
+from hw_bridge.runtime.rt import Pacer
+from hw_bridge.sim.exoskeleton import SimExoskeleton
+from hw_bridge.sim.faults import FaultPlan
+from orchestrator.cosim import load, prepare
 
 _channels = itertools.count()
 
@@ -25,18 +25,23 @@ def hil_scenario(stop_time: float = 0.5, **overrides):
 
 
 def hardware(scenario):
-    _, _, extra = subject_parameters(scenario, progress=False)
-    _, arms = hil.plan(scenario, extra)
-    return arms[0]
+    """The plan's one hardware arm (arm_a)."""
+    return hil.plan(scenario).arms[0]
+
+
+def device(scenario, hw, faults: FaultPlan | None = None) -> SimExoskeleton:
+    """A started simulated exoskeleton for `hw`, with its subject's profile."""
+    prepared = prepare(scenario)
+    params = {n: p for n, p in prepared.parameters.items() if n in hw.physics.instances}
+    return SimExoskeleton(hw.config, hw.name, hw.physics, params, faults).start()
 
 
 def bridge_and_device(scenario, faults: FaultPlan | None = None):
     """A started simulated exoskeleton and an uninitialized bridge on one virtual bus."""
     hw = hardware(scenario)
-    device = SimExoskeleton(hw.config, hw.physics, faults).start()
-    arm = CanArm(hw.name, hw.config, step_size=scenario.step_size,
-                 pacer=Pacer(scenario.step_size, paced=False))
-    return arm, device, hw
+    dev = device(scenario, hw, faults)
+    arm = CanArm.for_instance(scenario.instances[hw.name], scenario, pacer=Pacer(scenario.step_size, paced=False))
+    return arm, dev, hw
 
 
 class Sniffer(can.Listener):

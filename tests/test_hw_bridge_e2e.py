@@ -17,14 +17,15 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hw_bridge import netns
-from orchestrator import experiments
-from orchestrator.scenario import ROOT, load
+from orchestrator.cosim import load, run_scenario
 
+ROOT = Path(__file__).resolve().parent.parent
 TOLERANCE = 1e-4  # m
 
 
@@ -48,7 +49,7 @@ def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     assert "SAFE STOP" not in proc.stdout
-    reference = experiments.run(load("EX2").with_overrides({"scenario.stop_time": 10.0}), progress=False)
+    reference = run_scenario(load("EX2").with_overrides({"scenario.stop_time": 10.0}), progress=False)
     hil_xa = _columns(out / "results.csv", ["arm_a.x[1]", "arm_a.x[2]"])
     hil_xb = _columns(out / "results.csv", ["arm_b.x[1]", "arm_b.x[2]"])
     assert hil_xa.shape == reference.trace["arm_a.x"].shape == (10001, 2)
@@ -56,9 +57,12 @@ def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
     assert deviation.max() < TOLERANCE, f"max {deviation.max():.3g} m at step {deviation.argmax()}"
     assert deviation.max() > 0  # the bridge is really in the loop
     assert np.array_equal(hil_xb, reference.trace["arm_b.x"])
-    hil_meta = json.loads((out / "metadata.json").read_text())["hil"]
-    bridge = hil_meta["bridges"]["arm_a"]
+    meta = json.loads((out / "metadata.json").read_text())
+    bridge = meta["hil"]["bridges"]["arm_a"]
     assert bridge["tripped"] is None and bridge["own_echoes_dropped"] > 10_000  # udp echoes every own frame
+    assert meta["simulated"] and meta["git_revision"] and meta["fmus"]["arm_b"]["guid"]  # the pipeline's metadata
+    device_log = json.loads((out / "device_log.json").read_text())["arm_a"]  # from the child process
+    assert sum(row["cycle"] is not None for row in device_log) >= 10_000
 
 
 @pytest.mark.skipif(not os.environ.get("EXO_COSIM_CAN"), reason="set EXO_COSIM_CAN=interface:channel for hardware")

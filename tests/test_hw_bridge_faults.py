@@ -22,8 +22,9 @@ import threading
 import pytest
 
 from hil_support import hil_scenario
-from hw_bridge import config, hil, safety
-from hw_bridge.sim import FaultPlan
+from hw_bridge import hil
+from hw_bridge.runtime import safety
+from hw_bridge.sim.faults import FaultPlan
 
 AT = 200  # injection cycle
 
@@ -33,42 +34,54 @@ def run_with(tmp_path, faults: FaultPlan | None = None, *, stop_time=0.5, paced=
     scenario = hil_scenario(stop_time, **overrides)
     scenario = scenario.with_overrides(keyed) if keyed else scenario
     out = tmp_path / "hil"
-    result = hil.run(scenario, out_dir=out, simulate=True, arm=True, faults={"arm_a": faults or FaultPlan()},
-                     paced=paced, progress=False)
+    result = hil.run(scenario, out_dir=out, simulate=True, faults={"arm_a": faults or FaultPlan()}, paced=paced,
+                     progress=False)
     return result, out
+
+
+def bridge_report(result) -> dict:
+    return result.metadata["hil"]["bridges"]["arm_a"]
+
+
+def device_log(result) -> list[dict]:
+    return result.files["device_log.json"]["arm_a"]
 
 
 def check(result, out, kind: str, first: int, bound: int):
     """The three checks of the module docstring; returns the trip event."""
-    bridge = result.report["bridges"]["arm_a"]
+    bridge = bridge_report(result)
     trip = bridge["tripped"]
     assert trip is not None, f"no safe stop; events: {bridge['events'][:5]}"
     assert trip["kind"].split(":")[0] == kind, trip
     assert 0 <= trip["cycle"] - first <= bound, trip
-    log = [row for row in result.device_logs["arm_a"] if row["cycle"] is not None]
+    log = [row for row in device_log(result) if row["cycle"] is not None]
     # detected when cycle T's answers are in, after T's RPDO left: quick stop goes out in
     # T + 1, and the drives apply zero torque over the interval that starts at SYNC T + 2
     after = [row for row in log if row["cycle"] >= trip["cycle"] + 2]
     assert after, "the device saw no cycle after the trip"
     assert all(row["tau"] == [0.0, 0.0] for row in after), "torque after the quick stop"
     assert all(s in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED", "FAULT") for s in after[0]["states"])
-    cfg = config.parse(result.scenario.instances["arm_a"].options, result.scenario.source, "arm_a.can")
+    cfg = result.scenario.instances["arm_a"].options
     limits = [math.floor(m / (r * g) * 1000) for m, r, g in zip(cfg.max_torque, cfg.rated_torque, cfg.gear_ratio)]
-    for row in result.device_logs["arm_a"]:
+    for row in device_log(result):
         assert all(isinstance(t, int) and abs(t) <= lim for t, lim in zip(row["target"], limits)), row
     events = json.loads((out / "events.json").read_text())["events"]
-    meta = json.loads((out / "metadata.json").read_text())["hil"]["events"]
-    for recorded in (events, meta):
+    meta = json.loads((out / "metadata.json").read_text())
+    for recorded in (events, meta["hil"]["events"]):
         assert any(e["kind"] == trip["kind"] and e["trip"] and e["cycle"] == trip["cycle"] for e in recorded)
+    # the same metadata as any run of the pipeline, and the paper's metrics through the extension
+    assert {"git_revision", "fmus", "seeds", "step_size", "order", "subjects"} <= set(meta)
+    assert meta["fmus"]["arm_a"]["backend"] == "can" and meta["fmus"]["arm_b"]["guid"]
+    assert set(json.loads((out / "metrics.json").read_text())["arms"]) == {"a", "b"}
     return trip
 
 
 def test_no_fault_runs_to_the_end_and_stops_safely(tmp_path):
     result, out = run_with(tmp_path)
-    bridge = result.report["bridges"]["arm_a"]
+    bridge = bridge_report(result)
     assert bridge["tripped"] is None and result.trace.data.shape[0] == 501
     assert [e["kind"] for e in bridge["events"]] == [safety.END]
-    log = result.device_logs["arm_a"]
+    log = device_log(result)
     stop = [row for row in log if row["cycle"] is not None and row["cycle"] > 500]
     assert stop and all(row["tau"] == [0.0, 0.0] for row in stop)
     assert stop[0]["states"] == ["QUICK STOP ACTIVE"] * 2  # then, with quick stop option 2, switch on disabled
@@ -79,13 +92,13 @@ STREAMS = {0x181: "tpdo_missing:1", 0x182: "tpdo_missing:2", 0x190: "sensor_miss
 
 
 def _dropped(result) -> dict[int, set[int]]:
-    injected = result.report["simulated_exoskeletons"]["arm_a"]["injected"]
+    injected = result.metadata["hil"]["simulated_exoskeletons"]["arm_a"]["injected"]
     return {cob: {i["cycle"] for i in injected if i["fault"] == "drop" and i["cob_id"] == cob} for cob in STREAMS}
 
 
 def test_one_percent_frame_drop_is_ridden_through(tmp_path):
     result, out = run_with(tmp_path, FaultPlan(drop=0.01, seed=4))
-    bridge = result.report["bridges"]["arm_a"]
+    bridge = bridge_report(result)
     dropped = _dropped(result)
     assert 5 <= sum(map(len, dropped.values())) <= 40  # ~1 % of 1,500 frames
     assert bridge["tripped"] is None  # no stream lost 3 frames in a row with this seed
@@ -152,7 +165,7 @@ def test_implausible_sensor(tmp_path):
 def test_frames_of_wrong_length(tmp_path):
     result, out = run_with(tmp_path, FaultPlan(wrong_length=AT))
     check(result, out, "tpdo_missing", AT, 2)
-    assert result.report["bridges"]["arm_a"]["bad_length_frames"] >= 3
+    assert bridge_report(result)["bad_length_frames"] >= 3
 
 
 def test_heartbeat_loss(tmp_path):
@@ -184,7 +197,7 @@ def test_deadline_overruns(tmp_path):
     result, out = run_with(tmp_path, FaultPlan(loop_stall=(100, 50, 0.012)), paced=True, stop_time=1.0,
                            **{"scenario.step_size": 0.004})
     trip = check(result, out, safety.DEADLINE_OVERRUN, 100, 6)
-    misses = result.report["timing"]["deadline_miss_cycles"]
+    misses = result.metadata["hil"]["timing"]["deadline_miss_cycles"]
     assert set(range(trip["cycle"] - 4, trip["cycle"] + 1)) <= set(misses)  # the 5 in a row, each recorded
 
 

@@ -13,11 +13,8 @@ import pytest
 
 from hil_support import hardware, hil_scenario
 from hw_bridge import hil
-from hw_bridge.scaling import ForceScaling
-from orchestrator import graph, master
-from orchestrator.component import Component, PortInfo
-from orchestrator.experiments import subject_parameters
-from orchestrator.scenario import ScenarioError, load
+from hw_bridge.protocol.scaling import ForceScaling
+from orchestrator.cosim import Component, PortInfo, ScenarioError, build, load, prepare, run
 
 STEPS = 2000
 
@@ -108,13 +105,13 @@ def _reference(hw, latency=True):
     # the doubles' `fmu` only satisfies the schema: graph.build takes the components given
     scenario = base.with_overrides({"wiring.connections": conns, "instances.act": {"fmu": "target"},
                                     "instances.sense": {"fmu": "target"}, "scenario.stop_time": STEPS * 1e-3})
-    _, _, extra = subject_parameters(scenario, progress=False)
+    extra = prepare(scenario).parameters
     cfg = hw.config
     doubles = {"act": Actuation("act", [round(t * 1000) for t in cfg.rated_torque], cfg.gear_ratio, latency),
                "sense": Sensing("sense", list(cfg.counts_per_rad), ForceScaling(cfg.sensor))}
-    system = graph.build(scenario, extra, components=doubles)
+    system = build(scenario, extra, components=doubles)
     try:
-        return master.run(system, ["arm_a.q"], progress=False, engine="python")["arm_a.q"], system.order
+        return run(system, ["arm_a.q"], progress=False, engine="python")["arm_a.q"], system.order
     finally:
         system.terminate()
 
@@ -122,9 +119,9 @@ def _reference(hw, latency=True):
 def test_hil_physics_equals_the_fmu_arm_with_one_cycle_of_latency_and_the_wire_quantization():
     scenario = hil_scenario(STEPS * 1e-3)
     hw = hardware(scenario)
-    result = hil.run(scenario, simulate=True, arm=True, paced=False, progress=False)
-    assert result.report["bridges"]["arm_a"]["tripped"] is None
-    rows = [r for r in result.device_logs["arm_a"] if r["cycle"] is not None and r["cycle"] < STEPS]
+    result = hil.run(scenario, simulate=True, paced=False, progress=False)
+    assert result.metadata["hil"]["bridges"]["arm_a"]["tripped"] is None
+    rows = [r for r in result.files["device_log.json"]["arm_a"] if r["cycle"] is not None and r["cycle"] < STEPS]
     physics = np.array([r["q"] for r in rows])      # after cycle c: the arm after c + 1 steps
     reference, order = _reference(hw)
     assert order.index("act") > order.index("ctrl_a") and order.index("sense") > order.index("arm_a")
@@ -137,4 +134,4 @@ def test_hil_physics_equals_the_fmu_arm_with_one_cycle_of_latency_and_the_wire_q
 
 def test_components_for_unknown_instances_are_refused():
     with pytest.raises(ScenarioError, match=r"components given for unknown instances \['nobody'\]"):
-        graph.build(load("EX2"), components={"nobody": Actuation("nobody", [128, 128], [100, 100])})
+        build(load("EX2"), components={"nobody": Actuation("nobody", [128, 128], [100, 100])})

@@ -19,20 +19,23 @@ import pytest
 from canopen.profiles.p402 import State402
 
 from hil_support import Sniffer, bridge_and_device, hil_scenario
-from hw_bridge import busload, config, hil, pdo, safety
-from hw_bridge.bridge import EchoFilter
-from hw_bridge.config import DRIVE_EDS
-from hw_bridge.scaling import ForceScaling, JointScaling, ScalingError
-from hw_bridge.sim import STATUSWORD, SimDrive
-from orchestrator import experiments, graph
-from orchestrator.scenario import ScenarioError, load
+from hw_bridge import hil
+from hw_bridge.files import DRIVE_EDS
+from hw_bridge.protocol import busload, config, pdo
+from hw_bridge.protocol.scaling import ForceScaling, JointScaling, ScalingError
+from hw_bridge.protocol.transport import EchoFilter
+from hw_bridge.runtime import safety
+from hw_bridge.runtime.bridge import CanArm
+from hw_bridge.sim.drive import SimDrive
+from orchestrator.cosim import ComponentError, PortRef, ScenarioError, Table, build, load, require_simulation
+from orchestrator.experiments import run as run_experiment
 
 ARM = dict(interface="virtual", channel="unit", node_ids=[1, 2], gear_ratio=[100, 100],
            rated_torque=[0.128, 0.128], max_torque=[30.0, 20.0])
 
 
 def arm_config(**changes):
-    return config.parse({**ARM, **changes}, "test.toml", "instances.arm.can")
+    return config.parse(Table({**ARM, **changes}, "test.toml", "instances.arm.can"))
 
 
 # ---------------------------------------------------------------- bus load
@@ -201,8 +204,8 @@ def test_simulated_drive_follows_the_cia402_transition_table(transition):
     finally:
         bus.shutdown()
     assert drive.state == target
-    mask, value = State402.SW_MASK[target]
-    assert STATUSWORD[target] & mask == value  # the statusword canopen decodes is the state
+    statusword = _od(drive, 0x6041)  # the statusword canopen decodes is the state, and no other
+    assert [s for s, (mask, value) in State402.SW_MASK.items() if statusword & mask == value] == [target]
 
 
 def test_cycle_sends_sync_counter_and_scaled_torque_and_reads_back_the_arm(rig):
@@ -228,7 +231,8 @@ def test_cycle_sends_sync_counter_and_scaled_torque_and_reads_back_the_arm(rig):
     q_bridge = arm.get_outputs(arm.resolve(["q[1]", "q[2]"]))
     assert q_bridge == pytest.approx(device.log[-1]["q"], abs=1e-5)
     x = arm.get_outputs(arm.resolve(["x[1]", "x[2]"]))
-    l1, l2 = hw.config.link_lengths
+    l1, l2 = arm.link_lengths
+    assert (l1, l2) == (0.32, 0.28)  # the exo_arm FMU's, as the scenario leaves them
     assert x == pytest.approx([l1 * math.cos(q_bridge[0]) + l2 * math.cos(q_bridge.sum()),
                                l1 * math.sin(q_bridge[0]) + l2 * math.sin(q_bridge.sum())], abs=1e-12)
     statusframes = {m.arbitration_id for m in sniffer.frames if 0x281 <= m.arbitration_id <= 0x282}
@@ -285,28 +289,54 @@ def test_can_table_errors_name_the_field(change, field):
 def test_a_can_arm_runs_only_through_hil_and_its_human_is_in_the_hardware():
     scenario = load("EX2_hil")
     with pytest.raises(ScenarioError, match="exo-cosim hil"):
-        experiments.run(scenario, progress=False)
-    from orchestrator.ssp import export
+        run_experiment(scenario, progress=False)
+    with pytest.raises(ScenarioError, match="exo-cosim hil"):
+        require_simulation(scenario)
+    from orchestrator.cosim.ssp import export
     with pytest.raises(ScenarioError, match=r"instances\.arm_a\.backend: 'can' drives hardware"):
         export(scenario, Path("/nonexistent/never-written.ssp"))
-    reduced, arms = hil.plan(scenario, {})
+    plan = hil.plan(scenario)
+    reduced, (arm,) = plan.scenario, plan.arms
+    assert (arm.name, arm.wearer, arm.controller) == ("arm_a", "human_a", "ctrl_a")  # found by the wiring
     assert "human_a" not in reduced.instances and "human_b" in reduced.instances
-    assert ("ctrl_a.violation", "arm_a.violation") in reduced.connections
-    assert not any("human_a" in a or "human_a" in b for a, b in reduced.connections)
-    physics = arms[0].physics["scenario"]
-    assert set(physics["instances"]) == {"arm_a", "human_a", "target"}
-    assert physics["instances"]["arm_a"]["parameters"]["joint.q0"] == [0.49731232, 1.56130958]
+    assert (PortRef("ctrl_a", "violation"), PortRef("arm_a", "violation")) in reduced.connections
+    assert not reduced.connections_of("human_a")
+    physics = arm.physics
+    assert set(physics.instances) == {"arm_a", "human_a", "target"}
+    assert physics.instances["arm_a"].backend == "fmu" and physics.instances["arm_a"].open_inputs == ("tau",)
+    assert physics.instances["arm_a"].parameters["joint.q0"] == [0.49731232, 1.56130958]
     with pytest.raises(ScenarioError, match=r"instances\.arm_a\.can: backend = \"can\" needs a can table"):
         load("EX2").with_overrides({"instances.arm_a.backend": "can"})
-    wired_to_physics = reduced.with_overrides(
-        {"wiring.connections": reduced.raw["wiring"]["connections"] + [["arm_a.qdd", "human_b.tdd"]]})
-    with pytest.raises(ScenarioError, match=r"wiring\.connections\[\d+\].*CAN bridge.*no port 'qdd'"):
-        graph.build(wired_to_physics)
+    with pytest.raises(ScenarioError, match=r"wiring\.connections\[\d+\].*CAN bridge.*no port 'qdd': the "
+                       r"hardware does not measure qdd; it measures q, qd, x, xd, f_sensor, tau_applied"):
+        build(reduced.connect("arm_a.qdd", "human_b.tdd"))
+    with pytest.raises(ScenarioError, match=r"wiring\.connections\[\d+\].*u.*also drives human_b\.t"):
+        hil.plan(scenario.connect("human_a.u", "human_b.t"))
+
+
+def test_the_kinematics_helper_takes_the_link_lengths_from_the_arm_parameters():
+    scenario = hil_scenario()
+    longer = scenario.with_overrides({("instances", "arm_a", "parameters", "ee_offset"): [0.30, 0.0, 0.0]})
+    system = build(hil.plan(longer).scenario)
+    try:
+        assert system.components["arm_a"].link_lengths == (0.32, 0.30)
+    finally:
+        system.terminate()
+    tilted = scenario.with_overrides({("instances", "arm_a", "parameters", "joint.axis"): [0, 0, 1, 0, 1, 0]})
+    with pytest.raises(ComponentError, match=r"planar two-link arm.*joint\[2\]\.axis\[2\] = 1"):
+        build(hil.plan(tilted).scenario)
+    arm = CanArm.for_instance(scenario.instances["arm_a"], scenario)
+    assert "joint[2].origin_xyz[1]" in arm.ports() and arm.ports()["joint[2].origin_xyz[1]"].start == 0.32
+    with pytest.raises(ScenarioError, match=r"instances\.arm_a\.can\.node_ids: 3 drives for the 2 joints"):
+        three = scenario.with_overrides({"instances.arm_a.can.node_ids": [1, 2, 3], "instances.arm_a.can.gear_ratio":
+                                         [100] * 3, "instances.arm_a.can.rated_torque": [0.128] * 3,
+                                         "instances.arm_a.can.max_torque": [20.0] * 3})
+        CanArm.for_instance(three.instances["arm_a"], three)
 
 
 def test_cli_dry_run_configures_without_enabling_and_bad_input_exits_2(capsys):
     from orchestrator import cli
-    channel = f'instances.arm_a.can.channel="{hil_scenario().raw["instances"]["arm_a"]["can"]["channel"]}"'
+    channel = f'instances.arm_a.can.channel="{hil_scenario().instances["arm_a"].options.channel}"'
     assert cli.main(["hil", "EX2_hil", "--simulate", "--no-progress", "--set", channel]) == 0
     out = capsys.readouterr().out
     assert "bus load 68.9% of 1000 kbit/s" in out and "drives are configured and disabled" in out

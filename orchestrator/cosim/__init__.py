@@ -22,7 +22,7 @@ The names below are the engine's public interface; plug-ins use only these.
 from .backends import Backend, get_backend, register_backend
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, CosimError, NotFoundError, ScenarioError, UnknownPortError
-from .execution import RunResult, prepare, record_list, require_simulation, run_scenario
+from .execution import RunResult, prepare, record_list, require_simulation, run_scenario, summary
 from .extensions import Extension, Preparation, register_extension
 from .fmu import FmuComponent
 from .graph import System, build, expand
@@ -38,5 +38,5 @@ __all__ = [
     "Scenario", "ScenarioError", "Stepper", "System", "Table", "TimeSeriesRecorder", "Trace", "UnknownPortError",
     "atomic_path", "build", "expand", "get_backend", "git_revision", "initial_inputs", "load", "load_toml",
     "parse", "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
-    "run", "run_scenario", "save_figure", "write_csv", "write_json",
+    "run", "run_scenario", "save_figure", "summary", "write_csv", "write_json",
 ]

@@ -108,9 +108,8 @@ class Run(Command):
         execution.require_simulation(scenario)
         out = args.out or Path("results") / scenario.name
         result = execution.run_scenario(scenario, out_dir=out, progress=not args.no_progress)
-        for ext in extensions.active(scenario):
-            for line in ext.summary(result):
-                print(line)
+        for line in execution.summary(result):
+            print(line)
         print(f"results written to {out}/ (results.csv, metadata.json, metrics.json and the extensions' files)")
         return 0
 

@@ -48,6 +48,11 @@ def record_list(scenario: Scenario) -> list[str]:
     return list(dict.fromkeys(refs + [str(r) for r in scenario.record]))
 
 
+def summary(result: "RunResult") -> list[str]:
+    """The lines the active extensions print for a run (e.g. per-arm metrics)."""
+    return [line for ext in extensions.active(result.scenario) for line in ext.summary(result)]
+
+
 def require_simulation(scenario: Scenario) -> None:
     """Refuse a scenario with a hardware backend: its backend's command runs it."""
     for name, inst in scenario.instances.items():

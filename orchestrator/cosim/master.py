@@ -97,10 +97,10 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     loop = native.NativeLoop(bindings, signals, recorder.index_for(system, slot), scenario.algorithm == "jacobi") \
         if engine == "native" else None
     execution = Execution(system, signals, slot, steps, h)
-    for o in watchers:
-        o.initialized(execution)
     error = None
     try:
+        for o in watchers:
+            o.initialized(execution)
         if loop is not None:
             _native_steps(loop, recorder, watchers, steps, h)
         else:
@@ -109,9 +109,21 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
         error = e
         raise
     finally:
-        for o in watchers:
-            o.finished(error)
+        _finish(watchers, error)
     return Trace(recorder.columns, recorder.data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+
+
+def _finish(watchers, error: BaseException | None) -> None:
+    """Tell every observer the run ended, even if one of them fails doing so (a safe
+    stop must not be skipped); the first failure is raised after all were told."""
+    failure = None
+    for o in watchers:
+        try:
+            o.finished(error)
+        except BaseException as e:  # noqa: BLE001 - re-raised below, after the others
+            failure = failure or e
+    if failure is not None and error is None:
+        raise failure
 
 
 CHUNK = 500  # steps the native loop takes between two calls to the observers

@@ -166,7 +166,9 @@ class Scenario:
         self._known(instance, "with_backend")
         raw = copy.deepcopy(self.raw)
         spec = raw["instances"][instance]
-        spec.pop(self.instances[instance].backend, None)
+        old = self.instances[instance].backend
+        if old != "fmu":  # "fmu" has no options table (its key is the FMU's path)
+            spec.pop(old, None)
         spec["backend"] = backend
         if options is not None:
             spec[backend] = copy.deepcopy(options)

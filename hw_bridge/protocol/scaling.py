@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from ..files import sensor_frame
 from .config import BusConfig, SensorConfig
 
 INT16, INT32 = (-(1 << 15), (1 << 15) - 1), (-(1 << 31), (1 << 31) - 1)
@@ -53,9 +54,8 @@ class ForceScaling:
     OVERLOAD, FAULT = 0x01, 0x02
 
     def __init__(self, config: SensorConfig):
-        import cantools
         self.config = config
-        self.message = cantools.database.load_file(str(config.dbc)).get_message_by_name(config.frame)
+        self.message = sensor_frame(config.dbc, config.frame)
         self.frame_id, self.length = self.message.frame_id, self.message.length
         signal = self.message.get_signal_by_name(config.signals[0])
         self.full_scale = signal.maximum  # the DBC's physical range is the sensor's full scale

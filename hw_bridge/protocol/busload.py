@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from orchestrator.errors import CosimError
+from orchestrator.cosim import CosimError
 
 from .config import BusConfig
 from .pdo import COMPACT
@@ -31,6 +31,7 @@ def frame_bits(data_bytes: int) -> int:
 
 @dataclass(frozen=True)
 class BusLoad:
+    """The cyclic load of one bus, item by item."""
     items: tuple[tuple[str, float], ...]  # (what, bits per cycle, averaged over the schedule)
     bitrate: int
     cycle: float                          # s

@@ -6,12 +6,16 @@ torque actual in a 4-byte TPDO every ``status_every``-th SYNC, staggered between
 through the SYNC start value (0x1800+n sub 6); controlword and target torque in one
 4-byte RPDO. Faults also arrive at once by EMCY, so the slower statusword bounds only
 the backup path. The full mapping (statusword every SYNC) is ``FULL``.
+
+The CiA 301 / 402 object indices below are the ones the bridge configures and the
+simulated drive implements (canopen names the state machine's values, not these).
 """
 from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
 
+DEVICE_TYPE, ERROR_REGISTER, ERROR_CODE = 0x1000, 0x1001, 0x603F
 CONTROLWORD, STATUSWORD = 0x6040, 0x6041
 QUICK_STOP_OPTION = 0x605A
 MODES_OF_OPERATION, MODES_DISPLAY = 0x6060, 0x6061
@@ -23,6 +27,7 @@ CYCLIC_SYNCHRONOUS_TORQUE = 10
 
 @dataclass(frozen=True)
 class PdoLayout:
+    """One PDO: its number, COB-ID base, mapped objects and schedule."""
     name: str
     kind: str                     # "rpdo" | "tpdo"
     number: int                   # 1-based PDO number

@@ -1,27 +1,44 @@
-"""Real-time pacing of the 1 kHz cycle: sleep-then-spin on an integer schedule.
+"""Real-time pacing of the 1 kHz cycle: sleep-then-spin on an integer schedule, and the
+run's real-time set-up as an observer of the engine's runner (``RealTime``).
 
 Cycle k starts at ``t0 + k * period`` (never accumulated; after a cycle that starts
 more than a period late, t0 moves so that the missed slots are skipped, not
 burst through). The thread sleeps until
 ``spin`` before the start, then spins on the monotonic clock. Under SCHED_FIFO (when the
 process may use it) this keeps the period error p99 under 0.05 ms here; plain sleep
-gives 0.1-0.4 ms (DESIGN.md). Every cycle that starts later than its deadline is a miss.
+gives 0.1-0.4 ms (docs/hardware.md). Every cycle that starts later than its deadline is a miss.
 """
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from orchestrator.cosim import Observer
+
+BUS_SWITCH_INTERVAL = 1e-4  # s: the GIL switch interval while bus threads share the process
+
+
+@contextmanager
+def switch_interval(seconds: float = BUS_SWITCH_INTERVAL):
+    """Lower the GIL switch interval for the block (and restore it after), so that the
+    bus threads of this process (canopen's notifier, SDO, heartbeats) are not starved by
+    the 1 kHz thread or by the FMUs' computations."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
+
 
 def enable_realtime(priority: int = 50) -> str:
-    """Put the calling thread under SCHED_FIFO if permitted, lower the GIL switch
-    interval so that the bus threads of this process are not starved by it, and say
-    what was done."""
-    sys.setswitchinterval(1e-4)
+    """Put the calling thread under SCHED_FIFO if permitted, and say what was done."""
     if os.environ.get("EXO_COSIM_NO_FIFO"):
         return "SCHED_OTHER (EXO_COSIM_NO_FIFO is set)"
     try:
@@ -32,6 +49,7 @@ def enable_realtime(priority: int = 50) -> str:
 
 
 def leave_realtime() -> None:
+    """Back to SCHED_OTHER (a no-op where SCHED_FIFO was never granted)."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except (PermissionError, OSError, AttributeError):
@@ -96,3 +114,34 @@ class Pacer:
                 "jitter_max_ms": float(jitter.max()), "deadline_misses": len(self.misses),
                 "deadline_miss_cycles": list(self.misses),
                 "rate_hz": float(1.0 / periods.mean()) if periods.size else 0.0}
+
+
+class RealTime(Observer):
+    """The run's real-time set-up, from before arming to the end: SCHED_FIFO when
+    `paced` (and permitted), and the garbage collector frozen and disabled, so that no
+    collection pause lands inside the 1 kHz loop (they reached 100 ms here). Placed
+    before the arming (a collection between arming and the first cycle starves the
+    devices' heartbeats) and after the observers whose ``finished`` must still run
+    under it (the safe stop). ``finished`` is idempotent."""
+
+    def __init__(self, paced: bool):
+        self.paced = paced
+        self.scheduling = "unpaced" if not paced else "not started"
+        self._active = False
+
+    def initialized(self, execution) -> None:
+        self._active = True
+        if self.paced:
+            self.scheduling = enable_realtime()
+        gc.collect()
+        gc.freeze()    # what exists now is never scanned again,
+        gc.disable()   # and nothing is collected during the run
+
+    def finished(self, error) -> None:
+        if not self._active:
+            return
+        self._active = False
+        gc.enable()
+        gc.unfreeze()
+        if self.paced:
+            leave_realtime()

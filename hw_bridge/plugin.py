@@ -1,0 +1,93 @@
+"""What the engine finds by entry point (pyproject.toml): the ``can`` backend
+(``exo_cosim.backends``) and the ``hil`` command (``exo_cosim.commands``). The engine
+never imports hw_bridge; the heavy imports (canopen, cantools, the bridge) wait until a
+scenario uses the backend or the command runs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from orchestrator.cosim import Backend, CosimError, ScenarioError, summary
+from orchestrator.cosim.commands import Command, add_scenario_arguments, load_scenario, parse_override
+
+SAFE_STOP_EXIT = 3
+
+
+class CanBackend(Backend):
+    """``backend = "can"``: the arm FMU's place taken by the CAN bridge to the real arm."""
+
+    hardware = True
+    command = "hil"
+
+    def parse_options(self, table, present: bool):
+        if not present:
+            raise ScenarioError(table.source, table.where, "backend = \"can\" needs a can table (bus, drives, force "
+                                "sensor; the schema is in hw_bridge/protocol/config.py)")
+        from .protocol.config import parse
+        return parse(table)
+
+    def create(self, instance, scenario):
+        from .runtime.bridge import CanArm
+        return CanArm.for_instance(instance, scenario)
+
+
+class Hil(Command):
+    """``exo-cosim hil``: a dry run by default; ``--arm`` runs (``hw_bridge.hil``)."""
+
+    name, order = "hil", 15
+    help = "run a scenario whose arms have backend = \"can\" against the hardware"
+    description = ("Hardware in the loop at the scenario's step (1 kHz). Without --arm the drives are configured and "
+                   "checked, then left disabled. Exit code 3 after a safe stop.")
+
+    def add_arguments(self, parser):
+        add_scenario_arguments(parser)
+        parser.add_argument("--arm", action="store_true", help="enable the drives and run (the explicit arm step)")
+        parser.add_argument("--simulate", action="store_true",
+                            help="answer each bus with the simulated exoskeleton (the arm and human FMUs)")
+        parser.add_argument("--fault", action="append", default=[], metavar="ARM.FAULT=VALUE",
+                            help="inject a fault: e.g. arm_a.drop=0.01, arm_a.burst=[2000,50]; the list is "
+                            "hw_bridge.sim.faults.FaultPlan")
+        pace = parser.add_mutually_exclusive_group()
+        pace.add_argument("--paced", dest="paced", action="store_true", default=None,
+                          help="pace at the scenario's step in real time (the default, except with --simulate)")
+        pace.add_argument("--unpaced", dest="paced", action="store_false",
+                          help="run as fast as the bus answers (the default with --simulate: the simulated devices "
+                          "are too slow for a 0.8 ms deadline)")
+        parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
+        parser.add_argument("--no-progress", action="store_true")
+
+    def run(self, args) -> int:
+        from . import hil
+        scenario = load_scenario(args)
+        faults = _faults(args.fault)
+        if not args.arm:
+            report = hil.dry_run(scenario, simulate=args.simulate, progress=not args.no_progress)
+            for name, load in report["bus_load"].items():
+                print(f"{name}: configured; bus load {load}")
+            print("dry run: the drives are configured and disabled; pass --arm to enable them and run")
+            return 0
+        out = args.out or Path("results") / scenario.name
+        result = hil.run(scenario, out_dir=out, simulate=args.simulate, faults=faults,
+                         paced=(not args.simulate) if args.paced is None else args.paced,
+                         progress=not args.no_progress)
+        print(hil.format_report(result.metadata["hil"]))
+        for line in summary(result):
+            print(line)
+        print(f"results written to {out}/ (results.csv, metadata.json with the HIL report, metrics.json, "
+              f"{', '.join(result.files)} and the extensions' files)")
+        return SAFE_STOP_EXIT if hil.tripped(result.metadata["hil"]) else 0
+
+
+def _faults(texts: list[str]) -> dict:
+    """``--fault ARM.FAULT=VALUE`` options -> arm -> FaultPlan."""
+    from .sim.faults import FaultPlan
+    tables: dict[str, dict] = {}
+    for text in texts:
+        key, value = parse_override(text, "--fault")
+        arm, _, field = key.partition(".")
+        if not field:
+            raise CosimError(f"--fault {text!r}: expected ARM.FAULT=VALUE")
+        tables.setdefault(arm, {})[field] = value
+    try:
+        return {arm: FaultPlan.from_dict(table) for arm, table in tables.items()}
+    except (TypeError, ValueError) as e:
+        raise CosimError(f"--fault: {e}") from None

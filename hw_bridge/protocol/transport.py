@@ -1,0 +1,46 @@
+"""python-can buses for a ``can`` table: SocketCAN (or any python-can interface) for the
+real arm, ``virtual`` within one process, ``udp_multicast`` across processes (only in a
+private network namespace, ``hw_bridge.netns``). udp_multicast delivers a bus's own
+frames back to it, so the bridge listens through ``EchoFilter``."""
+from __future__ import annotations
+
+import can
+
+from orchestrator.cosim import ComponentError
+
+from .config import BusConfig
+
+
+def open_bus(config: BusConfig) -> can.BusABC:
+    """A python-can bus for `config`; the bitrate only matters to real interfaces.
+
+    Raises
+    ------
+    ComponentError
+        The interface cannot open the channel (the message names both).
+    """
+    kwargs = {"interface": config.interface, "channel": config.channel, "receive_own_messages": False}
+    if config.interface == "udp_multicast" and config.channel.rpartition(":")[2].isdigit():
+        # "group:port": every group on one port would hear the others' frames
+        group, _, port = config.channel.rpartition(":")
+        kwargs.update(channel=group, port=int(port))
+    elif config.interface != "virtual":
+        kwargs["bitrate"] = config.bitrate
+    try:
+        return can.Bus(**kwargs)
+    except Exception as e:
+        raise ComponentError("bus", "open", None, f"cannot open {config.interface}:{config.channel}: {e}") from None
+
+
+class EchoFilter(can.Listener):
+    """Drops frames with a COB-ID this bridge itself transmits: udp_multicast delivers a
+    bus's own frames back to it even with receive_own_messages=False."""
+
+    def __init__(self, own_ids: set[int], inner: can.Listener):
+        self.own_ids, self.inner, self.dropped = own_ids, inner, 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self.own_ids and not msg.is_error_frame:
+            self.dropped += 1
+            return
+        self.inner.on_message_received(msg)

@@ -1,0 +1,374 @@
+"""The CAN bridge: a component with the arm FMU's measured ports, backed by CiA 402
+drives and a force sensor on one CANopen bus.
+
+Ports (the subset of the arm FMU that hardware measures, plus honest sources):
+
+- inputs: ``tau[n]`` (N.m, joint side), ``violation`` (the controller's barrier flag;
+  the HIL runner wires it; > 0.5 trips the supervisor);
+- outputs: ``q``, ``qd`` (drive encoders, 0x6064/0x606C), ``f_sensor[2]`` (the force
+  sensor, through its DBC), ``tau_applied`` (the drives' torque actual 0x6077, updated
+  every ``status_every`` cycles), and, for a planar two-link arm, ``x[2]``, ``xd[2]``
+  from the kinematics helper;
+- parameters: the arm FMU's, which describe the arm: the kinematics helper takes its
+  link lengths from them (the simulated exoskeleton's physics uses them all).
+
+The FMU's other ports (``qdd``, ``xdd``, ``x_hand``, ``xd_hand``, the ``u`` input) are
+physics the hardware does not measure; wiring one is an error that says so.
+
+Timing: the drives latch and answer at SYNC k and apply the torque of RPDO k at SYNC
+k + 1, so the torque commanded from the outputs of step k - 1 acts over step k + 1:
+one cycle of latency more than the FMU arm, which answers within its step.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import can
+import numpy as np
+from canopen.profiles.p402 import State402
+
+from orchestrator.cosim import Binding, Component, ComponentError, PortInfo, ScenarioError, UnknownPortError, expand
+
+from ..files import fmu_ports
+from ..protocol import busload, pdo
+from ..protocol.config import BusConfig
+from ..protocol.scaling import ForceScaling, JointScaling
+from . import kinematics, safety
+from .cycle import BusCycle
+from .drive import Drive
+from .rt import Pacer
+
+log = logging.getLogger("hw_bridge")
+
+MAX_STOP_ATTEMPTS = 50  # cycles spent trying to get the quick stop out on a failing bus
+WARMUP_CYCLES = 50      # unarmed cycles at initialization (a cold first cycle took 0.7 ms to answer)
+UNITS = {"q": "rad", "qd": "rad/s", "x": "m", "xd": "m/s", "f_sensor": "N", "tau_applied": "N.m"}
+
+
+class CanBinding(Binding):
+    """The bridge's hot-loop I/O: a deferred binding, so that the master finishes the
+    bus cycle (waits for the TPDOs) only when the outputs are needed."""
+
+    deferred = True
+
+    def begin(self, time_: float, step_size: float) -> None:
+        self.component.begin_step(time_, step_size)
+
+    def finish(self) -> None:
+        self.component.finish_step()
+        self.pull()
+
+
+class CanArm(Component):
+    """One arm on one bus: its ports, the set-up of its drives, the stepping of its
+    cycle under the supervisor's watchdogs, the safe stop, and its report.
+
+    Parameters
+    ----------
+    name : instance name
+    config : the arm's ``can`` table, parsed (``protocol.config.parse``)
+    model : the arm FMU's ports (``files.fmu_ports``): its parameters and the ports
+        the hardware lacks
+    step_size : the cycle, s (the scenario's step)
+    pacer : the run's shared clock (one per run, shared by every bus)
+    bus : an open python-can bus to use instead of opening ``config``'s (tests, faults)
+    """
+
+    INPUTS = ("tau", "violation")  # the base names of its inputs
+
+    def __init__(self, name: str, config: BusConfig, model: dict[str, PortInfo], *, step_size: float = 1e-3,
+                 pacer: Pacer | None = None, bus: can.BusABC | None = None):
+        self.name, self.config, self.h = name, config, step_size
+        self.pacer = pacer or Pacer(step_size, deadline=config.safety.deadline)
+        n = self.n = config.joints
+        self.nf = len(config.sensor.signals)  # force components: the task space's
+        self.joints = JointScaling(config)
+        self.force = ForceScaling(config.sensor)
+        self.supervisor = safety.Supervisor(name, config.max_torque, config.safety.stop_cycles, step_size)
+        self.watchdogs = safety.Watchdogs(self.supervisor, config, self.force)
+        self.load = busload.check(config, step_size, sensor_bytes=self.force.length)
+        self.cycle = BusCycle(config, self.pacer, (self.force.frame_id, self.force.length), bus)
+        self.drives = [Drive(self.cycle.network, i, config, name) for i in range(n)]
+        self.model = model
+        self.planar = len(expand(model, "x")) == 2 and n == 2
+        self._parameters = {p.name: p.start for p in model.values() if p.causality == "parameter"}
+        self.link_lengths = self._kinematics(self._parameters) if self.planar else None
+        self._ports = self._declare_ports()
+        self._in_names = [f"tau[{i + 1}]" for i in range(n)] + ["violation"]
+        self._out_names = [p for p, info in self._ports.items() if info.causality == "output"]
+        self._in = np.zeros(n + 1)
+        self._out = np.zeros(len(self._out_names))
+        self._q, self._qd, self._tau_applied, self._f = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(self.nf)
+        self.connected = self.armed = self.stopped = False
+        self.cycles = 0  # the last run cycle collected
+        self._k = -1     # the cycle begun last
+        self._missing: list[int] = []  # drives whose position TPDO the last cycle lacked
+        self._f_missing = True         # the last cycle had no force frame
+
+    @classmethod
+    def for_instance(cls, instance, scenario, *, pacer: Pacer | None = None,
+                     bus: can.BusABC | None = None) -> "CanArm":
+        """The bridge for `scenario`'s `instance` (``backend = "can"``): its parsed can
+        table, and its FMU's model description for the ports and parameters.
+
+        Raises
+        ------
+        ScenarioError
+            The can table's drives do not match the FMU's joints.
+        """
+        model = fmu_ports(instance.fmu)
+        joints = len(expand(model, "tau"))
+        if joints != instance.options.joints:
+            raise ScenarioError(scenario.source, f"instances.{instance.name}.can.node_ids",
+                                f"{instance.options.joints} drives for the {joints} joints of {instance.fmu.name}")
+        return cls(instance.name, instance.options, model, step_size=scenario.step_size, pacer=pacer, bus=bus)
+
+    def _declare_ports(self) -> dict[str, PortInfo]:
+        n = self.n
+        ports = {f"tau[{i + 1}]": PortInfo(f"tau[{i + 1}]", "input", "N.m", -m, m, 0.0)
+                 for i, m in enumerate(self.config.max_torque)}
+        ports["violation"] = PortInfo("violation", "input", "1", None, None, 0.0)
+        outs = [f"{p}[{i + 1}]" for p in ("q", "qd") for i in range(n)]
+        if self.planar:
+            outs += [f"{p}[{i + 1}]" for p in ("x", "xd") for i in range(2)]
+        outs += [f"f_sensor[{i + 1}]" for i in range(self.nf)] + [f"tau_applied[{i + 1}]" for i in range(n)]
+        ports.update({o: PortInfo(o, "output", UNITS[o.split("[")[0]], None, None, None) for o in outs})
+        ports.update({p.name: p for p in self.model.values() if p.causality == "parameter"})
+        return ports
+
+    def _kinematics(self, parameters: dict) -> tuple[float, float]:
+        try:
+            return kinematics.link_lengths(parameters)
+        except ValueError as e:
+            raise ComponentError(self.name, "set_parameters", None, str(e)) from None
+
+    # ---------------------------------------------------------------- component interface
+    def ports(self) -> dict[str, PortInfo]:
+        return dict(self._ports)
+
+    def describe(self) -> str:
+        return f"the CAN bridge on {self.config.interface}:{self.config.channel}"
+
+    def missing_port_hint(self, port: str) -> str | None:
+        names = expand(self.model, port)
+        if not names:
+            return None
+        measured = ", ".join(dict.fromkeys(p.split("[")[0] for p in self._out_names))
+        if self.model[names[0]].causality == "input":
+            return (f"the hardware takes no {port}: it acts on the real arm (hil takes the instance that drives "
+                    f"it out of the co-simulation); the bridge's inputs are tau and violation")
+        return f"the hardware does not measure {port}; it measures {measured}"
+
+    def resolve(self, names: list[str]) -> object:
+        handle = []
+        for n in names:
+            if n in self._in_names:
+                handle.append(("in", self._in_names.index(n)))
+            elif n in self._out_names:
+                handle.append(("out", self._out_names.index(n)))
+            else:
+                raise UnknownPortError(f"{self.name}: no port {n!r} ({self.describe()} has "
+                                       f"{', '.join(self._in_names + self._out_names)})")
+        return handle
+
+    def set_parameters(self, values: dict[str, float]) -> None:
+        """The arm's parameters (validated by the engine against the FMU's): kept, and
+        the link lengths taken from them."""
+        unknown = [k for k in values if k not in self._parameters]
+        if unknown:
+            raise UnknownPortError(f"{self.name}: {', '.join(unknown)} are not parameters of {self.describe()}")
+        self._parameters.update(values)
+        if self.planar:
+            self.link_lengths = self._kinematics(self._parameters)
+
+    def set_inputs(self, handle, values) -> None:
+        for (kind, i), v in zip(handle, values):
+            if kind != "in":
+                raise ComponentError(self.name, "set_inputs", None, "cannot set an output")
+            self._in[i] = v
+
+    def get_outputs(self, handle) -> np.ndarray:
+        return np.array([self._out[i] if kind == "out" else self._in[i] for kind, i in handle])
+
+    def enter_initialization(self, start_time: float, stop_time: float | None = None) -> None:
+        # measure at once, so that the master's initial propagation sees the real arm
+        self.initialize(start_time, stop_time)
+
+    def exit_initialization(self) -> None:
+        pass
+
+    def bind(self, inputs, in_index, outputs, signals, out_offset) -> CanBinding:
+        return CanBinding(self, inputs, in_index, outputs, signals, out_offset)
+
+    # ---------------------------------------------------------------- lifecycle
+    def initialize(self, start_time: float, stop_time: float | None = None) -> None:
+        """Open the bus, configure the drives by SDO, start them (NMT), and latch the
+        initial measurement. The drives stay disabled until ``arm``."""
+        try:
+            self.cycle.connect()
+            self.connected = True
+            nmt = self.cycle.network.nmt
+            nmt.state = "PRE-OPERATIONAL"  # broadcast: SDO configuration
+            for drive in self.drives:
+                self.cycle.watch(drive.index, drive.configure(self.joints))
+            nmt.state = "OPERATIONAL"      # broadcast: PDOs flow on SYNC
+            self._wait_heartbeats()
+            for _ in range(WARMUP_CYCLES):  # SYNCs without commands: both sides' cycle paths run once
+                self._take(-1, self.cycle.run(-1, None))  # before the first one that counts, and the
+                time.sleep(self.h)                        # last one is the initial measurement
+            if self._missing or self._f_missing:
+                raise ComponentError(self.name, "initialize", start_time,
+                                     f"no answer to SYNC from {self._missing_description()}")
+            for drive in self.drives:
+                drive.statusword = drive.read(pdo.STATUSWORD)
+            self._publish()
+        except BaseException:
+            self._disconnect()
+            raise
+
+    def arm(self) -> None:
+        """Walk every drive's CiA 402 state machine to OPERATION ENABLED in cyclic
+        synchronous torque: the explicit step before any torque can reach the arm."""
+        if not self.connected:
+            raise safety.SafetyError(f"{self.name}: arm before initialize")
+        for drive in self.drives:
+            drive.arm()
+        self.armed = True
+        self.cycle.start_pumping()
+        log.info("%s: armed: %d drives in OPERATION ENABLED, cyclic synchronous torque", self.name, self.n)
+
+    def step(self, time_: float, step_size: float) -> None:
+        self.begin_step(time_, step_size)
+        self.finish_step()
+
+    def begin_step(self, time_: float, step_size: float) -> None:
+        """Wait for the cycle's start; send SYNC and the RPDOs (the gated torque, or quick
+        stop and zero torque once the supervisor has tripped)."""
+        if not self.armed:
+            raise safety.SafetyError(f"{self.name}: the drives are not armed; call arm() first (an explicit step)")
+        k = self._k = int(round(time_ / self.h))
+        tau = self.watchdogs.command(k, self.pacer.wait(k), self._in[:self.n], self._in[self.n])
+        self.cycle.send(k, self._command(tau))
+
+    def finish_step(self) -> None:
+        """Collect the cycle's TPDOs and force frame (until the deadline), run the
+        watchdogs, and publish the outputs."""
+        k, sup = self._k, self.supervisor
+        rx = self.cycle.collect(k)
+        self._take(k, rx)
+        force = self.watchdogs.received(k, rx, self.drives)
+        if force is not None:
+            self._f[:] = force
+        if sup.stopping:
+            sup.stop_cycle(rx.send_error is None)
+            self.stopped = sup.stop_left <= 0 or k - sup.tripped.cycle >= MAX_STOP_ATTEMPTS
+        self._publish()
+
+    def terminate(self) -> None:
+        """Stop safely if still armed, disable the drives, and release the bus."""
+        try:
+            if self.armed:
+                self.safe_stop(safety.END, "the run is complete", fault=False)
+            self._disable()  # drives enabled by an arming that did not complete
+        finally:
+            self._disconnect()
+
+    # ---------------------------------------------------------------- safe stop
+    def safe_stop(self, kind: str, detail: str, *, fault: bool = True) -> None:
+        """Quick stop + zero torque for the stop cycles, then disable the drives: on a
+        fault (`fault`: Ctrl-C, an exception in the loop) or at the normal end of a run.
+        Does nothing unless the drives are armed."""
+        if not self.armed:
+            return
+        sup = self.supervisor
+        k = self._k  # the last cycle whose RPDO may have carried torque
+        if not sup.stopping:
+            if fault:
+                sup.trip(k, kind, detail)
+            else:
+                sup.stop_without_fault(k, kind, detail)
+        attempts = 0
+        while sup.stop_left > 0 and attempts < MAX_STOP_ATTEMPTS:
+            k += 1
+            attempts += 1
+            self.pacer.wait(k)
+            sup.stop_cycle(self.cycle.run(k, self._command(None)).send_error is None)
+        if sup.stop_left > 0:
+            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {attempts} cycles; the drives' heartbeat "
+                     "consumers stop them")
+        self.stopped = True
+        self._k = k
+        self.armed = False
+        self._disable()
+
+    def _disable(self) -> None:
+        if not any(d.enabled for d in self.drives):
+            return
+        self.cycle.stop_pumping()
+        for drive in self.drives:
+            if drive.enabled and (failure := drive.disable()):
+                self.supervisor.note(self._k, "disable_failed", failure)
+
+    # ---------------------------------------------------------------- the cycle's data
+    def _command(self, tau) -> tuple[int, list[int]]:
+        if tau is None:
+            return State402.CW_QUICK_STOP, [0] * self.n
+        return State402.CW_OPERATION_ENABLED, [self.joints.permille(i, t) for i, t in enumerate(tau)]
+
+    def _take(self, k: int, rx) -> None:
+        """The measurement of one cycle's frames (kept from before where one is missing)."""
+        self._missing = [i for i, m in enumerate(rx.motion) if m is None]
+        self._f_missing = rx.sensor is None
+        self.cycles = max(self.cycles, k)
+        for i, m in enumerate(rx.motion):
+            if m is not None:
+                self._q[i], self._qd[i] = self.joints.rad(i, m[0]), self.joints.rad(i, m[1])
+        for i, s in enumerate(rx.status):
+            if s is not None:
+                self.drives[i].statusword = s[0]
+                self._tau_applied[i] = self.joints.torque(i, s[1])
+
+    def _publish(self) -> None:
+        n, nf, out = self.n, self.nf, self._out
+        out[:n], out[n:2 * n] = self._q, self._qd
+        j = 2 * n
+        if self.planar:
+            out[j:j + 4] = kinematics.planar_fk(self._q, self._qd, self.link_lengths)
+            j += 4
+        out[j:j + nf], out[j + nf:j + nf + n] = self._f, self._tau_applied
+
+    # ---------------------------------------------------------------- set-up helpers
+    def _wait_heartbeats(self) -> None:
+        timeout = time.perf_counter() + 3 * self.config.safety.heartbeat_ms * 1e-3 + 0.2
+        while time.perf_counter() < timeout:
+            if all(d.operational for d in self.drives):
+                return
+            time.sleep(1e-3)
+        silent = [d.id for d in self.drives if not d.operational]
+        raise ComponentError(self.name, "initialize", None, f"drives {silent} send no operational heartbeat "
+                             f"after NMT start on {self.config.interface}:{self.config.channel}")
+
+    def _missing_description(self) -> str:
+        parts = [f"drive {self.drives[i].id}" for i in self._missing]
+        if self._f_missing:
+            parts.append(f"the force sensor (frame 0x{self.force.frame_id:03X})")
+        return ", ".join(parts)
+
+    def _disconnect(self) -> None:
+        if self.connected:
+            self.connected = False
+            if (failure := self.cycle.disconnect()):
+                log.warning("%s: disconnect: %s", self.name, failure)
+
+    # ---------------------------------------------------------------- reports
+    def report(self) -> dict:
+        """What the results keep: events, timing, bus load, frames dropped as own echoes."""
+        lat = np.asarray(self.cycle.latency) * 1e3 if self.cycle.latency else np.zeros(1)
+        sup = self.supervisor
+        return {"events": [e.as_dict() for e in sup.events], "tripped": sup.tripped.as_dict() if sup.tripped else None,
+                "cycles": self.cycles + 1, "bus_load": self.load.fraction, "bus_load_detail": self.load.describe(),
+                "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
+                "latency_max_ms": float(lat.max()), "bad_length_frames": self.cycle.bad_frames,
+                "heartbeat_max_gap_ms": {str(d.id): d.heartbeat_gap * 1e3 for d in self.drives if d.heartbeat_gap},
+                "own_echoes_dropped": self.cycle.echo.dropped}

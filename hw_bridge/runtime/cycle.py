@@ -1,0 +1,189 @@
+"""One bus's phase-locked cycle: send SYNC (with its counter), then each drive's RPDO
+(controlword + per-mille target torque) and, every heartbeat period, the bridge's
+heartbeat; then collect the position/velocity TPDOs, the status TPDOs that are due and
+the force frame, until the cycle's deadline.
+
+canopen's periodic SYNC and RPDO senders are not used: they drift apart (in an earlier
+measurement here, 2.5 % of cycles carried a stale RPDO). Two ways of receiving: while
+the drives are configured (SDO) canopen's notifier thread receives; during the run the
+loop's own thread does (``start_pumping``), which saves a thread handoff per frame.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+import canopen
+from canopen.network import MessageListener
+from canopen.nmt import NMT_STATES
+
+from ..files import drive_dictionary
+from ..protocol import pdo
+from ..protocol.transport import EchoFilter, open_bus
+
+NMT_OPERATIONAL = {name: code for code, name in NMT_STATES.items()}["OPERATIONAL"]
+SYNC_COB_ID, HEARTBEAT_BASE = 0x080, 0x700
+UNARMED_WAIT = 0.05  # s an unarmed cycle (initialization) waits for its answers
+
+
+@dataclass
+class Received:
+    """What one cycle received by its deadline (None: not received)."""
+    motion: list            # per drive: (position, velocity) in encoder counts
+    status: list            # per drive: (statusword, torque actual per-mille), when due
+    sensor: bytes | None    # the force frame
+    send_error: str | None  # the first send of the cycle that failed
+
+
+class BusCycle:
+    """The cycle of one bus (see the module doc).
+
+    Parameters
+    ----------
+    config : the bus's configuration (``protocol.config.BusConfig``)
+    pacer : the run's clock (``rt.Pacer``): the cycle's deadline
+    sensor : the force frame's (COB-ID, length)
+    bus : an open python-can bus to use instead of opening `config`'s
+    """
+
+    def __init__(self, config, pacer, sensor: tuple[int, int], bus: can.BusABC | None = None):
+        self.config, self.pacer, self.n = config, pacer, config.joints
+        self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.05  # the notifier stops within this when the run starts
+        self.echo = EchoFilter(config.own_cob_ids(), MessageListener(self.network))
+        self.network.listeners = [self.echo]
+        od = drive_dictionary()
+        self._command_codec, self._motion_codec, self._status_codec = (
+            layout.codec(od) for layout in (pdo.COMMAND, pdo.MOTION, pdo.STATUS))
+        self._command_cobs: list[int | None] = [None] * self.n
+        self._counter_max = pdo.sync_overflow(config.status_every)
+        self._status_start = [pdo.status_start(i, config.status_every) for i in range(self.n)]
+        self._heartbeat = (bytes([NMT_OPERATIONAL]), HEARTBEAT_BASE + config.master_id)
+        self._heartbeat_period, self._heartbeat_sent = config.safety.heartbeat_ms * 1e-3, -math.inf
+        self._cv = threading.Condition()
+        self._pending: set = set()        # frames of the current cycle still awaited
+        self._frames: dict = {}           # key -> (data, perf_counter time) of the current cycle
+        self._pumping = False
+        self._t_sync = 0.0
+        self._send_error: str | None = None
+        self.bad_frames = 0               # frames of a watched COB-ID with the wrong length
+        self.latency: list[float] = []    # SYNC to the last frame received, per cycle, s
+        self.network.subscribe(sensor[0], self._receiver("sensor", sensor[1]))
+
+    # ---------------------------------------------------------------- set-up
+    def connect(self) -> None:
+        """Open the bus (unless one was given) and start canopen's notifier."""
+        if self.network.bus is None:
+            self.network.bus = open_bus(self.config)
+        self.network.connect()
+
+    def watch(self, index: int, cob_ids: dict) -> None:
+        """Drive `index`'s PDOs are configured with `cob_ids` (layout -> COB-ID): its RPDO
+        goes out every cycle, its TPDOs are collected."""
+        self._command_cobs[index] = cob_ids[pdo.COMMAND]
+        for layout, key in ((pdo.MOTION, "motion"), (pdo.STATUS, "status")):
+            self.network.subscribe(cob_ids[layout], self._receiver((key, index), layout.bytes))
+
+    def start_pumping(self) -> None:
+        """From now on the loop's thread receives; canopen's notifier stops."""
+        self.network.notifier.stop(1.0)
+        self._pumping = True
+
+    def stop_pumping(self) -> None:
+        """canopen's notifier receives again (SDO needs it)."""
+        if self._pumping and self.network.bus is not None:
+            self._pumping = False
+            self.network.notifier = can.Notifier(self.network.bus, self.network.listeners,
+                                                 self.network.NOTIFIER_CYCLE)
+
+    def disconnect(self) -> str | None:
+        """Release the bus; returns why that failed, if it did."""
+        try:
+            if self.network.bus is not None:
+                self.network.disconnect()
+        except Exception as e:  # shutting down a broken bus
+            return str(e)
+        return None
+
+    # ---------------------------------------------------------------- the cycle
+    def run(self, k: int, command: tuple[int, list[int]] | None) -> Received:
+        """One whole cycle: ``send`` then ``collect``."""
+        self.send(k, command)
+        return self.collect(k)
+
+    def send(self, k: int, command: tuple[int, list[int]] | None) -> None:
+        """SYNC for cycle `k` (counter 1..overflow), then the drives' RPDOs with
+        `command` = (controlword, per-mille per drive); None sends SYNC alone
+        (initialization, before any drive is enabled)."""
+        counter = k % self._counter_max + 1 if k >= 0 else 1
+        due_status = {i for i, s in enumerate(self._status_start) if s == 0 or s == counter}
+        expect = {("motion", i) for i in range(self.n)} | {("status", i) for i in due_status} | {"sensor"}
+        if self._pumping:
+            self._pump(None)  # frames that came after the last deadline are late: dropped with the old cycle
+        with self._cv:
+            self._pending = expect
+            self._frames = {}
+        self._send_error = None
+        self._t_sync = t_sync = time.perf_counter()
+        self._send(SYNC_COB_ID, bytes([counter]), "SYNC")
+        if command is None:
+            return
+        controlword, permille = command
+        for cob_id, p in zip(self._command_cobs, permille):
+            self._send(cob_id, self._command_codec.pack(controlword, p), "RPDO")
+        if t_sync - self._heartbeat_sent >= self._heartbeat_period:  # by time: cycles may stretch
+            self._heartbeat_sent = t_sync
+            self._send(self._heartbeat[1], self._heartbeat[0], "heartbeat")
+
+    def collect(self, k: int) -> Received:
+        """The cycle's frames, up to its deadline."""
+        deadline = self.pacer.cycle_deadline(k) if k >= 0 else self._t_sync + UNARMED_WAIT
+        if self._pumping:
+            self._pump(deadline)
+        else:
+            with self._cv:
+                self._cv.wait_for(lambda: not self._pending, timeout=max(0.0, deadline - time.perf_counter()))
+        with self._cv:
+            got = dict(self._frames)
+        if got:
+            self.latency.append(max(t for _, t in got.values()) - self._t_sync)
+        motion = [self._motion_codec.unpack(got[("motion", i)][0]) if ("motion", i) in got else None
+                  for i in range(self.n)]
+        status = [self._status_codec.unpack(got[("status", i)][0]) if ("status", i) in got else None
+                  for i in range(self.n)]
+        return Received(motion, status, got["sensor"][0] if "sensor" in got else None, self._send_error)
+
+    def _send(self, cob_id: int, data: bytes, what: str) -> None:
+        try:
+            self.network.send_message(cob_id, data)
+        except can.CanError as e:
+            if self._send_error is None:
+                self._send_error = f"sending {what} failed: {e}"
+
+    def _pump(self, deadline: float | None) -> None:
+        """Receive in the loop's own thread (no handoff from a notifier thread): until the
+        cycle's frames are in or the deadline passes; with no deadline, drain what is queued."""
+        bus = self.network.bus
+        while True:
+            timeout = 0.0 if deadline is None else deadline - time.perf_counter()
+            if timeout < 0 or (deadline is not None and not self._pending):
+                return
+            msg = bus.recv(timeout)
+            if msg is None:
+                return
+            self.echo.on_message_received(msg)
+
+    def _receiver(self, key, length: int):
+        def on_frame(can_id, data, timestamp):
+            with self._cv:
+                if len(data) != length:
+                    self.bad_frames += 1
+                    return  # a frame of the wrong length is no frame (the watchdog sees it as missing)
+                self._frames[key] = (bytes(data), time.perf_counter())
+                self._pending.discard(key)
+                if not self._pending:
+                    self._cv.notify()
+        return on_frame

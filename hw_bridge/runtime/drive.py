@@ -1,0 +1,169 @@
+"""One CiA 402 drive on the bridge's bus: its SDO configuration (cyclic synchronous
+torque, torque scaling and limits, quick-stop option, SYNC counter, heartbeat producer
+and consumer, the PDO mapping), arming (canopen's CiA 402 walk to OPERATION ENABLED),
+disabling, and what it reports on its own (heartbeat, EMCY).
+
+canopen's rough edges, and how this avoids them: ``setup_pdos`` asserts on a substring
+of the NMT state, so each PDO map is configured here and saved by SDO; the ``op_mode``
+setter swallows its timeout, so 0x6060 is written by SDO and 0x6061 read back; the
+402 walk reads the statusword from canopen's TPDO cache, which this bridge never fills
+(it collects its TPDOs itself), so ``Node402`` reads it by SDO without canopen's
+warning on every read.
+"""
+from __future__ import annotations
+
+import time
+
+import can
+from canopen.nmt import NMT_STATES
+from canopen.profiles.p402 import BaseNode402, State402
+from canopen.sdo.exceptions import SdoError
+
+from orchestrator.cosim import ComponentError
+
+from ..files import drive_dictionary
+from ..protocol import pdo
+from .safety import SafetyError
+
+SDO_TIMEOUT = 0.3  # s per SDO request during configuration
+QUICK_STOP_THEN_DISABLE = 2  # 0x605A option code: quick stop, then SWITCH ON DISABLED
+
+
+class Node402(BaseNode402):
+    """canopen's CiA 402 node with the statusword read by SDO (see the module doc)."""
+
+    @property
+    def statusword(self) -> int:
+        return self.sdo[pdo.STATUSWORD].raw
+
+
+class Drive:
+    """One drive: configuration, arming and disabling by SDO, heartbeat and EMCY.
+
+    Parameters
+    ----------
+    network : the bus's canopen network (connected or not yet)
+    index : the drive's joint (0-based) in `config`
+    config : the bus's configuration (``protocol.config.BusConfig``)
+    owner : the bridge's instance name, for errors
+    """
+
+    def __init__(self, network, index: int, config, owner: str):
+        self.id, self.index, self.config, self.owner = config.node_ids[index], index, config, owner
+        self.node = Node402(self.id, drive_dictionary(self.id))
+        self.node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT
+        network.add_node(self.node)
+        self.statusword = 0           # the latest, from the status TPDO or by SDO
+        self.enabled = False          # walked to OPERATION ENABLED and not disabled since
+        self.emcy: list = []          # EMCY received and not yet seen by the watchdogs
+        self.heartbeat: tuple[float, int] | None = None  # (perf_counter time, NMT state) of the last one
+        self.heartbeat_gap = 0.0      # longest interval between two heartbeats, s
+        self.node.emcy.add_callback(self.emcy.append)
+        self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
+
+    # ---------------------------------------------------------------- configuration
+    def configure(self, joints, layouts=pdo.COMPACT) -> dict:
+        """The SDO configuration (the drive in NMT pre-operational): check the device
+        type; write CST mode, rated and max torque (`joints`: ``JointScaling``), the
+        quick-stop option, the SYNC counter overflow and the heartbeat producer and
+        consumer; then map and save the PDOs of `layouts`.
+
+        Returns
+        -------
+        Each layout's COB-ID. canopen's own handling of those frames is unsubscribed:
+        the bridge collects the cycle itself.
+        """
+        cfg, sc, i = self.config, self.config.safety, self.index
+        device_type = self.read(pdo.DEVICE_TYPE)
+        if device_type & 0xFFFF != 402:
+            raise self._error(f"node {self.id} has device type 0x{device_type:08X}, not a CiA 402 drive")
+        writes = [(pdo.MODES_OF_OPERATION, 0, pdo.CYCLIC_SYNCHRONOUS_TORQUE, 1, True),
+                  (pdo.RATED_TORQUE, 0, joints.rated_mNm[i], 4, False),
+                  (pdo.MAX_TORQUE, 0, joints.max_permille[i], 2, False),
+                  (pdo.QUICK_STOP_OPTION, 0, QUICK_STOP_THEN_DISABLE, 2, True),
+                  (pdo.SYNC_OVERFLOW, 0, pdo.sync_overflow(cfg.status_every), 1, False),
+                  (pdo.PRODUCER_HEARTBEAT, 0, sc.heartbeat_ms, 2, False),
+                  (pdo.CONSUMER_HEARTBEAT, 1, (cfg.master_id << 16) | sc.heartbeat_timeout_ms, 4, False)]
+        for index, sub, value, size, signed in writes:
+            self.write(index, sub, value.to_bytes(size, "little", signed=signed))
+        self.node.tpdo.read(from_od=True)
+        self.node.rpdo.read(from_od=True)
+        cob_ids = {}
+        for layout in layouts:
+            m = (self.node.rpdo if layout.kind == "rpdo" else self.node.tpdo)[layout.number]
+            m.clear()
+            for index, _ in layout.objects:
+                m.add_variable(index)
+            m.cob_id = layout.cob_base + self.id
+            m.trans_type = cfg.status_every if layout.every_status else 1
+            if layout.kind == "tpdo":
+                m.sync_start_value = pdo.status_start(i, cfg.status_every) if layout.every_status else 0
+            m.enabled = True
+            try:
+                m.save()
+            except SdoError as e:
+                raise self._error(f"drive {self.id}: writing {layout.name} failed: {e}") from None
+            self.node.network.unsubscribe(m.cob_id)
+            cob_ids[layout] = m.cob_id
+        return cob_ids
+
+    # ---------------------------------------------------------------- arming
+    def arm(self) -> None:
+        """Walk the CiA 402 state machine to OPERATION ENABLED in cyclic synchronous
+        torque. Refuses a drive in another mode or in FAULT."""
+        mode = self.read(pdo.MODES_DISPLAY, signed=True)
+        if mode != pdo.CYCLIC_SYNCHRONOUS_TORQUE:
+            raise SafetyError(f"{self.owner}: drive {self.id} is in mode {mode}, not cyclic synchronous torque "
+                              f"({pdo.CYCLIC_SYNCHRONOUS_TORQUE}); refusing to enable it")
+        state = self.node.state
+        if state == "FAULT":
+            raise SafetyError(f"{self.owner}: drive {self.id} is in FAULT (error code 0x{self.read(pdo.ERROR_CODE):04X}); "
+                              "clear the fault before arming")
+        try:
+            self.node.state = "OPERATION ENABLED"
+        except (RuntimeError, ValueError, SdoError) as e:
+            raise SafetyError(f"{self.owner}: drive {self.id} did not reach OPERATION ENABLED from {state}: "
+                              f"{e}") from None
+        self.enabled = True
+        self.statusword = self.node.statusword
+
+    def disable(self) -> str | None:
+        """Disable voltage by SDO (the end of every safe stop). Returns why it failed, if
+        it did: the bus may be the reason the arm stopped."""
+        self.enabled = False
+        try:
+            self.node.sdo.download(pdo.CONTROLWORD, 0, State402.CW_DISABLE_VOLTAGE.to_bytes(2, "little"))
+        except Exception as e:
+            return f"drive {self.id}: {e}"
+        return None
+
+    # ---------------------------------------------------------------- heartbeat
+    def _on_heartbeat(self, state: int) -> None:
+        now = time.perf_counter()
+        if self.heartbeat is not None:
+            self.heartbeat_gap = max(self.heartbeat_gap, now - self.heartbeat[0])
+        self.heartbeat = (now, state)
+
+    @property
+    def operational(self) -> bool:
+        """The drive's last heartbeat says NMT operational."""
+        return self.heartbeat is not None and NMT_STATES.get(self.heartbeat[1]) == "OPERATIONAL"
+
+    # ---------------------------------------------------------------- SDO
+    def read(self, index: int, sub: int = 0, *, signed: bool = False) -> int:
+        """An object by SDO, as an integer; a failure is a ``ComponentError`` naming it."""
+        try:
+            return int.from_bytes(self.node.sdo.upload(index, sub), "little", signed=signed)
+        except (SdoError, can.CanError) as e:
+            raise self._error(f"drive {self.id}: SDO read 0x{index:04X}:{sub} on {self.config.interface}:"
+                              f"{self.config.channel} failed: {e}") from None
+
+    def write(self, index: int, sub: int, data: bytes) -> None:
+        """An object by SDO; a failure is a ``ComponentError`` naming it."""
+        try:
+            self.node.sdo.download(index, sub, data)
+        except (SdoError, can.CanError) as e:
+            raise self._error(f"drive {self.id}: SDO write 0x{index:04X}:{sub} failed: {e}") from None
+
+    def _error(self, detail: str) -> ComponentError:
+        return ComponentError(self.owner, "initialize", None, detail)

@@ -1,0 +1,207 @@
+"""The safety supervisor: the bridge's first duty.
+
+Nothing reaches a drive unless it passes here: every torque is finite and within the
+joint's limit, or the cycle sends quick stop and zero torque instead. The watchdogs
+(``Watchdogs``) look at every cycle and count consecutive bad ones; crossing a bound
+trips the ``Supervisor``, and from that cycle on the bridge sends quick stop with zero
+torque for ``stop_cycles`` cycles, then the run ends. Every event is kept with its cycle
+and time, for the log and the results.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from canopen.nmt import NMT_STATES
+from canopen.profiles.p402 import State402
+
+from orchestrator.cosim import CosimError
+
+log = logging.getLogger("hw_bridge")
+
+# watchdog kinds, as they appear in the results
+TPDO_MISSING, HEARTBEAT_LOST, DRIVE_FAULT, EMCY = "tpdo_missing", "heartbeat_lost", "drive_fault", "emcy"
+SENSOR_MISSING, SENSOR_IMPLAUSIBLE, SENSOR_STALLED = "sensor_missing", "sensor_implausible", "sensor_stalled"
+BARRIER_VIOLATION, DEADLINE_OVERRUN, TORQUE_REJECTED = "barrier_violation", "deadline_overrun", "torque_rejected"
+SEND_ERROR, EXCEPTION, INTERRUPTED = "send_error", "exception", "interrupted"
+END = "end"  # not a fault: the run is complete, and the arm is stopped the same safe way
+
+# statusword bit 3, set in FAULT and FAULT REACTION ACTIVE: canopen's pattern of FAULT is that bit alone
+FAULT_BIT = State402.SW_MASK["FAULT"][1]
+
+
+class SafetyError(CosimError):
+    """An operation the supervisor does not allow (e.g. stepping before arming)."""
+
+
+@dataclass
+class Event:
+    """One supervisor event, as the results keep it."""
+    cycle: int
+    time: float        # s of simulation time (cycle * step)
+    kind: str
+    detail: str
+    trip: bool         # True when this event started the safe stop
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class Supervisor:
+    """Consecutive-cycle counters, the torque gate and the trip state of one bus."""
+
+    def __init__(self, name: str, max_torque, stop_cycles: int, step_size: float):
+        self.name = name
+        self.max_torque = [float(m) for m in max_torque]
+        self.stop_cycles = stop_cycles
+        self.h = step_size
+        self.events: list[Event] = []
+        self.tripped: Event | None = None
+        self.stop_left = 0
+        self._runs: dict[str, int] = {}
+
+    def note(self, cycle: int, kind: str, detail: str) -> None:
+        """Record an event that does not stop the arm (e.g. one missing frame)."""
+        self.events.append(Event(cycle, cycle * self.h, kind, detail, False))
+        log.info("%s: cycle %d: %s: %s", self.name, cycle, kind, detail)
+
+    def trip(self, cycle: int, kind: str, detail: str) -> None:
+        """Start the safe stop (the first trip wins; later ones are recorded)."""
+        first = self.tripped is None
+        event = Event(cycle, cycle * self.h, kind, detail, first)
+        self.events.append(event)
+        if first:
+            self.tripped = event
+            self.stop_left = self.stop_cycles
+            log.error("%s: cycle %d: %s: %s -> quick stop, zero torque", self.name, cycle, kind, detail)
+
+    def stop_without_fault(self, cycle: int, kind: str, detail: str) -> None:
+        """Begin the same safe stop for a reason that is not a fault (the run's end)."""
+        self.note(cycle, kind, detail)
+        self.stop_left = self.stop_cycles
+
+    def stop_cycle(self, sent: bool) -> None:
+        """One cycle of the safe stop; it counts only if its quick-stop RPDOs reached the bus."""
+        if sent:
+            self.stop_left -= 1
+
+    def count(self, cycle: int, kind: str, bad: bool, bound: int, detail) -> None:
+        """A watchdog: trip once `kind` has been bad for `bound` consecutive cycles.
+        `detail` is a string or a callable giving one (formatted only when needed)."""
+        if not bad:
+            self._runs[kind] = 0
+            return
+        run = self._runs[kind] = self._runs.get(kind, 0) + 1
+        if run == 1 and bound > 1:
+            self.note(cycle, kind, detail() if callable(detail) else detail)
+        if run == bound:
+            self.trip(cycle, kind, f"{detail() if callable(detail) else detail} ({bound} consecutive cycles)")
+
+    def gate(self, cycle: int, tau) -> list[float] | None:
+        """The torque to send, or None (and a trip) if any element is not finite or
+        beyond its joint's limit."""
+        for i, (t, m) in enumerate(zip(tau, self.max_torque)):
+            if not math.isfinite(t):
+                self.trip(cycle, TORQUE_REJECTED, f"joint {i + 1}: torque command {t} is not finite")
+                return None
+            if abs(t) > m:
+                self.trip(cycle, TORQUE_REJECTED, f"joint {i + 1}: torque command {t:.6g} N.m beyond the limit "
+                          f"{m:g} N.m")
+                return None
+        return [float(t) for t in tau]
+
+    @property
+    def stopping(self) -> bool:
+        return self.tripped is not None
+
+
+class Watchdogs:
+    """The watchdogs of one bus, cycle by cycle, feeding its supervisor: the cycle's
+    start (deadline overruns), the command (the controller's barrier flag, the torque
+    gate), and what the cycle received (send errors, position TPDOs, the drives' fault
+    bit, heartbeats and EMCY, the force frame).
+
+    Parameters
+    ----------
+    supervisor : the bus's supervisor
+    config : the bus's configuration (``protocol.config.BusConfig``)
+    force : the force sensor's scaling (decodes its frames)
+    """
+
+    def __init__(self, supervisor: Supervisor, config, force):
+        self.supervisor, self.bounds, self.sensor, self.force = supervisor, config.safety, config.sensor, force
+        self._tpdo_kind = [f"{TPDO_MISSING}:{nid}" for nid in config.node_ids]
+        self._last_counter: int | None = None
+        self._counter_offset: int | None = None  # force frame counter - cycle, mod 256
+
+    def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
+        """The torque cycle `k` may send, or None for quick stop with zero torque."""
+        sup = self.supervisor
+        sup.count(k, DEADLINE_OVERRUN, not on_time, self.bounds.overrun_cycles, "the cycle started past its deadline")
+        if sup.stopping:
+            return None
+        if violation > 0.5:
+            sup.trip(k, BARRIER_VIOLATION, "the controller reports a barrier violation")
+            return None
+        return sup.gate(k, tau)
+
+    def received(self, k: int, rx, drives) -> np.ndarray | None:
+        """Check what cycle `k` received (``cycle.Received``) and the drives' state.
+
+        Returns
+        -------
+        The force to publish (N), or None to keep the last one.
+        """
+        sup, bounds = self.supervisor, self.bounds
+        sup.count(k, SEND_ERROR, rx.send_error is not None, bounds.tpdo_missing_cycles, lambda: rx.send_error)
+        now = time.perf_counter()
+        for i, drive in enumerate(drives):
+            sup.count(k, self._tpdo_kind[i], rx.motion[i] is None, bounds.tpdo_missing_cycles,
+                      lambda nid=drive.id: f"no position TPDO from drive {nid} by the deadline")
+            if drive.statusword & FAULT_BIT:
+                sup.trip(k, DRIVE_FAULT, f"drive {drive.id} statusword 0x{drive.statusword:04X} has the fault bit")
+            self._heartbeat(k, drive, now)
+            while drive.emcy:
+                err = drive.emcy.pop(0)
+                if err.code:
+                    sup.trip(k, EMCY, f"drive {drive.id}: EMCY 0x{err.code:04X} ({err.get_desc() or 'no text'}), "
+                             f"error register 0x{err.register:02X}")
+        return self._force_frame(k, rx.sensor)
+
+    def _heartbeat(self, k: int, drive, now: float) -> None:
+        timeout = self.bounds.heartbeat_timeout_ms
+        seen = drive.heartbeat
+        if seen is None or now - seen[0] > timeout * 1e-3:
+            age = "never" if seen is None else f"{(now - seen[0]) * 1e3:.0f} ms ago"
+            self.supervisor.trip(k, HEARTBEAT_LOST, f"drive {drive.id}: last heartbeat {age} (timeout {timeout} ms)")
+        elif NMT_STATES.get(seen[1]) != "OPERATIONAL":
+            self.supervisor.trip(k, HEARTBEAT_LOST, f"drive {drive.id} reports NMT state "
+                                 f"{NMT_STATES.get(seen[1], 'unknown')} (0x{seen[1]:02X}), not operational")
+
+    def _force_frame(self, k: int, data: bytes | None) -> np.ndarray | None:
+        sup, bounds, sensor = self.supervisor, self.bounds, self.sensor
+        valid, publish = data is not None, None
+        if valid:
+            force, counter, status = self.force.decode(data)
+            if status or not all(abs(f) <= sensor.max_force for f in force):  # NaN fails the test too
+                sup.trip(k, SENSOR_IMPLAUSIBLE, f"force {np.round(force, 3).tolist()} N, status 0x{status:02X} "
+                         f"(limit {sensor.max_force:g} N)")
+            else:
+                publish = force
+            if sensor.counter:
+                # the counter advances once per SYNC: a frame with another count is a stalled
+                # sensor (the same count again) or a late frame of an earlier cycle
+                stalled = counter == self._last_counter
+                expected = None if self._counter_offset is None else (k + self._counter_offset) % 256
+                late = not stalled and expected is not None and counter != expected
+                if self._counter_offset is None or not late:
+                    self._counter_offset = (counter - k) % 256
+                self._last_counter = counter
+                sup.count(k, SENSOR_STALLED, stalled, bounds.stall_cycles,
+                          lambda: f"force frame counter stuck at {counter}")
+                valid = not late
+        sup.count(k, SENSOR_MISSING, not valid, bounds.sensor_missing_cycles, "no valid force frame by the deadline")
+        return publish

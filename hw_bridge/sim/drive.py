@@ -1,0 +1,187 @@
+"""A simulated CiA 402 drive in cyclic synchronous torque: a canopen ``LocalNode`` with
+the bridge's EDS, the device side of the CiA 402 state machine (canopen's transition
+table and statusword patterns, with the command decoding of a device), the heartbeat
+consumer (0x1016), EMCY on faults, and its own PDO engine, which reads the mapping the
+bridge wrote by SDO from its object dictionary."""
+from __future__ import annotations
+
+import canopen
+from canopen.profiles.p402 import State402
+from canopen.sdo.exceptions import SdoAbortedError
+
+from ..files import drive_dictionary
+from ..protocol import pdo
+
+VALUE_RANGE_EXCEEDED = 0x06090030  # SDO abort code
+REMOTE, VOLTAGE_ENABLED = 0x0200, 0x0010  # statusword bits 9 and 4, which canopen's state patterns leave out
+NO_VOLTAGE = ("NOT READY TO SWITCH ON", "SWITCH ON DISABLED")
+
+# The bits each device control command fixes (CiA 402, "device control commands"): a
+# master's table names one controlword per transition, a device decodes a family of them.
+COMMAND_MASK = {State402.CW_DISABLE_VOLTAGE: 0x02, State402.CW_QUICK_STOP: 0x06, State402.CW_SHUTDOWN: 0x87,
+                State402.CW_SWITCH_ON: 0x8F, State402.CW_OPERATION_ENABLED: 0x8F}
+# transitions by controlword: canopen's table without the automatic ones and the fault
+# reset (an edge, see ``SimDrive.controlword``), plus those of CiA 402 it leaves out (a
+# master walks one path; a device answers every command)
+AUTOMATIC = ("START", "NOT READY TO SWITCH ON", "FAULT REACTION ACTIVE")  # states a device leaves by itself
+TRANSITIONS = [(start, target, cw) for (start, target), cw in State402.TRANSITIONTABLE.items()
+               if start not in AUTOMATIC and cw in COMMAND_MASK] + [
+    ("READY TO SWITCH ON", "SWITCH ON DISABLED", State402.CW_QUICK_STOP),   # 7 by quick stop
+    ("SWITCHED ON", "SWITCH ON DISABLED", State402.CW_QUICK_STOP),          # 10 by quick stop
+    # 12: with quick-stop option 2 (0x605A, which the bridge sets) the drive leaves quick stop by itself
+    ("QUICK STOP ACTIVE", "SWITCH ON DISABLED", State402.CW_QUICK_STOP),
+    ("READY TO SWITCH ON", "SWITCHED ON", State402.CW_OPERATION_ENABLED),   # 3: switch on and enable in one word
+]
+
+
+def statusword(state: str) -> int:
+    """The statusword of a drive in `state`: canopen's pattern of the state, remote
+    (bit 9), and voltage enabled (bit 4) once the power stage has voltage."""
+    return State402.SW_MASK[state][1] | REMOTE | (0 if state in NO_VOLTAGE else VOLTAGE_ENABLED)
+
+
+class SimDrive:
+    """One CiA 402 drive in cyclic synchronous torque.
+
+    Parameters
+    ----------
+    network : the simulated exoskeleton's canopen network
+    node_id : the drive's node id
+    index : its joint (0-based): its gear ratio in `config`
+    config : the bus's configuration
+    """
+
+    def __init__(self, network: canopen.Network, node_id: int, index: int, config):
+        self.id, self.index = node_id, index
+        self.gear = config.gear_ratio[index]
+        self.node = canopen.LocalNode(self.id, drive_dictionary(self.id))
+        network.add_node(self.node)
+        self.node.add_write_callback(self._on_write)
+        self.state = "NOT READY TO SWITCH ON"
+        self._cw = 0
+        self.target = 0       # 0x6071 as received, per-mille; applied at the next SYNC
+        self.applied = 0      # per-mille acting during the current step
+        self.master_seen: float | None = None
+        self.tpdos: list = []
+        self.rpdo: list = []
+        self.rpdo_subscriptions: list = []
+        self.fresh = False  # a command arrived since the last SYNC
+        self._cached = {pdo.MODES_DISPLAY: 0, pdo.MAX_TORQUE: self._u(pdo.MAX_TORQUE), pdo.RATED_TORQUE: 0,
+                        pdo.CONSUMER_HEARTBEAT: 0}
+        self._set_state("SWITCH ON DISABLED")  # transition 1, automatic after power-up
+
+    # -- object dictionary
+    def _u(self, index, sub=0, signed=False) -> int:
+        return int.from_bytes(self.node.get_data(index, sub), "little", signed=signed)
+
+    def store(self, index, value, size, sub=0, signed=False):
+        """Write an object of the drive's dictionary, as its firmware does."""
+        self.node.data_store.setdefault(index, {})[sub] = int(value).to_bytes(size, "little", signed=signed)
+
+    def _on_write(self, index, subindex, od, data):
+        value = int.from_bytes(data, "little", signed=index in (pdo.MODES_OF_OPERATION, pdo.TARGET_TORQUE))
+        if index in self._cached:
+            self._cached[index] = value  # read at every SYNC: kept beside the object dictionary
+        if index == pdo.CONTROLWORD:
+            self.controlword(int.from_bytes(data, "little"))
+        elif index == pdo.MODES_OF_OPERATION:
+            if value not in (0, pdo.CYCLIC_SYNCHRONOUS_TORQUE):
+                raise SdoAbortedError(VALUE_RANGE_EXCEEDED)  # only CST is supported
+            self.store(pdo.MODES_DISPLAY, value, 1, signed=True)
+            self._cached[pdo.MODES_DISPLAY] = value
+        elif index == pdo.TARGET_TORQUE:
+            self.target = value
+
+    # -- CiA 402 state machine
+    def _set_state(self, state: str):
+        self.state = state
+        self.store(pdo.STATUSWORD, statusword(state), 2)
+
+    def controlword(self, cw: int):
+        """The device side of CiA 402's state machine: a fault reset on the rising edge
+        of bit 7 in FAULT, otherwise the transition the command selects (``TRANSITIONS``)."""
+        reset = State402.CW_SWITCH_ON_DISABLED  # bit 7: fault reset
+        rising_reset = cw & reset and not self._cw & reset
+        self._cw = cw
+        if self.state == "FAULT":
+            if rising_reset:
+                self.store(pdo.ERROR_CODE, 0, 2)
+                self.store(pdo.ERROR_REGISTER, 0, 1)
+                self._set_state("SWITCH ON DISABLED")  # 15
+            return
+        for start, target, command in TRANSITIONS:
+            if start == self.state and cw & COMMAND_MASK[command] == command:
+                self._set_state(target)
+                return
+
+    def fault(self, code: int):
+        """Fault reaction: torque off, FAULT, error code, EMCY."""
+        if self.state == "FAULT":
+            return
+        self._set_state("FAULT REACTION ACTIVE")
+        self.store(pdo.ERROR_CODE, code, 2)
+        self.store(pdo.ERROR_REGISTER, 0x01, 1)
+        self._set_state("FAULT")  # 14
+        self.node.emcy.send(code, 0x01)
+
+    # -- torque
+    def latch_torque(self) -> float:
+        """At SYNC: the per-mille received before it becomes the acting torque (N.m at the joint)."""
+        c = self._cached
+        enabled = self.state == "OPERATION ENABLED" and c[pdo.MODES_DISPLAY] == pdo.CYCLIC_SYNCHRONOUS_TORQUE
+        limit = c[pdo.MAX_TORQUE]
+        self.applied = max(-limit, min(limit, self.target)) if enabled else 0
+        self.store(pdo.TORQUE_ACTUAL, self.applied, 2, signed=True)
+        return self.applied * c[pdo.RATED_TORQUE] / 1e6 * self.gear
+
+    # -- heartbeat consumer (0x1016 sub 1 = producer id << 16 | ms)
+    def heartbeat_expired(self, now: float) -> bool:
+        """The bridge's heartbeat is older than the consumer time (0 disables the check)."""
+        timeout = (self._cached[pdo.CONSUMER_HEARTBEAT] & 0xFFFF) * 1e-3
+        return bool(timeout) and self.master_seen is not None and now - self.master_seen > timeout
+
+    def master_id(self) -> int:
+        """The node id whose heartbeat this drive consumes."""
+        return (self._cached[pdo.CONSUMER_HEARTBEAT] >> 16) & 0x7F
+
+    # -- PDO engine: the mapping the bridge wrote, read back from the object dictionary
+    def load_pdos(self):
+        """Read the PDO communication and mapping parameters (0x1400/0x1600,
+        0x1800/0x1A00) the bridge wrote, as the drive enters NMT operational."""
+        self.tpdos = []
+        for k in range(2):
+            cob = self._u(0x1800 + k, 1)
+            if cob & 0x80000000:
+                continue
+            entries = [self._u(0x1A00 + k, s) for s in range(1, self._u(0x1A00 + k) + 1)]
+            self.tpdos.append((cob & 0x7FF, self._u(0x1800 + k, 2), self._u(0x1800 + k, 6), entries))
+        self.rpdo = []
+        for k in range(2):
+            cob = self._u(0x1400 + k, 1)
+            if not cob & 0x80000000:
+                entries = [self._u(0x1600 + k, s) for s in range(1, self._u(0x1600 + k) + 1)]
+                self.rpdo.append((cob & 0x7FF, entries))
+
+    def on_rpdo(self, entries, data: bytes):
+        """Unpack an RPDO by its mapping; writes go through the object dictionary."""
+        if len(data) != sum(e & 0xFF for e in entries) // 8:
+            return  # wrong length: ignored, as CiA 301 requires
+        offset = 0
+        for e in entries:
+            index, sub, size = e >> 16, (e >> 8) & 0xFF, (e & 0xFF) // 8
+            chunk = bytes(data[offset:offset + size])
+            offset += size
+            if index >= 0x1000:
+                self.node.set_data(index, sub, chunk)
+
+    def tpdo_frames(self, counter: int) -> list[tuple[int, bytes, bool]]:
+        """(COB-ID, data, is_position_pdo) of the TPDOs due at this SYNC."""
+        frames = []
+        for cob, trans, start, entries in self.tpdos:
+            if trans == 0 or trans > 240:
+                continue  # acyclic or event-driven: not used on this bus
+            if trans > 1 and (counter - start) % trans:
+                continue  # every trans-th SYNC, from the SYNC whose counter is the start value
+            data = b"".join(self.node.get_data(e >> 16, (e >> 8) & 0xFF) for e in entries)
+            frames.append((cob, data, any(e >> 16 == pdo.POSITION_ACTUAL for e in entries)))
+        return frames

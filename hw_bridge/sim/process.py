@@ -1,0 +1,121 @@
+"""A simulated exoskeleton in a child process, for buses that span processes
+(udp_multicast in a private network namespace): the parent's handle
+(``ChildExoskeleton``) and the child's main (``python -m hw_bridge.sim.process
+SPEC.json``). The spec holds the can table, the physics scenario, its prepared
+parameters and the device-side faults; the child writes its report (with its log)
+beside the spec when it is stopped."""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import logging
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from orchestrator.cosim import ComponentError, Table, atomic_path, parse, write_json
+
+from ..files import read_json
+from ..protocol.config import parse as parse_can
+from ..runtime.rt import enable_realtime, switch_interval
+from .exoskeleton import SimExoskeleton
+from .faults import FaultPlan
+
+READY = "ready"
+START_TIMEOUT = 60.0  # s for the child to load its FMUs and open the bus
+STOP_TIMEOUT = 20.0
+
+
+def child_spec(name: str, instance, source, physics, parameters: dict, faults: FaultPlan) -> dict:
+    """What the child needs: the arm `instance`'s can table (as written, with `source`
+    for its relative paths), the `physics` scenario, its `parameters`, the faults."""
+    return {"can": instance.raw_options, "source": str(source), "where": f"instances.{name}.can", "arm": name,
+            "physics": physics.raw, "parameters": parameters, "faults": faults.device_side()}
+
+
+class ChildExoskeleton:
+    """The parent's side: start the child and wait until it answers on the bus; stop it
+    and read its report.
+
+    Parameters
+    ----------
+    name : the arm's instance name
+    spec : ``child_spec(...)``
+    """
+
+    def __init__(self, name: str, spec: dict):
+        self.name = name
+        self._dir = Path(tempfile.mkdtemp(prefix=f"simexo-{name}-"))
+        self._spec = self._dir / "spec.json"
+        self._output = self._dir / "spec.log"
+        self._final: dict | None = None
+        with atomic_path(self._spec) as tmp:
+            # not write_json: that sorts keys, and the order of the instances breaks Gauss-Seidel ties
+            tmp.write_text(json.dumps(spec))
+        with open(self._output, "w") as sink:  # a file, not a pipe: a full pipe would block the device mid-run
+            self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(self._spec)], stdout=sink,
+                                          stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + START_TIMEOUT
+        while time.monotonic() < deadline and self._proc.poll() is None:
+            if READY in self._output.read_text().split():
+                return
+            time.sleep(0.05)
+        self._proc.kill()
+        raise ComponentError(name, "start the simulated exoskeleton", None, self._output.read_text()[-2000:])
+
+    def stop(self) -> dict:
+        """Stop the child (SIGTERM); its final report with the log. Idempotent."""
+        if self._final is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._final = {"error": "did not stop", "log": []}
+                return self._final
+            report = self._spec.with_suffix(".report.json")
+            if report.exists():
+                self._final = read_json(report)
+                shutil.rmtree(self._dir, ignore_errors=True)
+            else:
+                self._final = {"error": self._output.read_text()[-2000:], "log": []}
+        return self._final
+
+
+def main(argv=None) -> int:
+    """``python -m hw_bridge.sim.process SPEC.json``: run a simulated exoskeleton until
+    killed (SIGTERM/SIGINT), then write its report beside the spec."""
+    ap = argparse.ArgumentParser(prog="python -m hw_bridge.sim.process", description=main.__doc__)
+    ap.add_argument("spec", type=Path)
+    args = ap.parse_args(argv)
+    spec = read_json(args.spec)
+    logging.basicConfig(level=logging.WARNING, format="sim: %(message)s")
+    config = parse_can(Table(spec["can"], spec["source"], spec["where"]))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with switch_interval():
+        print(f"simulated exoskeleton on {config.interface}:{config.channel}: {enable_realtime(60)}", flush=True)
+        sim = SimExoskeleton(config, spec["arm"], parse(spec["physics"], spec["source"]), spec["parameters"],
+                             FaultPlan.from_dict(spec["faults"]))
+        try:
+            sim.start(notifier=False)
+            gc.collect()
+            gc.freeze()
+            gc.disable()  # a device answers within a cycle: no collection pause (its log only grows)
+            print(READY, flush=True)
+            sim.serve(stop)
+        finally:
+            report = sim.stop()
+    write_json(args.spec.with_suffix(".report.json"), report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
