@@ -260,3 +260,14 @@ def test_a_plugin_that_fails_to_load_is_skipped_with_a_warning(monkeypatch):
         found = registry.all()
     assert list(found) == ["fine"]
     assert "test plug-in 'broken' (exo_cosim.test-only) failed to load: No module named 'gone'" in str(caught[0].message)
+
+
+def test_a_feedthrough_cycle_is_broken_on_the_cycle_not_before_it():
+    """first -> (waits on) b, and b <-> c close a cycle: the cycle is broken at b, the
+    earliest-declared node on it; first keeps its dependency and comes after b."""
+    from orchestrator.cosim.graph import _kahn
+    after = {"first": {"b"}, "b": {"c"}, "c": {"b"}}
+    order, stuck = _kahn(["first", "b", "c"], after)
+    assert order == [] and stuck == "b"
+    after["b"] = set()
+    assert _kahn(["first", "b", "c"], after) == (["b", "first", "c"], None)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 from .backends import get_backend
 from .component import Component, PortInfo
@@ -22,8 +23,15 @@ def expand(ports: dict[str, PortInfo], name: str) -> list[str]:
     ``joint[1].q0, joint[2].q0``; a scalar or an indexed name -> itself. Empty if unknown."""
     if name in ports:
         return [name]
-    matches = [p for p in ports if _INDEX.sub("", p) == name]
+    matches = [p for p in ports if _base_name(p) == name]
     return sorted(matches, key=lambda p: tuple(int(i) for i in _INDEX.findall(p)))
+
+
+@lru_cache(maxsize=None)
+def _base_name(port: str) -> str:
+    """``joint[2].q0`` -> ``joint.q0``, once per name: a run expands ~150 names against
+    every port of a component (a regex per port and call was ~3 ms a run)."""
+    return _INDEX.sub("", port)
 
 
 def _flatten(value) -> list:
@@ -219,12 +227,27 @@ def derive_order(scenario: Scenario, ports, connections) -> tuple[list[str], str
 
 
 def _kahn(names: list[str], after: dict[str, set[str]]) -> tuple[list[str], str | None]:
-    """Topological order with ties in declaration order, or the first node stuck on a cycle."""
+    """Topological order with ties in declaration order, or the earliest-declared node
+    that lies on a cycle (a node merely waiting behind a cycle keeps its dependencies)."""
     order, remaining = [], list(names)
     while remaining:
         ready = [n for n in remaining if not (after[n] & set(remaining))]
         if not ready:
-            return order, remaining[0]
+            left = set(remaining)
+            return order, next(n for n in remaining if _on_cycle(n, after, left))
         order.append(ready[0])
         remaining.remove(ready[0])
     return order, None
+
+
+def _on_cycle(node: str, after: dict[str, set[str]], among: set[str]) -> bool:
+    """Whether `node` reaches itself through the dependencies among `among`."""
+    seen, stack = set(), [d for d in after[node] if d in among]
+    while stack:
+        n = stack.pop()
+        if n == node:
+            return True
+        if n not in seen:
+            seen.add(n)
+            stack += [d for d in after[n] if d in among]
+    return False
