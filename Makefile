@@ -126,6 +126,7 @@ bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 	@for v in $(BENCH_VARIANTS); do $(BUILD)/bench/$${v}_bench; done
 	$(PY) bench/bench_cosim.py
 	$(PY) bench/bench_hil.py
+	$(PY) bench/bench_sweep.py
 
 clean:
 	rm -rf $(BUILD)

@@ -31,10 +31,12 @@ def _fmu_variants() -> dict[str, str]:
 
 FOLDER = _fmu_variants()
 ALL_FMUS = list(FOLDER)
-ARM_FMUS = [name for name, folder in FOLDER.items() if folder == "exo_arm"]
-# variant -> URDF (relative to fmus/exo_arm), from the arm's variable table
+# variant -> URDF (relative to fmus/exo_arm), from the arm's variable table: the single-chain
+# arms (a variant of two chains, such as exo_dual, names its URDFs otherwise and has its own tests)
 _ARM_TABLE = fmugen.read_table(ROOT / "fmus" / "exo_arm" / "variables.toml")
-ARM_VARIANTS = {name: _ARM_TABLE["variants"][name]["urdf"] for name in ARM_FMUS}
+ARM_VARIANTS = {name: _ARM_TABLE["variants"][name]["urdf"] for name, folder in FOLDER.items()
+                if folder == "exo_arm" and "urdf" in _ARM_TABLE["variants"].get(name, {})}
+ARM_FMUS = list(ARM_VARIANTS)
 
 
 def _load_urdf_chain():

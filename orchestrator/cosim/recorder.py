@@ -3,6 +3,7 @@ temporary file and renamed into place (``atomic_path``, the one atomic-write hel
 so a run killed midway leaves no partial results file."""
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -63,7 +64,10 @@ def write_json(path: Path, payload: dict) -> None:
         tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
 
+@functools.lru_cache(maxsize=1)
 def git_revision() -> str:
+    """The source tree's commit, "-dirty" with uncommitted changes, or "unknown". Looked
+    up once per process: two git calls cost ~7 ms, and a sweep worker runs many runs."""
     try:
         root = SOURCE_TREE
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)

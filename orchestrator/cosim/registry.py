@@ -18,12 +18,17 @@ class Registry(Generic[T]):
     def __init__(self, group: str, kind: str):
         self.group, self.kind = group, kind
         self._items: dict[str, T] = {}
+        self._advertised = None
 
     def register(self, name: str, item: T) -> None:
         self._items[name] = item
 
     def _entry_points(self):
-        return {ep.name: ep for ep in entry_points(group=self.group)}
+        # read once per process: scanning the installed distributions costs ~3 ms, and
+        # every scenario parse and run asks (a sweep worker runs thousands)
+        if self._advertised is None:
+            self._advertised = {ep.name: ep for ep in entry_points(group=self.group)}
+        return self._advertised
 
     def names(self) -> list[str]:
         return sorted(set(self._items) | set(self._entry_points()))

@@ -9,11 +9,14 @@ the tables and figures, one run folder per experiment of group 1 and regime (res
 metadata, figure), and the summary figures."""
 from __future__ import annotations
 
+from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from ..cosim import atomic_path, load, write_json
+from ..cosim.execution import save
 from . import experiment
 from .experiment import Variant, paper_data, subjects_of
 from .figures import bar_figure
@@ -24,21 +27,61 @@ GROUPS = (1, 2, 3)
 VARIANTS = Variant.all(paper_data("paper_a"))
 
 
+# ---------------------------------------------------------------------- runs, as Dask tasks
+@dataclass(frozen=True)
+class Job:
+    """One run of a table: an experiment and group under a variant in a regime; `keep`
+    returns its whole result (group 1's runs are written out)."""
+    experiment: str
+    group: int
+    variant: Variant
+    regime: Regime
+    keep: bool = False
+
+
+def run_job(job: Job):
+    """A task on a worker: the run's table entry, and its result if kept."""
+    scenario = load(job.experiment).with_overrides({"subjects.group": job.group})
+    result = experiment.run(scenario, progress=False, variant=job.variant, regime=job.regime)
+    entry = dict(result.metrics["mean"])
+    entry["arms"] = result.metrics["arms"]
+    entry["subjects"] = subjects_of(result)
+    return entry, (result if job.keep else None)
+
+
+def run_tables(tables: list, *, progress: bool, cluster=None, workers: int | None = None,
+               scheduler: str | None = None) -> list[dict]:
+    """The tables of (variant, regime, run folder or None) triples, every run a task on
+    one Dask cluster (``orchestrator.sweep.engine``: a local one, one worker per core,
+    unless `cluster` or `scheduler` is given); a table as ``run_table`` gives it."""
+    from ..sweep.engine import Cluster
+    jobs, places = [], []
+    for t, (variant, regime, out_dir) in enumerate(tables):
+        for ex in EXPERIMENTS:
+            for g in GROUPS:
+                keep = out_dir is not None and g == 1
+                jobs.append(Job(ex, g, variant, regime, keep))
+                places.append((t, ex, g, Path(out_dir) / "runs" / ex if keep else None))
+    entries = [None] * len(jobs)
+    with (Cluster(workers=workers, scheduler=scheduler) if cluster is None else nullcontext(cluster)) as cluster, \
+            tqdm(total=len(jobs), desc="reproduce", unit="run", disable=not progress, leave=False) as bar:
+        for i, outcome in cluster.map(run_job, jobs):
+            if isinstance(outcome, BaseException):
+                raise outcome
+            entries[i], result = outcome
+            if result is not None:
+                save(result, places[i][3])
+            bar.update(1)
+    out = [{} for _ in tables]
+    for (t, ex, g, _), entry in zip(places, entries):  # in job order, as the runs were done one by one before
+        out[t].setdefault(ex, {})[f"group{g}"] = entry
+    return out
+
+
 def run_table(variant, regime: Regime = NOMINAL, *, progress: bool, out_dir: Path | None = None) -> dict:
     """{EX: {groupN: {metric: mean over arms, ..., "arms": {role: {...}}}}} of one variant
     in one regime; with `out_dir`, group 1's runs are written to ``out_dir/runs/EX``."""
-    table = {}
-    jobs = [(ex, g) for ex in EXPERIMENTS for g in GROUPS]
-    for ex, g in tqdm(jobs, desc=f"reproduce [{regime.name}: {variant.name}]", unit="run", disable=not progress,
-                      leave=False):
-        scenario = load(ex).with_overrides({"subjects.group": g})
-        run_dir = out_dir / "runs" / ex if (out_dir is not None and g == 1) else None
-        result = experiment.run(scenario, out_dir=run_dir, progress=False, variant=variant, regime=regime)
-        entry = dict(result.metrics["mean"])
-        entry["arms"] = result.metrics["arms"]
-        entry["subjects"] = subjects_of(result)
-        table.setdefault(ex, {})[f"group{g}"] = entry
-    return table
+    return run_tables([(variant, regime, out_dir)], progress=progress)[0]
 
 
 def regime_dir(out_dir: Path, regime: Regime) -> Path:
@@ -47,19 +90,21 @@ def regime_dir(out_dir: Path, regime: Regime) -> Path:
 
 
 def reproduce(out_dir: Path, *, progress: bool = True, variants: list | None = None,
-              regimes: list | None = None) -> dict:
+              regimes: list | None = None, workers: int | None = None, scheduler: str | None = None) -> dict:
     """Run every variant in every regime; write metrics.json (the nominal baseline),
     ``<regime>_regime/metrics.json`` for the others, sensitivity.json, report.md and the
-    figures. Returns the tables, regime name -> variant name -> table."""
+    figures. Returns the tables, regime name -> variant name -> table. The runs are Dask
+    tasks on a local cluster with one worker per core (`workers` to choose), or on an
+    existing cluster (`scheduler`); their results do not depend on where they ran."""
     out_dir = Path(out_dir)
     variants = VARIANTS if variants is None else variants
     regimes = all_regimes() if regimes is None else regimes
     tables: dict[str, dict] = {}
-    jobs = [(r, v) for r in regimes for v in variants]
-    for regime, variant in tqdm(jobs, desc="regimes x variants", unit="table", disable=not progress or len(jobs) == 1):
-        folder = regime_dir(out_dir, regime) if variant.name == "baseline" else None
-        tables.setdefault(regime.name, {})[variant.name] = run_table(variant, regime, progress=progress,
-                                                                     out_dir=folder)
+    pairs = [(r, v) for r in regimes for v in variants]
+    done = run_tables([(v, r, regime_dir(out_dir, r) if v.name == "baseline" else None) for r, v in pairs],
+                      progress=progress, workers=workers, scheduler=scheduler)
+    for (regime, variant), table in zip(pairs, done):
+        tables.setdefault(regime.name, {})[variant.name] = table
     for regime in regimes:
         base, folder = tables[regime.name]["baseline"], regime_dir(out_dir, regime)
         write_json(folder / "metrics.json", base)

@@ -1,0 +1,10 @@
+"""Sweeps and Monte Carlo on Dask: from one run to thousands, on this machine or a cluster.
+
+Layers, bottom up: ``gains`` (the human's LQR design for one subject), ``worker`` (what
+a Dask worker holds: the shipped files, cached by GUID and hash, and a pool of FMU
+instances), ``engine`` (a local or remote Dask cluster and tasks as they finish; it
+knows only the co-simulation engine, and ``reproduce`` runs through it too), ``spec``
+(sweep files and their validated run matrix), ``table`` (the Parquet table and its
+metadata), ``figures``, ``run`` (a sweep end to end) and ``commands`` (``exo-cosim
+sweep``). The engine (``orchestrator.cosim``) never imports this package.
+"""

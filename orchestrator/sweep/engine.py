@@ -1,0 +1,188 @@
+"""Runs as Dask tasks: a ``LocalCluster`` on this machine (one single-threaded worker
+process per core, on 127.0.0.1), or an existing cluster by its scheduler's address.
+Dask does the scheduling, the retries when a worker dies, and the dashboard; this
+module only starts or joins the cluster, sets its workers up (``worker.WorkerSetup``:
+the shipped files and the FMU pool) and hands out tasks as they finish.
+
+Knows only the engine (``orchestrator.cosim``): the sweeps and ``reproduce`` both run
+through it.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+from ..cosim import CosimError
+from ..cosim import paths
+from .worker import PLUGIN_NAME, Bundle, WorkerSetup
+
+WINDOW_PER_WORKER = 64   # tasks in flight per worker: enough to keep it busy, few enough for 10^5 runs
+# Local workers' housekeeping, less often: the statistical profiler (every 10 ms), the event
+# loop's tick (20 ms), the system and memory monitors (0.5 s, 0.1 s). Each takes the GIL from
+# the run in progress; with them a 5 s EX2 run took 30 ms on its worker instead of 23 ms.
+LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                       "distributed.admin.system-monitor.interval": "5s",
+                       "distributed.worker.memory.monitor-interval": "1s"}
+
+
+class Cluster:
+    """A Dask client on a local or remote cluster, with the workers set up.
+
+    Parameters
+    ----------
+    workers : worker processes of a local cluster (default: one per core)
+    scheduler : the address of an existing cluster's scheduler (``tcp://host:8786``);
+        its workers get the FMUs, scenario files and native library shipped
+    ship : ship the files to a local cluster too (a test of the remote path)
+    folders : scenario folders to ship besides the scenario folder
+    quiet : keep Dask's log below errors
+    """
+
+    def __init__(self, *, workers: int | None = None, scheduler: str | None = None, ship: bool | None = None,
+                 folders=(), quiet: bool = True):
+        if workers is not None and scheduler is not None:
+            raise CosimError("--workers starts a local cluster; an existing cluster (--scheduler) has its own workers")
+        if workers is not None and workers < 1:
+            raise CosimError(f"--workers must be at least 1, got {workers}")
+        self.workers_wanted = workers or os.cpu_count() or 1
+        self.scheduler = scheduler
+        self.ship = scheduler is not None if ship is None else ship
+        self.folders = [Path(f) for f in folders]
+        self.quiet = quiet
+        self.client = self.cluster = None
+        self.bundle_bytes = 0
+
+    # ------------------------------------------------------------------ lifetime
+    def __enter__(self) -> "Cluster":
+        from distributed import Client, LocalCluster
+        level = logging.ERROR if self.quiet else logging.WARNING
+        for name in ("distributed", "bokeh", "tornado"):
+            logging.getLogger(name).setLevel(level)
+        try:
+            if self.scheduler is None:
+                import dask
+                with dask.config.set(LOCAL_WORKER_CONFIG):
+                    self.cluster = LocalCluster(n_workers=self.workers_wanted, threads_per_worker=1, processes=True,
+                                                host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=level)
+                self.client = Client(self.cluster)
+            else:
+                try:
+                    self.client = Client(self.scheduler, timeout="20s")
+                except OSError as e:
+                    raise CosimError(f"--scheduler {self.scheduler}: cannot connect: {e}") from None
+            setup = WorkerSetup(self._bundle()) if self.ship else WorkerSetup(env=_local_env())
+            self.client.register_plugin(setup, name=PLUGIN_NAME)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+    def _bundle(self) -> Bundle:
+        from ..cosim import native
+        source = Path(native.__file__).with_name("stepper.c")
+        bundle = Bundle.collect(paths.fmu_dir(), self.folders, paths.scenario_dir(), paths.native_library(), source)
+        self.bundle_bytes = bundle.size()
+        return bundle
+
+    # ------------------------------------------------------------------ what it is
+    @property
+    def address(self) -> str:
+        return self.client.scheduler.address
+
+    @property
+    def dashboard(self) -> str | None:
+        try:
+            return self.client.dashboard_link
+        except Exception:  # a scheduler without the dashboard
+            return None
+
+    def worker_count(self) -> int:
+        return len(self.client.scheduler_info(n_workers=-1)["workers"]) if self.client else 0
+
+    def wait_for_workers(self, n: int = 1, timeout: float = 60.0) -> None:
+        try:
+            self.client.wait_for_workers(n, timeout=timeout)
+        except TimeoutError:
+            raise CosimError(f"{self.address}: no worker joined within {timeout:g} s") from None
+
+    def describe(self) -> dict:
+        return {"scheduler": self.address, "local": self.scheduler is None, "workers": self.worker_count(),
+                "dashboard": self.dashboard, "shipped_bytes": self.bundle_bytes if self.ship else 0}
+
+    # ------------------------------------------------------------------ tasks
+    def map(self, fn, items: list, *, keys: list[str] | None = None, timeout: float | None = None,
+            window: int | None = None):
+        """Run ``fn(item)`` for every item as a task; yield ``(index, result)`` as each
+        finishes, or ``(index, exception)`` for a task that Dask gave up on (its workers
+        died too often). At most `window` tasks are in flight (default
+        ``WINDOW_PER_WORKER`` per worker), so a matrix of any size fits the scheduler."""
+        from distributed import as_completed
+        if not items:
+            return
+        self.wait_for_workers(1)
+        window = window or WINDOW_PER_WORKER * max(1, self.worker_count())
+        deadline = None if timeout is None else time.monotonic() + timeout
+        pending = iter(range(len(items)))
+        index_of = {}
+        done = as_completed()
+
+        def submit_next() -> None:
+            i = next(pending, None)
+            if i is not None:
+                future = self.client.submit(fn, items[i], key=keys[i] if keys else None, pure=False)
+                index_of[future.key] = i
+                done.add(future)
+
+        for _ in range(window):
+            submit_next()
+        while index_of:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            future = _next(done, left)
+            i = index_of.pop(future.key)
+            try:
+                result = future.result()
+            except Exception as e:  # KilledWorker and the like: the task did not run to its end
+                result = e
+            future.release()
+            submit_next()
+            yield i, result
+
+
+def _local_env() -> dict[str, str]:
+    """The client's folders as it resolved them, for workers that share its filesystem
+    (the same files; a lookup costs no path resolution)."""
+    env = {}
+    for var, find in ((paths.FMU_DIR_ENV, paths.fmu_dir), (paths.SCENARIO_DIR_ENV, paths.scenario_dir)):
+        try:
+            env[var] = str(find())
+        except CosimError:  # not there: the workers look (and fail) as the client would
+            pass
+    lib = paths.native_library()
+    if lib is not None:
+        env[paths.LIB_DIR_ENV] = str(lib.parent)
+    return env
+
+
+def _next(done, timeout: float | None):
+    if timeout is None:
+        return next(done)
+    start = time.monotonic()
+    while True:
+        batch = done.next_batch(block=False)
+        if batch:
+            for extra in batch[1:]:
+                done.add(extra)  # put back; taken one at a time
+            return batch[0]
+        if time.monotonic() - start > timeout:
+            raise TimeoutError(f"no task finished within {timeout:g} s")
+        time.sleep(0.01)

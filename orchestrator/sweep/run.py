@@ -1,0 +1,208 @@
+"""Running a sweep: its matrix (``spec.expand``), one Dask task per run
+(``engine.Cluster``), the rows into the table as they finish (``table``), the traces
+asked for, and the figures.
+
+A task runs on a worker: the resolved scenario table is parsed there (against the
+worker's copies of the files), the run goes through the engine's one pipeline with the
+regime's subject preparation, and the task returns the row. A run that fails is a row
+with its error; the sweep goes on.
+"""
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..cosim import CosimError, parse, require_simulation, run_scenario
+from ..cosim.execution import save
+from . import figures, table
+from .engine import Cluster
+from .spec import Plan, RunSpec, Spec, canonical, expand, load_spec
+from .worker import POOL, check_setup, local_folder, worker_name
+
+RESULTS = Path("results") / "sweeps"
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs for one run (the client's paths are mapped on the worker)."""
+    index: int
+    key: str
+    raw: dict
+    folder: str
+    filename: str
+    regime: str
+    record: bool
+    prepared: object = None     # the subjects' Preparation when known before the run
+
+
+def task_of(run: RunSpec) -> Task:
+    return Task(run.index, run.key, run.raw, str(run.source.parent), run.source.name, run.regime, run.record,
+                run.prepared)
+
+
+_REGIMES: dict = {}
+
+
+def _regime(name: str):
+    if name not in _REGIMES:
+        from ..experiments.regimes import NOMINAL, paper_regime
+        _REGIMES[name] = NOMINAL if name == NOMINAL.name else paper_regime()
+    return _REGIMES[name]
+
+
+def one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def run_task(task: Task):
+    """One run, on a worker: (its outcome, and the RunResult when its trace is wanted)."""
+    t0, result = time.perf_counter(), None
+    out = {"status": "ok", "error": None, "metrics": {}, "seed": None}
+    try:
+        check_setup()
+        scenario = parse(task.raw, local_folder(task.folder) / task.filename)
+        require_simulation(scenario)
+        prepared = task.prepared
+        if prepared is None and "experiments" in scenario.extensions:
+            from ..experiments import prepare_subjects
+            regime = _regime(task.regime)
+            prepared = prepare_subjects(scenario, regime=regime)
+            prepared.metadata["regime"] = regime.name
+        result = run_scenario(scenario, progress=False, prepared=prepared)
+        out["metrics"] = result.metrics
+        out["seed"] = canonical({f"{inst}.{k}": v for inst, p in result.metadata.get("seeds", {}).items()
+                                 for k, v in p.items()})
+    except Exception as e:  # the run's failure is its row; the sweep goes on
+        POOL.clear()
+        out.update(status="error", error=one_line(e))
+        result = None
+    out.update(duration=time.perf_counter() - t0, worker=worker_name(),
+               finished=datetime.now(timezone.utc).isoformat(timespec="milliseconds"))
+    return out, (result if task.record else None)
+
+
+def row_of(run: RunSpec, outcome: dict, spec: Spec) -> dict:
+    row = {"run": run.index, "key": run.key, "scenario": run.scenario}
+    for name in spec.label_names:
+        row[name] = run.labels.get(name)
+    for name in ("sample", "replicate"):
+        row[name] = run.labels.get(name)
+    row.update({k: outcome.get(k) for k in ("seed", "status", "error", "duration", "worker", "finished")})
+    row.update(table.flatten(outcome.get("metrics") or {}))
+    return row
+
+
+def label_types(spec: Spec) -> dict[str, str]:
+    out = {"scenario": "str"}
+    for a in spec.axes:
+        v = a.values[0]
+        out[a.name] = "bool" if isinstance(v, bool) else "str" if isinstance(v, str) else \
+            "int" if all(isinstance(x, int) for x in a.values) else "float"
+    out.update({d.name: "float" for d in spec.draws})
+    return out
+
+
+@dataclass
+class Outcome:
+    folder: Path
+    plan: Plan
+    ran: int
+    skipped: int
+    failed: int
+    figures: list
+
+
+def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int | None = None,
+              scheduler: str | None = None, resume: bool = False, progress: bool = True, ship: bool | None = None,
+              timeout: float | None = None, echo=print, cluster: Cluster | None = None) -> Outcome:
+    """Run a sweep file (or a loaded spec) and write its table, metadata and figures.
+
+    Parameters
+    ----------
+    spec : the sweep file, or its ``Spec``
+    out : the results folder (default ``results/sweeps/<name>``)
+    workers : worker processes of the local cluster (default: one per core)
+    scheduler : an existing Dask cluster's scheduler address, instead of a local cluster
+    resume : keep the runs of an earlier, interrupted run of the same sweep
+    progress : a progress bar
+    ship : ship the files to the workers (default: only to an existing cluster)
+    timeout : give up (TimeoutError) when the runs take longer than this, s
+    echo : where the status lines go
+    cluster : a ``Cluster`` already entered, instead of one for this sweep
+    """
+    spec = spec if isinstance(spec, Spec) else load_spec(spec)
+    plan = expand(spec)
+    folder = Path(out) if out is not None else RESULTS / spec.name
+    results = table.ResultsTable(folder, spec.label_names, label_types(spec))
+    if resume:
+        kept, dropped = results.load({r.key for r in plan.runs})
+        echo(f"resume: {kept} of {len(plan.runs)} runs already done" +
+             (f"; {dropped} rows of another matrix or revision dropped" if dropped else ""))
+    todo = [r for r in plan.runs if r.key not in results.rows]
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    meta = {"sweep": spec.name, "description": spec.description, "file": str(spec.source), "spec": spec.raw,
+            "git_revision": plan.revision, "fmus": plan.fmus, "runs": len(plan.runs), "regime": spec.regime,
+            "scenarios": [str(p) for p in spec.scenarios], "labels": spec.label_names, "started": started}
+    folders = sorted({str(r.source.parent) for r in plan.runs})
+    failed = sum(1 for r in results.rows.values() if r.get("status") != "ok")
+    if todo:
+        own = Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) if cluster is None else None
+        with own or nullcontext(cluster) as cluster:
+            info = cluster.describe()
+            echo(f"sweep {spec.name}: {len(todo)} runs to do ({len(plan.runs)} in the matrix) on "
+                 f"{'a local cluster' if info['local'] else info['scheduler']} with {info['workers']} workers; "
+                 f"dashboard {info['dashboard'] or 'not available'}")
+            meta["cluster"] = info
+            results.write_metadata(meta)
+            bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="run", disable=not progress,
+                       dynamic_ncols=True)
+            try:
+                for i, result in cluster.map(run_task, [task_of(r) for r in todo],
+                                             keys=[f"exo-cosim-run-{r.key}" for r in todo], timeout=timeout):
+                    run = todo[i]
+                    if isinstance(result, BaseException):
+                        outcome, recorded = {"status": "error", "error": f"lost: {one_line(result)}",
+                                             "duration": None, "worker": None,
+                                             "finished": datetime.now(timezone.utc).isoformat()}, None
+                    else:
+                        outcome, recorded = result
+                    results.add(row_of(run, outcome, spec))
+                    if outcome["status"] != "ok":
+                        failed += 1
+                    if recorded is not None:
+                        save(recorded, folder / "runs" / f"{run.index:05d}")
+                    results.write_if_due()
+                    bar.update(1)
+                    bar.set_postfix(done=len(results.rows), failed=failed, left=len(plan.runs) - len(results.rows))
+            finally:
+                bar.close()
+                results.write()
+    else:
+        echo(f"sweep {spec.name}: all {len(plan.runs)} runs are done already")
+        results.write()
+    meta["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    meta["status"] = {"ok": sum(1 for r in results.rows.values() if r.get("status") == "ok"), "error": failed}
+    results.write_metadata(meta)
+    drawn = _figures(spec, results, folder)
+    return Outcome(folder, plan, len(todo), len(plan.runs) - len(todo), failed, drawn)
+
+
+def _figures(spec: Spec, results: table.ResultsTable, folder: Path) -> list[Path]:
+    rows = sorted(results.rows.values(), key=lambda r: r["run"])
+    wanted = list(spec.figures) or figures.default_figures(spec, results.metric_names)
+    drawn = []
+    for fig in wanted:
+        path = figures.draw(fig, rows, spec, folder)
+        if path is None and fig.field != "default":
+            raise CosimError(f"{spec.source}: {fig.field}.metric: no run has the metric {fig.metric!r} "
+                             f"(metrics: {', '.join(results.metric_names[:8])}, ...)")
+        if path is not None:
+            drawn.append(path)
+    return drawn
+

@@ -1,0 +1,761 @@
+"""Sweep files: a base scenario, its axes, Monte Carlo draws and replicates, expanded
+into a run matrix that is validated whole before anything runs.
+
+Schema (every key is checked; an unknown key is an error)::
+
+    [sweep]         name (default: the file's stem), description, scenario (a scenario
+                    file or name, or a list of them: then "scenario" is the first axis),
+                    regime ("nominal" | "paper", orchestrator.experiments.regimes),
+                    design_gains (true: a subject whose mass, strength or visual delay
+                    the sweep sets gets its own LQR gains, ``gains``), record (false |
+                    true | [run indices]: write those runs' traces)
+    [set]           PATH = value for every run (PATH as for ``exo-cosim run --set``)
+    [[axes]]        name, values = [...], and what each value sets: path = PATH (the
+                    value itself), zip.PATH = [one value per axis value], or
+                    linear.PATH = [base, slope] | {base, slope, round} (base + slope *
+                    value, elementwise for list bases; round: to a multiple of it).
+                    Axes combine as a product, in file order (the last varies fastest)
+    [monte_carlo]   samples, seed, sorted = [draw names] (sorted ascending in every
+                    sample: exchangeable subjects, the first named gets the smallest)
+    [monte_carlo.draws.NAME]  distribution = "uniform" (lo, hi) | "normal" (mean, sd)
+                    | "lognormal" (median, sigma: of log x), truncated to [lo, hi] when
+                    given; round; and path = PATH or linear.PATH as for an axis
+    [monte_carlo.seeds]   PATH = base: sample i sets base + i
+    [replicates]    count, and [replicates.seeds] PATH = base: replicate k sets base + k
+    [[figures]]     metric (a column, e.g. "mean.L2_e"), x (an axis or draw), lines (a
+                    second axis: one line per value) or y (a second axis: a heat map),
+                    kind = "lines" | "heatmap" | "distribution" (by = an axis), scale,
+                    label, select = {axis = value} (only those runs)
+
+A PATH is a dotted path into the scenario table (``scenario.stop_time``,
+``subjects.roles``, ``instances.ctrl_a.parameters.r``). In
+``instances.NAME.parameters.PARAMETER`` the parameter name may itself hold dots
+(``joint.viscous``), and NAME may be a glob (``ctrl_*``: every matching instance).
+
+The matrix is scenario x axes x Monte Carlo samples x replicates. Every run is
+resolved (regime, then [set], axes, draws, seeds, then the designed gains) and checked
+by the engine as ``exo-cosim run`` would check it, on the FMUs' declared ports, without
+instantiating or stepping anything. Any error is a ``ScenarioError`` naming this file
+and the field that caused it.
+"""
+from __future__ import annotations
+
+import copy
+import fnmatch
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .. import experiments
+from ..cosim import Component, FmuComponent, Scenario, ScenarioError, Table, build, git_revision, load, load_toml
+from ..cosim.extensions import active
+from ..cosim.fmu import start_values
+from ..cosim.scenario import resolve_path
+from ..experiments.regimes import NOMINAL, paper_regime
+from . import gains
+
+REGIMES = ("nominal", "paper")
+DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "sd"), "lognormal": ("median", "sigma")}
+COLUMNS = ("run", "key", "scenario", "sample", "replicate", "seed", "status", "error", "duration", "worker", "finished")
+METRIC_ROOTS = ("mean", "arms")
+HUMAN_FMU = "human_hand"
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+# ---------------------------------------------------------------------- the parsed file
+@dataclass(frozen=True)
+class Setter:
+    """What one axis value or draw sets: a path, and the value for it."""
+    path: str
+    field: str              # where in the sweep file (for errors)
+    kind: str               # "value" | "zip" | "linear"
+    data: object = None     # zip: the values; linear: (base, slope, round)
+
+    def value(self, x, index: int | None = None):
+        if self.kind == "value":
+            return x
+        if self.kind == "zip":
+            return copy.deepcopy(self.data[index])
+        base, slope, step = self.data
+        if isinstance(base, list):
+            return [_rounded(b + s * x, step) for b, s in zip(base, slope)]
+        return _rounded(base + slope * x, step)
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    values: tuple
+    setters: tuple[Setter, ...]
+    field: str
+
+
+@dataclass(frozen=True)
+class Draw:
+    name: str
+    distribution: str
+    parameters: dict
+    lo: float
+    hi: float
+    round: float | None
+    setters: tuple[Setter, ...]
+    field: str
+    bounds_given: tuple[str, ...] = ()
+
+    def sample(self, u: np.ndarray) -> np.ndarray:
+        """Inverse-CDF draws from uniforms `u`, truncated to [lo, hi], rounded."""
+        from scipy import stats
+        p = self.parameters
+        dist = {"uniform": lambda: stats.uniform(p["lo"], p["hi"] - p["lo"]),
+                "normal": lambda: stats.norm(p["mean"], p["sd"]),
+                "lognormal": lambda: stats.lognorm(p["sigma"], scale=p["median"])}[self.distribution]()
+        a, b = dist.cdf(self.lo), dist.cdf(self.hi)
+        x = np.clip(dist.ppf(a + u * (b - a)), self.lo, self.hi)
+        return np.array([_rounded(float(v), self.round) for v in x])
+
+
+@dataclass(frozen=True)
+class Figure:
+    metric: str
+    x: str | None
+    second: str | None      # lines (kind "lines") or y (kind "heatmap") or by ("distribution")
+    kind: str
+    scale: float
+    label: str
+    field: str
+    select: tuple = ()      # (label, value) pairs: only these runs
+
+
+@dataclass(frozen=True)
+class Spec:
+    source: Path
+    name: str
+    description: str
+    scenarios: tuple[Path, ...]
+    regime: str
+    design_gains: bool
+    record: bool | tuple[int, ...]
+    fixed: dict                          # path -> value
+    axes: tuple[Axis, ...]
+    samples: int                         # 0: no Monte Carlo
+    mc_seed: int
+    draws: tuple[Draw, ...]
+    sorted_draws: tuple[str, ...]
+    sample_seeds: dict                   # path -> base
+    replicates: int                      # 0: no replicate axis
+    replicate_seeds: dict                # path -> base
+    figures: tuple[Figure, ...]
+    raw: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def label_names(self) -> list[str]:
+        """The table's label columns: the scenario (if an axis), axes, draws."""
+        return (["scenario"] if len(self.scenarios) > 1 else []) + [a.name for a in self.axes] + \
+            [d.name for d in self.draws]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the matrix, resolved."""
+    index: int
+    key: str
+    scenario: str                       # the scenario's name
+    labels: dict                        # axis and draw name -> value, sample, replicate
+    raw: dict = field(repr=False)       # the resolved scenario table (what the key hashes)
+    source: Path = field(repr=False)    # the scenario file (on the client)
+    regime: str = "nominal"
+    record: bool = False
+    guids: dict = field(repr=False, default_factory=dict)
+    prepared: object = field(repr=False, default=None)   # the subjects' Preparation, or None: the worker prepares
+
+
+@dataclass
+class Plan:
+    spec: Spec
+    runs: list[RunSpec]
+    revision: str
+    fmus: dict                          # FMU name -> {"path", "guid", "sha256"}
+
+
+# ---------------------------------------------------------------------- loading
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a sweep file (the schema is in the module docstring)."""
+    path = Path(path)
+    raw = load_toml(path, "a sweep file")
+    top = Table(raw, path)
+    top.only("sweep", "set", "axes", "monte_carlo", "replicates", "figures")
+    head = top.table("sweep", required=True)
+    head.only("name", "description", "scenario", "regime", "design_gains", "record")
+    name = head.string("name", default=path.stem, nonempty=True)
+    description = head.string("description", default="")
+    scen = head.value.get("scenario")
+    if isinstance(scen, str):
+        names = [scen]
+    elif isinstance(scen, list) and scen and all(isinstance(s, str) for s in scen):
+        names = list(scen)
+    else:
+        raise head.error("scenario", f"must be a scenario file or name, or a non-empty list of them, got {scen!r}")
+    scenarios = tuple(_scenario_path(path, n, head.field("scenario")) for n in names)
+    if len(set(scenarios)) != len(scenarios):
+        raise head.error("scenario", "names a scenario twice")
+    regime = head.string("regime", default="nominal", choices=REGIMES)
+    design_gains = head.value.get("design_gains", True)
+    if not isinstance(design_gains, bool):
+        raise head.error("design_gains", f"must be true or false, got {design_gains!r}")
+    record = head.value.get("record", False)
+    if not (isinstance(record, bool) or (isinstance(record, list) and all(
+            isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in record))):
+        raise head.error("record", f"must be true, false or a list of run indices, got {record!r}")
+    record = record if isinstance(record, bool) else tuple(record)
+
+    fixed = {}
+    fixed_table = top.table("set")
+    for p, v in fixed_table.value.items():
+        _check_path(fixed_table, p)
+        fixed[p] = v
+
+    names_seen = {"scenario"} if len(scenarios) > 1 else set()
+    axes = []
+    axes_raw = raw.get("axes", [])
+    if not isinstance(axes_raw, list):
+        raise top.error("axes", "must be an array of tables ([[axes]])")
+    for i, item in enumerate(axes_raw):
+        axes.append(_axis(Table(item, path, f"axes[{i}]"), names_seen))
+
+    draws, samples, mc_seed, sorted_draws, sample_seeds = [], 0, 0, (), {}
+    if "monte_carlo" in top:
+        mc = top.table("monte_carlo")
+        mc.only("samples", "seed", "sorted", "draws", "seeds")
+        samples = mc.integer("samples", lo=1, hi=10_000_000)
+        mc_seed = mc.integer("seed", lo=0, hi=2**63 - 1)
+        table = mc.table("draws", required=True)
+        if not table.value:
+            raise mc.error("draws", "no draws")
+        for dname in table.keys():
+            draws.append(_draw(table.table(dname), dname, names_seen))
+        sorted_draws = tuple(mc.strings("sorted", default=[]))
+        _check_sorted(mc, sorted_draws, draws)
+        sample_seeds = _seeds(mc.table("seeds"))
+    replicates, replicate_seeds = 0, {}
+    if "replicates" in top:
+        rep = top.table("replicates")
+        rep.only("count", "seeds")
+        replicates = rep.integer("count", lo=1, hi=1_000_000)
+        replicate_seeds = _seeds(rep.table("seeds", required=True))
+        if not replicate_seeds:
+            raise rep.error("seeds", "no seed paths: replicates differ only by their seeds")
+
+    spec = Spec(path, name, description, scenarios, regime, design_gains, record, fixed, tuple(axes), samples,
+                mc_seed, tuple(draws), sorted_draws, sample_seeds, replicates, replicate_seeds, (), copy.deepcopy(raw))
+    figures_raw = raw.get("figures", [])
+    if not isinstance(figures_raw, list):
+        raise top.error("figures", "must be an array of tables ([[figures]])")
+    figures = tuple(_figure(Table(item, path, f"figures[{i}]"), spec) for i, item in enumerate(figures_raw))
+    _check_conflicts(spec)
+    return replace(spec, figures=figures)
+
+
+def _scenario_path(spec_file: Path, text: str, where: str) -> Path:
+    candidate = Path(text)
+    if not candidate.is_absolute() and (spec_file.parent / candidate).is_file():
+        return (spec_file.parent / candidate).resolve()
+    found = resolve_path(text)
+    if not found.is_file():
+        raise ScenarioError(spec_file, where, f"scenario {text!r} not found (a file relative to the sweep file, "
+                            "or a name in the scenario folder; see `exo-cosim list`)")
+    return found.resolve()
+
+
+def _check_path(table: Table, text: str, key: str | None = None) -> None:
+    """A PATH's shape (its targets are checked on the scenario); `key` is the field that
+    holds it, when the path is not the key itself."""
+    parts = text.split(".")
+    if not text or not all(parts):
+        raise table.error(key or text, f"{text!r} is not a dotted path such as instances.ctrl_a.parameters.r")
+    fixed = [p for i, p in enumerate(parts) if not (i == 1 and parts[0] == "instances")]
+    if any(c in p for p in fixed for c in "*?["):
+        raise table.error(key or text, f"{text!r}: only the instance name of a path (instances.NAME...) may be a glob")
+
+
+def _name(table: Table, key: str, name: str, seen: set) -> str:
+    if not _NAME.match(name) or name in COLUMNS or name in METRIC_ROOTS:
+        raise table.error(key, f"{name!r} must be an identifier and not one of the table's own columns "
+                          f"({', '.join(COLUMNS + METRIC_ROOTS)})")
+    if name in seen:
+        raise table.error(key, f"the name {name!r} is taken by another axis or draw")
+    seen.add(name)
+    return name
+
+
+def _axis(t: Table, seen: set) -> Axis:
+    t.only("name", "values", "path", "zip", "linear")
+    name = _name(t, "name", t.string("name"), seen)
+    values = t.value.get("values")
+    if not (isinstance(values, list) and values and all(isinstance(v, (bool, int, float, str)) for v in values)):
+        raise t.error("values", f"must be a non-empty list of numbers, strings or booleans, got {values!r}")
+    kinds = {type(v) if not isinstance(v, (int, float)) or isinstance(v, bool) else float for v in values}
+    if len(kinds) != 1:
+        raise t.error("values", f"mixes types: {values!r}")
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+        raise t.error("values", f"must be finite, got {values!r}")
+    if len(set(map(repr, values))) != len(values):
+        raise t.error("values", f"repeats a value: {values!r}")
+    setters = _setters(t, len(values), numeric=kinds == {float})
+    if not setters:
+        raise t.error("values", "the axis sets nothing: give path, zip or linear")
+    return Axis(name, tuple(values), setters, t.where)
+
+
+def _setters(t: Table, count: int | None, *, numeric: bool) -> tuple[Setter, ...]:
+    out = []
+    if "path" in t:
+        p = t.string("path", nonempty=True)
+        _check_path(t, p, "path")
+        out.append(Setter(p, t.field("path"), "value"))
+    if "zip" in t:
+        z = t.table("zip")
+        if count is None:
+            raise t.error("zip", "a draw sets its paths with path or linear")
+        for p, vals in z.value.items():
+            _check_path(z, p)
+            if not (isinstance(vals, list) and len(vals) == count):
+                raise z.error(p, f"must be a list of {count} values (one per axis value), got {vals!r}")
+            out.append(Setter(p, z.field(p), "zip", tuple(vals)))
+    if "linear" in t:
+        lin = t.table("linear")
+        if not numeric:
+            raise t.error("linear", "needs numeric values")
+        for p, spec in lin.value.items():
+            _check_path(lin, p)
+            out.append(Setter(p, lin.field(p), "linear", _linear(lin, p, spec)))
+    paths = [s.path for s in out]
+    if len(set(paths)) != len(paths):
+        raise t.error("path", f"sets a path twice: {sorted(p for p in paths if paths.count(p) > 1)[0]}")
+    return tuple(out)
+
+
+def _linear(t: Table, key: str, spec) -> tuple:
+    step = None
+    if isinstance(spec, dict):
+        inner = Table(spec, t.source, t.field(key))
+        inner.only("base", "slope", "round")
+        base, slope = inner.value.get("base"), inner.value.get("slope")
+        step = inner.number("round", positive=True) if "round" in inner else None
+    elif isinstance(spec, list) and len(spec) == 2:
+        base, slope = spec
+    else:
+        raise t.error(key, f"must be [base, slope] or {{base, slope, round}}, got {spec!r}")
+
+    def numbers(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    ok = (numbers(base) and numbers(slope)) or (
+        isinstance(base, list) and isinstance(slope, list) and len(base) == len(slope) and base
+        and all(map(numbers, base + slope)))
+    if not ok:
+        raise t.error(key, f"base and slope must be numbers, or lists of numbers of one length, got {spec!r}")
+    if isinstance(base, list):
+        return [float(b) for b in base], [float(s) for s in slope], step
+    return float(base), float(slope), step
+
+
+def _draw(t: Table, name: str, seen: set) -> Draw:
+    if not _NAME.match(name) or name in COLUMNS or name in METRIC_ROOTS or name in seen:
+        raise ScenarioError(t.source, t.where, f"the draw name {name!r} must be a new identifier, not one of "
+                            f"{', '.join(COLUMNS + METRIC_ROOTS)} or another axis or draw")
+    seen.add(name)
+    dist = t.string("distribution", choices=tuple(DISTRIBUTIONS))
+    own = DISTRIBUTIONS[dist]
+    t.only("distribution", *own, *(k for k in ("lo", "hi") if k not in own), "round", "path", "linear")
+    params = {k: t.number(k) for k in own}
+    if dist == "uniform":
+        lo, hi = params["lo"], params["hi"]
+    else:
+        positive = dist == "lognormal"
+        lo = t.number("lo", default=0.0 if positive else -math.inf, lo=0.0 if positive else -math.inf)
+        hi = t.number("hi", default=math.inf)
+        scale = params["sd" if dist == "normal" else "sigma"]
+        if not scale > 0:
+            raise t.error("sd" if dist == "normal" else "sigma", f"must be > 0, got {scale}")
+        if dist == "lognormal" and not params["median"] > 0:
+            raise t.error("median", f"must be > 0, got {params['median']}")
+    if not lo < hi:
+        raise t.error("hi", f"must be above lo ({lo:g}), got {hi:g}")
+    step = t.number("round", positive=True) if "round" in t else None
+    setters = _setters(t, None, numeric=True)
+    if not setters:
+        raise t.error("path", "the draw sets nothing: give path or linear")
+    return Draw(name, dist, params, lo, hi, step, setters, t.where, tuple(b for b in ("lo", "hi") if b in t))
+
+
+def _check_sorted(mc: Table, names: tuple[str, ...], draws: list[Draw]) -> None:
+    by_name = {d.name: d for d in draws}
+    for n in names:
+        if n not in by_name:
+            raise mc.error("sorted", f"{n!r} is not a draw (draws: {', '.join(by_name)})")
+    if names:
+        first = by_name[names[0]]
+        for n in names[1:]:
+            d = by_name[n]
+            if (d.distribution, d.parameters, d.lo, d.hi, d.round) != (first.distribution, first.parameters, first.lo,
+                                                                        first.hi, first.round):
+                raise mc.error("sorted", f"{n!r} and {names[0]!r} have different distributions; only exchangeable "
+                               "draws can be sorted")
+
+
+def _seeds(t: Table) -> dict:
+    out = {}
+    for p in t.keys():
+        _check_path(t, p)
+        out[p] = t.integer(p, lo=0, hi=2**31 - 1)
+    return out
+
+
+def _figure(t: Table, spec: Spec) -> Figure:
+    t.only("metric", "x", "lines", "y", "by", "kind", "scale", "label", "select")
+    metric = t.string("metric", nonempty=True)
+    names = spec.label_names
+    kind = t.string("kind", default="heatmap" if "y" in t else "lines", choices=("lines", "heatmap", "distribution"))
+    allowed = {"lines": ("lines",), "heatmap": ("y",), "distribution": ("by",)}[kind]
+    for key in ("lines", "y", "by"):
+        if key in t and key not in allowed:
+            raise t.error(key, f"a {kind} figure takes {' or '.join(allowed)}, not {key}")
+    x = t.string("x", default="") or None
+    if kind != "distribution" and x is None:
+        raise t.error("x", "missing (an axis or draw name)")
+    second = next((t.string(k) for k in allowed if k in t), None)
+    if kind == "heatmap" and second is None:
+        raise t.error("y", "missing: a heat map needs two axes")
+    for key, value in (("x", x), (allowed[0], second)):
+        if value is not None and value not in names:
+            raise t.error(key, f"{value!r} is not an axis or draw (known: {', '.join(names) or 'none'})")
+    select = t.table("select")
+    for key, value in select.value.items():
+        if key not in names:
+            raise select.error(key, f"is not an axis or draw (known: {', '.join(names) or 'none'})")
+        if not isinstance(value, (bool, int, float, str)):
+            raise select.error(key, f"must be one value of the axis, got {value!r}")
+    return Figure(metric, x, second, kind, t.number("scale", default=1.0, positive=True),
+                  t.string("label", default=metric), t.where, tuple(select.value.items()))
+
+
+def _check_conflicts(spec: Spec) -> None:
+    """A path set by two sources (set, an axis, a draw, seeds) is an error."""
+    owners: dict[str, str] = {}
+    sources = [(p, f"set.{p}") for p in spec.fixed]
+    sources += [(s.path, s.field) for a in spec.axes for s in a.setters]
+    sources += [(s.path, s.field) for d in spec.draws for s in d.setters]
+    sources += [(p, f"monte_carlo.seeds.{p}") for p in spec.sample_seeds]
+    sources += [(p, f"replicates.seeds.{p}") for p in spec.replicate_seeds]
+    for p, where in sources:
+        if p in owners:
+            raise ScenarioError(spec.source, where, f"{p} is also set by {owners[p]}")
+        owners[p] = where
+
+
+# ---------------------------------------------------------------------- paths
+def concrete_paths(text: str, scenario: Scenario, source: Path, where: str) -> list[tuple[str, ...]]:
+    """The scenario-table key tuples a sweep PATH stands for in `scenario`."""
+    parts = text.split(".")
+    if parts[0] != "instances" or len(parts) < 3:
+        return [tuple(parts)]
+    names = [n for n in scenario.instances if fnmatch.fnmatchcase(n, parts[1])]
+    if not names:
+        raise ScenarioError(source, where, f"no instance of {scenario.name} matches {parts[1]!r} "
+                            f"(instances: {', '.join(scenario.instances)})")
+    rest = parts[2:]
+    if rest[0] == "parameters" and len(rest) > 1:
+        rest = ["parameters", ".".join(rest[1:])]
+    return [("instances", n, *rest) for n in names]
+
+
+def _rounded(x: float, step: float | None) -> float:
+    if step is None:
+        return float(x)
+    return float(f"{round(x / step) * step:.12g}")
+
+
+# ---------------------------------------------------------------------- expansion
+class _Declared(Component):
+    """An FMU's declared ports, without an instance: what the engine checks a run
+    against before anything is instantiated."""
+
+    def __init__(self, name: str, ports: dict, what: str):
+        self.name, self._ports, self._what = name, ports, what
+
+    def ports(self):
+        return self._ports
+
+    def describe(self):
+        return self._what
+
+    def resolve(self, names):
+        return list(names)
+
+    def set_parameters(self, values):
+        pass
+
+    def initialize(self, start_time=0.0, stop_time=None):
+        raise RuntimeError("a declared-ports stand-in does not run")
+
+    set_inputs = get_outputs = step = initialize
+
+    def terminate(self):
+        pass
+
+
+class _Fmus:
+    """Per FMU file: its declared ports, GUID and hash, read once."""
+
+    def __init__(self):
+        self._info: dict[Path, tuple[dict, str, str]] = {}
+
+    def info(self, path: Path) -> tuple[dict, str, str]:
+        if path not in self._info:
+            fmu = FmuComponent(path, "declared")
+            try:
+                ports, guid = fmu.ports(), fmu.guid
+            finally:
+                fmu.terminate()
+            self._info[path] = (ports, guid, hashlib.sha256(path.read_bytes()).hexdigest())
+        return self._info[path]
+
+    def stand_ins(self, scenario: Scenario) -> dict:
+        return {n: _Declared(n, self.info(i.fmu)[0], i.fmu.name) for n, i in scenario.instances.items()
+                if i.backend == "fmu"}
+
+    def catalogue(self) -> dict:
+        return {p.stem: {"path": str(p), "guid": g, "sha256": h} for p, (_, g, h) in sorted(self._info.items())}
+
+
+def canonical(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def run_key(raw: dict, regime: str, guids: dict, revision: str, profiles: dict | None = None) -> str:
+    """The run's identity: its resolved scenario table (with the subjects' parameters
+    when they are known before the run), regime, FMU GUIDs and revision."""
+    payload = canonical({"scenario": raw, "regime": regime, "fmus": guids, "revision": revision,
+                         "subjects": profiles})
+    return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+def expand(spec: Spec, *, revision: str | None = None) -> Plan:
+    """Every run of the matrix, resolved and validated (module docstring)."""
+    revision = git_revision() if revision is None else revision
+    fmus = _Fmus()
+    regime = NOMINAL if spec.regime == "nominal" else paper_regime()
+    draws = _draw_table(spec)
+    bases = []
+    for path in spec.scenarios:
+        try:
+            base = load(path)
+        except ScenarioError as e:
+            raise ScenarioError(spec.source, "sweep.scenario", str(e)) from None
+        bases.append(regime.apply(base))
+    _check_bounds(spec, bases[0], fmus)
+    record = spec.record
+    runs, seen, profiles = [], {}, _Profiles()
+    grid = [range(len(a.values)) for a in spec.axes]
+    samples = range(spec.samples) if spec.samples else [None]
+    reps = range(spec.replicates) if spec.replicates else [None]
+    index = 0
+    for base in bases:
+        for point in itertools.product(*grid):
+            for sample in samples:
+                for rep in reps:
+                    labels, overrides = _run_values(spec, base, point, sample, rep, draws)
+                    scenario = _resolve(spec, base, overrides, labels, index)
+                    scenario = _designed(spec, scenario, overrides, labels, index, profiles)
+                    guids = {n: fmus.info(i.fmu)[1] for n, i in scenario.instances.items() if i.backend == "fmu"}
+                    prepared = profiles.get(scenario, regime)
+                    _validate(spec, scenario, fmus, overrides, labels, index, prepared)
+                    key = run_key(scenario.raw, regime.name, guids, revision,
+                                  None if prepared is None else prepared.parameters)
+                    if key in seen:
+                        raise ScenarioError(spec.source, "axes", f"runs {seen[key]} and {index} are the same run "
+                                            f"({_describe(labels)}): the axes do not change it")
+                    seen[key] = index
+                    wanted = record is True or (isinstance(record, tuple) and index in record)
+                    runs.append(RunSpec(index, key, scenario.name, labels, scenario.raw, scenario.source, regime.name,
+                                        wanted, guids, prepared))
+                    index += 1
+    if isinstance(record, tuple) and record and max(record) >= len(runs):
+        raise ScenarioError(spec.source, "sweep.record", f"run {max(record)} does not exist (runs 0-{len(runs) - 1})")
+    return Plan(spec, runs, revision, fmus.catalogue())
+
+
+def _draw_table(spec: Spec) -> dict[str, np.ndarray]:
+    """Draw name -> one value per sample, from one seeded generator, draws in file order."""
+    if not spec.samples:
+        return {}
+    rng = np.random.default_rng(np.random.SeedSequence(spec.mc_seed))
+    table = {d.name: d.sample(rng.random(spec.samples)) for d in spec.draws}
+    if spec.sorted_draws:
+        block = np.sort(np.column_stack([table[n] for n in spec.sorted_draws]), axis=1)
+        for j, n in enumerate(spec.sorted_draws):
+            table[n] = block[:, j]
+    return table
+
+
+def _run_values(spec: Spec, base: Scenario, point, sample, rep, draws) -> tuple[dict, dict]:
+    labels: dict = {}
+    if len(spec.scenarios) > 1:
+        labels["scenario"] = base.name
+    overrides: dict = {}   # key tuple -> (value, field)
+
+    def put(text, value, where):
+        for keys in concrete_paths(text, base, spec.source, where):
+            overrides[keys] = (copy.deepcopy(value), where)
+
+    for p, v in spec.fixed.items():
+        put(p, v, f"set.{p}")
+    for axis, i in zip(spec.axes, point):
+        x = axis.values[i]
+        labels[axis.name] = x
+        for s in axis.setters:
+            put(s.path, s.value(x, i), s.field)
+    if sample is not None:
+        labels["sample"] = sample
+        for d in spec.draws:
+            x = float(draws[d.name][sample])
+            labels[d.name] = x
+            for s in d.setters:
+                put(s.path, s.value(x), s.field)
+        for p, seed in spec.sample_seeds.items():
+            put(p, seed + sample, f"monte_carlo.seeds.{p}")
+    if rep is not None:
+        labels["replicate"] = rep
+        for p, seed in spec.replicate_seeds.items():
+            put(p, seed + rep, f"replicates.seeds.{p}")
+    return labels, overrides
+
+
+def _describe(labels: dict) -> str:
+    return ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in labels.items()) or "-"
+
+
+def _engine_error(spec: Spec, e: ScenarioError, overrides: dict, labels: dict, index: int,
+                  default_field: str) -> ScenarioError:
+    """The engine's error on a resolved run, as an error of the sweep file's field that
+    set the offending path."""
+    where = default_field
+    for keys, (_, origin) in overrides.items():
+        dotted = ".".join(keys)
+        if e.field == dotted or e.field.startswith(dotted + ".") or e.field.startswith(dotted + "["):
+            where = origin
+    return ScenarioError(spec.source, where, f"run {index} ({_describe(labels)}): {e.field}: {e.reason} "
+                         f"(scenario {Path(e.source).name})")
+
+
+def _resolve(spec: Spec, base: Scenario, overrides: dict, labels: dict, index: int) -> Scenario:
+    try:
+        return base.with_overrides({k: v for k, (v, _) in overrides.items()})
+    except ScenarioError as e:
+        raise _engine_error(spec, e, overrides, labels, index, "set") from None
+
+
+class _Profiles:
+    """The subjects' preparation of a run, when it needs no run (roles "none" or
+    "fixed"): the same for every run of a scenario and subject table, so made once."""
+
+    def __init__(self):
+        self._made: dict[tuple, object] = {}
+
+    def get(self, scenario: Scenario, regime=NOMINAL):
+        """The ``Preparation``, or None: roles = "auto" (a calibration run decides) or
+        no experiment tables (the worker prepares)."""
+        if "experiments" not in scenario.extensions:
+            return None
+        sub = experiments.tables_of(scenario).subjects
+        if sub is not None and sub.roles == "auto":
+            return None
+        key = (str(scenario.source), canonical(scenario.raw.get("subjects")), regime.name)
+        if key not in self._made:
+            prepared = experiments.prepare_subjects(scenario, regime=regime)
+            prepared.metadata["regime"] = regime.name
+            self._made[key] = prepared
+        return copy.deepcopy(self._made[key])
+
+    def parameters(self, scenario: Scenario) -> dict:
+        prepared = self.get(scenario)
+        return {} if prepared is None else prepared.parameters
+
+
+def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int,
+              profiles: _Profiles) -> Scenario:
+    """The run with designed gains for every human whose design the sweep changes."""
+    if not spec.design_gains:
+        return scenario
+    touched: dict[str, str] = {}
+    for keys, (_, origin) in overrides.items():
+        if len(keys) == 4 and keys[0] == "instances" and keys[2] == "parameters" and keys[3] in gains.DEPENDS_ON:
+            inst = scenario.instances.get(keys[1])
+            if inst is not None and inst.fmu.stem == HUMAN_FMU:
+                touched.setdefault(keys[1], origin)
+    if not touched:
+        return scenario
+    sub = experiments.tables_of(scenario).subjects
+    if sub is not None and sub.roles == "auto":
+        inst, origin = next(iter(touched.items()))
+        raise ScenarioError(spec.source, origin, f"run {index}: sets {inst}'s subject, but roles = \"auto\" in "
+                            f"{scenario.name} assigns the group's subjects after a calibration run that does not see "
+                            "it; set subjects.roles = \"fixed\" (and sort exchangeable draws with monte_carlo.sorted)")
+    profiles = profiles.parameters(scenario)
+    designed = {}
+    for name, origin in touched.items():
+        inst = scenario.instances[name]
+        own = inst.parameters
+        if own.get("passive") or profiles.get(name, {}).get("passive"):
+            continue
+        for k in gains.GAINS:
+            if ("instances", name, "parameters", k) in overrides:
+                raise ScenarioError(spec.source, overrides[("instances", name, "parameters", k)][1],
+                                    f"sets {name}.{k}, which design_gains = true designs; set design_gains = false "
+                                    "to give the gains yourself")
+        values = {k: start_values(inst.fmu, k) for k in gains.DEPENDS_ON}
+        values.update({k: v for k, v in profiles.get(name, {}).items() if k in gains.DEPENDS_ON})
+        values.update({k: v for k, v in own.items() if k in gains.DEPENDS_ON})
+        try:
+            K = gains.subject_gains(values)
+        except ValueError as e:
+            raise ScenarioError(spec.source, origin, f"run {index} ({_describe(labels)}): {name}: {e}") from None
+        designed.update({("instances", name, "parameters", k): v for k, v in K.items()})
+    return scenario.with_overrides(designed) if designed else scenario
+
+
+def _validate(spec: Spec, scenario: Scenario, fmus: _Fmus, overrides: dict, labels: dict, index: int,
+              prepared) -> None:
+    """The engine's checks of a run, on the declared ports (no instance, no step)."""
+    try:
+        system = build(scenario, {} if prepared is None else prepared.parameters, fmus.stand_ins(scenario))
+        for ext in active(scenario):
+            check = getattr(ext, "check", None)
+            if check is not None:
+                check(scenario, system)
+    except ScenarioError as e:
+        raise _engine_error(spec, e, overrides, labels, index, "axes") from None
+
+
+def _check_bounds(spec: Spec, base: Scenario, fmus: _Fmus) -> None:
+    """Each draw's bounds must be valid values themselves (the realized draws are
+    checked with their runs; a bound outside a parameter's range is an error even if no
+    draw reached it)."""
+    for d in spec.draws:
+        for bound in d.bounds_given:
+            x = getattr(d, bound)
+            overrides = {}
+            for s in d.setters:
+                for keys in concrete_paths(s.path, base, spec.source, s.field):
+                    overrides[keys] = (s.value(_rounded(x, d.round)), f"{d.field}.{bound}")
+            try:
+                scenario = base.with_overrides({k: v for k, (v, _) in overrides.items()})
+                system = build(scenario, {}, fmus.stand_ins(scenario))
+                system.terminate()
+            except ScenarioError as e:
+                raise ScenarioError(spec.source, f"{d.field}.{bound}", f"{x:g} gives {e.field}: {e.reason}") from None

@@ -1,0 +1,73 @@
+"""A sweep on a real Dask LocalCluster with two worker processes: its metrics are the
+same, to the bit, as the same runs done one after another in this process through the
+papers' own pipeline (fresh FMU instances, no pool); a run that fails inside the grid is
+a row with its error while the others succeed; the table, metadata, a recorded trace
+and the figures are written."""
+from __future__ import annotations
+
+import json
+import textwrap
+
+import pyarrow.parquet as pq
+
+from orchestrator import experiments
+from orchestrator.cosim import parse
+from orchestrator.sweep import table
+from orchestrator.sweep.run import run_sweep
+
+SPEC = """
+[sweep]
+name = "local"
+description = "EX2 at 1 s, five cases, one with a delay the FMU refuses"
+scenario = "EX2"
+record = [1]
+
+[set]
+"scenario.stop_time" = 1.0
+
+[[axes]]
+name = "case"
+values = [0, 1, 2, 3, 4]
+[axes.zip]
+"instances.human_a.parameters.visual_delay" = [0.10, 0.12, 1.5, 0.14, 0.16]
+"instances.ctrl_*.parameters.r" = [0.02, 0.03, 0.04, 0.05, 0.06]
+
+[[figures]]
+metric = "mean.L2_e"
+x = "case"
+scale = 1000.0
+"""
+
+
+def test_a_local_sweep_matches_serial_runs_to_the_bit_and_records_the_failing_run(tmp_path):
+    path = tmp_path / "local.toml"
+    path.write_text(textwrap.dedent(SPEC))
+    outcome = run_sweep(path, out=tmp_path / "out", workers=2, progress=False, timeout=120, echo=lambda *_: None)
+    rows = table.read(tmp_path / "out")
+    assert [r["run"] for r in rows] == [0, 1, 2, 3, 4] and outcome.failed == 1
+    bad = rows[2]
+    assert bad["status"] == "error" and "visual_delay" in bad["error"] and "1023 samples" in bad["error"]
+    assert bad["mean.L2_e"] is None
+    for row, run in zip(rows, outcome.plan.runs):
+        assert row["key"] == run.key and row["case"] == run.labels["case"]
+        assert row["worker"].startswith("tcp://127.0.0.1:") and row["duration"] > 0
+        if row["status"] != "ok":
+            continue
+        serial = experiments.run(parse(run.raw, run.source), progress=False)  # this process, fresh instances
+        flat = table.flatten(serial.metrics)
+        assert flat and all(row[k] == v for k, v in flat.items()), [k for k, v in flat.items() if row[k] != v]
+        assert json.loads(row["seed"]) == {f"{i}.{k}": v for i, p in serial.metadata["seeds"].items()
+                                           for k, v in p.items()}
+    schema = pq.read_schema(tmp_path / "out" / "runs.parquet")
+    assert {"run", "key", "case", "seed", "status", "error", "duration", "worker", "mean.L2_e",
+            "arms.a.L2_e"} <= set(schema.names)
+    meta = table.read_metadata(tmp_path / "out")
+    assert meta["spec"]["sweep"]["name"] == "local" and meta["git_revision"] and meta["runs"] == 5
+    assert meta["fmus"]["human_hand"]["guid"] and len(meta["fmus"]["human_hand"]["sha256"]) == 64
+    assert meta["cluster"]["workers"] == 2 and meta["status"] == {"ok": 4, "error": 1}
+    recorded = tmp_path / "out" / "runs" / "00001"
+    assert (recorded / "results.csv").is_file() and not (tmp_path / "out" / "runs" / "00000").exists()
+    assert table.flatten(json.loads((recorded / "metrics.json").read_text())) == {
+        k: rows[1][k] for k in table.flatten(json.loads((recorded / "metrics.json").read_text()))}
+    assert [p.name for p in outcome.figures] == ["lines-mean_L2_e-vs_case.png"]
+    assert (tmp_path / "out" / "lines-mean_L2_e-vs_case.png").stat().st_size > 1000
