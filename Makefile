@@ -130,3 +130,10 @@ bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 
 clean:
 	rm -rf $(BUILD)
+
+# Mutation testing, not part of `make test`: each mutant of tools/mutants.py applied alone in
+# a scratch copy of the tree, rebuilt there against this .venv, and its tests run; prints
+# killed / survived per mutant.
+.PHONY: mutants
+mutants: fmus testlibs
+	$(PY) tools/mutants.py

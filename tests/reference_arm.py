@@ -1,9 +1,19 @@
 """An independent monolithic model of exo_arm: pinocchio's ABA for the arm, plus
-the cuff spring-damper, the hand point mass, friction, end stops and torque
-saturation, written from the equations in fmus/exo_arm/README.md.
+the cuff spring-damper, the hand point mass, friction, end stops, torque saturation
+and the force sensor's first-order lag, written from the equations in the FMU's
+documentation (fmus/exo_arm/doc.html, README.md):
 
-The parameter values are read from the FMU's variable table (its defaults), not
-from the C code."""
+    M q'' + C q' + G = sat(tau) - tau_f(q') + tau_stop(q, q') + J^T f_c
+    tau_f = viscous q' + coulomb tanh(q' / friction_velocity)        (after the clamp)
+    tau_stop = max(0, k (q_min - q) - d q') below q_min, min(0, -k (q - q_max) - d q')
+               above q_max, 0 between: the stop only pushes out
+    f_sensor = lag(f_c): f_s' = (f_c - f_s) / sensor_lag when sensor_lag > 0
+
+The state is [q, q', x_hand, x_hand'] (+ f_s with a lag). The parameter values are read
+from the FMU's variable table (its defaults), not from the C code.
+
+The right-hand side is not smooth where a stop engages or its damping term changes sign;
+``stop_events`` gives those switching surfaces, for an integrator that must stop there."""
 from __future__ import annotations
 
 import numpy as np
@@ -28,6 +38,7 @@ class ReferenceArm:
         self.m = 2 if variant == "exo_arm" else 3
         self.frame = self.model.getFrameId("cuff", pin.BODY)
         self.tip = self.model.frames[self.frame].placement.translation.copy()
+        self.lag = float(self.p.get("sensor_lag", 0.0))
 
     def ee(self, q, qd):
         pin.forwardKinematics(self.model, self.data, q)
@@ -40,13 +51,36 @@ class ReferenceArm:
         pe, J = self.ee(q0, qd0)
         xh = pe[: self.m] + self.p["hand_offset0"]
         xdh = (J @ qd0)[: self.m]
-        return np.concatenate([q0, qd0, xh, xdh])
+        s = np.concatenate([q0, qd0, xh, xdh])
+        if self.lag > 0:  # the lag starts at the cuff force, so that the sensor starts at rest
+            s = np.concatenate([s, self.cuff_force(s)])
+        return s
+
+    def sensor(self, s):
+        """f_sensor without bias or noise: the lagged state, or the cuff force itself."""
+        n, m = self.n, self.m
+        return s[2 * n + 2 * m:] if self.lag > 0 else self.cuff_force(s)
+
+    def stop_events(self):
+        """Functions g(t, s) that cross zero where the stop torque's formula switches:
+        at each limit, and where k * penetration - d q' changes sign inside a stop."""
+        p, n = self.p, self.n
+        k, d = p["limit_stiffness"], p["limit_damping"]
+        events = []
+        for i in range(n):
+            lo, hi = p["joint.q_min"][i], p["joint.q_max"][i]
+            events += [lambda t, s, i=i, lo=lo: s[i] - lo, lambda t, s, i=i, hi=hi: s[i] - hi,
+                       lambda t, s, i=i, lo=lo: k * (lo - s[i]) - d * s[n + i] if s[i] < lo else 1.0,
+                       lambda t, s, i=i, hi=hi: -k * (s[i] - hi) - d * s[n + i] if s[i] > hi else -1.0]
+        for e in events:
+            e.terminal = True
+        return events
 
     def cuff_force(self, s):
         """Force of the hand on the end effector (the FMU's documented convention).
         Leaves the kinematics of q in self.data for the caller."""
         n, m = self.n, self.m
-        q, qd, xh, xdh = s[:n], s[n:2 * n], s[2 * n:2 * n + m], s[2 * n + m:]
+        q, qd, xh, xdh = s[:n], s[n:2 * n], s[2 * n:2 * n + m], s[2 * n + m:2 * n + 2 * m]
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacement(self.model, self.data, self.frame)
         J = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL_WORLD_ALIGNED)[:3]
@@ -72,4 +106,7 @@ class ReferenceArm:
         fext[n] = pin.Force(fl, np.cross(self.tip, fl))
         qdd = pin.aba(self.model, self.data, q, qd, tau, fext)
         xddh = (u - f_cuff) / p["hand_mass"] + p["gravity"][:m]
-        return np.concatenate([qd, qdd, s[2 * n + m:], xddh])
+        out = [qd, qdd, s[2 * n + m:2 * n + 2 * m], xddh]
+        if self.lag > 0:
+            out.append((f_cuff - s[2 * n + 2 * m:]) / self.lag)
+        return np.concatenate(out)

@@ -72,7 +72,7 @@ def test_regressor_with_the_true_parameters_is_pinocchios_dynamics():
         worst = max(worst, np.max(np.abs(tau - expected)) / max(np.max(np.abs(expected)), 1e-12))
     fmu.terminate()
     print(f"regressor against pinocchio: worst relative error {worst:.2e}")
-    assert worst < 1e-9
+    assert worst < 1e-12  # rounding: measured 3.2e-14 (a wrong term is off by 1e-3 or more)
 
 
 class Reference:
@@ -234,7 +234,7 @@ def test_every_mode_matches_an_independent_implementation(mode):
         ref.step(u, k * STEP, STEP)
     fmu.terminate()
     print(f"mode {mode}: worst relative difference {worst:.2e}; (region, violation) seen {sorted(kinds)}")
-    assert worst < 1e-9
+    assert worst < 1e-12  # rounding: measured 2.3e-14, 6.1e-15, 5.2e-15, 5.8e-14 in modes 0-3
     expected = {(1.0, 0.0), (1.0, 1.0)} if mode == 3 else {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)}
     assert expected <= kinds  # inside, robot region, beyond the barrier
 
@@ -265,7 +265,8 @@ def test_outside_g_points_back_toward_the_region():
         tau, z = fmu.get(["tau[1]", "tau[2]"]), fmu.get(["z[1]", "z[2]"])
         g = np.linalg.solve(J.T, tau)  # with K_s = 0, theta^ = 0 and no human force, f = g
         assert fmu.get(["region"])[0] == 1.0
-        assert g @ z < 0 and abs(g @ z) / (np.linalg.norm(g) * np.linalg.norm(z)) > 0.999
+        # g = -P dP/dz / (k_d^2 - P^2) is antiparallel to z: measured to 1.1e-16 in the cosine
+        assert g @ z < 0 and abs(g @ z) / (np.linalg.norm(g) * np.linalg.norm(z)) > 1 - 1e-13
     fmu.terminate()
 
 
@@ -306,12 +307,18 @@ def closed_loop(seed, seconds=4.0, disturbance=15.0, ctrl_params=None, target_pa
 
 
 def test_barrier_holds_over_50_random_seeds_and_targets():
-    worst = 0.0
+    """The barrier at r_safe = 80 mm holds, and the disturbance is large enough that this
+    says something: with 45 N (tuned up from 15 N, which reached only 52 mm), the runs
+    reached at most 73.7 mm, 4 of the 50 beyond 60 mm and every one beyond r_safe / 2."""
+    peaks = []
     for seed in range(50):
-        norms = closed_loop(seed)
-        worst = max(worst, norms.max())
+        norms = closed_loop(seed, disturbance=45.0)
+        peaks.append(norms.max())
         assert norms.max() < 0.08, f"seed {seed}: |z| reached {norms.max():.4f} m"
-    print(f"largest |z| over 50 runs with a 15 N human disturbance: {1e3 * worst:.1f} mm (barrier 80 mm)")
+    peaks = np.array(peaks)
+    print(f"largest |z| over 50 runs with a 45 N human disturbance: {1e3 * peaks.max():.1f} mm (barrier 80 mm); "
+          f"{np.sum(peaks > 0.06)} runs beyond 60 mm, median {1e3 * np.median(peaks):.1f} mm")
+    assert np.all(peaks > 0.04) and np.sum(peaks > 0.06) >= 3 and peaks.max() > 0.07
 
 
 @pytest.mark.parametrize("scale", [0.9, 1.1])
@@ -364,13 +371,17 @@ def test_v2_decreases_outside_the_human_region_in_the_nominal_case():
     arm.terminate(), ctl.terminate()
     V2 = np.array(V2)
     print(f"V2 from {V2[0]:.4g} to {V2[-1]:.4g} over {len(V2)} steps; largest rise {np.max(np.diff(V2)):.2e}")
-    assert len(V2) > 100 and V2[-1] < 0.2 * V2[0]
+    assert len(V2) > 100 and V2[-1] < 1e-6 * V2[0]  # measured 3.5e-7 of V2(0) after 3 s
     assert np.all(np.diff(V2) <= 1e-9 * V2[0])
 
 
 def test_tan_blf_keeps_paper_bs_constraint_in_closed_loop():
     """Paper B's law on the 2-DOF arm: starting with |e1(0)| < epsilon and |e2(0)| < rho,
-    tracking a 3 cm circle with a 5 N human disturbance, |e1| stays below epsilon = 3 cm."""
+    tracking a 3 cm circle with a 10 N human disturbance, |e1| stays below epsilon = 3 cm
+    and comes past epsilon / 2: measured 17.3 mm (tuned up from 5 N, which reached 7.6 mm).
+    With paper B's gains in SI units the barrier term acts only within about 0.3 mm of
+    epsilon: 12 N reaches 29.9 mm, and 14 N crosses it (the torque saturates a sample
+    before)."""
     arm = FmuComponent(fmu_path("exo_arm"), "arm")
     arm.initialize(0.0)
     x0 = arm.get(["x[1]", "x[2]"])
@@ -389,7 +400,7 @@ def test_tan_blf_keeps_paper_bs_constraint_in_closed_loop():
         assert out[4] == 0.0, f"constraint left at t = {t}"
         norms.append(np.linalg.norm(out[2:4]))
         arm.set_inputs(arm.resolve(["tau[1]", "tau[2]"]), out[:2])
-        arm.set_inputs(arm.resolve(["u[1]", "u[2]"]), 5.0 / np.sqrt(2) * np.sin(2 * np.pi * np.array([0.7, 1.3]) * t))
+        arm.set_inputs(arm.resolve(["u[1]", "u[2]"]), 10.0 / np.sqrt(2) * np.sin(2 * np.pi * np.array([0.7, 1.3]) * t))
         for fmu in (tgt, ctl, arm):
             fmu.step(t, STEP)
     c3 = ctl.get(["c_hat[3]"])[0]
@@ -398,7 +409,7 @@ def test_tan_blf_keeps_paper_bs_constraint_in_closed_loop():
     norms = np.array(norms)
     print(f"tan-BLF: max |e1| {1e3 * norms.max():.2f} mm, RMS after 2 s {1e3 * np.sqrt(np.mean(norms[2000:]**2)):.2f} mm,"
           f" c^_3 = {c3:.4f}")
-    assert norms.max() < 0.03 and c3 > 0.0
+    assert 0.015 < norms.max() < 0.03 and c3 > 0.0
 
 
 def test_impedance_mode_renders_the_target_impedance():
@@ -422,5 +433,6 @@ def test_impedance_mode_renders_the_target_impedance():
     z = ctl.get(["z[1]", "z[2]"])
     f_meas = arm.get(["f_sensor[1]", "f_sensor[2]"])
     arm.terminate(), ctl.terminate()
-    np.testing.assert_allclose(f_meas, push, atol=1e-3)  # at rest the sensor reads the push
-    np.testing.assert_allclose(z, push / 200.0, atol=2e-4)
+    # measured after 6 s: the sensor reads the push to 8.5e-11 N, and z = f_e / K_d to 4.2e-12 m; 3x
+    np.testing.assert_allclose(f_meas, push, atol=2.6e-10)  # at rest the sensor reads the push
+    np.testing.assert_allclose(z, push / 200.0, atol=1.3e-11)

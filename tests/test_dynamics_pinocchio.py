@@ -6,7 +6,9 @@ import pytest
 from conftest import ARM_VARIANTS, ChainLib, urdf_chain, urdf_path
 
 N_STATES = 1000
-REL_TOL = 1e-9
+# rounding: measured worst 2.7e-14 (forward dynamics with an end-effector force), a wrong
+# term is off by 1e-3 or more; the bound is at rounding level, not a margin on an effect
+REL_TOL = 1e-12
 # a gravity with components in every direction, so that G(q) is exercised on both arms
 GRAVITY = (1.3, -2.1, -9.81)
 
@@ -87,5 +89,5 @@ def test_mass_matrix_and_forward_dynamics_are_consistent(arm):
         o = chain.eval(q, qd, tau, f)
         lhs = o["M"] @ o["qdd"] + o["nle"]
         rhs = tau + o["J"].T @ f
-        assert np.max(np.abs(lhs - rhs)) <= 1e-9 * np.max(np.abs(rhs))
+        assert np.max(np.abs(lhs - rhs)) <= 1e-13 * np.max(np.abs(rhs))  # rounding: measured 4.9e-15
         assert np.all(np.linalg.eigvalsh(o["M"]) > 0)

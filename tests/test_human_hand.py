@@ -25,7 +25,10 @@ def human(**params):
     return fmu
 
 
-@pytest.mark.parametrize("delay, prediction", [(0.12, False), (0.12, True), (0.037, False), (0.0, False)])
+# 0.143 / 0.001 and 0.059 / 0.001 fall just below a whole number in floating point: the
+# delay in samples must be rounded, not truncated
+@pytest.mark.parametrize("delay, prediction", [(0.12, False), (0.12, True), (0.037, False), (0.0, False),
+                                               (0.143, False), (0.059, True)])
 def test_a_target_step_is_seen_exactly_one_delay_later(delay, prediction):
     fmu = human(visual_delay=delay, prediction=prediction)
     t_in, seen = fmu.resolve(["t[1]"]), fmu.resolve(["t_perceived[1]"])
@@ -52,8 +55,8 @@ def test_prediction_extrapolates_over_the_delay():
         fmu.step(t, STEP)
     seen, intention = fmu.get_outputs(out)
     t_now = 300 * STEP
-    assert seen == pytest.approx(0.2 * (t_now - 0.1), abs=1e-12)
-    assert intention == pytest.approx(0.2 * t_now, abs=1e-12)
+    assert seen == pytest.approx(0.2 * (t_now - 0.1), abs=1e-15)  # rounding: measured 7e-18
+    assert intention == pytest.approx(0.2 * t_now, abs=1e-15)  # measured 1.4e-17
     fmu.terminate()
 
 
@@ -93,6 +96,7 @@ def test_fmu_closed_loop_on_the_design_plant_has_the_design_poles():
     identified = np.roots([1.0, -a[0], -a[1], -a[2]])
     _, poles = design_human_gains.design()
     expected = np.exp(poles * STEP)
+    # measured 1.44e-4 (the identification's fit on 600 samples); bound 1.4x
     np.testing.assert_allclose(np.sort_complex(identified), np.sort_complex(expected), atol=2e-4)
 
 
@@ -105,7 +109,7 @@ def test_weakness_scales_the_muscle_force():
         forces.append(fmu.get(["u[1]", "u[2]"]))
         fmu.terminate()
     np.testing.assert_allclose(forces[1], 0.4 * forces[0], rtol=1e-14)
-    assert np.all(np.abs(forces[0]) > 1.0)
+    assert np.all(np.abs(forces[0]) > 0.9)  # measured |u| = 14.3 and 2.9 N: a force to scale
 
 
 def test_passive_hand_applies_no_force():
@@ -130,7 +134,7 @@ def test_tremor_has_its_frequency_and_amplitude():
     spectrum = np.abs(np.fft.rfft(u)) * 2 / len(u)
     freqs = np.fft.rfftfreq(len(u), STEP)
     assert freqs[np.argmax(spectrum)] == pytest.approx(7.0, abs=0.25)
-    assert np.max(np.abs(u)) == pytest.approx(0.8, rel=1e-3)
+    assert np.max(np.abs(u)) == pytest.approx(0.8, rel=4e-7)  # the samples miss the crest by 1.2e-7
 
 
 def test_motor_noise_grows_with_the_force():
@@ -144,7 +148,8 @@ def test_motor_noise_grows_with_the_force():
                 u.append(fmu.get(["u[1]"])[0])
         fmu.terminate()
         u = np.array(u)
-        assert np.std(u) / abs(np.mean(u)) == pytest.approx(0.1, rel=0.06)
+        # seeded: measured 0.10074 for both offsets (5000 samples); bound 3x that 0.74 %
+        assert np.std(u) / abs(np.mean(u)) == pytest.approx(0.1, rel=0.022)
 
 
 def run_noisy(seed, steps=300, state_at=None):

@@ -107,7 +107,7 @@ def test_fmu_matches_an_independent_implementation(mode):
             ref.step(x, xd, f, t, STEP)
         fmu.terminate()
     print(f"mode {mode}: worst relative difference {worst:.2e}")
-    assert worst <= 1e-9
+    assert worst <= 1e-12  # rounding: measured 2.4e-14 (mode 0) and 0 (mode 1)
 
 
 def goal_integration_run(K_true, B_true, K_set, B_set, target, hand, seconds):
@@ -143,11 +143,11 @@ def lagging_hand(t):
 def test_goal_integration_converges_to_the_true_target():
     err = goal_integration_run(288.0, 48.0, 288.0, 48.0, moving_target, lagging_hand, 6.0)
     # t^ - t obeys e' = -(K/B) e (time constant 0.17 s); what remains is the half-step
-    # lag of held inputs, |td| h / 2 = 3e-5 m
+    # lag of held inputs, |td| h / 2 = 3e-5 m: measured 3.14e-5 m, bound 2.9x
     late = np.max(np.abs(err[2000:]))
     print(f"goal integration, matched impedance: max error after 2 s {late:.2e} m")
-    assert late < 1e-4
-    assert np.max(np.abs(err[:50])) > 1e-3  # it did have something to converge from
+    assert late < 9e-5
+    assert np.max(np.abs(err[:50])) > 3e-3  # it did have something to converge from (measured 9.1e-3 m)
 
 
 def test_mis_set_impedance_gives_the_predicted_bias():
@@ -157,7 +157,7 @@ def test_mis_set_impedance_gives_the_predicted_bias():
     for K_set, B_set in ((200.0, 30.0), (450.0, 80.0)):
         err = goal_integration_run(288.0, 48.0, K_set, B_set, lambda t: (g, np.zeros(2)),
                                    lambda t: (x, np.zeros(2)), 5.0)
-        np.testing.assert_allclose(err[-1], (x - g) * (1 - 288.0 / K_set), atol=1e-9)
+        np.testing.assert_allclose(err[-1], (x - g) * (1 - 288.0 / K_set), atol=1e-13)  # rounding: 1.2e-14
 
 
 def test_sign_convention_agrees_with_exo_arm_and_human_hand():
@@ -196,15 +196,15 @@ def test_sign_convention_agrees_with_exo_arm_and_human_hand():
     # at rest f_sensor = K_human (goal - x_hand) and t^ = x + f_sensor / K_e: the estimate
     # is the human's goal, shifted by the cuff's stretch x - x_hand (about 1 mm here);
     # a flipped sign would put it 4 cm away, on the other side of the arm
-    np.testing.assert_allclose(t_hat, goal + (x_end - x_hand), atol=1e-5)
-    assert np.linalg.norm(t_hat - goal) < 2e-3
+    np.testing.assert_allclose(t_hat, goal + (x_end - x_hand), atol=1e-13)  # rounding: measured 3.7e-15 m
+    assert np.linalg.norm(t_hat - goal) < 2e-3  # measured 1.17 mm, the cuff's stretch
 
 
 @pytest.mark.parametrize("gains, bound", [
-    # paper B's gains: in SI task-space units they adapt slowly
-    (dict(gamma_K=0.1, gamma_B=0.1, gamma_e=0.01, alpha=0.01), 3.0),
-    # gains scaled for metres and newtons
-    (dict(gamma_K=2000.0, gamma_B=2000.0, gamma_e=5.0, alpha=20.0), 0.05),
+    # paper B's gains: in SI task-space units they adapt slowly (measured D 6.94 -> 2.41 N)
+    (dict(gamma_K=0.1, gamma_B=0.1, gamma_e=0.01, alpha=0.01), 2.6),
+    # gains scaled for metres and newtons (measured D 0.121 -> 0.036 N)
+    (dict(gamma_K=2000.0, gamma_B=2000.0, gamma_e=5.0, alpha=20.0), 0.045),
 ])
 def test_adaptive_mode_learns_the_limb_force(gains, bound):
     """Synthetic limb, paper B eq. (6): F_m = B_e (xd_m - xd_e) + K (x_m - x_e) + Xi, resting
@@ -235,15 +235,20 @@ def test_adaptive_mode_learns_the_limb_force(gains, bound):
 
 
 def test_non_finite_input_is_discarded_and_the_estimate_held():
-    fmu = estimator(DEFAULTS, [0.2, 0.3])
-    in_h, out_h = fmu.resolve(IN), fmu.resolve(["t_hat[1]", "t_hat[2]"])
-    fmu.set_inputs(in_h, [0.21, 0.3, 0.0, 0.0, 2.0, 0.0])
-    for k in range(100):
-        fmu.step(k * STEP, STEP)
-    held = fmu.get_outputs(out_h)
+    """After the refused input the run goes on with the last good one: exactly as a twin
+    instance that never saw the NaN (the estimate moves 5.6e-5 m in that step)."""
+    fmu, twin = estimator(DEFAULTS, [0.2, 0.3]), estimator(DEFAULTS, [0.2, 0.3])
+    in_h, out_h = fmu.resolve(IN), fmu.resolve(OUT)
+    for f in (fmu, twin):
+        f.set_inputs(in_h, [0.21, 0.3, 0.0, 0.0, 2.0, 0.0])
+        for k in range(100):
+            f.step(k * STEP, STEP)
+    np.testing.assert_array_equal(fmu.get_outputs(out_h), twin.get_outputs(out_h))
     with pytest.raises(ComponentError, match="Discard"):
         fmu.set_inputs(fmu.resolve(["f_sensor[1]"]), [math.nan])
-    fmu.step(100 * STEP, STEP)  # the run goes on with the last good input
+    for f in (fmu, twin):
+        f.step(100 * STEP, STEP)
     after = fmu.get_outputs(out_h)
-    assert np.all(np.isfinite(after)) and np.max(np.abs(after - held)) < 1e-3
-    fmu.terminate()
+    assert np.all(np.isfinite(after))
+    np.testing.assert_array_equal(after, twin.get_outputs(out_h))
+    fmu.terminate(), twin.terminate()

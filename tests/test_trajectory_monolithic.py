@@ -1,5 +1,6 @@
-"""The exo_arm FMU's 10 s trajectory against a monolithic DOP853 solve of the same
-equations with pinocchio's ABA (the FMU's default RK4 step, 1 ms)."""
+"""The exo_arm FMU's trajectory against a monolithic DOP853 solve of the same
+equations with pinocchio's ABA (the FMU's default RK4 step, 1 ms): 10 s clear of the
+end stops, and 1.5 s of saturated commands through the stops with a force-sensor lag."""
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -11,7 +12,12 @@ from reference_arm import ReferenceArm
 
 STEP = 1e-3
 T_END = 10.0
-TOL_RAD = 1e-6
+# measured over 10 s: joints 2.87e-7 rad (2-DOF) and 1.76e-7 rad (5-DOF); hand 8.5e-8 m and
+# 1.4e-8 m. Each bound is about 2.8x its measurement.
+TOL_RAD = {"exo_arm": 8e-7, "exo_arm5": 5e-7}
+TOL_HAND = {"exo_arm": 2.5e-7, "exo_arm5": 4e-8}
+CONTACT_TOL_RAD = 3e-3  # measured 1.19e-3 rad (RK4 is first-order in contact), 2.5x
+CONTACT_TOL_N = 2.5  # measured 0.97 N (of 137 N of lag effect), 2.6x
 
 
 def muscle_force(ref, t):
@@ -72,5 +78,72 @@ def test_fmu_matches_monolithic_dop853(variant):
     print(f"{variant}: max |q_fmu - q_ref| = {worst_q:.3e} rad, max |x_hand| error = {worst_hand:.3e} m, "
           f"closest to an end stop {margin:.3f} rad")
     assert margin > 0, "the test trajectory touched an end stop; it is meant to measure smooth integration"
-    assert worst_q <= TOL_RAD, f"{variant}: joint-angle error {worst_q:.3e} rad exceeds {TOL_RAD} rad"
-    assert worst_hand <= TOL_RAD, f"{variant}: hand-position error {worst_hand:.3e} m"
+    assert worst_q <= TOL_RAD[variant], f"{variant}: joint-angle error {worst_q:.3e} rad exceeds {TOL_RAD[variant]} rad"
+    assert worst_hand <= TOL_HAND[variant], f"{variant}: hand-position error {worst_hand:.3e} m"
+
+
+# ---------------------------------------------------------------- through the stops, saturated, with a sensor lag
+def contact_torque(ref, t):
+    """Commands well beyond each joint's tau_max (so saturated), alternating in sign every
+    0.5 s: each joint is driven into its upper stop, then its lower one, then let go."""
+    sign = 1.0 if t < 0.5 else (-1.0 if t < 1.0 else 0.0)
+    return sign * 1.5 * ref.p["joint.tau_max"]
+
+
+def solve_with_events(ref, s, t0, t1, tau, u):
+    """DOP853 over [t0, t1], restarted at every switch of the stop torque's formula."""
+    t = t0
+    events = ref.stop_events()
+    while t < t1 - 1e-15:
+        sol = solve_ivp(lambda _t, z: ref.rhs(z, tau, u), (t, t1), s, method="DOP853", rtol=1e-10, atol=1e-12,
+                        events=events)
+        s, t = sol.y[:, -1], sol.t[-1]
+        if sol.status == 1:  # an event: step just past it, so that it does not fire again at once
+            ts = min(t + 1e-12, t1)
+            s = s + (ts - t) * ref.rhs(s, tau, u)
+            t = ts
+    return s
+
+
+@pytest.mark.parametrize("variant", ["exo_arm"])
+def test_fmu_matches_dop853_through_end_stops_saturation_and_sensor_lag(variant):
+    """The same comparison where the smooth one stays away: saturated commands with the
+    default friction drive both joints into their stops (contact makes RK4 first-order
+    accurate), and the force sensor has a 5 ms lag. The reference stops DOP853 at every
+    switch of the stop torque's formula."""
+    lag = 0.005
+    ref = ReferenceArm(variant, {"sensor_lag": lag})
+    n, m = ref.n, ref.m
+    fmu = FmuComponent(fmu_path(variant), "arm")
+    fmu.set_parameters({"sensor_lag": lag})
+    fmu.initialize(0.0)
+    tau_h = fmu.resolve([f"tau[{i + 1}]" for i in range(n)])
+    u_h = fmu.resolve([f"u[{k + 1}]" for k in range(m)])
+    out_h = fmu.resolve([f"q[{i + 1}]" for i in range(n)] + [f"f_sensor[{k + 1}]" for k in range(m)] +
+                        [f"tau_applied[{i + 1}]" for i in range(n)])
+    s = ref.initial_state()
+    worst_q = worst_f = 0.0
+    deepest = np.zeros(n)  # deepest penetration of each joint's stops, rad
+    lagged = 0.0  # how far the lagged reading is from the raw cuff force
+    steps = int(round(1.5 / STEP))
+    for k in range(steps):
+        t = k * STEP
+        tau, u = contact_torque(ref, t), muscle_force(ref, t)
+        fmu.set_inputs(tau_h, tau)
+        fmu.set_inputs(u_h, u)
+        np.testing.assert_array_equal(fmu.get_outputs(out_h)[n + m:], np.clip(tau, -ref.p["joint.tau_max"],
+                                                                               ref.p["joint.tau_max"]))
+        fmu.step(t, STEP)
+        s = solve_with_events(ref, s, t, t + STEP, tau, u)
+        y = fmu.get_outputs(out_h)
+        worst_q = max(worst_q, np.max(np.abs(y[:n] - s[:n])))
+        worst_f = max(worst_f, np.max(np.abs(y[n:n + m] - ref.sensor(s))))
+        lagged = max(lagged, np.max(np.abs(ref.sensor(s) - ref.cuff_force(s))))
+        deepest = np.maximum(deepest, np.maximum(ref.p["joint.q_min"] - s[:n], s[:n] - ref.p["joint.q_max"]))
+    fmu.terminate()
+    print(f"{variant} through the stops: max |q_fmu - q_ref| = {worst_q:.3e} rad, max |f_sensor| error "
+          f"{worst_f:.3e} N, deepest penetration {deepest} rad, lag effect {lagged:.3f} N")
+    assert np.all(deepest > 0.05), "every joint must have been driven into a stop"
+    assert lagged > 1.0, "the sensor lag must have had something to filter"
+    assert worst_q <= CONTACT_TOL_RAD, f"{variant}: joint-angle error {worst_q:.3e} rad"
+    assert worst_f <= CONTACT_TOL_N, f"{variant}: sensor error {worst_f:.3e} N"
