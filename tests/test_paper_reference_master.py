@@ -141,13 +141,10 @@ def test_initial_values_are_propagated_twice():
     assert "arm_m.xdd[1]" in differs, "EX3 no longer shows why two passes are needed"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "finding: two passes do not reach a fixed point on EX3. arm_f's tau input keeps ctrl_f's "
-    "first-pass torque (computed with xdd_ref = 0), while ctrl_f then outputs its second-pass "
-    "torque, so at t = 0 arm_f's direct-feedthrough outputs (qdd, xdd, tau_applied) disagree with "
-    "the torque recorded for ctrl_f; docs/time-and-stepping.md says they are consistent. The steps "
-    "are not affected (every step sets its inputs first)."))
 def test_after_initialization_every_input_equals_its_sources_output():
+    """Found by this file: two fixed passes left arm_f's tau at ctrl_f's first-pass torque
+    on EX3 (computed with xdd_ref = 0), so arm_f's feedthrough outputs at t = 0 disagreed
+    with ctrl_f's recorded torque. The master now propagates to a fixed point."""
     sc = scenario("EX3", "gauss-seidel", seconds=0.01)
     system = graph.build(sc, {})
     try:

@@ -9,9 +9,9 @@ Time is ``t_k = k * h`` for an integer step count k; it is never accumulated.
 - **Jacobi**: every component reads its sources' outputs at ``t_k``, then all step.
 
 Before the first step, inside the FMUs' initialization mode, inputs and outputs are
-propagated twice through the order, so that initial states that depend on inputs (a
-delay buffer filled with what its input has been) and direct-feedthrough outputs at
-t = 0 are consistent.
+propagated through the order until no signal changes (at least twice), so that initial
+states that depend on inputs (a delay buffer filled with what its input has been) and
+direct-feedthrough outputs at t = 0 are consistent.
 """
 from __future__ import annotations
 
@@ -173,10 +173,17 @@ def _initialize(system: System, observed: set, t_end: float):
         offset, outs = layout[name]
         bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
                                                       signals, offset))
-    for _ in range(2):  # inside initialization mode: initial inputs are seen as such
+    # inside initialization mode, so that initial inputs are seen as such: propagate until
+    # no signal changes (a fixed point), at least twice, at most once per component more
+    for sweep in range(max(2, len(bindings) + 1)):
+        before = signals.copy()
         for b in bindings:
             b.push()
             b.pull()
+        if sweep >= 1 and np.array_equal(before, signals):
+            break
+    for b in bindings:  # every input now holds its source's latest output
+        b.push()
     for name in system.order:
         system.components[name].exit_initialization()
     for b in bindings:
