@@ -3,6 +3,7 @@
 #   make test   set up, build, run every test (C tests under ASan/UBSan, then pytest)
 #   make fmus   build every FMU into build/fmus/<name>.fmu
 #   make bench  print the benchmarks
+#   make fuzz   fuzz every FMU's FMI API for FUZZ_SECONDS each (libFuzzer, ASan, UBSan)
 SHELL := /bin/bash
 .DEFAULT_GOAL := run
 
@@ -27,7 +28,7 @@ FMUGEN := PYTHONPATH=$(COMMON_DIR) $(PY) -m fmugen
 
 # Every FMU as variant:folder. One folder may build several variants. The one list:
 # tests/conftest.py reads it through `make -s print-variants`.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm exo_dual:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
@@ -114,7 +115,7 @@ print-variants:
 lint: | $(STAMP)
 	$(PY) tools/lint.py
 
-test: lint fmus ctests testlibs
+test: lint fmus ctests testlibs fuzz-smoke
 	$(PY) -m pytest -q tests
 
 run: fmus
@@ -137,3 +138,58 @@ clean:
 .PHONY: mutants
 mutants: fmus testlibs
 	$(PY) tools/mutants.py
+
+# ---------------------------------------------------------------- fuzzing
+# libFuzzer over random FMI call sequences, values and mutated FMU states
+# (tests/c/fuzz_fmi.c), one binary per variant under ASan and UBSan. `make fuzz` runs each
+# FMU for FUZZ_SECONDS, keeping its corpus in build/fuzz/corpus/<variant>; a finding lands
+# in build/fuzz/artifacts/ (keep its reproducer in tests/fuzz/corpus/<variant>/).
+# `make fuzz-smoke`, part of `make test`, replays tests/fuzz/corpus/<variant>/ and fuzzes
+# each FMU for FUZZ_SMOKE_SECONDS. Both print the executions per FMU.
+FUZZ_CC := clang
+FUZZ_CFLAGS := $(WARN) -O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
+FUZZ_SECONDS ?= 60
+FUZZ_SMOKE_SECONDS ?= 3
+FUZZ_RUN_FLAGS := -timeout=20 -rss_limit_mb=2048 -max_len=4096 -print_final_stats=1
+FUZZ_BINS := $(VARIANT_NAMES:%=$(BUILD)/fuzz/%_fuzz)
+
+.PHONY: fuzz fuzz-smoke fuzzdeps
+fuzzdeps:
+	@mkdir -p $(BUILD)/fuzz
+	@printf 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }\n' \
+	  > $(BUILD)/fuzz/probe.c
+	@$(FUZZ_CC) -fsanitize=fuzzer,address,undefined -o $(BUILD)/fuzz/probe $(BUILD)/fuzz/probe.c 2>/dev/null || \
+	  { echo "installing clang and libFuzzer (clang, libclang-rt-dev)"; apt-get update -q && \
+	    apt-get install -y -q clang libclang-rt-dev; }
+
+define FUZZ_RULES
+$(BUILD)/fuzz/$(1)_fuzz: tests/c/fuzz_fmi.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) | fuzzdeps
+	@mkdir -p $$(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
+endef
+$(foreach v,$(FMU_VARIANTS),$(eval $(call FUZZ_RULES,$(call variant,$(v)),$(call folder,$(v)))))
+
+# run_fuzz MODE SECONDS EXTRA: each variant's binary on its corpora; one line per FMU
+define RUN_FUZZ
+	@mkdir -p $(BUILD)/fuzz/artifacts; failed=; start=$$(date +%s); \
+	for v in $(VARIANT_NAMES); do \
+	  work=$(BUILD)/fuzz/$(1)/$$v; $(if $(filter smoke,$(1)),rm -rf $$work;) mkdir -p $$work tests/fuzz/corpus/$$v; \
+	  $(BUILD)/fuzz/$${v}_fuzz $(FUZZ_RUN_FLAGS) $(3) -max_total_time=$(2) -artifact_prefix=$(BUILD)/fuzz/artifacts/$$v- \
+	    $$work tests/fuzz/corpus/$$v > $(BUILD)/fuzz/$(1)-$$v.log 2>&1 || failed="$$failed $$v"; \
+	  printf 'fuzz %-6s %-20s %10s executions in %3s s (%s exec/s), %s corpus inputs replayed\n' $(1) $$v \
+	    "$$(sed -n 's/^stat::number_of_executed_units: *//p' $(BUILD)/fuzz/$(1)-$$v.log)" \
+	    "$$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' $(BUILD)/fuzz/$(1)-$$v.log)" \
+	    "$$(sed -n 's/^stat::average_exec_per_sec: *//p' $(BUILD)/fuzz/$(1)-$$v.log)" \
+	    "$$(ls tests/fuzz/corpus/$$v | wc -l)"; \
+	done; \
+	echo "fuzz $(1): $$(( $$(date +%s) - start )) s"; \
+	for v in $$failed; do echo "fuzz $(1): $$v FAILED, see $(BUILD)/fuzz/$(1)-$$v.log:"; tail -40 $(BUILD)/fuzz/$(1)-$$v.log; done; \
+	test -z "$$failed"
+endef
+
+fuzz: $(FUZZ_BINS)
+	$(call RUN_FUZZ,long,$(FUZZ_SECONDS),)
+
+fuzz-smoke: $(FUZZ_BINS)
+	$(call RUN_FUZZ,smoke,$(FUZZ_SMOKE_SECONDS),-seed=1)

@@ -11,8 +11,29 @@
 #define MODEL_VARS_DEFINE_TABLES
 #include "fmi2Functions.h"
 #include "model_vars.h"
+#ifndef DIM_arms
 #include "chain.h"
+#endif
 #include "fmu_glue.h"
+
+#ifdef DIM_arms /* exo_dual: both chains (dual.h); one evaluation is both arms' kinematics and dynamics */
+#define CHAIN_N DIM_n
+typedef DualKin ChainKin;
+static void forward_dynamics(const Instance *c, const double *q, const double *qd, const double *tau,
+                             ChainKin *kin, double *qdd)
+{
+    dual_kinematics(&S(arms), q, kin);
+    chain_forward_dynamicsL(&S(arms).left, &kin->kl, qd, tau, qdd);
+    chain_forward_dynamicsR(&S(arms).right, &kin->kr, qd + NA, tau + NA, qdd + NA);
+}
+#else
+static void forward_dynamics(const Instance *c, const double *q, const double *qd, const double *tau,
+                             ChainKin *kin, double *qdd)
+{
+    chain_kinematics(&S(chain), q, kin);
+    chain_forward_dynamics(&S(chain), kin, qd, tau, qdd);
+}
+#endif
 
 #define RUNS 9
 #define STATES 64
@@ -65,8 +86,7 @@ int main(void)
         long n;
         for (n = 0; n < iters; n++) {
             k = (int)(n % STATES);
-            chain_kinematics(&S(chain), q[k], &kin);
-            chain_forward_dynamics(&S(chain), &kin, qd[k], tau[k], qdd);
+            forward_dynamics(c, q[k], qd[k], tau[k], &kin, qdd);
             sink += qdd[0];
         }
         runs[r] = (now() - t0) / iters * 1e9;

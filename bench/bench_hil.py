@@ -46,7 +46,8 @@ def main() -> int:
                       f"{b['tripped']['detail']}")
             missing = sum(1 for e in b["events"] if e["kind"].startswith("tpdo_missing"))
             print(f"  {name}: SYNC->TPDO latency p50 {b['latency_p50_ms']:.3f} ms, p99 {b['latency_p99_ms']:.3f} ms, "
-                  f"max {b['latency_max_ms']:.3f} ms; TPDO episodes missing the deadline {missing}; "
+                  f"max {b['latency_max_ms']:.3f} ms; cycles with a frame missing the deadline {b['missed_cycles']} "
+                  f"({b['missed_cycles'] / max(b['cycles'], 1):.1%}), TPDO episodes {missing}; "
                   f"bus load {b['bus_load']:.1%}")
     return 0
 

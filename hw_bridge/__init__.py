@@ -17,3 +17,8 @@ Layers, bottom up:
   (the ``can`` backend and the ``hil`` command the engine finds by entry point), and
   ``netns`` (a private network namespace for udp_multicast across processes).
 """
+import logging
+
+# A library's logger: nothing reaches stderr unless the application configures logging
+# (the supervisor's events are in events.json; the hil command prints its report).
+logging.getLogger(__name__).addHandler(logging.NullHandler())

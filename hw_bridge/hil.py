@@ -15,24 +15,26 @@ metadata, metrics and files as any run, plus the HIL report and events.
 Nothing else in the scenario changes. The run's observers arm the drives, stop the run
 after a trip, stop every arm safely at the end, pace it in real time, inject the loop
 faults, and keep the report (``metadata["hil"]``, ``events.json``) and the simulated
-devices' logs (``device_log.json``).
+devices' logs (``device_log.json``). SIGINT and SIGTERM take the same safe stop
+(``runtime.observers.Interrupts``); ``run`` then raises ``Interrupted``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
-from orchestrator.cosim import (Observer, PortRef, RunResult, Scenario, ScenarioError, build, initial_inputs,
-                                prepare, run_scenario, write_json)
+from orchestrator.cosim import (CosimError, Observer, PortRef, RunResult, Scenario, ScenarioError, build,
+                                initial_inputs, prepare, run_scenario, write_json)
 
 from .files import fmu_ports
 from .protocol.config import BusConfig
 from .protocol.transport import open_bus
 from .runtime.bridge import CanArm
-from .runtime.observers import Arming, SafeStop
+from .runtime.observers import Arming, Interrupts, SafeStop
 from .runtime.rt import Pacer, RealTime, switch_interval
 from .sim.devices import SimulatedArms
-from .sim.faults import FaultPlan, FaultyBus, LoopStall
+from .sim.faults import BRIDGE_SIDE, FaultPlan, FaultyBus, LoopStall
 
 PHYSICS_STOP = (10, 60.0)  # the simulated physics' stop time: a x the run's + b s (stop cycles step it too)
 
@@ -45,6 +47,15 @@ class HardwareArm:
     wearer: str | None      # the instance that wears it (taken out of the co-simulation)
     controller: str | None  # the instance that drives its torque
     physics: Scenario       # the simulated exoskeleton's part: the arm as its FMU, the wearer, what it watches
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during an armed HIL run, raised by ``run`` once every arm has
+    made its safe stop and the HIL files are written; the message is one line."""
+
+    def __init__(self, signal_name: str, message: str):
+        super().__init__(message)
+        self.signal_name = signal_name
 
 
 @dataclass(frozen=True)
@@ -145,7 +156,7 @@ def _bridged(scenario: Scenario, hw: HardwareArm) -> Scenario:
 
 # ---------------------------------------------------------------------- runs
 def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dict[str, FaultPlan] | None = None,
-        paced: bool = True, progress: bool = True) -> RunResult:
+        paced: bool = True, progress: bool = True, on_armed: Callable[[list[str]], None] | None = None) -> RunResult:
     """Arm the drives and run `scenario` against its CAN arms (the explicit arm step:
     ``dry_run`` leaves them disabled).
 
@@ -159,39 +170,72 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     faults : arm instance -> faults to inject (by its simulated exoskeleton and bus)
     paced : pace at the scenario's step in real time (False: as fast as the bus answers)
     progress : show progress bars
+    on_armed : called with the arms' names once every drive is enabled
 
     Returns
     -------
     The engine's ``RunResult``; ``metadata["hil"]`` holds the HIL report (timing,
     scheduling, each bridge's events, latency and bus load, the simulated devices),
     ``files`` its ``events.json`` and ``device_log.json``.
+
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM once the drives were being armed: after the safe stop, with
+        the HIL files written (a KeyboardInterrupt; before arming, the signal's own).
+    CosimError
+        A fault that does not fit the arm or the run (``check_faults``).
     """
     hil = _planned(scenario, simulate)
-    faults = _faults(scenario, hil, faults)
+    faults = check_faults(scenario, faults, simulate=simulate, hil=hil)
     prepared = prepare(scenario, progress=progress)
     pacer = Pacer(scenario.step_size, deadline=min(hw.config.safety.deadline for hw in hil.arms), paced=paced)
-    with switch_interval(), _devices(hil, scenario, prepared, faults, simulate) as devices:
+    with Interrupts() as interrupts, switch_interval(), _devices(hil, scenario, prepared, faults, simulate) as devices:
         bridges = _bridges(hil, pacer, faults)
         realtime = RealTime(paced)
         record = HilRecord(bridges, pacer, realtime, devices)
         stalls = [LoopStall(*faults[n].loop_stall, cycle=lambda: pacer.cycle) for n in bridges if faults[n].loop_stall]
-        # Observers are called in this order, at the start and at the end. Real time (its
-        # garbage collection included) is set up before arming, so that the drives' first
-        # cycle follows their enabling at once; the safe stop finishes before real time is
-        # left and before the simulated devices stop.
-        observers = [record, SafeStop(bridges.values()), realtime, Arming(bridges.values()), devices, *stalls]
+        # Observers are called in this order, at the start and at the end. Interrupts comes
+        # first: from the run's end on no signal interrupts the rest. Real time (its garbage
+        # collection included) is set up before arming, so that the drives' first cycle
+        # follows their enabling at once; the safe stop finishes before real time is left
+        # and before the simulated devices stop.
+        observers = [interrupts, record, SafeStop(bridges.values(), interrupts), realtime,
+                     Arming(bridges.values(), on_armed), devices, *stalls]
         try:
-            return run_scenario(hil.scenario, out_dir=out_dir, progress=progress, prepared=prepared,
-                                components=bridges, observers=observers, engine="python",
-                                label=f"HIL {scenario.name}")
-        except BaseException:
+            result = run_scenario(hil.scenario, out_dir=out_dir, progress=progress, prepared=prepared,
+                                  components=bridges, observers=observers, engine="python",
+                                  label=f"HIL {scenario.name}")
+        except BaseException as e:
             if out_dir is not None and record.ran:  # what happened, for a run that did not complete
                 for o in observers:
                     for name, payload in o.files().items():
                         write_json(Path(out_dir) / name, payload)
+            if isinstance(e, KeyboardInterrupt) and record.ran:
+                raise _interrupted(interrupts.received or "SIGINT", bridges, out_dir) from e
             raise
         finally:
             realtime.finished(None)  # the runner skips finished() when arming fails; a no-op otherwise
+    if interrupts.ignored:  # a signal during the end of a complete run: the results are whole, and it still counts
+        raise _interrupted(interrupts.ignored[0], bridges, out_dir)
+    return result
+
+
+def _interrupted(signal_name: str, bridges: dict[str, CanArm], out_dir) -> Interrupted:
+    stops = []
+    for name, b in bridges.items():
+        kinds = {e.kind for e in b.supervisor.events}
+        if kinds & {"stop_unconfirmed", "stop_failed"}:
+            stops.append(f"{name}: safe stop NOT confirmed (its drives' heartbeat consumers stop it)")
+        elif b.supervisor.stop_from is None:
+            stops.append(f"{name}: not armed")
+        elif "disable_failed" in kinds:
+            stops.append(f"{name}: quick stop sent from cycle {b.supervisor.stop_from}, but disabling the drives "
+                         "failed (see events)")
+        else:
+            stops.append(f"{name}: stopped safely from cycle {b.supervisor.stop_from}")
+    where = f"; events in {Path(out_dir) / 'events.json'}" if out_dir is not None else ""
+    return Interrupted(signal_name, f"interrupted by {signal_name}: {'; '.join(stops)}{where}")
 
 
 def dry_run(scenario: Scenario, *, simulate: bool = False, progress: bool = True) -> dict:
@@ -214,12 +258,43 @@ def dry_run(scenario: Scenario, *, simulate: bool = False, progress: bool = True
     return {"dry_run": True, "armed": False, "bus_load": {n: b.load.describe() for n, b in bridges.items()}}
 
 
-def _faults(scenario: Scenario, hil: HilPlan, faults) -> dict[str, FaultPlan]:
+def run_cycles(scenario: Scenario) -> int:
+    """The number of run cycles (steps) of `scenario`: a fault's cycle is below it."""
+    return int(round(scenario.stop_time / scenario.step_size))
+
+
+def can_arms(scenario: Scenario) -> dict[str, BusConfig]:
+    """The ``backend = "can"`` instances of `scenario` and their can tables."""
+    return {n: inst.options for n, inst in scenario.instances.items() if isinstance(inst.options, BusConfig)}
+
+
+def check_faults(scenario: Scenario, faults: dict[str, FaultPlan] | None, *, simulate: bool = True,
+                 hil: HilPlan | None = None) -> dict[str, FaultPlan]:
+    """Every CAN arm's faults (none for an arm not named), each checked against its arm
+    and the run: the arm is a CAN arm, node ids are its drives', cycles are within
+    the run, every value has its shape (``FaultPlan.check``), and the faults the
+    simulated exoskeleton injects come with `simulate`.
+
+    Raises
+    ------
+    CosimError
+        ``faults[ARM]: ...``, naming the fault and the reason.
+    """
+    arms = can_arms(scenario) if hil is None else {hw.name: hw.config for hw in hil.arms}
     faults = dict(faults or {})
-    unknown = set(faults) - {hw.name for hw in hil.arms}
-    if unknown:
-        raise ScenarioError(scenario.source, "faults", f"{sorted(unknown)} are not CAN arms")
-    return {hw.name: faults.get(hw.name, FaultPlan()) for hw in hil.arms}
+    for name, plan in faults.items():
+        if name not in arms:
+            raise CosimError(f"faults[{name}]: {name} is not a CAN arm of {scenario.name} "
+                             f"(its CAN arms: {', '.join(arms)})")
+        try:
+            plan.check(node_ids=arms[name].node_ids, cycles=run_cycles(scenario))
+        except ValueError as e:
+            raise CosimError(f"faults[{name}]: {e}") from None
+        device = [f for f in plan.given() if f not in BRIDGE_SIDE]
+        if device and not simulate:
+            raise CosimError(f"faults[{name}]: {', '.join(device)} are injected by the simulated exoskeleton: "
+                             "they need --simulate")
+    return {name: faults.get(name, FaultPlan()) for name in arms}
 
 
 def _planned(scenario: Scenario, simulate: bool) -> HilPlan:

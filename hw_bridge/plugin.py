@@ -4,6 +4,7 @@ never imports hw_bridge; the heavy imports (canopen, cantools, the bridge) wait 
 scenario uses the backend or the command runs."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from orchestrator.cosim import Backend, CosimError, ScenarioError, summary
@@ -58,17 +59,23 @@ class Hil(Command):
     def run(self, args) -> int:
         from . import hil
         scenario = load_scenario(args)
-        faults = _faults(args.fault)
+        faults = _faults(args.fault, scenario, simulate=args.simulate)
         if not args.arm:
+            if faults:
+                raise CosimError("--fault: a dry run takes no step, so nothing is injected; add --arm")
             report = hil.dry_run(scenario, simulate=args.simulate, progress=not args.no_progress)
             for name, load in report["bus_load"].items():
                 print(f"{name}: configured; bus load {load}")
             print("dry run: the drives are configured and disabled; pass --arm to enable them and run")
             return 0
         out = args.out or Path("results") / scenario.name
-        result = hil.run(scenario, out_dir=out, simulate=args.simulate, faults=faults,
-                         paced=(not args.simulate) if args.paced is None else args.paced,
-                         progress=not args.no_progress)
+        try:
+            result = hil.run(scenario, out_dir=out, simulate=args.simulate, faults=faults,
+                             paced=(not args.simulate) if args.paced is None else args.paced,
+                             progress=not args.no_progress, on_armed=_announce)
+        except hil.Interrupted as e:  # after the safe stop: one line, no traceback
+            print(f"exo-cosim: {e}", file=sys.stderr)
+            return SAFE_STOP_EXIT
         print(hil.format_report(result.metadata["hil"]))
         for line in summary(result):
             print(line)
@@ -77,17 +84,41 @@ class Hil(Command):
         return SAFE_STOP_EXIT if hil.tripped(result.metadata["hil"]) else 0
 
 
-def _faults(texts: list[str]) -> dict:
-    """``--fault ARM.FAULT=VALUE`` options -> arm -> FaultPlan."""
-    from .sim.faults import FaultPlan
+def _announce(arms: list[str]) -> None:
+    print(f"armed: {', '.join(arms)}; running (Ctrl-C or SIGTERM stops safely)", flush=True)
+
+
+def _faults(texts: list[str], scenario, *, simulate: bool) -> dict:
+    """``--fault ARM.FAULT=VALUE`` options -> arm -> FaultPlan, each value checked at once
+    against the arm's can table and the run (``sim.faults.parse``; ``hil.run`` checks the
+    plans again, ``hil.check_faults``).
+
+    Raises
+    ------
+    CosimError
+        ``--fault TEXT: the reason``: not ARM.FAULT=VALUE, not a CAN arm, an unknown
+        fault, one given twice, a device fault without --simulate, a bad value.
+    """
+    from .hil import can_arms, run_cycles
+    from .sim.faults import BRIDGE_SIDE, SHAPES, FaultPlan, parse
+    arms, cycles = can_arms(scenario), run_cycles(scenario)
     tables: dict[str, dict] = {}
     for text in texts:
         key, value = parse_override(text, "--fault")
         arm, _, field = key.partition(".")
         if not field:
             raise CosimError(f"--fault {text!r}: expected ARM.FAULT=VALUE")
-        tables.setdefault(arm, {})[field] = value
-    try:
-        return {arm: FaultPlan.from_dict(table) for arm, table in tables.items()}
-    except (TypeError, ValueError) as e:
-        raise CosimError(f"--fault: {e}") from None
+        if arm not in arms:
+            raise CosimError(f"--fault {text}: {arm} is not a CAN arm of {scenario.name} (its CAN arms: "
+                             f"{', '.join(arms) or 'none'})")
+        if field not in SHAPES:
+            raise CosimError(f"--fault {text}: unknown fault(s) [{field!r}] (known: {', '.join(SHAPES)})")
+        if field in tables.setdefault(arm, {}):
+            raise CosimError(f"--fault {text}: {arm}.{field} is given twice")
+        if field not in BRIDGE_SIDE and not simulate:
+            raise CosimError(f"--fault {text}: the simulated exoskeleton injects {field}: it needs --simulate")
+        try:
+            tables[arm][field] = parse(field, value, node_ids=arms[arm].node_ids, cycles=cycles)
+        except ValueError as e:
+            raise CosimError(f"--fault {text}: {e}") from None
+    return {arm: FaultPlan(**table) for arm, table in tables.items()}

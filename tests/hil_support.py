@@ -8,6 +8,7 @@ import time
 import can
 
 from hw_bridge import hil
+from hw_bridge.protocol.transport import open_bus
 from hw_bridge.runtime.bridge import CanArm
 from hw_bridge.runtime.rt import Pacer
 from hw_bridge.sim.exoskeleton import SimExoskeleton
@@ -36,11 +37,14 @@ def device(scenario, hw, faults: FaultPlan | None = None) -> SimExoskeleton:
     return SimExoskeleton(hw.config, hw.name, hw.physics, params, faults).start()
 
 
-def bridge_and_device(scenario, faults: FaultPlan | None = None):
-    """A started simulated exoskeleton and an uninitialized bridge on one virtual bus."""
+def bridge_and_device(scenario, faults: FaultPlan | None = None, wrap_bus=None):
+    """A started simulated exoskeleton and an uninitialized bridge on one virtual bus;
+    `wrap_bus(bus, pacer)` gives the bus the bridge uses instead (a faulty one)."""
     hw = hardware(scenario)
     dev = device(scenario, hw, faults)
-    arm = CanArm.for_instance(scenario.instances[hw.name], scenario, pacer=Pacer(scenario.step_size, paced=False))
+    pacer = Pacer(scenario.step_size, paced=False)
+    bus = wrap_bus(open_bus(hw.config), pacer) if wrap_bus else None
+    arm = CanArm.for_instance(scenario.instances[hw.name], scenario, pacer=pacer, bus=bus)
     return arm, dev, hw
 
 

@@ -24,6 +24,8 @@ ARM = [{"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5},
 POINTS = {
     "exo_arm": ARM,
     "exo_arm5": ARM,
+    "exo_dual": [{"tau[1]": 0.6, "tau[4]": -0.3, "u[1]": 2.0, "u[5]": -1.5},
+                 {"tau[2]": -0.2, "tau[5]": 0.1, "u[3]": 3.0, "u[6]": -1.0, "sensor_lag": 0.002}],
     "human_hand": [{"t[1]": 0.1, "td[2]": 0.05, "tdd[1]": 0.2, "x_hand[1]": 0.12, "xd_hand[2]": 0.01},
                    {"t[2]": 0.4, "td[1]": -0.05, "x_hand[2]": 0.38, "prediction": False, "visual_delay": 0.0}],
     "target": [{}, {"kind": 1}],

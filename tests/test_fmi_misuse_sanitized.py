@@ -28,6 +28,19 @@ BAD_PARAMETERS = {
     ],
 }
 BAD_PARAMETERS["exo_arm5"] = BAD_PARAMETERS["exo_arm"]
+BAD_PARAMETERS["exo_dual"] = [c for c in BAD_PARAMETERS["exo_arm"] if not c.startswith("joint[2].axis")] + [
+    "joint[4].axis[1]=0,joint[4].axis[2]=0,joint[4].axis[3]=0@joint[4].axis[1]",  # the right arm's first axis
+    "joint[5].q0=2",                         # outside the pronation's limits
+    "contact_stiffness=1e7",                 # too stiff for RK4 at 1 ms between the pen and the board
+    "contact_stiffness=0",
+    "contact_damping=3000",                  # its decay too fast for RK4
+    "contact_friction_velocity=0",
+    "board_radius=0",
+    "board_thickness=0",
+    "path_radius=0.12@path_radius",          # the circle leaves the board
+    "board_inertia[1]=-0.1@board_inertia",
+    "board_mass=-1",
+]
 BAD_PARAMETERS["human_hand"] = [
     "visual_delay=-0.1",                     # a negative delay
     "visual_delay=2.0",                      # longer than the buffer holds

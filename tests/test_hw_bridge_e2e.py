@@ -15,8 +15,10 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +65,36 @@ def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
     assert meta["simulated"] and meta["git_revision"] and meta["fmus"]["arm_b"]["guid"]  # the pipeline's metadata
     device_log = json.loads((out / "device_log.json").read_text())["arm_a"]  # from the child process
     assert sum(row["cycle"] is not None for row in device_log) >= 10_000
+
+
+@pytest.mark.skipif(netns.available() is not None, reason=f"no private network namespace: {netns.available()}")
+def test_ctrl_c_to_the_process_group_stops_safely_against_the_device_in_its_child(tmp_path):
+    # a terminal's Ctrl-C reaches its whole process group: the simulated exoskeleton's child
+    # must keep answering (it has a session of its own) until the bridge's safe stop is done
+    out = tmp_path / "hil"
+    wide = [a for k in ("tpdo_missing_cycles", "sensor_missing_cycles", "stall_cycles")
+            for a in ("--set", f"instances.arm_a.can.safety.{k}=100000")]
+    cmd = netns.command(_hil(out, "udp_multicast", "239.74.163.4", ["--unpaced", *wide]))
+    cmd = [a.replace("scenario.stop_time=10.0", "scenario.stop_time=60.0") for a in cmd]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        armed = proc.stdout.readline()
+        assert armed.startswith("armed: arm_a"), armed + (proc.communicate(timeout=60)[1] if not armed else "")
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 3 and stderr.startswith("exo-cosim: interrupted by SIGINT"), stderr
+    trip = next(e for e in json.loads((out / "events.json").read_text())["events"] if e["trip"])
+    log = json.loads((out / "device_log.json").read_text())["arm_a"]  # written by the child when stopped
+    # the device's cycles lag the bridge's by any SYNC it lost on udp_multicast (ridden through here)
+    after = [row for row in log if row["cycle"] is not None and row["cycle"] >= trip["cycle"] + 2]
+    assert len(after) >= 2 and all(row["tau"] == [0.0, 0.0] for row in after)
+    assert log[-1]["states"] == ["SWITCH ON DISABLED"] * 2  # it answered until the stop was done
 
 
 @pytest.mark.skipif(not os.environ.get("EXO_COSIM_CAN"), reason="set EXO_COSIM_CAN=interface:channel for hardware")

@@ -17,7 +17,11 @@ import json
 import math
 import os
 import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
 import pytest
 
@@ -25,6 +29,7 @@ from hil_support import hil_scenario
 from hw_bridge import hil
 from hw_bridge.runtime import safety
 from hw_bridge.sim.faults import FaultPlan
+from orchestrator.cosim import CosimError
 
 AT = 200  # injection cycle
 
@@ -181,6 +186,64 @@ def test_send_errors(tmp_path):
     check(result, out, safety.SEND_ERROR, AT, 2)
 
 
+@pytest.mark.parametrize("bad_cycles", [1, 2, 3])
+def test_send_errors_are_counted_per_cycle_not_per_frame(tmp_path, bad_cycles):
+    # issue 18: one bad cycle (its SYNC and both RPDOs failing) was counted as 3 bad cycles
+    result, out = run_with(tmp_path, FaultPlan(send_errors=(AT, bad_cycles)))
+    bridge = bridge_report(result)
+    assert bridge["failed_sends"] == 3 * bad_cycles  # SYNC + 2 RPDOs; no heartbeat in a cycle whose commands failed
+    assert [e["cycle"] for e in bridge["events"] if e["kind"] == safety.SEND_ERROR][0] == AT
+    if bad_cycles < 3:
+        assert bridge["tripped"] is None
+    else:
+        check(result, out, safety.SEND_ERROR, AT + 2, 0)
+
+
+CONSUMER_SLACK = 0.015  # s: a timer thread's wake-up on a loaded machine
+
+
+def test_a_dead_bus_stops_the_drives_by_their_heartbeat_consumers(tmp_path):
+    # issue 18: with every send failing from cycle 300 neither the quick stop nor a SYNC reaches
+    # the drives; they checked their heartbeat consumer only at SYNC, so they stayed enabled with
+    # the last torque latched. Now each drive's consumer runs on its own clock.
+    dead = 300
+    result, out = run_with(tmp_path, FaultPlan(send_errors=(dead, 10_000)))
+    bridge = bridge_report(result)
+    assert (bridge["tripped"]["kind"], bridge["tripped"]["cycle"]) == (safety.SEND_ERROR, dead + 2)
+    assert any(e["kind"] == "stop_unconfirmed" for e in bridge["events"])
+    synced = [row for row in device_log(result) if row["cycle"] is not None]
+    last = synced[-1]  # the last SYNC the drives saw: they were enabled, with torque
+    assert last["cycle"] == dead - 1 and last["states"] == ["OPERATION ENABLED"] * 2 and any(last["permille"])
+    sc = result.scenario.instances["arm_a"].options.safety
+    timeout, period = sc.heartbeat_timeout_ms * 1e-3, sc.heartbeat_ms * 1e-3
+    events = result.metadata["hil"]["simulated_exoskeletons"]["arm_a"]["drive_events"]
+    assert sorted(e["node"] for e in events) == [1, 2]
+    for e in events:
+        assert (e["event"], e["state_before"], e["state"], e["permille"]) == \
+            ("heartbeat_consumer_expired", "OPERATION ENABLED", "FAULT", 0)
+        assert timeout <= e["t"] - e["last_heartbeat"] <= timeout + CONSUMER_SLACK
+        # from the bus's death: the bridge's last heartbeat was at most one period before it
+        assert e["t"] - last["t"] <= timeout + period + CONSUMER_SLACK
+    assert {e["kind"] for e in json.loads((out / "events.json").read_text())["events"]} >= {"stop_unconfirmed"}
+
+
+@pytest.mark.parametrize("faults, kind, bound", [
+    # drive 1's status TPDO is due in cycle 0 too: its fault bit is read before the EMCY
+    (FaultPlan(drive_fault=(0, 1)), safety.DRIVE_FAULT, 0), (FaultPlan(emcy=(0, 2)), safety.EMCY, 1),
+    (FaultPlan(heartbeat_loss=0), safety.HEARTBEAT_LOST, 500), (FaultPlan(sensor_spike=0), safety.SENSOR_IMPLAUSIBLE, 0),
+    (FaultPlan(burst=(0, 50)), "tpdo_missing", 2), (FaultPlan(send_errors=(0, 10)), safety.SEND_ERROR, 2),
+], ids=lambda v: v.given()[0] if isinstance(v, FaultPlan) else None)
+def test_a_fault_at_cycle_0_is_injected(tmp_path, faults, kind, bound):
+    # issue 18: the state faults (drive fault, EMCY, heartbeat loss) at cycle 0 were silently skipped
+    result, out = run_with(tmp_path, faults, stop_time=1.0)
+    check(result, out, kind, 0, bound)
+    injected = result.metadata["hil"]["simulated_exoskeletons"]["arm_a"]["injected"]
+    if faults.drive_fault or faults.emcy or faults.heartbeat_loss is not None or faults.burst:
+        assert injected[0]["cycle"] == 0
+    if faults.drive_fault or faults.emcy:
+        assert any(e["kind"] == safety.EMCY and e["cycle"] == 0 for e in bridge_report(result)["events"])
+
+
 def test_barrier_violation_reported_by_the_controller(tmp_path):
     # the arm starts 1 cm off the target, outside a 5 mm safe region: the controller flags it
     result, out = run_with(tmp_path, keyed={("instances", "arm_a", "parameters", "joint.q0"): [0.53, 1.56130958]},
@@ -193,12 +256,85 @@ def test_barrier_violation_reported_by_the_controller(tmp_path):
 def test_deadline_overruns(tmp_path):
     # paced, with 12 ms of extra work per cycle from cycle 100: 5 late cycles in a row trip.
     # The simulated device in this process cannot answer every SYNC within a 0.8 ms
-    # deadline, so this test paces at 4 ms (250 Hz): it is about the loop, not the device.
+    # deadline, so this test paces at 4 ms (250 Hz): it is about the loop, not the device, whose
+    # late answers on a loaded machine are not what it checks (the frame watchdogs are widened).
+    wide = {f"instances.arm_a.can.safety.{k}": 1000 for k in ("tpdo_missing_cycles", "sensor_missing_cycles")}
     result, out = run_with(tmp_path, FaultPlan(loop_stall=(100, 50, 0.012)), paced=True, stop_time=1.0,
-                           **{"scenario.step_size": 0.004})
+                           **{"scenario.step_size": 0.004}, **wide)
     trip = check(result, out, safety.DEADLINE_OVERRUN, 100, 6)
     misses = result.metadata["hil"]["timing"]["deadline_miss_cycles"]
     assert set(range(trip["cycle"] - 4, trip["cycle"] + 1)) <= set(misses)  # the 5 in a row, each recorded
+
+
+def test_two_arms_make_their_safe_stop_together(tmp_path):
+    # each arm on its own bus: at the end both get quick stop in the same cycles, so that
+    # neither holds its last torque while the other stops and is disabled
+    scenario = hil_scenario(0.3)
+    can_b = dict(scenario.instances["arm_a"].raw_options, channel=scenario.instances["arm_a"].options.channel + "-b")
+    scenario = scenario.with_overrides({"instances.arm_b.backend": "can", "instances.arm_b.can": can_b})
+    result = hil.run(scenario, out_dir=tmp_path / "hil", simulate=True, paced=False, progress=False)
+    report = result.metadata["hil"]
+    assert set(report["bridges"]) == {"arm_a", "arm_b"} and not hil.tripped(report)
+    logs = result.files["device_log.json"]
+    # stop cycles 300-304; the drives apply zero torque from SYNC 301 (the quick stop of 300)
+    stop = {arm: [row for row in logs[arm] if row["cycle"] is not None and row["cycle"] >= 300] for arm in logs}
+    for rows in stop.values():
+        assert len(rows) == 5 and all(row["tau"] == [0.0, 0.0] for row in rows[1:])
+        assert rows[1]["states"] == ["QUICK STOP ACTIVE"] * 2 and rows[-1]["states"] == ["SWITCH ON DISABLED"] * 2
+    a, b = stop["arm_a"], stop["arm_b"]
+    assert a[0]["t"] < b[-1]["t"] and b[0]["t"] < a[-1]["t"]  # the two stops overlap in time
+
+
+@pytest.mark.parametrize("args, message", [
+    # arity and shape
+    (["arm_a.burst=[2000]"], "arm_a.burst=[2000]: expected [first cycle, cycles]"),
+    (["arm_a.delay=[10, 5]"], "expected [first cycle, cycles, seconds]"),
+    (["arm_a.sensor_stall=[1, 2]"], "expected one cycle, not a list"),
+    # types: a string, a float or a boolean where an integer goes, a string where a number goes
+    (["arm_a.drive_fault=soon"], "expected [cycle, node id]"),
+    (["arm_a.heartbeat_loss=soon"], 'cycle "soon" is not an integer'),
+    (["arm_a.sensor_spike=1.5"], "cycle 1.5 is not an integer"),
+    (["arm_a.wrong_length=true"], "cycle true is not an integer"),
+    (["arm_a.drop=lots"], 'probability "lots" is not a finite number'),
+    (["arm_a.loop_stall=[10, 5, nan]"], "seconds NaN is not a finite number"),
+    # ranges: node ids of the arm, cycles within the run, counts, probabilities, seconds
+    (["arm_a.drive_fault=[200, 9]"], "node id 9 is not one of the arm's drives (node_ids [1, 2])"),
+    (["arm_a.emcy=[200, 0]"], "node id 0 is not one of the arm's drives"),
+    (["arm_a.heartbeat_loss=-1"], "cycle -1 is negative"),
+    (["arm_a.send_errors=[-5, 3]"], "first cycle -5 is negative"),
+    (["arm_a.sensor_silent=20000"], "cycle 20000 is not in the run (cycles 0 to 19999)"),
+    (["arm_a.burst=[10, 0]"], "0 cycles: at least 1"),
+    (["arm_a.drop=1.5"], "probability 1.5 is not in [0, 1]"),
+    (["arm_a.drop=-0.1"], "probability -0.1 is not in [0, 1]"),
+    (["arm_a.delay=[10, 5, 0]"], "0 s is not in (0, 10] s"),
+    (["arm_a.seed=-1"], "seed -1 is negative"),
+    # the arm and the option itself
+    (["arm_b.drop=0.1"], "arm_b is not a CAN arm of EX2_hil (its CAN arms: arm_a)"),
+    (["arm_a=0.1"], "expected ARM.FAULT=VALUE"),
+    (["arm_a.colour=1"], "unknown fault(s) ['colour']"),
+    (["arm_a.drop=0.1", "arm_a.drop=0.2"], "arm_a.drop is given twice"),
+])
+def test_bad_fault_values_are_refused_at_parse_time(capsys, args, message):
+    # issue 18: these crashed the simulated device's thread, printed a traceback or were accepted
+    from orchestrator import cli
+    faults = [a for arg in args for a in ("--fault", arg)]
+    assert cli.main(["hil", "EX2_hil", "--simulate", "--arm", "--no-progress", *faults]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("exo-cosim: error: --fault ") and message in err[0], captured.err
+    assert not captured.out  # refused before anything ran
+
+
+def test_faults_need_a_run_and_device_faults_need_the_simulated_exoskeleton(capsys):
+    from orchestrator import cli
+    assert cli.main(["hil", "EX2_hil", "--simulate", "--fault", "arm_a.drop=0.1"]) == 2
+    assert "a dry run takes no step" in capsys.readouterr().err
+    assert cli.main(["hil", "EX2_hil", "--arm", "--fault", "arm_a.drop=0.1"]) == 2
+    assert "the simulated exoskeleton injects drop: it needs --simulate" in capsys.readouterr().err
+    with pytest.raises(CosimError, match=r"faults\[arm_a\]: drive_fault=\[5, 9\]: node id 9 is not one"):
+        hil.run(hil_scenario(), simulate=True, faults={"arm_a": FaultPlan(drive_fault=(5, 9))}, progress=False)
+    with pytest.raises(CosimError, match=r"faults\[arm_b\]: arm_b is not a CAN arm"):
+        hil.run(hil_scenario(), simulate=True, faults={"arm_b": FaultPlan()}, progress=False)
 
 
 def test_ctrl_c_ends_in_a_safe_stop(tmp_path):
@@ -215,3 +351,50 @@ def test_ctrl_c_ends_in_a_safe_stop(tmp_path):
     log = json.loads((tmp_path / "hil" / "device_log.json").read_text())["arm_a"]
     stop_cycle = trips[0]["cycle"]
     assert all(row["tau"] == [0.0, 0.0] for row in log if row["cycle"] is not None and row["cycle"] >= stop_cycle + 2)
+
+
+ROOT = Path(__file__).resolve().parent.parent
+# only the signal may stop these runs: the frame and heartbeat watchdogs are widened
+WIDE = [f"instances.arm_a.can.safety.{key}={value}" for key, value in (
+    ("tpdo_missing_cycles", 100_000), ("sensor_missing_cycles", 100_000), ("stall_cycles", 100_000),
+    ("heartbeat_timeout_ms", 2000))]
+
+
+def _sigint_default():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a child of a non-interactive shell's background job ignores it
+
+
+@pytest.mark.parametrize("signals", [["SIGTERM"], ["SIGINT"], ["SIGTERM", "SIGINT"]], ids="+".join)
+def test_a_signal_during_hil_makes_a_safe_stop_and_exits_3(tmp_path, signals):
+    # issue 18: SIGTERM ended hil without a safe stop, leaving a real arm to its heartbeat timeout;
+    # a second signal must not interrupt the stop either
+    out = tmp_path / "hil"
+    cmd = [sys.executable, "-m", "orchestrator", "hil", "EX2_hil", "--simulate", "--arm", "--unpaced",
+           "--no-progress", "--out", str(out), "--set", "scenario.stop_time=60", *(a for w in WIDE for a in ("--set", w))]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_default)
+    try:
+        armed = proc.stdout.readline()  # printed once the drives are enabled
+        assert armed.startswith("armed: arm_a"), armed + (proc.communicate(timeout=60)[1] if not armed else "")
+        time.sleep(1.0)
+        for name in signals:
+            proc.send_signal(getattr(signal, name))
+            time.sleep(0.02)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 3, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"exo-cosim: interrupted by {signals[0]}: arm_a: stopped safely "
+                                                   "from cycle "), stderr
+    assert "Traceback" not in stdout
+    events = json.loads((out / "events.json").read_text())["events"]
+    trips = [e for e in events if e["trip"]]
+    assert len(trips) == 1 and trips[0]["kind"] == safety.INTERRUPTED and signals[0] in trips[0]["detail"], trips
+    assert trips[0]["cycle"] > 100  # it ran before the signal came
+    log = json.loads((out / "device_log.json").read_text())["arm_a"]
+    after = [row for row in log if row["cycle"] is not None and row["cycle"] >= trips[0]["cycle"] + 2]
+    assert after and all(row["tau"] == [0.0, 0.0] and row["permille"] == [0, 0] for row in after)
+    assert log[-1]["states"] == ["SWITCH ON DISABLED"] * 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import random
 import struct
+import time
 from pathlib import Path
 
 import can
@@ -26,7 +27,9 @@ from hw_bridge.protocol.scaling import ForceScaling, JointScaling, ScalingError
 from hw_bridge.protocol.transport import EchoFilter
 from hw_bridge.runtime import safety
 from hw_bridge.runtime.bridge import CanArm
+from hw_bridge.runtime.rt import Pacer
 from hw_bridge.sim.drive import SimDrive
+from hw_bridge.sim.faults import FaultyBus
 from orchestrator.cosim import ComponentError, PortRef, ScenarioError, Table, build, load, require_simulation
 from orchestrator.experiments import run as run_experiment
 
@@ -237,6 +240,69 @@ def test_cycle_sends_sync_counter_and_scaled_torque_and_reads_back_the_arm(rig):
                                l1 * math.sin(q_bridge[0]) + l2 * math.sin(q_bridge.sum())], abs=1e-12)
     statusframes = {m.arbitration_id for m in sniffer.frames if 0x281 <= m.arbitration_id <= 0x282}
     assert statusframes == {0x281, 0x282}
+
+
+def test_the_drives_heartbeat_consumers_are_switched_off_once_the_drives_are_disabled(rig):
+    arm, device, hw = rig
+    arm.initialize(0.0)
+    arm.arm()
+    for k in range(5):
+        arm.step(k * 1e-3, 1e-3)
+    timeout = hw.config.safety.heartbeat_timeout_ms * 1e-3
+    assert all(d.consumer.timeout == timeout and d.consumer.seen is not None for d in device.drives)
+    arm.terminate()
+    time.sleep(2 * timeout)  # the bridge has left the bus: a consumer still on would fault the drives
+    assert [d.state for d in device.drives] == ["SWITCH ON DISABLED"] * 2 and not device.drive_events
+    assert [d.consumer.value for d in device.drives] == [0, 0]
+
+
+class _CommandsFail(FaultyBus):
+    """From its first cycle on, every send fails but the bridge's heartbeat."""
+
+    def send(self, msg, timeout=None):
+        if msg.arbitration_id == 0x700 + ARM_MASTER_ID:
+            return self.inner.send(msg, timeout)
+        return super().send(msg, timeout)
+
+
+ARM_MASTER_ID = 127
+
+
+def test_no_heartbeat_goes_out_in_a_cycle_whose_commands_failed():
+    # the heartbeat tells the drives that the bridge commands them: on a bus that loses the SYNC
+    # and the RPDOs (the quick stop too) the drives' consumers must stop them, even if the
+    # heartbeat frame alone would pass
+    arm, device, hw = bridge_and_device(hil_scenario(), wrap_bus=lambda bus, pacer: _CommandsFail(
+        bus, 20, 10 ** 6, cycle=lambda: pacer.cycle))
+    assert hw.config.master_id == ARM_MASTER_ID
+    try:
+        arm.initialize(0.0)
+        arm.arm()
+        handle = arm.resolve(["tau[1]", "tau[2]", "violation"])
+        give_up = time.perf_counter() + 1.0
+        k = 0
+        while len(device.drive_events) < 2 and time.perf_counter() < give_up:
+            arm.set_inputs(handle, np.array([0.5, 0.1, 0.0]))
+            arm.step(k * 1e-3, 1e-3)
+            k += 1
+    finally:
+        arm.terminate()
+        device.stop()
+    assert arm.supervisor.tripped.kind == safety.SEND_ERROR and arm.supervisor.tripped.cycle == 22
+    assert sorted((e["node"], e["state_before"], e["state"]) for e in device.drive_events) == \
+        [(1, "OPERATION ENABLED", "FAULT"), (2, "OPERATION ENABLED", "FAULT")]
+    assert device.log[-1]["cycle"] == 19  # no SYNC after the bus failed
+
+
+def test_each_bus_has_its_own_deadline_from_its_own_sync():
+    # two arms on two buses: the second bus's SYNC leaves after the first's, and its answers are
+    # due as long after it (a shared deadline left it less time and it missed more often)
+    pacer = Pacer(1e-3, deadline=0.8)
+    assert pacer.wait(0)
+    t = time.perf_counter()
+    assert pacer.synced(0, t) == 0.0 and pacer.synced(0, t + 2e-4) == pytest.approx(2e-4)
+    assert pacer.cycle_deadline(0, pacer.synced(0, t + 2e-4)) - pacer.cycle_deadline(0) == pytest.approx(2e-4)
+    assert pacer.synced(1, t + 1e-3) == 0.0  # a new cycle: its first SYNC
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), 30.5])

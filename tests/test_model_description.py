@@ -18,6 +18,7 @@ from orchestrator.cosim.fmu import FmuComponent
 RUN = {
     "exo_arm": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
     "exo_arm5": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[2]", "x_hand[1]"]),
+    "exo_dual": ({"tau[1]": 0.8, "u[1]": 3.0}, ["q[1]", "q[4]", "x_hand[1]", "x_co[3]", "board_force[3]"]),
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
     "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
     "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2}, ["t_hat[1]", "K_hat[1]", "f_hat[2]"]),
@@ -116,6 +117,7 @@ def test_the_named_values_cover_the_integer_selectors():
         ("target", "kind"): {"multisine": 0, "circle": 1, "table": 2},
         ("intention_estimator", "mode"): {"goal_integration": 0, "adaptive_impedance": 1},
         ("blf_controller", "mode"): {"region_blf": 0, "impedance": 1, "pd": 2, "tan_blf": 3},
+        ("human_hand", "mode"): {"tracking": 0, "limb_impedance": 1},
     }
 
 

@@ -18,6 +18,10 @@ ARM = ({"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5, "sensor_noise"
 CASES = {
     "exo_arm": ARM,
     "exo_arm5": ARM,
+    # both arms, both hands, the board's sensor and the contact (the pen starts on the board)
+    "exo_dual": ({"tau[1]": 0.6, "tau[4]": -0.3, "u[1]": 2.0, "u[5]": -1.5, "sensor_noise": 0.2},
+                 ["q[1]", "q[4]", "qd[2]", "x[4]", "x_hand[2]", "f_sensor[1]", "xdd[5]", "tau_applied[1]",
+                  "lambda_n", "x_co[2]", "board_force[3]", "board_torque[1]"]),
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "x_hand[2]": -0.02, "motor_noise": 0.1, "visual_noise": 0.001,
                     "tremor_amplitude": 0.5},
                    ["u[1]", "u[2]", "t_perceived[1]", "td_perceived[2]", "intention[1]"]),

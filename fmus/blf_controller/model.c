@@ -44,6 +44,7 @@
  * with sigma_i = sigma_a / (t+1)^2, omega_i = omega_a / (t+1)^2 (Definition 5.1), H the
  * controller model's inertia matrix, and vartheta' analytic. V1 reports the tan-type
  * barrier eps^2/pi tan(pi s). */
+#include <float.h>
 #include <math.h>
 #include <string.h>
 
@@ -289,8 +290,10 @@ fmi2Status model_validate(Instance *c)
     st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
     if (st <= fmi2Warning) {
         double kd = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
-        st = fmu_worst(st, fmu_require(c, kd > 0.0 && isfinite(kd), VR_K_i,
-                                       "gives a barrier k_d that is not a positive finite number"));
+        /* V1 takes the logarithm of k_d^2 over max(k_d^2 - P^2, 1e-30 k_d^2): both must be normal */
+        st = fmu_worst(st, fmu_require(c, kd > 0.0 && isfinite(kd * kd) && 1e-30 * (kd * kd) >= DBL_MIN, VR_K_i,
+                                       "gives a barrier k_d = K_i (r_safe^2 - r^2)^N outside [1.5e-139, 1.3e154], "
+                                       "whose square underflows or overflows"));
     }
     return st;
 }
@@ -299,6 +302,7 @@ fmi2Status model_initialize(Instance *c)
 {
     memcpy(S(theta), V(theta0), sizeof S(theta));
     memcpy(S(theta_f), V(theta_friction0), sizeof S(theta_f));
+    memset(S(c_hat), 0, sizeof S(c_hat)); /* zero after fmi2Reset too: a restored state cannot leave others */
     S(k_d) = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
     return fmi2OK;
 }
@@ -363,4 +367,19 @@ void model_update_outputs(Instance *c)
     memcpy(V(theta_hat), S(theta), sizeof S(theta));
     memcpy(V(c_hat), S(c_hat), sizeof S(c_hat));
     memcpy(V(theta_friction_hat), S(theta_f), sizeof S(theta_f));
+}
+
+/* A restored state: finite estimates and, past initialization, the barrier k_d that
+ * the parameters give. */
+fmi2Status model_validate_state(Instance *c, int initialized)
+{
+    double kd;
+    fmi2Status st = fmu_state_finite(c, S(theta), K, "theta");
+    st = fmu_worst(st, fmu_state_finite(c, S(c_hat), 4, "c_hat"));
+    st = fmu_worst(st, fmu_state_finite(c, S(theta_f), 2, "theta_f"));
+    st = fmu_worst(st, fmu_state_finite(c, &S(k_d), 1, "k_d"));
+    if (!initialized || st > fmi2Warning) return st;
+    kd = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
+    return fmu_state_require(c, fabs(S(k_d) - kd) <= 1e-12 * kd, "k_d",
+                             "is not the barrier K_i (r_safe^2 - r^2)^N of the parameters");
 }

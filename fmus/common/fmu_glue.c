@@ -21,6 +21,14 @@ typedef struct {
     char guid[40];
 } SnapshotHeader;
 
+/* An FMU state in memory, and its serialized bytes: the header, then the core. */
+typedef struct {
+    SnapshotHeader h;
+    InstanceCore core;
+} Snapshot;
+typedef char snapshot_bytes_are_header_then_core[sizeof(Snapshot) == sizeof(SnapshotHeader) + sizeof(InstanceCore)
+                                                     ? 1 : -1];
+
 /* ------------------------------------------------------------------ logging */
 fmi2Status fmu_worst(fmi2Status a, fmi2Status b) { return a > b ? a : b; }
 
@@ -70,6 +78,36 @@ double fmu_time(const Instance *c)
     return c->core.t_start + (double)c->core.ticks * c->core.h_internal + c->core.offset;
 }
 
+/* ------------------------------------------------------------------ restored-state checks */
+fmi2Status fmu_state_require(Instance *c, int ok, const char *field, const char *why)
+{
+    if (ok) return fmi2OK;
+    LOG_ERROR(c, "%s: restored state: %s %s; the state is refused", c->checking ? c->checking : "fmi2SetFMUstate",
+              field, why);
+    return fmi2Error;
+}
+
+fmi2Status fmu_state_finite(Instance *c, const double *x, size_t n, const char *field)
+{
+    size_t k;
+    for (k = 0; k < n; k++) {
+        if (!isfinite(x[k])) {
+            char why[96];
+            snprintf(why, sizeof why, "element %lu is %g, not a finite number", (unsigned long)k, x[k]);
+            return fmu_state_require(c, 0, field, why);
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmu_state_rng(Instance *c, const uint64_t s[4], double spare, int has_spare, const char *field)
+{
+    fmi2Status st = fmu_state_require(c, has_spare == 0 || has_spare == 1, field, "has a spare flag other than 0 or 1");
+    st = fmu_worst(st, fmu_state_require(c, isfinite(spare), field, "has a non-finite spare normal sample"));
+    return fmu_worst(st, fmu_state_require(c, (s[0] | s[1] | s[2] | s[3]) != 0, field,
+                                           "is all zero, a state the generator never leaves"));
+}
+
 /* ------------------------------------------------------------------ guards */
 static const char *state_name(FmuMachineState s)
 {
@@ -83,6 +121,9 @@ static const char *state_name(FmuMachineState s)
     default: return "fatal";
     }
 }
+
+#define GRID_STATES (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED) /* past initialization */
+#define MAX_TICKS 9007199254740992.0 /* 2^53: internal steps are counted exactly below it */
 
 /* Every call goes through this: NULL instance, illegal state. */
 static int allowed(Instance *c, const char *fn, unsigned states)
@@ -225,12 +266,89 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
     return fmi2OK;
 }
 
-static fmi2Status initialize(Instance *c)
+/* ------------------------------------------------------------------ finite outputs */
+/* The Real outputs as they were before a recomputation, so that a failed one is undone. */
+typedef struct {
+    double x[MODEL_NUM_REAL_OUTPUTS > 0 ? MODEL_NUM_REAL_OUTPUTS : 1];
+} OutputBackup;
+
+static double *real_output(Instance *c, int k)
+{
+    return (double *)((char *)&c->core.v + MODEL_VARIABLES[MODEL_REAL_OUTPUTS[k]].offset);
+}
+
+static void save_outputs(Instance *c, OutputBackup *b)
+{
+    int k;
+    for (k = 0; k < MODEL_NUM_REAL_OUTPUTS; k++) b->x[k] = *real_output(c, k);
+}
+
+static void restore_outputs(Instance *c, const OutputBackup *b)
+{
+    int k;
+    for (k = 0; k < MODEL_NUM_REAL_OUTPUTS; k++) *real_output(c, k) = b->x[k];
+}
+
+/* Nonzero if every Real output is finite; otherwise logs the first that is not, with
+ * status (fmi2Error or fmi2Discard), and returns 0. */
+static int outputs_finite(Instance *c, const char *fn, fmi2Status status)
+{
+    int k;
+    for (k = 0; k < MODEL_NUM_REAL_OUTPUTS; k++) {
+        double x = *real_output(c, k), largest = -1.0;
+        fmi2ValueReference vr, arg = 0;
+        char cause[320];
+        if (isfinite(x)) continue;
+        for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) { /* the input of largest magnitude, as a hint */
+            const VariableInfo *vi = &MODEL_VARIABLES[vr];
+            double in;
+            if (vi->type != VT_REAL || vi->causality != CAUS_INPUT) continue;
+            in = fabs(*(const double *)((const char *)&c->core.v + vi->offset));
+            if (in > largest) {
+                largest = in;
+                arg = vr;
+            }
+        }
+        if (largest >= 0.0)
+            snprintf(cause, sizeof cause, "a parameter, an input or the time is too large or too small for the "
+                     "model; largest input: %s = %g", MODEL_VARIABLES[arg].name,
+                     *(const double *)((const char *)&c->core.v + MODEL_VARIABLES[arg].offset));
+        else
+            snprintf(cause, sizeof cause, "a parameter or the time is too large or too small for the model");
+        fmu_log(c, status, status == fmi2Discard ? "logStatusWarning" : "logStatusError",
+                "%s: output %s = %g at t = %.17g is not finite (%s); %s", fn,
+                MODEL_VARIABLES[MODEL_REAL_OUTPUTS[k]].name, x, fmu_time(c), cause,
+                status == fmi2Discard ? "the step is discarded, the outputs keep their last finite values"
+                                      : "the outputs keep their last finite values");
+        return 0;
+    }
+    return 1;
+}
+
+/* model_update_outputs, undone (and fmi2Error) if an output is not finite. */
+static fmi2Status update_outputs(Instance *c, const char *fn)
+{
+    OutputBackup b;
+    save_outputs(c, &b);
+    model_update_outputs(c);
+    if (outputs_finite(c, fn, fmi2Error)) return fmi2OK;
+    restore_outputs(c, &b);
+    return fmi2Error;
+}
+
+static fmi2Status initialize(Instance *c, const char *fn)
 {
     fmi2Status status;
     double h = MODEL_INTERNAL_STEP(&c->core.v);
-    if (!(h > 0.0) || !isfinite(h)) {
-        LOG_ERROR(c, "parameter %s: the internal step must be > 0 s, got %g", fmu_var_name(MODEL_INTERNAL_STEP_VR), h);
+    if (!(h >= FMU_MIN_INTERNAL_STEP) || !isfinite(h)) {
+        LOG_ERROR(c, "parameter %s: the internal step must be at least %g s, got %g (and one fmi2DoStep takes at "
+                     "most %d internal steps)", fmu_var_name(MODEL_INTERNAL_STEP_VR), FMU_MIN_INTERNAL_STEP, h,
+                  FMU_MAX_SUBSTEPS);
+        return fmi2Error;
+    }
+    if (!(c->core.t_start + h > c->core.t_start)) {
+        LOG_ERROR(c, "%s: the start time %g is too large for internal steps of %g s (t + h rounds back to t in "
+                     "double precision)", fn, c->core.t_start, h);
         return fmi2Error;
     }
     c->core.h_internal = h;
@@ -238,7 +356,8 @@ static fmi2Status initialize(Instance *c)
     if (status > fmi2Warning) return status;
     status = fmu_worst(status, model_initialize(c));
     if (status > fmi2Warning) return status;
-    model_update_outputs(c);
+    status = fmu_worst(status, update_outputs(c, fn));
+    if (status > fmi2Warning) return status;
     c->core.outputs_dirty = 0;
     return status;
 }
@@ -255,7 +374,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component)
 {
     fmi2Status status;
     GUARD("fmi2ExitInitializationMode", ST_INIT_MODE);
-    status = initialize(c);
+    status = initialize(c, "fmi2ExitInitializationMode");
     if (status > fmi2Warning) return finish(c, status);
     c->core.ticks = 0;
     c->core.offset = 0.0;
@@ -295,13 +414,14 @@ static int check_vr(Instance *c, const char *fn, fmi2ValueReference vr, VarType 
 
 /* Outputs are computed lazily: in initialization mode from the parameters,
  * afterwards from the state and the latest inputs. */
-static fmi2Status refresh_outputs(Instance *c)
+static fmi2Status refresh_outputs(Instance *c, const char *fn)
 {
+    fmi2Status status = fmi2OK;
     if (!c->core.outputs_dirty) return fmi2OK;
-    if (c->core.state == ST_INIT_MODE) return initialize(c);
-    if (c->core.state == ST_STEP_COMPLETE) model_update_outputs(c);
+    if (c->core.state == ST_INIT_MODE) return initialize(c, fn);
+    if (c->core.state == ST_STEP_COMPLETE) status = update_outputs(c, fn);
     c->core.outputs_dirty = 0;
-    return fmi2OK;
+    return status;
 }
 
 static void *value_ptr(Instance *c, fmi2ValueReference vr)
@@ -317,7 +437,7 @@ static fmi2Status get_values(Instance *c, const char *fn, const fmi2ValueReferen
     if (!check_array_args(c, fn, vr, nvr, out)) return finish(c, fmi2Error);
     for (k = 0; k < nvr; k++)
         if (!check_vr(c, fn, vr[k], type)) return finish(c, fmi2Error);
-    status = refresh_outputs(c);
+    status = refresh_outputs(c, fn);
     if (status > fmi2Warning) return finish(c, status);
     for (k = 0; k < nvr; k++) {
         if (type == VT_REAL) ((fmi2Real *)out)[k] = *(const double *)value_ptr(c, vr[k]);
@@ -415,7 +535,7 @@ fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[],
     if (!check_array_args(c, "fmi2GetString", vr, nvr, value)) return finish(c, fmi2Error);
     for (k = 0; k < nvr; k++)
         if (!check_vr(c, "fmi2GetString", vr[k], VT_STRING)) return finish(c, fmi2Error);
-    status = refresh_outputs(c);
+    status = refresh_outputs(c, "fmi2GetString");
     if (status > fmi2Warning) return finish(c, status);
     for (k = 0; k < nvr; k++) value[k] = (const char *)value_ptr(c, vr[k]);
     return status;
@@ -462,40 +582,209 @@ fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[],
 }
 
 /* ------------------------------------------------------------------ FMU state */
+/* A restored state is checked whole before any of it is taken: the glue's own fields
+ * against each other, every variable against its declared bounds, the parameters by
+ * model_validate (past initialization) and the ModelState by model_validate_state. */
+static fmi2Status check_variables(Instance *t)
+{
+    fmi2ValueReference vr;
+    for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) {
+        const VariableInfo *vi = &MODEL_VARIABLES[vr];
+        const char *p = (const char *)&t->core.v + vi->offset;
+        char why[160];
+        double x;
+        int i = 0;
+        if (vi->type == VT_STRING) {
+            if (memchr(p, '\0', FMU_STRING_CAPACITY)) continue;
+            snprintf(why, sizeof why, "is not a string of at most %d bytes", FMU_STRING_CAPACITY - 1);
+            return fmu_state_require(t, 0, vi->name, why);
+        }
+        if (vi->type == VT_REAL) {
+            memcpy(&x, p, sizeof x);
+        } else {
+            memcpy(&i, p, sizeof i);
+            x = (double)i;
+        }
+        if (vi->type == VT_BOOLEAN && i != 0 && i != 1) {
+            snprintf(why, sizeof why, "= %d is not a Boolean (0 or 1)", i);
+            return fmu_state_require(t, 0, vi->name, why);
+        }
+        if (!isfinite(x)) {
+            snprintf(why, sizeof why, "= %g is not finite", x);
+            return fmu_state_require(t, 0, vi->name, why);
+        }
+        if ((vi->causality == CAUS_PARAMETER || vi->causality == CAUS_INPUT) && (x < vi->min || x > vi->max)) {
+            snprintf(why, sizeof why, "= %.17g is outside its bounds [%g, %g]", x, vi->min, vi->max);
+            return fmu_state_require(t, 0, vi->name, why);
+        }
+    }
+    return fmi2OK;
+}
+
+static fmi2Status check_core(Instance *t)
+{
+    const InstanceCore *k = &t->core;
+    double h = k->h_internal, step = MODEL_INTERNAL_STEP(&k->v);
+    unsigned state;
+    int past_init, before_init;
+    char why[200];
+    fmi2Status st;
+    memcpy(&state, &k->state, sizeof state);
+    switch (state) {
+    case ST_INSTANTIATED: case ST_INIT_MODE: case ST_STEP_COMPLETE: case ST_STEP_FAILED: case ST_TERMINATED:
+    case ST_ERROR:
+        break;
+    default:
+        snprintf(why, sizeof why, "= %u is not a machine state a state can be taken in (instantiated, "
+                 "initialization mode, step complete, step failed, terminated, error)", state);
+        return fmu_state_require(t, 0, "state", why);
+    }
+    past_init = (state & GRID_STATES) != 0;
+    before_init = (state & (ST_INSTANTIATED | ST_INIT_MODE)) != 0;
+    st = fmu_state_require(t, k->outputs_dirty == 0 || k->outputs_dirty == 1, "outputs_dirty", "is not 0 or 1");
+    st = fmu_worst(st, fmu_state_require(t, isfinite(k->t_start), "t_start", "is not finite"));
+    if (st > fmi2Warning) return st;
+    if (before_init || h == 0.0) {
+        snprintf(why, sizeof why, "= '%s' with h_internal = %g, but ticks = %llu and offset = %g: time has passed",
+                 state_name((FmuMachineState)state), h, (unsigned long long)k->ticks, k->offset);
+        st = fmu_state_require(t, k->ticks == 0 && k->offset == 0.0, "state", why);
+    }
+    if (state == ST_INSTANTIATED)
+        st = fmu_worst(st, fmu_state_require(t, h == 0.0, "h_internal", "is set before initialization"));
+    if (st <= fmi2Warning && (past_init || h != 0.0)) {
+        snprintf(why, sizeof why, "= %g s is not an internal step in [%g, %g] s", h, FMU_MIN_INTERNAL_STEP,
+                 MODEL_VARIABLES[MODEL_INTERNAL_STEP_VR].max);
+        st = fmu_state_require(t, h >= FMU_MIN_INTERNAL_STEP && h <= MODEL_VARIABLES[MODEL_INTERNAL_STEP_VR].max,
+                               "h_internal", why);
+        if (st > fmi2Warning) return st;
+        snprintf(why, sizeof why, "= %g s is not within one internal step %s the grid point", k->offset,
+                 MODEL_SAMPLED ? "before" : "after");
+        st = fmu_state_require(t, MODEL_SAMPLED ? (k->offset <= 0.0 && k->offset > -h)
+                                                : (k->offset >= 0.0 && k->offset < h), "offset", why);
+        snprintf(why, sizeof why, "= %llu internal steps is beyond 2^53", (unsigned long long)k->ticks);
+        st = fmu_worst(st, fmu_state_require(t, (double)k->ticks < MAX_TICKS, "ticks", why));
+        if (st <= fmi2Warning)
+            st = fmu_state_require(t, isfinite(fmu_time(t)), "ticks", "give a time that is not finite");
+        if (st <= fmi2Warning && past_init)
+            st = fmu_state_require(t, k->t_start + h > k->t_start, "t_start",
+                                   "is too large for the internal step (t + h rounds back to t)");
+    }
+    if (st <= fmi2Warning && past_init) {
+        snprintf(why, sizeof why, "= %.17g s differs from the fixed parameter %s = %.17g s it was initialized with",
+                 h, fmu_var_name(MODEL_INTERNAL_STEP_VR), step);
+        st = fmu_state_require(t, h == step || MODEL_VARIABLES[MODEL_INTERNAL_STEP_VR].variability != VAR_FIXED,
+                               "h_internal", why);
+    }
+    if (st > fmi2Warning) return st;
+    st = check_variables(t);
+    if (st > fmi2Warning) return st;
+    if (past_init) {
+        st = model_validate(t);
+        if (st > fmi2Warning)
+            return fmu_state_require(t, 0, "parameters", "do not pass the checks of initialization (logged above)");
+    }
+#if MODEL_FMU_STATE
+    st = fmu_worst(st, model_validate_state(t, past_init));
+#endif
+    return st;
+}
+
+/* Check the InstanceCore at core (any alignment) as a state for c. */
+static fmi2Status check_restored(Instance *c, const void *core, const char *fn)
+{
+    Instance *t = (Instance *)c->cb.allocateMemory(1, sizeof *t);
+    fmi2Status st;
+    if (!t) {
+        LOG_ERROR(c, "%s: out of memory", fn);
+        return fmi2Error;
+    }
+    t->cb = c->cb;
+    t->name = c->name;
+    t->resource_location = c->resource_location;
+    t->logging_on = c->logging_on;
+    t->log_mask = c->log_mask;
+    t->checking = fn;
+    memcpy(&t->core, core, sizeof t->core);
+    st = check_core(t);
+    c->cb.freeMemory(t);
+    return st;
+}
+
+static int header_ok(const SnapshotHeader *h)
+{
+    return h->magic == SNAPSHOT_MAGIC && h->version == SNAPSHOT_VERSION && h->size == sizeof(InstanceCore) &&
+           strncmp(h->guid, MODEL_GUID, sizeof h->guid) == 0;
+}
+
+static void fill_header(SnapshotHeader *h)
+{
+    memset(h, 0, sizeof *h);
+    h->magic = SNAPSHOT_MAGIC;
+    h->version = SNAPSHOT_VERSION;
+    h->size = sizeof(InstanceCore);
+    strncpy(h->guid, MODEL_GUID, sizeof h->guid - 1);
+}
+
+/* The state's snapshot if this FMU made it, else NULL (logged). */
+static Snapshot *own_snapshot(Instance *c, fmi2FMUstate state, const char *fn)
+{
+    Snapshot *snap = (Snapshot *)state;
+    if (header_ok(&snap->h)) return snap;
+    LOG_ERROR(c, "%s: the FMU state was not made by this FMU (" MODEL_GUID ")", fn);
+    return NULL;
+}
+
+#if MODEL_FMU_STATE
+#define STATE_GUARD(fn, states) GUARD(fn, states)
+#else
+#define STATE_GUARD(fn, states)                                                            \
+    GUARD(fn, states);                                                                     \
+    LOG_ERROR(c, "%s: not provided (canGetAndSetFMUstate = false)", fn);                   \
+    return finish(c, fmi2Error)
+#endif
+
 fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
 {
-    InstanceCore *snap;
-    GUARD("fmi2GetFMUstate", ANY_BUT_FATAL);
+    Snapshot *snap;
+    STATE_GUARD("fmi2GetFMUstate", ANY_BUT_FATAL);
     if (!FMUstate) {
         LOG_ERROR(c, "fmi2GetFMUstate: FMUstate pointer is NULL");
         return finish(c, fmi2Error);
     }
-    snap = (InstanceCore *)*FMUstate;
-    if (!snap) snap = (InstanceCore *)c->cb.allocateMemory(1, sizeof *snap);
+    if (*FMUstate) {
+        snap = own_snapshot(c, *FMUstate, "fmi2GetFMUstate");
+        if (!snap) return finish(c, fmi2Error);
+    } else {
+        snap = (Snapshot *)c->cb.allocateMemory(1, sizeof *snap);
+    }
     if (!snap) {
         LOG_ERROR(c, "fmi2GetFMUstate: out of memory");
         return finish(c, fmi2Error);
     }
-    *snap = c->core;
+    fill_header(&snap->h);
+    memcpy(&snap->core, &c->core, sizeof snap->core);
     *FMUstate = snap;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate)
 {
-    GUARD("fmi2SetFMUstate", ANY_BUT_FATAL);
+    const Snapshot *snap;
+    STATE_GUARD("fmi2SetFMUstate", ANY_BUT_FATAL);
     if (!FMUstate) {
         LOG_ERROR(c, "fmi2SetFMUstate: FMUstate is NULL");
         return finish(c, fmi2Error);
     }
-    c->core = *(const InstanceCore *)FMUstate;
+    snap = own_snapshot(c, FMUstate, "fmi2SetFMUstate");
+    if (!snap || check_restored(c, &snap->core, "fmi2SetFMUstate") > fmi2Warning) return finish(c, fmi2Error);
+    memcpy(&c->core, &snap->core, sizeof c->core);
     LOG_EVENT(c, "state restored at t = %g", fmu_time(c));
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
 {
-    GUARD("fmi2FreeFMUstate", ANY_BUT_FATAL);
+    STATE_GUARD("fmi2FreeFMUstate", ANY_BUT_FATAL);
     if (FMUstate && *FMUstate) {
         c->cb.freeMemory(*FMUstate);
         *FMUstate = NULL;
@@ -505,30 +794,26 @@ fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate FMUstate, size_t *size)
 {
-    GUARD("fmi2SerializedFMUstateSize", ANY_BUT_FATAL);
+    STATE_GUARD("fmi2SerializedFMUstateSize", ANY_BUT_FATAL);
     if (!FMUstate || !size) {
         LOG_ERROR(c, "fmi2SerializedFMUstateSize: NULL argument");
         return finish(c, fmi2Error);
     }
-    *size = sizeof(SnapshotHeader) + sizeof(InstanceCore);
+    *size = sizeof(Snapshot);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate FMUstate, fmi2Byte bytes[], size_t size)
 {
-    SnapshotHeader h;
-    GUARD("fmi2SerializeFMUstate", ANY_BUT_FATAL);
-    if (!FMUstate || !bytes || size < sizeof h + sizeof(InstanceCore)) {
+    const Snapshot *snap;
+    STATE_GUARD("fmi2SerializeFMUstate", ANY_BUT_FATAL);
+    if (!FMUstate || !bytes || size < sizeof(Snapshot)) {
         LOG_ERROR(c, "fmi2SerializeFMUstate: NULL argument or buffer of %zu bytes is too small", size);
         return finish(c, fmi2Error);
     }
-    memset(&h, 0, sizeof h);
-    h.magic = SNAPSHOT_MAGIC;
-    h.version = SNAPSHOT_VERSION;
-    h.size = sizeof(InstanceCore);
-    strncpy(h.guid, MODEL_GUID, sizeof h.guid - 1);
-    memcpy(bytes, &h, sizeof h);
-    memcpy(bytes + sizeof h, FMUstate, sizeof(InstanceCore));
+    snap = own_snapshot(c, FMUstate, "fmi2SerializeFMUstate");
+    if (!snap) return finish(c, fmi2Error);
+    memcpy(bytes, snap, sizeof *snap);
     return fmi2OK;
 }
 
@@ -536,26 +821,27 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte bytes
                                    fmi2FMUstate *FMUstate)
 {
     SnapshotHeader h;
-    InstanceCore *snap;
-    GUARD("fmi2DeSerializeFMUstate", ANY_BUT_FATAL);
-    if (!bytes || !FMUstate || size != sizeof h + sizeof(InstanceCore)) {
+    Snapshot *snap;
+    STATE_GUARD("fmi2DeSerializeFMUstate", ANY_BUT_FATAL);
+    if (!bytes || !FMUstate || size != sizeof(Snapshot)) {
         LOG_ERROR(c, "fmi2DeSerializeFMUstate: NULL argument or %zu bytes where %zu were expected", size,
-                  sizeof h + sizeof(InstanceCore));
+                  sizeof(Snapshot));
         return finish(c, fmi2Error);
     }
     memcpy(&h, bytes, sizeof h);
-    if (h.magic != SNAPSHOT_MAGIC || h.version != SNAPSHOT_VERSION || h.size != sizeof(InstanceCore) ||
-        strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0) {
+    if (!header_ok(&h)) {
         LOG_ERROR(c, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (" MODEL_GUID ")");
         return finish(c, fmi2Error);
     }
-    snap = (InstanceCore *)*FMUstate;
-    if (!snap) snap = (InstanceCore *)c->cb.allocateMemory(1, sizeof *snap);
+    if (*FMUstate && !own_snapshot(c, *FMUstate, "fmi2DeSerializeFMUstate")) return finish(c, fmi2Error);
+    /* checked before it replaces anything, so a refused one leaves *FMUstate as it was */
+    if (check_restored(c, bytes + sizeof h, "fmi2DeSerializeFMUstate") > fmi2Warning) return finish(c, fmi2Error);
+    snap = *FMUstate ? (Snapshot *)*FMUstate : (Snapshot *)c->cb.allocateMemory(1, sizeof *snap);
     if (!snap) {
         LOG_ERROR(c, "fmi2DeSerializeFMUstate: out of memory");
         return finish(c, fmi2Error);
     }
-    memcpy(snap, bytes + sizeof h, sizeof *snap);
+    memcpy(snap, bytes, sizeof *snap);
     *FMUstate = snap;
     return fmi2OK;
 }
@@ -617,11 +903,12 @@ static void step_end(const Instance *c, double t_end, uint64_t *ticks, double *o
 {
     double h = c->core.h_internal, pos = (t_end - c->core.t_start) / h, k = floor(pos + 0.5);
     if (fabs(pos - k) <= STEP_TOLERANCE) {
-        *ticks = (uint64_t)k;
+        *ticks = k > 0.0 ? (uint64_t)k : 0; /* pos is at most 2^53 + FMU_MAX_SUBSTEPS (fmi2DoStep) */
         *offset = 0.0;
         return;
     }
     k = MODEL_SAMPLED ? ceil(pos) : floor(pos);
+    if (k < 0.0) k = 0.0;
     *ticks = (uint64_t)k;
     *offset = t_end - (c->core.t_start + k * h);
 }
@@ -629,11 +916,12 @@ static void step_end(const Instance *c, double t_end, uint64_t *ticks, double *o
 fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    double t_now, h, end_offset;
+    double t_now, h, end_offset, internal_steps;
     uint64_t end_ticks, n_sub, ticks0;
     double offset0;
     fmi2Status status = fmi2OK;
     InstanceCore before;
+    OutputBackup outputs;
     GUARD("fmi2DoStep", ST_STEP_COMPLETE);
     (void)noSetFMUStatePriorToCurrentPoint;
     h = c->core.h_internal;
@@ -649,10 +937,28 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
         LOG_ERROR(c, "fmi2DoStep: communicationStepSize %g must be > 0", communicationStepSize);
         return finish(c, fmi2Error);
     }
+    /* bounded work: at most FMU_MAX_SUBSTEPS internal steps (also keeps the counts exact) */
+    internal_steps = (currentCommunicationPoint + communicationStepSize - c->core.t_start) / h - (double)c->core.ticks;
+    if (!(internal_steps <= (double)FMU_MAX_SUBSTEPS)) {
+        LOG_ERROR(c, "fmi2DoStep: a step of %g s at t = %.17g is %g internal steps of %g s; one fmi2DoStep takes "
+                     "at most %d (split the step)", communicationStepSize, t_now, internal_steps, h, FMU_MAX_SUBSTEPS);
+        return finish(c, fmi2Error);
+    }
+    if (!((double)c->core.ticks + internal_steps + 2.0 < MAX_TICKS)) {
+        LOG_ERROR(c, "fmi2DoStep: a step to t = %.17g passes 2^53 internal steps of %g s from the start, beyond "
+                     "which time is not counted exactly", currentCommunicationPoint + communicationStepSize, h);
+        return finish(c, fmi2Error);
+    }
     step_end(c, currentCommunicationPoint + communicationStepSize, &end_ticks, &end_offset);
     /* a sliver within the tolerance is zero internal steps: nothing moves */
     if (communicationStepSize <= STEP_TOLERANCE * h ||
         c->core.t_start + (double)end_ticks * h + end_offset <= t_now + STEP_TOLERANCE * h) {
+        if (communicationStepSize > 2.0 * STEP_TOLERANCE * h) { /* no sliver, even with drift: precision */
+            LOG_ERROR(c, "fmi2DoStep: a step of %g s at t = %.17g does not advance the time in double precision "
+                         "(the start time %g is too large for internal steps of %g s)", communicationStepSize, t_now,
+                      c->core.t_start, h);
+            return finish(c, fmi2Error);
+        }
         LOG_EVENT(c, "fmi2DoStep: a step of %g s at t = %.17g is within the tolerance of no step",
                   communicationStepSize, t_now);
         return fmi2OK;
@@ -686,7 +992,17 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     }
     c->core.offset = end_offset;
     if (n_sub > 0) model_end_step(c);
+    save_outputs(c, &outputs);
     model_update_outputs(c);
+    if (!outputs_finite(c, "fmi2DoStep", fmi2Discard)) {
+        /* as a failed sub-step: back to the start of the step (the state too, where it was copied) */
+        if (n_sub > 1) c->core = before;
+        restore_outputs(c, &outputs);
+        c->core.ticks = ticks0;
+        c->core.offset = offset0;
+        c->core.state = ST_STEP_FAILED;
+        return fmi2Discard;
+    }
     c->core.outputs_dirty = 0;
     return status;
 }

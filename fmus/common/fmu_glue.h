@@ -7,13 +7,36 @@
  *     and including model_vars.h;
  *   - the model_* hooks declared below.
  * The glue owns the FMI state machine, value access by reference with bounds and
- * causality checks, integer-counted time, logging and state snapshots. */
+ * causality checks, integer-counted time, logging and state snapshots.
+ *
+ * What the glue guarantees, whatever the master calls with:
+ *   - an FMU state restored by fmi2SetFMUstate or fmi2DeSerializeFMUstate is checked
+ *     field by field first (the machine state and time against each other, every
+ *     variable against its declared bounds, the parameters against model_validate,
+ *     the ModelState by model_validate_state); a bad one is refused with fmi2Error
+ *     naming the field, and none of it is taken;
+ *   - bounded work: the internal step is at least FMU_MIN_INTERNAL_STEP, one
+ *     fmi2DoStep takes at most FMU_MAX_SUBSTEPS internal steps, and time always moves:
+ *     a start time at which t + h rounds back to t is refused at initialization, a
+ *     step that does not advance the time in double precision is refused, and the
+ *     step count stays below 2^53;
+ *   - fmi2OK (or Warning) only with finite Real outputs: they are checked after
+ *     initialization, after every step and after every lazy recomputation; a
+ *     non-finite one gives fmi2Error (initialization, getters) or fmi2Discard
+ *     (fmi2DoStep), names the output, and the outputs keep their last finite values. */
 #ifndef FMU_GLUE_H
 #define FMU_GLUE_H
 
+#include <stddef.h>
 #include <stdint.h>
 #include "fmi2Functions.h"
 #include "model.h"
+
+/* The smallest internal step (the variable table's internal_step, e.g. solver_step), s. */
+#define FMU_MIN_INTERNAL_STEP 1e-6
+/* The most internal steps one fmi2DoStep may take (1000 s at 1 ms): a longer step is
+ * refused with fmi2Error and must be split by the master. */
+#define FMU_MAX_SUBSTEPS 1000000
 
 typedef enum {
     ST_INSTANTIATED = 1 << 0,
@@ -44,6 +67,7 @@ typedef struct Instance {
     char *resource_location;
     fmi2Boolean logging_on;
     unsigned log_mask;
+    const char *checking;    /* the FMI function whose restored state is being checked */
     InstanceCore core;
 } Instance;
 
@@ -70,6 +94,15 @@ const char *fmu_var_name(fmi2ValueReference vr);
 /* Current simulation time, counted, never accumulated: t_start + ticks * h + offset. */
 double fmu_time(const Instance *c);
 
+/* Checks for model_validate_state(): each logs "<function>: restored state: <field> ...;
+ * the state is refused" on failure and returns fmi2Error. */
+fmi2Status fmu_state_require(Instance *c, int ok, const char *field, const char *why);
+/* Every x[0..n-1] finite. */
+fmi2Status fmu_state_finite(Instance *c, const double *x, size_t n, const char *field);
+/* A random generator's state (rng.h's Rng: s[4], spare, has_spare) that can go on. */
+fmi2Status fmu_state_rng(Instance *c, const uint64_t s[4], double spare, int has_spare, const char *field);
+#define FMU_STATE_RNG(c, rng, field) fmu_state_rng((c), (rng).s, (rng).spare, (rng).has_spare, (field))
+
 /* ---- hooks each FMU implements ---- */
 /* Cross-variable checks of the parameters (bounds are checked by the glue). */
 fmi2Status model_validate(Instance *c);
@@ -85,5 +118,15 @@ fmi2Status model_substep(Instance *c, double t, double h);
 void model_end_step(Instance *c);
 /* Compute the outputs from the state and the current inputs. */
 void model_update_outputs(Instance *c);
+#if MODEL_FMU_STATE
+/* Is c->core.s a ModelState this model can go on from? Called on a restored FMU state,
+ * after the glue has checked its own fields and every variable against its bounds.
+ * initialized: the state is past initialization (step complete, step failed or
+ * terminated), so the parameters passed model_validate and the ModelState must be the
+ * one model_initialize and the steps made from them; otherwise (instantiated,
+ * initialization mode, error) it need only be safe: counts within their arrays, numbers
+ * finite. Use fmu_state_require & co. */
+fmi2Status model_validate_state(Instance *c, int initialized);
+#endif
 
 #endif

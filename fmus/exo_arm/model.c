@@ -16,6 +16,7 @@
 
 #include "fmu_glue.h"
 
+#ifndef DIM_arms /* exo_arm and exo_arm5; exo_dual's hooks are in dual.c */
 #define N DIM_n
 #define M DIM_m
 
@@ -227,3 +228,37 @@ void model_update_outputs(Instance *c)
         V(f_sensor)[k] = (V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e.f_cuff[k]) + V(sensor_bias)[k] + S(f_noise)[k];
     }
 }
+
+/* n doubles of a restored state against their recomputation: equal to rounding. */
+static int same_values(const double *a, const double *b, size_t n)
+{
+    size_t k;
+    for (k = 0; k < n; k++)
+        if (!(fabs(a[k] - b[k]) <= 1e-12 * fmax(1.0, fabs(b[k])))) return 0;
+    return 1;
+}
+
+/* A restored state: finite, and past initialization the chain is the one the
+ * parameters give (it is derived from them at initialization). */
+fmi2Status model_validate_state(Instance *c, int initialized)
+{
+    Chain ref;
+    const Chain *ch = &S(chain);
+    fmi2Status st = fmu_state_finite(c, S(x), NX, "x");
+    int i, same;
+    st = fmu_worst(st, fmu_state_finite(c, S(f_noise), M, "f_noise"));
+    if (!initialized || st > fmi2Warning) return st;
+    st = FMU_STATE_RNG(c, S(rng), "rng");
+    if (chain_setup(&ref, (const double(*)[3])V(joint_origin_xyz), (const double(*)[3])V(joint_origin_rpy),
+                    (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
+                    (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity)))
+        return fmu_state_require(c, 0, "chain", "cannot be built from the joint axes");
+    same = ch->planar == ref.planar && same_values(ch->ee, ref.ee, 3) && same_values(ch->gravity, ref.gravity, 3);
+    for (i = 0; i < N && same; i++)
+        same = ch->tree_identity[i] == ref.tree_identity[i] && same_values(ch->I6[i], ref.I6[i], 36) &&
+               same_values(&ch->phi[i], &ref.phi[i], 1) && same_values(ch->R_tree[i], ref.R_tree[i], 9) &&
+               same_values(ch->p_tree[i], ref.p_tree[i], 3) && same_values(&ch->mass[i], &ref.mass[i], 1) &&
+               same_values(ch->mc[i], ref.mc[i], 3) && same_values(ch->Io[i], ref.Io[i], 9);
+    return fmu_worst(st, fmu_state_require(c, same, "chain", "does not match the parameters it is derived from"));
+}
+#endif /* !DIM_arms: hooks added to exo_arm's model go above this line */

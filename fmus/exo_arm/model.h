@@ -3,6 +3,9 @@
 #define MODEL_H
 
 #include "model_vars.h"
+#ifdef DIM_arms
+#include "dual.h" /* exo_dual: two arms, the board and the pen (dual.c) */
+#else
 #include "chain.h"
 #include "rng.h"
 
@@ -20,5 +23,6 @@ typedef struct {
     double f_noise[DIM_m];   /* this communication step's sensor-noise sample */
     Rng rng;
 } ModelState;
+#endif
 
 #endif

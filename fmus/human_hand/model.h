@@ -22,6 +22,9 @@ typedef struct {
     double motor_noise[DIM_m];         /* this communication point's standard-normal samples */
     double tremor_phase[DIM_m];
     double decay;                      /* exp(-K_a h), the activation's step response */
+    double path_phase;                 /* limb impedance: X_e's angle on its circle */
+    double dk_freq[DIM_m][3];          /* limb impedance: Delta K(t)'s seeded sinusoids, Hz */
+    double dk_phase[DIM_m][3];
     Rng rng;
 } ModelState;
 

@@ -118,7 +118,8 @@ fmi2Status model_substep(Instance *c, double t, double h)
             next.Xi[i] = S(Xi)[i] + V(alpha) * a.e * sgn(xd - xr_rate) * h;
         }
         next.vel_lp[i] = a.td_hat + (S(vel_lp)[i] - a.td_hat) * lp;
-        if (!isfinite(next.th[i]) || !isfinite(next.Xi[i]) || !isfinite(next.vel_lp[i])) {
+        if (!isfinite(next.th[i]) || !isfinite(next.Xi[i]) || !isfinite(next.vel_lp[i]) || !isfinite(next.K[i]) ||
+            !isfinite(next.B[i])) {
             LOG_WARNING(c, "fmi2DoStep: the estimate became non-finite at t = %g; step discarded", t);
             return fmi2Discard;
         }
@@ -142,4 +143,24 @@ void model_update_outputs(Instance *c)
         V(Xi_hat)[i] = S(Xi)[i];
         V(f_hat)[i] = a.f_hat;
     }
+}
+
+/* A restored state: finite and, past initialization in adaptive_impedance, the
+ * estimates K^ and B^ within their projection bounds (they are divided by). */
+fmi2Status model_validate_state(Instance *c, int initialized)
+{
+    fmi2Status st = fmu_state_finite(c, S(th), M, "th");
+    int i;
+    st = fmu_worst(st, fmu_state_finite(c, S(vel_lp), M, "vel_lp"));
+    st = fmu_worst(st, fmu_state_finite(c, S(K), M, "K"));
+    st = fmu_worst(st, fmu_state_finite(c, S(B), M, "B"));
+    st = fmu_worst(st, fmu_state_finite(c, S(Xi), M, "Xi"));
+    if (!initialized || V(mode) != MODE_ADAPTIVE_IMPEDANCE) return st;
+    for (i = 0; i < M; i++) {
+        st = fmu_worst(st, fmu_state_require(c, S(K)[i] >= V(K_min) && S(K)[i] <= V(K_max), "K",
+                                             "is outside [K_min, K_max]"));
+        st = fmu_worst(st, fmu_state_require(c, S(B)[i] >= V(B_min) && S(B)[i] <= V(B_max), "B",
+                                             "is outside [B_min, B_max]"));
+    }
+    return st;
 }

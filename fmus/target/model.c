@@ -10,10 +10,13 @@
  * target holds still. */
 #include <ctype.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "fmu_glue.h"
 #include "rng.h"
@@ -21,6 +24,13 @@
 #define M DIM_m
 
 static const double TWO_PI = 6.283185307179586476925286766559;
+
+/* Bounded work reading the table: a regular file (not a FIFO, a device or a directory)
+ * of at most TABLE_MAX_BYTES, at most TABLE_MAX_LINES lines (blank and comment lines
+ * count) of at most TABLE_MAX_LINE - 1 bytes. */
+#define TABLE_MAX_BYTES (1L << 20)
+#define TABLE_MAX_LINES 16384
+#define TABLE_MAX_LINE 512
 
 fmi2Status model_validate(Instance *c)
 {
@@ -78,63 +88,119 @@ static void spline_second_derivatives(Instance *c, int axis)
     for (i = n - 2; i >= 1; i--) m2[i] = rhs[i] - sub[i] * m2[i + 1];
 }
 
+/* The whole table file, read with bounded work into memory from the callbacks; NULL
+ * (logged) if it is not a regular file within TABLE_MAX_BYTES or cannot be read. */
+static char *read_table_file(Instance *c, const char *path, long *size)
+{
+    struct stat st;
+    char *text;
+    long n = 0, limit;
+    ssize_t got;
+    /* O_NONBLOCK: opening a FIFO does not wait for a writer; fstat then refuses it */
+    int fd = open(path, O_RDONLY | O_NONBLOCK);
+    if (fd < 0) {
+        LOG_ERROR(c, "parameter %s: cannot read %s: %s", fmu_var_name(VR_table_file), path, strerror(errno));
+        return NULL;
+    }
+    if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+        LOG_ERROR(c, "parameter %s: %s is not a regular file (a FIFO, a device or a directory is not read)",
+                  fmu_var_name(VR_table_file), path);
+        close(fd);
+        return NULL;
+    }
+    if (st.st_size > TABLE_MAX_BYTES) {
+        LOG_ERROR(c, "parameter %s: %s has %lld bytes; a table has at most %ld", fmu_var_name(VR_table_file), path,
+                  (long long)st.st_size, TABLE_MAX_BYTES);
+        close(fd);
+        return NULL;
+    }
+    limit = (long)st.st_size;
+    text = (char *)c->cb.allocateMemory((size_t)limit + 2, 1);
+    if (!text) {
+        LOG_ERROR(c, "parameter %s: out of memory reading %s", fmu_var_name(VR_table_file), path);
+        close(fd);
+        return NULL;
+    }
+    /* read one byte past the size, in case the file grew since fstat */
+    while (n <= limit && (got = read(fd, text + n, (size_t)(limit + 1 - n))) != 0) {
+        if (got < 0) {
+            if (errno == EINTR) continue;
+            LOG_ERROR(c, "parameter %s: cannot read %s: %s", fmu_var_name(VR_table_file), path, strerror(errno));
+            c->cb.freeMemory(text);
+            close(fd);
+            return NULL;
+        }
+        n += (long)got;
+    }
+    close(fd);
+    if (n > limit) {
+        LOG_ERROR(c, "parameter %s: %s grew while it was read", fmu_var_name(VR_table_file), path);
+        c->cb.freeMemory(text);
+        return NULL;
+    }
+    text[n] = '\0';
+    *size = n;
+    return text;
+}
+
+/* Parse one line (NUL-terminated, newline included or not) into the table. */
+static fmi2Status table_line(Instance *c, const char *path, int lineno, char *line, int *rows)
+{
+    char *p = line, *end;
+    double v[1 + M];
+    int k;
+    while (isspace((unsigned char)*p)) p++;
+    if (*p == '\0' || *p == '#') return fmi2OK;
+    if (*rows == 0 && lineno == 1 && isalpha((unsigned char)*p) && strncmp(p, "nan", 3) && strncmp(p, "inf", 3))
+        return fmi2OK; /* a header line */
+    for (k = 0; k < 1 + M; k++) {
+        v[k] = strtod(p, &end);
+        if (end == p) return table_error(c, path, lineno, "expected numbers time,x,y");
+        if (!isfinite(v[k])) return table_error(c, path, lineno, "a value is not finite");
+        p = end;
+        while (isspace((unsigned char)*p)) p++;
+        if (k < M && *p++ != ',') return table_error(c, path, lineno, "expected numbers time,x,y");
+    }
+    if (*p != '\0') return table_error(c, path, lineno, "more than the three columns time,x,y");
+    if (*rows >= MAX_TABLE_ROWS) return table_error(c, path, lineno, "too many rows (at most 1024)");
+    if (*rows > 0 && !(v[0] > S(time)[*rows - 1])) return table_error(c, path, lineno, "time does not increase");
+    S(time)[*rows] = v[0];
+    for (k = 0; k < M; k++) S(pos)[k][*rows] = v[1 + k];
+    (*rows)++;
+    return fmi2OK;
+}
+
 static fmi2Status load_table(Instance *c)
 {
-    char path[1024], line[512];
+    char path[1024], line[TABLE_MAX_LINE];
     int lineno = 0, rows = 0, k;
-    FILE *f;
+    long size = 0, at = 0;
+    char *text;
+    fmi2Status st = fmi2OK;
     if (!table_path(c, path, sizeof path)) {
         LOG_ERROR(c, "parameter %s: '%s' is relative, but no file: resource location was given to "
                      "fmi2Instantiate (or the path is too long)", fmu_var_name(VR_table_file), V(table_file));
         return fmi2Error;
     }
-    f = fopen(path, "r");
-    if (!f) {
-        LOG_ERROR(c, "parameter %s: cannot read %s: %s", fmu_var_name(VR_table_file), path, strerror(errno));
-        return fmi2Error;
-    }
-    while (fgets(line, sizeof line, f)) {
-        char *p = line, *end;
-        double v[1 + M];
+    text = read_table_file(c, path, &size);
+    if (!text) return fmi2Error;
+    while (at < size && st == fmi2OK) {
+        const char *nl = memchr(text + at, '\n', (size_t)(size - at));
+        long len = nl ? (long)(nl - (text + at)) + 1 : size - at; /* the newline included, as fgets */
         lineno++;
-        while (isspace((unsigned char)*p)) p++;
-        if (*p == '\0' || *p == '#') continue;
-        if (rows == 0 && lineno == 1 && isalpha((unsigned char)*p) && strncmp(p, "nan", 3) && strncmp(p, "inf", 3))
-            continue; /* a header line */
-        for (k = 0; k < 1 + M; k++) {
-            v[k] = strtod(p, &end);
-            if (end == p) {
-                fclose(f);
-                return table_error(c, path, lineno, "expected numbers time,x,y");
-            }
-            if (!isfinite(v[k])) {
-                fclose(f);
-                return table_error(c, path, lineno, "a value is not finite");
-            }
-            p = end;
-            while (isspace((unsigned char)*p)) p++;
-            if (k < M && *p++ != ',') {
-                fclose(f);
-                return table_error(c, path, lineno, "expected numbers time,x,y");
-            }
+        if (lineno > TABLE_MAX_LINES) {
+            st = table_error(c, path, lineno, "too many lines (at most 16384, blank and comment lines included)");
+        } else if (len >= TABLE_MAX_LINE) {
+            st = table_error(c, path, lineno, "the line is longer than 511 bytes");
+        } else {
+            memcpy(line, text + at, (size_t)len); /* a NUL byte ends the line's text, as with fgets */
+            line[len] = '\0';
+            st = table_line(c, path, lineno, line, &rows);
         }
-        if (*p != '\0') {
-            fclose(f);
-            return table_error(c, path, lineno, "more than the three columns time,x,y");
-        }
-        if (rows >= MAX_TABLE_ROWS) {
-            fclose(f);
-            return table_error(c, path, lineno, "too many rows (at most 1024)");
-        }
-        if (rows > 0 && !(v[0] > S(time)[rows - 1])) {
-            fclose(f);
-            return table_error(c, path, lineno, "time does not increase");
-        }
-        S(time)[rows] = v[0];
-        for (k = 0; k < M; k++) S(pos)[k][rows] = v[1 + k];
-        rows++;
+        at += len;
     }
-    fclose(f);
+    c->cb.freeMemory(text);
+    if (st != fmi2OK) return st;
     if (rows < 2) return table_error(c, path, lineno, "the table needs at least two rows");
     S(rows) = rows;
     for (k = 0; k < M; k++) spline_second_derivatives(c, k);
@@ -220,10 +286,11 @@ void model_update_outputs(Instance *c)
             }
         }
     }
-    if (V(kind) != KIND_TABLE && t < V(fade_in)) {
+    if (V(kind) != KIND_TABLE && V(fade_in) > 0.0 && t < V(fade_in)) {
         /* blend from rest at the centre: c + s(t)(p - c), s the quintic smoothstep,
-           so position, velocity and acceleration all start at rest and stay continuous */
-        double u = t / V(fade_in), T = V(fade_in);
+           so position, velocity and acceleration all start at rest and stay continuous;
+           before t = 0 (a negative start time) the target rests at the centre */
+        double u = fmax(t, 0.0) / V(fade_in), T = V(fade_in);
         double s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u));
         double s1 = 30.0 * u * u * (1.0 - u) * (1.0 - u) / T;
         double s2 = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T);
@@ -239,4 +306,26 @@ void model_update_outputs(Instance *c)
         V(td)[k] = out[1][k];
         V(tdd)[k] = out[2][k];
     }
+}
+
+/* A restored state: the row count fits the table, every number is finite and, past
+ * initialization, a table (kind = table) has at least two rows of increasing time. */
+fmi2Status model_validate_state(Instance *c, int initialized)
+{
+    fmi2Status st;
+    int k, i, n = S(rows);
+    st = fmu_state_require(c, n >= 0 && n <= MAX_TABLE_ROWS, "rows", "is outside [0, 1024]");
+    if (st > fmi2Warning) return st;
+    for (k = 0; k < M; k++) {
+        st = fmu_worst(st, fmu_state_finite(c, S(freq)[k], MAX_SINES, "freq"));
+        st = fmu_worst(st, fmu_state_finite(c, S(phase)[k], MAX_SINES, "phase"));
+        st = fmu_worst(st, fmu_state_finite(c, S(pos)[k], (size_t)n, "pos"));
+        st = fmu_worst(st, fmu_state_finite(c, S(second)[k], (size_t)n, "second"));
+    }
+    st = fmu_worst(st, fmu_state_finite(c, S(time), (size_t)n, "time"));
+    if (st > fmi2Warning || !initialized || V(kind) != KIND_TABLE) return st;
+    st = fmu_state_require(c, n >= 2, "rows", "is below the two rows a table (kind = table) needs");
+    for (i = 1; i < n && st <= fmi2Warning; i++)
+        st = fmu_state_require(c, S(time)[i] > S(time)[i - 1], "time", "does not increase from row to row");
+    return st;
 }

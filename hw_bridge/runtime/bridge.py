@@ -262,7 +262,7 @@ class CanArm(Component):
             self._f[:] = force
         if sup.stopping:
             sup.stop_cycle(rx.send_error is None)
-            self.stopped = sup.stop_left <= 0 or k - sup.tripped.cycle >= MAX_STOP_ATTEMPTS
+            self.stopped = not self._stop_due()
         self._publish()
 
     def terminate(self) -> None:
@@ -278,29 +278,42 @@ class CanArm(Component):
     def safe_stop(self, kind: str, detail: str, *, fault: bool = True) -> None:
         """Quick stop + zero torque for the stop cycles, then disable the drives: on a
         fault (`fault`: Ctrl-C, an exception in the loop) or at the normal end of a run.
-        Does nothing unless the drives are armed."""
-        if not self.armed:
-            return
+        Does nothing unless the drives are armed. ``stop_safely`` stops several arms."""
+        stop_safely([self], kind, detail, fault=fault)
+
+    def _begin_stop(self, kind: str, detail: str, fault: bool) -> None:
         sup = self.supervisor
-        k = self._k  # the last cycle whose RPDO may have carried torque
-        if not sup.stopping:
-            if fault:
-                sup.trip(k, kind, detail)
-            else:
-                sup.stop_without_fault(k, kind, detail)
-        attempts = 0
-        while sup.stop_left > 0 and attempts < MAX_STOP_ATTEMPTS:
-            k += 1
-            attempts += 1
-            self.pacer.wait(k)
-            sup.stop_cycle(self.cycle.run(k, self._command(None)).send_error is None)
+        if sup.stopping or sup.stop_from is not None:
+            return  # a stop under way (a trip during the run) goes on
+        if fault:
+            sup.trip(self._k, kind, detail)  # self._k: the last cycle whose RPDO may have carried torque
+        else:
+            sup.stop_without_fault(self._k, kind, detail)
+
+    def _stop_due(self) -> bool:
+        """Still sending quick stop: not all stop cycles went out, within the attempts."""
+        sup = self.supervisor
+        return sup.stop_left > 0 and self._k - sup.stop_from < MAX_STOP_ATTEMPTS
+
+    def _end_stop(self) -> None:
+        sup, k = self.supervisor, self._k
         if sup.stop_left > 0:
-            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {attempts} cycles; the drives' heartbeat "
-                     "consumers stop them")
+            silent = (time.perf_counter() - self.cycle.heartbeat_sent) * 1e3
+            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {k - sup.stop_from} cycles; the bridge's heartbeat "
+                     f"has been silent for {silent:.0f} ms, so the drives' heartbeat consumers "
+                     f"({self.config.safety.heartbeat_timeout_ms} ms) stop them")
         self.stopped = True
-        self._k = k
         self.armed = False
         self._disable()
+
+    def _consumer_deadline(self) -> float:
+        """perf_counter time by which every drive's heartbeat consumer has expired (with
+        one heartbeat period of margin for the drives' timers), if the stop was not
+        confirmed (else 0)."""
+        if self.supervisor.stop_left <= 0:
+            return 0.0
+        sc = self.config.safety
+        return self.cycle.heartbeat_sent + (sc.heartbeat_timeout_ms + sc.heartbeat_ms) * 1e-3
 
     def _disable(self) -> None:
         if not any(d.enabled for d in self.drives):
@@ -309,6 +322,12 @@ class CanArm(Component):
         for drive in self.drives:
             if drive.enabled and (failure := drive.disable()):
                 self.supervisor.note(self._k, "disable_failed", failure)
+
+    def _stop_failed(self, error: Exception) -> None:
+        log.error("%s: safe stop failed: %s", self.name, error, exc_info=error)
+        self.supervisor.note(self._k, "stop_failed", f"{type(error).__name__}: {error}")
+        self.stopped = True
+        self.armed = False
 
     # ---------------------------------------------------------------- the cycle's data
     def _command(self, tau) -> tuple[int, list[int]]:
@@ -370,5 +389,49 @@ class CanArm(Component):
                 "cycles": self.cycles + 1, "bus_load": self.load.fraction, "bus_load_detail": self.load.describe(),
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
                 "latency_max_ms": float(lat.max()), "bad_length_frames": self.cycle.bad_frames,
+                "missed_cycles": self.cycle.missed_cycles, "failed_sends": self.cycle.failed_sends,
                 "heartbeat_max_gap_ms": {str(d.id): d.heartbeat_gap * 1e3 for d in self.drives if d.heartbeat_gap},
                 "own_echoes_dropped": self.cycle.echo.dropped}
+
+
+def stop_safely(bridges, kind: str, detail: str, *, fault: bool = True) -> None:
+    """The safe stop of every armed bridge of `bridges`, together: quick stop + zero
+    torque on every bus in the same cycles (on the run's clock), so that no arm waits
+    for another's stop, until each bus's stop cycles went out or ``MAX_STOP_ATTEMPTS``
+    cycles have passed since its stop began; then each arm's drives are disabled. An
+    arm whose stop was not confirmed (a dead bus) is waited for until its drives'
+    heartbeat consumers have expired, counted from the bridge's last heartbeat. One
+    arm's failure does not stop the others' (it is logged and noted)."""
+    armed = [b for b in bridges if b.armed]
+    for b in list(armed):
+        try:
+            b._begin_stop(kind, detail, fault)
+        except Exception as e:
+            armed.remove(b)
+            b._stop_failed(e)
+    going = [b for b in armed if b._stop_due()]
+    k = max((b._k for b in going), default=0)
+    while going:
+        k += 1
+        for phase in ("send", "collect"):
+            for b in list(going):
+                try:
+                    if phase == "send":
+                        b._k = k
+                        b.pacer.wait(k)
+                        b.cycle.send(k, b._command(None))
+                    else:
+                        b.supervisor.stop_cycle(b.cycle.collect(k).send_error is None)
+                except Exception as e:
+                    going.remove(b)
+                    armed.remove(b)
+                    b._stop_failed(e)
+        going = [b for b in going if b._stop_due()]
+    for b in armed:
+        try:
+            b._end_stop()
+        except Exception as e:
+            b._stop_failed(e)
+    wait = max((b._consumer_deadline() for b in armed), default=0.0) - time.perf_counter()
+    if wait > 0:
+        time.sleep(wait)

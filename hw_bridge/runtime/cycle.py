@@ -1,7 +1,18 @@
 """One bus's phase-locked cycle: send SYNC (with its counter), then each drive's RPDO
 (controlword + per-mille target torque) and, every heartbeat period, the bridge's
 heartbeat; then collect the position/velocity TPDOs, the status TPDOs that are due and
-the force frame, until the cycle's deadline.
+the force frame, until the bus's deadline.
+
+The heartbeat tells the drives that the bridge commands them: it goes out only in a
+cycle whose SYNC and RPDOs went out. A bus on which they fail is left silent, so that
+the drives' heartbeat consumers stop the arm even when the heartbeat frame alone
+would still pass.
+
+Each bus has its own deadline: the cycle's (``Pacer.cycle_deadline``) shifted by the
+time its SYNC left after the cycle's first SYNC on any bus. With two arms the engine
+steps arm_a and its controller (which waits for arm_a's answers) before arm_b, so arm_b's
+SYNC leaves about 0.3 ms after arm_a's; with one shared deadline its answers missed it
+in about 40 % of the cycles against the simulated exoskeleton (docs/hardware.md).
 
 canopen's periodic SYNC and RPDO senders are not used: they drift apart (in an earlier
 measurement here, 2.5 % of cycles carried a stale RPDO). Two ways of receiving: while
@@ -36,6 +47,7 @@ class Received:
     status: list            # per drive: (statusword, torque actual per-mille), when due
     sensor: bytes | None    # the force frame
     send_error: str | None  # the first send of the cycle that failed
+    sync: int | None = None  # SYNCs sent on the bus up to this cycle's; None if its SYNC failed
 
 
 class BusCycle:
@@ -62,14 +74,20 @@ class BusCycle:
         self._counter_max = pdo.sync_overflow(config.status_every)
         self._status_start = [pdo.status_start(i, config.status_every) for i in range(self.n)]
         self._heartbeat = (bytes([NMT_OPERATIONAL]), HEARTBEAT_BASE + config.master_id)
-        self._heartbeat_period, self._heartbeat_sent = config.safety.heartbeat_ms * 1e-3, -math.inf
+        self._heartbeat_period = config.safety.heartbeat_ms * 1e-3
+        self.heartbeat_sent = -math.inf   # perf_counter time of the bridge's last heartbeat on the bus
         self._cv = threading.Condition()
         self._pending: set = set()        # frames of the current cycle still awaited
         self._frames: dict = {}           # key -> (data, perf_counter time) of the current cycle
         self._pumping = False
         self._t_sync = 0.0
+        self._offset = 0.0                # this bus's SYNC after the cycle's first SYNC, s
         self._send_error: str | None = None
         self.bad_frames = 0               # frames of a watched COB-ID with the wrong length
+        self.missed_cycles = 0            # run cycles with an expected frame still missing at the deadline
+        self.failed_sends = 0             # frames whose send failed
+        self.syncs_sent = 0               # every device on the bus counts the SYNCs it receives
+        self._sync: int | None = None     # syncs_sent after this cycle's SYNC (None: it failed)
         self.latency: list[float] = []    # SYNC to the last frame received, per cycle, s
         self.network.subscribe(sensor[0], self._receiver("sensor", sensor[1]))
 
@@ -128,19 +146,24 @@ class BusCycle:
             self._frames = {}
         self._send_error = None
         self._t_sync = t_sync = time.perf_counter()
-        self._send(SYNC_COB_ID, bytes([counter]), "SYNC")
+        self._offset = self.pacer.synced(k, t_sync) if k >= 0 else 0.0
+        self._sync = None
+        if self._send(SYNC_COB_ID, bytes([counter]), "SYNC"):
+            self.syncs_sent += 1
+            self._sync = self.syncs_sent
         if command is None:
             return
         controlword, permille = command
         for cob_id, p in zip(self._command_cobs, permille):
             self._send(cob_id, self._command_codec.pack(controlword, p), "RPDO")
-        if t_sync - self._heartbeat_sent >= self._heartbeat_period:  # by time: cycles may stretch
-            self._heartbeat_sent = t_sync
-            self._send(self._heartbeat[1], self._heartbeat[0], "heartbeat")
+        # by time (cycles may stretch), and only after a SYNC and RPDOs that went out (module doc)
+        if self._send_error is None and t_sync - self.heartbeat_sent >= self._heartbeat_period:
+            if self._send(self._heartbeat[1], self._heartbeat[0], "heartbeat"):
+                self.heartbeat_sent = t_sync
 
     def collect(self, k: int) -> Received:
         """The cycle's frames, up to its deadline."""
-        deadline = self.pacer.cycle_deadline(k) if k >= 0 else self._t_sync + UNARMED_WAIT
+        deadline = self.pacer.cycle_deadline(k, self._offset) if k >= 0 else self._t_sync + UNARMED_WAIT
         if self._pumping:
             self._pump(deadline)
         else:
@@ -148,20 +171,27 @@ class BusCycle:
                 self._cv.wait_for(lambda: not self._pending, timeout=max(0.0, deadline - time.perf_counter()))
         with self._cv:
             got = dict(self._frames)
+            missed = bool(self._pending)
+        if missed and k >= 0:
+            self.missed_cycles += 1
         if got:
             self.latency.append(max(t for _, t in got.values()) - self._t_sync)
         motion = [self._motion_codec.unpack(got[("motion", i)][0]) if ("motion", i) in got else None
                   for i in range(self.n)]
         status = [self._status_codec.unpack(got[("status", i)][0]) if ("status", i) in got else None
                   for i in range(self.n)]
-        return Received(motion, status, got["sensor"][0] if "sensor" in got else None, self._send_error)
+        return Received(motion, status, got["sensor"][0] if "sensor" in got else None, self._send_error, self._sync)
 
-    def _send(self, cob_id: int, data: bytes, what: str) -> None:
+    def _send(self, cob_id: int, data: bytes, what: str) -> bool:
+        """Send one frame; False (and the cycle's first send error kept) if it failed."""
         try:
             self.network.send_message(cob_id, data)
         except can.CanError as e:
+            self.failed_sends += 1
             if self._send_error is None:
                 self._send_error = f"sending {what} failed: {e}"
+            return False
+        return True
 
     def _pump(self, deadline: float | None) -> None:
         """Receive in the loop's own thread (no handoff from a notifier thread): until the

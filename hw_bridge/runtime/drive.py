@@ -128,13 +128,21 @@ class Drive:
         self.statusword = self.node.statusword
 
     def disable(self) -> str | None:
-        """Disable voltage by SDO (the end of every safe stop). Returns why it failed, if
+        """Disable voltage by SDO (the end of every safe stop), then switch the drive's
+        heartbeat consumer off (0x1016:1 = 0): a disabled drive has no torque to drop,
+        and it must not fault when the bridge leaves the bus (the next arming would
+        refuse it). ``configure`` sets the consumer again. If disabling fails the
+        consumer stays on: it is what stops the drive then. Returns why it failed, if
         it did: the bus may be the reason the arm stopped."""
         self.enabled = False
         try:
             self.node.sdo.download(pdo.CONTROLWORD, 0, State402.CW_DISABLE_VOLTAGE.to_bytes(2, "little"))
         except Exception as e:
             return f"drive {self.id}: {e}"
+        try:
+            self.node.sdo.download(pdo.CONSUMER_HEARTBEAT, 1, (0).to_bytes(4, "little"))
+        except Exception as e:
+            return f"drive {self.id}: disabled, but switching its heartbeat consumer off failed: {e}"
         return None
 
     # ---------------------------------------------------------------- heartbeat

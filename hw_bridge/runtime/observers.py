@@ -1,39 +1,104 @@
 """The bridges' part in the engine's runner, as observers (with ``rt.RealTime``):
-``Arming`` enables the drives once the initial values are propagated, before the first
-step; ``SafeStop`` ends the run when a bridge has finished its safe stop after a trip,
-and at the end of every run (complete, Ctrl-C or an exception) stops every armed arm
-the same safe way: quick stop and zero torque for the stop cycles, then disabled."""
+``Interrupts`` turns SIGINT and SIGTERM into the safe-stop path and keeps any later
+signal from interrupting it; ``Arming`` enables the drives once the initial values are
+propagated, before the first step; ``SafeStop`` ends the run when a bridge has finished
+its safe stop after a trip, and at the end of every run (complete, interrupted or an
+exception) stops every armed arm the same safe way: quick stop and zero torque for the
+stop cycles, on every bus at once, then disabled."""
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 
 from orchestrator.cosim import Observer
 
 from . import safety
+from .bridge import stop_safely
 
 log = logging.getLogger("hw_bridge")
 
+INTERRUPT_DETAIL = {"SIGINT": "SIGINT (Ctrl-C)", "SIGTERM": "SIGTERM"}
+
+
+class Interrupts(Observer):
+    """SIGINT and SIGTERM during a HIL run: ``with Interrupts() as interrupts:`` around
+    the run, and the first of its observers. Installed in the main thread only
+    (elsewhere it does nothing).
+
+    The first signal raises where the main thread is, as the handler before it would:
+    KeyboardInterrupt for SIGINT, the CLI's ``Terminated`` for SIGTERM (and
+    KeyboardInterrupt where SIGTERM had its default action, which would end the process
+    with the drives enabled), so that the run unwinds through the safe stop. Once a
+    signal was received, or once the run is ending (``finished``, before the safe stop),
+    any further signal is recorded (``ignored``) and does nothing: nothing interrupts
+    the safe stop, the devices' stop or the writing of the HIL files."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.received: str | None = None  # the name of the signal that interrupted the run
+        self.ignored: list[str] = []      # signals that came while the run was ending
+        self._ending = False
+        self._previous: dict = {}
+
+    def __enter__(self) -> "Interrupts":
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def finished(self, error) -> None:
+        self._ending = True
+
+    def detail(self) -> str:
+        """The interruption, as the supervisor records it."""
+        return INTERRUPT_DETAIL.get(self.received, "KeyboardInterrupt")
+
+    def _handle(self, signum, frame) -> None:
+        name = signal.Signals(signum).name
+        previous = self._previous.get(signum)
+        if previous is signal.SIG_IGN:
+            return  # ignored before the run (nohup, a background job): it stays ignored
+        if self._ending or self.received is not None:
+            self.ignored.append(name)
+            log.warning("%s while the run is ending: the safe stop goes on", name)
+            return
+        self.received = name
+        if callable(previous):
+            previous(signum, frame)  # raises KeyboardInterrupt (or the CLI's Terminated)
+        raise KeyboardInterrupt(name)
+
 
 class Arming(Observer):
-    """The explicit arm step of every bridge (``CanArm.arm``)."""
+    """The explicit arm step of every bridge (``CanArm.arm``); then `on_armed` is told
+    the bridges' names."""
 
-    def __init__(self, bridges):
-        self.bridges = list(bridges)
+    def __init__(self, bridges, on_armed=None):
+        self.bridges, self.on_armed = list(bridges), on_armed
 
     def initialized(self, execution) -> None:
         for bridge in self.bridges:
             bridge.arm()
+        if self.on_armed is not None:
+            self.on_armed([b.name for b in self.bridges])
 
 
 class SafeStop(Observer):
-    """Stops the run after a trip, and every arm at the run's end. Placed before the
-    real-time set-up and the simulated devices, so that the stop runs while they are
-    still there."""
+    """Stops the run after a trip, and every arm at the run's end (``bridge.stop_safely``).
+    Placed before the real-time set-up and the simulated devices, so that the stop runs
+    while they are still there; `interrupts` names the signal of an interrupted run."""
 
     every_step = True  # a trip must end the run at the next step
 
-    def __init__(self, bridges):
+    def __init__(self, bridges, interrupts: Interrupts | None = None):
         self.bridges = list(bridges)
+        self.interrupts = interrupts
 
     def should_stop(self) -> bool:
         return any(b.stopped for b in self.bridges)
@@ -42,12 +107,8 @@ class SafeStop(Observer):
         if error is None:
             kind, detail, fault = safety.END, "the run is complete", False
         elif isinstance(error, KeyboardInterrupt):
-            kind, detail, fault = safety.INTERRUPTED, "Ctrl-C", True
+            detail = self.interrupts.detail() if self.interrupts else "KeyboardInterrupt"
+            kind, fault = safety.INTERRUPTED, True
         else:
             kind, detail, fault = safety.EXCEPTION, f"{type(error).__name__}: {error}", True
-        for bridge in self.bridges:
-            try:
-                bridge.safe_stop(kind, detail, fault=fault)
-            except Exception as e:  # the other arms still stop, and the observers after this one still finish
-                log.exception("%s: safe stop failed", bridge.name)
-                bridge.supervisor.note(bridge.cycles, "stop_failed", f"{type(e).__name__}: {e}")
+        stop_safely(self.bridges, kind, detail, fault=fault)

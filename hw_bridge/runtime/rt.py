@@ -59,7 +59,9 @@ def leave_realtime() -> None:
 @dataclass
 class Pacer:
     """The shared clock of every bus in one run: the first caller at cycle k waits for
-    its start; later callers in the same cycle go at once."""
+    its start; later callers in the same cycle go at once. Each bus's answers are due
+    by the cycle's deadline shifted by how much later than the cycle's first SYNC its
+    own SYNC left (``synced``, ``cycle_deadline``)."""
     period: float
     deadline: float = 0.8   # a cycle starting later than this fraction of a period is a miss
     spin: float = 1e-4      # s spun before each start
@@ -69,6 +71,7 @@ class Pacer:
     misses: list = field(default_factory=list)  # cycles that started past their deadline
     _t0: float | None = None
     _cycle: int = -1
+    _first_sync: tuple[int, float] = (-1, 0.0)  # (cycle, perf_counter time) of the cycle's first SYNC
 
     def wait(self, k: int) -> bool:
         """Wait for the start of cycle `k`; False if it started past its deadline."""
@@ -99,11 +102,19 @@ class Pacer:
         """The cycle started last."""
         return self._cycle
 
-    def cycle_deadline(self, k: int) -> float:
-        """perf_counter time by which cycle k's answers must be in."""
+    def synced(self, k: int, t: float) -> float:
+        """A bus sent cycle `k`'s SYNC at perf_counter time `t`: how much later than the
+        cycle's first SYNC, s (0 for the first bus)."""
+        if self._first_sync[0] != k:
+            self._first_sync = (k, t)
+        return t - self._first_sync[1]
+
+    def cycle_deadline(self, k: int, offset: float = 0.0) -> float:
+        """perf_counter time by which cycle k's answers must be in, on a bus whose SYNC
+        left `offset` s after the cycle's first SYNC (``synced``)."""
         if not self.paced:
             return time.perf_counter() + self.unpaced_timeout
-        return self._t0 + (k + self.deadline) * self.period
+        return self._t0 + (k + self.deadline) * self.period + offset
 
     def report(self) -> dict:
         """Period jitter (|actual period - nominal|) p50/p99/max in ms and the misses."""

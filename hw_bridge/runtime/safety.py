@@ -61,6 +61,7 @@ class Supervisor:
         self.events: list[Event] = []
         self.tripped: Event | None = None
         self.stop_left = 0
+        self.stop_from: int | None = None  # the cycle the safe stop began (a trip or the run's end)
         self._runs: dict[str, int] = {}
 
     def note(self, cycle: int, kind: str, detail: str) -> None:
@@ -76,12 +77,14 @@ class Supervisor:
         if first:
             self.tripped = event
             self.stop_left = self.stop_cycles
+            self.stop_from = cycle
             log.error("%s: cycle %d: %s: %s -> quick stop, zero torque", self.name, cycle, kind, detail)
 
     def stop_without_fault(self, cycle: int, kind: str, detail: str) -> None:
         """Begin the same safe stop for a reason that is not a fault (the run's end)."""
         self.note(cycle, kind, detail)
         self.stop_left = self.stop_cycles
+        self.stop_from = cycle
 
     def stop_cycle(self, sent: bool) -> None:
         """One cycle of the safe stop; it counts only if its quick-stop RPDOs reached the bus."""
@@ -135,7 +138,7 @@ class Watchdogs:
         self.supervisor, self.bounds, self.sensor, self.force = supervisor, config.safety, config.sensor, force
         self._tpdo_kind = [f"{TPDO_MISSING}:{nid}" for nid in config.node_ids]
         self._last_counter: int | None = None
-        self._counter_offset: int | None = None  # force frame counter - cycle, mod 256
+        self._counter_offset: int | None = None  # force frame counter - SYNCs sent, mod 256
 
     def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""
@@ -169,7 +172,7 @@ class Watchdogs:
                 if err.code:
                     sup.trip(k, EMCY, f"drive {drive.id}: EMCY 0x{err.code:04X} ({err.get_desc() or 'no text'}), "
                              f"error register 0x{err.register:02X}")
-        return self._force_frame(k, rx.sensor)
+        return self._force_frame(k, rx.sensor, rx.sync)
 
     def _heartbeat(self, k: int, drive, now: float) -> None:
         timeout = self.bounds.heartbeat_timeout_ms
@@ -181,7 +184,9 @@ class Watchdogs:
             self.supervisor.trip(k, HEARTBEAT_LOST, f"drive {drive.id} reports NMT state "
                                  f"{NMT_STATES.get(seen[1], 'unknown')} (0x{seen[1]:02X}), not operational")
 
-    def _force_frame(self, k: int, data: bytes | None) -> np.ndarray | None:
+    def _force_frame(self, k: int, data: bytes | None, sync: int | None) -> np.ndarray | None:
+        """The force frame of cycle `k`, whose SYNC was the `sync`-th sent (None: its SYNC
+        failed, so no frame of this cycle's can be here)."""
         sup, bounds, sensor = self.supervisor, self.bounds, self.sensor
         valid, publish = data is not None, None
         if valid:
@@ -192,13 +197,15 @@ class Watchdogs:
             else:
                 publish = force
             if sensor.counter:
-                # the counter advances once per SYNC: a frame with another count is a stalled
+                # the counter advances once per SYNC the sensor receives (the SYNCs sent, not the
+                # cycles: a SYNC that failed is none): a frame with another count is a stalled
                 # sensor (the same count again) or a late frame of an earlier cycle
                 stalled = counter == self._last_counter
-                expected = None if self._counter_offset is None else (k + self._counter_offset) % 256
-                late = not stalled and expected is not None and counter != expected
-                if self._counter_offset is None or not late:
-                    self._counter_offset = (counter - k) % 256
+                expected = None if self._counter_offset is None or sync is None else \
+                    (sync + self._counter_offset) % 256
+                late = sync is None or (not stalled and expected is not None and counter != expected)
+                if sync is not None and (self._counter_offset is None or not late):
+                    self._counter_offset = (counter - sync) % 256
                 self._last_counter = counter
                 sup.count(k, SENSOR_STALLED, stalled, bounds.stall_cycles,
                           lambda: f"force frame counter stuck at {counter}")

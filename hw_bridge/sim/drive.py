@@ -1,9 +1,13 @@
 """A simulated CiA 402 drive in cyclic synchronous torque: a canopen ``LocalNode`` with
 the bridge's EDS, the device side of the CiA 402 state machine (canopen's transition
 table and statusword patterns, with the command decoding of a device), the heartbeat
-consumer (0x1016), EMCY on faults, and its own PDO engine, which reads the mapping the
-bridge wrote by SDO from its object dictionary."""
+consumer (0x1016) on the drive's own clock, EMCY on faults, and its own PDO engine,
+which reads the mapping the bridge wrote by SDO from its object dictionary."""
 from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
 
 import canopen
 from canopen.profiles.p402 import State402
@@ -13,6 +17,7 @@ from ..files import drive_dictionary
 from ..protocol import pdo
 
 VALUE_RANGE_EXCEEDED = 0x06090030  # SDO abort code
+EMCY_HEARTBEAT = 0x8130  # CiA 301 error code: life guard or heartbeat error
 REMOTE, VOLTAGE_ENABLED = 0x0200, 0x0010  # statusword bits 9 and 4, which canopen's state patterns leave out
 NO_VOLTAGE = ("NOT READY TO SWITCH ON", "SWITCH ON DISABLED")
 
@@ -40,6 +45,70 @@ def statusword(state: str) -> int:
     return State402.SW_MASK[state][1] | REMOTE | (0 if state in NO_VOLTAGE else VOLTAGE_ENABLED)
 
 
+class HeartbeatConsumer:
+    """A drive's heartbeat consumer (0x1016 sub 1 = producer id << 16 | ms), on the
+    drive's own clock as on a real drive: a timer thread that wakes at the consumer
+    deadline, whatever the bus carries. A dead bus brings no SYNC, so a check at SYNC
+    would never fire. As in CiA 301 it starts monitoring at the first heartbeat
+    received, and fires once per loss: `expired(now, last_seen)` is called in the timer's
+    thread, with perf_counter times. ``start`` and ``stop`` run the thread."""
+
+    def __init__(self, name: str, expired: Callable[[float, float], None]):
+        self.name, self._expired = name, expired
+        self.value = 0          # 0x1016 sub 1
+        self.seen: float | None = None  # perf_counter time of the last heartbeat from the producer
+        self._fired = False
+        self._cv = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+
+    @property
+    def producer(self) -> int:
+        return (self.value >> 16) & 0x7F
+
+    @property
+    def timeout(self) -> float:
+        """The consumer time, s (0: not monitoring)."""
+        return (self.value & 0xFFFF) * 1e-3
+
+    def configure(self, value: int) -> None:
+        with self._cv:
+            self.value = value
+            self._cv.notify()
+
+    def heartbeat(self, now: float) -> None:
+        with self._cv:
+            self.seen, self._fired = now, False
+            self._cv.notify()
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopping = True
+            self._cv.notify()
+        if self._thread is not None:
+            self._thread.join(1.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                if self._stopping:
+                    return
+                if not self.timeout or self.seen is None or self._fired:
+                    self._cv.wait()
+                    continue
+                left = self.seen + self.timeout - time.perf_counter()
+                if left > 0:
+                    self._cv.wait(left)
+                    continue
+                self._fired, seen = True, self.seen
+            self._expired(time.perf_counter(), seen)
+
+
 class SimDrive:
     """One CiA 402 drive in cyclic synchronous torque.
 
@@ -49,9 +118,13 @@ class SimDrive:
     node_id : the drive's node id
     index : its joint (0-based): its gear ratio in `config`
     config : the bus's configuration
+    on_heartbeat_lost : called in the consumer's timer thread as ``(drive, now,
+        last_seen)`` when the heartbeat it consumes is older than the consumer time
+        (default: the drive's fault reaction)
     """
 
-    def __init__(self, network: canopen.Network, node_id: int, index: int, config):
+    def __init__(self, network: canopen.Network, node_id: int, index: int, config,
+                 on_heartbeat_lost: Callable[["SimDrive", float, float], None] | None = None):
         self.id, self.index = node_id, index
         self.gear = config.gear_ratio[index]
         self.node = canopen.LocalNode(self.id, drive_dictionary(self.id))
@@ -61,13 +134,13 @@ class SimDrive:
         self._cw = 0
         self.target = 0       # 0x6071 as received, per-mille; applied at the next SYNC
         self.applied = 0      # per-mille acting during the current step
-        self.master_seen: float | None = None
+        lost = on_heartbeat_lost or (lambda drive, now, seen: drive.fault(EMCY_HEARTBEAT))
+        self.consumer = HeartbeatConsumer(f"drive {node_id} heartbeat consumer", lambda now, seen: lost(self, now, seen))
         self.tpdos: list = []
         self.rpdo: list = []
         self.rpdo_subscriptions: list = []
         self.fresh = False  # a command arrived since the last SYNC
-        self._cached = {pdo.MODES_DISPLAY: 0, pdo.MAX_TORQUE: self._u(pdo.MAX_TORQUE), pdo.RATED_TORQUE: 0,
-                        pdo.CONSUMER_HEARTBEAT: 0}
+        self._cached = {pdo.MODES_DISPLAY: 0, pdo.MAX_TORQUE: self._u(pdo.MAX_TORQUE), pdo.RATED_TORQUE: 0}
         self._set_state("SWITCH ON DISABLED")  # transition 1, automatic after power-up
 
     # -- object dictionary
@@ -91,6 +164,8 @@ class SimDrive:
             self._cached[pdo.MODES_DISPLAY] = value
         elif index == pdo.TARGET_TORQUE:
             self.target = value
+        elif index == pdo.CONSUMER_HEARTBEAT and subindex == 1:
+            self.consumer.configure(value)
 
     # -- CiA 402 state machine
     def _set_state(self, state: str):
@@ -115,9 +190,11 @@ class SimDrive:
                 return
 
     def fault(self, code: int):
-        """Fault reaction: torque off, FAULT, error code, EMCY."""
+        """Fault reaction: torque off at once, FAULT, error code, EMCY."""
         if self.state == "FAULT":
             return
+        self.applied = 0
+        self.store(pdo.TORQUE_ACTUAL, 0, 2, signed=True)
         self._set_state("FAULT REACTION ACTIVE")
         self.store(pdo.ERROR_CODE, code, 2)
         self.store(pdo.ERROR_REGISTER, 0x01, 1)
@@ -133,16 +210,6 @@ class SimDrive:
         self.applied = max(-limit, min(limit, self.target)) if enabled else 0
         self.store(pdo.TORQUE_ACTUAL, self.applied, 2, signed=True)
         return self.applied * c[pdo.RATED_TORQUE] / 1e6 * self.gear
-
-    # -- heartbeat consumer (0x1016 sub 1 = producer id << 16 | ms)
-    def heartbeat_expired(self, now: float) -> bool:
-        """The bridge's heartbeat is older than the consumer time (0 disables the check)."""
-        timeout = (self._cached[pdo.CONSUMER_HEARTBEAT] & 0xFFFF) * 1e-3
-        return bool(timeout) and self.master_seen is not None and now - self.master_seen > timeout
-
-    def master_id(self) -> int:
-        """The node id whose heartbeat this drive consumes."""
-        return (self._cached[pdo.CONSUMER_HEARTBEAT] >> 16) & 0x7F
 
     # -- PDO engine: the mapping the bridge wrote, read back from the object dictionary
     def load_pdos(self):

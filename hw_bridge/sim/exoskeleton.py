@@ -4,18 +4,24 @@ scenario, ``hil.plan``).
 
 On each SYNC:
 
-1. every drive checks its heartbeat consumer;
-2. once all drives have been enabled, the physics has taken one step since the last
-   SYNC with the torques the drives hold (the RPDOs received before this SYNC; zero for
-   a drive that is not in OPERATION ENABLED). The step runs as soon as every drive has
-   its command, so that the measurement is ready at the SYNC; if a command is late,
-   the step runs at the SYNC with the torque held from before;
+1. once all drives have been enabled (from that SYNC on: run cycle 0), the state
+   faults due in this cycle are injected;
+2. once started, the physics has taken one step since the last SYNC with the torques
+   the drives hold (the RPDOs received before this SYNC; zero for a drive that is not
+   in OPERATION ENABLED). The step runs as soon as every drive has its command, so
+   that the measurement is ready at the SYNC; if a command is late, the step runs at
+   the SYNC with the torque held from before;
 3. the drives send their TPDOs (position and velocity every SYNC, statusword and torque
    actual when their SYNC start value comes round) and the sensor sends its force frame.
 
 Faults are injected on the way out (``faults.FaultPlan``): frames dropped, lost in a
 burst, delayed, sent with a wrong length, a drive fault with EMCY, an EMCY alone, a
 stalled, silent or implausible sensor, a lost heartbeat.
+
+Each drive consumes the bridge's heartbeat on its own clock (``drive.HeartbeatConsumer``,
+a timer thread, not a check at SYNC): when the bus dies, no SYNC comes, and the drive
+still faults and drops its torque within the consumer time. Such events are in the
+report (``drive_events``), with their perf_counter times.
 """
 from __future__ import annotations
 
@@ -36,12 +42,12 @@ from ..protocol import pdo
 from ..protocol.config import BusConfig
 from ..protocol.scaling import ForceScaling, JointScaling
 from ..protocol.transport import open_bus
-from .drive import SimDrive
+from .drive import EMCY_HEARTBEAT, SimDrive
 from .faults import FaultPlan
 
 log = logging.getLogger("hw_bridge.sim")
 
-EMCY_HEARTBEAT, EMCY_DRIVE_FAULT, EMCY_WARNING = 0x8130, 0x2310, 0x4210  # CiA 301 error codes
+EMCY_DRIVE_FAULT, EMCY_WARNING = 0x2310, 0x4210  # CiA 301 error codes
 NMT_BASE, SYNC_COB_ID, HEARTBEAT_BASE = 0x000, 0x080, 0x700
 
 
@@ -74,7 +80,8 @@ class SimExoskeleton:
         self._slots = self.stepper.index(arm, observed)
         self._q, self._qd, self._f = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nf)
         self.network = canopen.Network(bus)
-        self.drives = [SimDrive(self.network, nid, i, config) for i, nid in enumerate(config.node_ids)]
+        self.drives = [SimDrive(self.network, nid, i, config, self._heartbeat_lost)
+                       for i, nid in enumerate(config.node_ids)]
         self.network.subscribe(HEARTBEAT_BASE + config.master_id, self._on_master_heartbeat)
         for d in self.drives:
             self.network.subscribe(NMT_BASE, lambda *_a, d=d: self._on_nmt(d))
@@ -84,6 +91,7 @@ class SimExoskeleton:
         self.syncs = 0
         self.log: list[dict] = []  # one row per SYNC
         self.injected: list[dict] = []
+        self.drive_events: list[dict] = []  # what the drives did on their own (heartbeat consumer)
         self._sensor_counter = 0
         self._encoded: tuple[int, bytes] = (-1, b"")
         self._last_sensor: bytes | None = None
@@ -102,6 +110,7 @@ class SimExoskeleton:
         if notifier:
             self.network.connect()
         for d in self.drives:
+            d.consumer.start()
             d.node.nmt.state = "RESET"            # boot-up message
             d.node.nmt.state = "PRE-OPERATIONAL"  # and the heartbeat producer starts
         return self
@@ -122,6 +131,7 @@ class SimExoskeleton:
         if self._final is None:
             try:
                 for d in self.drives:
+                    d.consumer.stop()
                     d.node.nmt.stop_heartbeat()
                 if self.network.bus is not None:
                     self.network.disconnect()
@@ -145,8 +155,18 @@ class SimExoskeleton:
     def _on_master_heartbeat(self, can_id, data, timestamp):
         now = time.perf_counter()
         for d in self.drives:
-            if d.master_id() == can_id - HEARTBEAT_BASE:
-                d.master_seen = now
+            if d.consumer.producer == can_id - HEARTBEAT_BASE:
+                d.consumer.heartbeat(now)
+
+    def _heartbeat_lost(self, drive: SimDrive, now: float, seen: float):
+        """A drive's heartbeat consumer expired (its timer thread): the fault reaction
+        (torque off, FAULT, EMCY 0x8130), recorded."""
+        with self._lock:
+            before = drive.state
+            drive.fault(EMCY_HEARTBEAT)
+            self.drive_events.append({"t": now, "node": drive.id, "event": "heartbeat_consumer_expired",
+                                      "last_heartbeat": seen, "state_before": before, "state": drive.state,
+                                      "permille": drive.applied, "cycle": self.cycle})
 
     def _on_sync(self, can_id, data, timestamp):
         with self._lock:
@@ -160,13 +180,10 @@ class SimExoskeleton:
         now = time.perf_counter()
         self.syncs += 1
         k = self.cycle
-        for d in self.drives:
-            if d.heartbeat_expired(now):
-                d.fault(EMCY_HEARTBEAT)
+        if not self.started and all(d.state == "OPERATION ENABLED" for d in self.drives):
+            self.started = True  # this SYNC is run cycle 0
         if self.started:
             self._inject_state_faults(k)
-        if not self.started and all(d.state == "OPERATION ENABLED" for d in self.drives):
-            self.started = True
         if self.started and not self._advanced:
             self._advance()  # no fresh command since the last SYNC: the held torque acts
         self._advanced = False
@@ -279,4 +296,4 @@ class SimExoskeleton:
     def report(self) -> dict:
         """SYNCs seen, run cycles, every fault injected, and the plan."""
         return {"syncs": self.syncs, "cycles": self.cycle, "injected": self.injected,
-                "faults": asdict(self.faults)}
+                "drive_events": self.drive_events, "faults": asdict(self.faults)}

@@ -10,6 +10,7 @@ import argparse
 import gc
 import json
 import logging
+import os
 import shutil
 import signal
 import subprocess
@@ -59,8 +60,10 @@ class ChildExoskeleton:
             # not write_json: that sorts keys, and the order of the instances breaks Gauss-Seidel ties
             tmp.write_text(json.dumps(spec))
         with open(self._output, "w") as sink:  # a file, not a pipe: a full pipe would block the device mid-run
+            # a session of its own: a Ctrl-C or SIGTERM to the terminal's process group reaches
+            # the bridge, whose safe stop needs the device still answering; the parent stops it
             self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(self._spec)], stdout=sink,
-                                          stderr=subprocess.STDOUT, text=True)
+                                          stderr=subprocess.STDOUT, text=True, start_new_session=True)
         deadline = time.monotonic() + START_TIMEOUT
         while time.monotonic() < deadline and self._proc.poll() is None:
             if READY in self._output.read_text().split():
@@ -90,7 +93,7 @@ class ChildExoskeleton:
 
 def main(argv=None) -> int:
     """``python -m hw_bridge.sim.process SPEC.json``: run a simulated exoskeleton until
-    killed (SIGTERM/SIGINT), then write its report beside the spec."""
+    killed (SIGTERM/SIGINT) or its parent is gone, then write its report beside the spec."""
     ap = argparse.ArgumentParser(prog="python -m hw_bridge.sim.process", description=main.__doc__)
     ap.add_argument("spec", type=Path)
     args = ap.parse_args(argv)
@@ -100,6 +103,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    threading.Thread(target=_orphaned, args=(os.getppid(), stop), daemon=True).start()
     with switch_interval():
         print(f"simulated exoskeleton on {config.interface}:{config.channel}: {enable_realtime(60)}", flush=True)
         sim = SimExoskeleton(config, spec["arm"], parse(spec["physics"], spec["source"]), spec["parameters"],
@@ -115,6 +119,14 @@ def main(argv=None) -> int:
             report = sim.stop()
     write_json(args.spec.with_suffix(".report.json"), report)
     return 0
+
+
+def _orphaned(parent: int, stop: threading.Event) -> None:
+    """Stop once the parent is gone (the child has a session of its own, so nothing else
+    would)."""
+    while not stop.wait(0.5):
+        if os.getppid() != parent:
+            stop.set()
 
 
 if __name__ == "__main__":

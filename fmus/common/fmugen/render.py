@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from string import Template
@@ -82,11 +83,17 @@ ${named_values}
 #define MODEL_INTERNAL_STEP_VR VR_${step}
 #define MODEL_NONFINITE_INPUT_DISCARD ${discard}
 #define MODEL_SAMPLED ${sampled}
+#define MODEL_FMU_STATE ${fmu_state}
+#define MODEL_FOLDER_${folder} 1
+#define MODEL_NUM_REAL_OUTPUTS ${n_real_outputs}
 
 #ifdef MODEL_VARS_DEFINE_TABLES
 static const VariableInfo MODEL_VARIABLES[MODEL_NUM_SCALARS] = {
 ${infos}
 };
+
+/* The Real outputs' value references: the glue checks them for finiteness after every step. */
+static const unsigned MODEL_REAL_OUTPUTS[${real_outputs_size}] = {${real_outputs}};
 
 static inline void model_set_start_values(ModelVariables *v)
 {
@@ -141,6 +148,7 @@ def render_header(model: Model) -> str:
                  f"    {v.value_constant(n)} = {value}" for n, value in v.values.items()))
              for v in model.variables if v.values]
     step = model.internal_step.replace(".", "_")
+    real_outputs = [str(vr) for vr, v, _, _ in model.scalars() if v.causality == "output" and v.type == "Real"]
     return HEADER.substitute(
         table=f"{model.table_path.parent.name}/{model.table_path.name}", variant=model.variant,
         guid=model.guid,
@@ -155,6 +163,13 @@ def render_header(model: Model) -> str:
         discard=int(model.nonfinite_inputs == "discard"),
         # 1: the sub-step is a sample of a discrete-time system, taken on the grid only
         sampled=int(model.sampled),
+        # 1: canGetAndSetFMUstate, so the glue restores states and asks model_validate_state
+        fmu_state=int(model.fmu_state),
+        # the FMU's source folder, for code shared between FMUs (tests/c) that needs to know it
+        folder=re.sub(r"\W", "_", model.fmu_dir.name),
+        n_real_outputs=len(real_outputs),
+        real_outputs_size=max(1, len(real_outputs)),
+        real_outputs=", ".join(real_outputs) if real_outputs else "0",
         # the tables are defined once, in the FMI glue's translation unit
         infos=_lines(_variable_info(*s) for s in model.scalars()),
         starts=_lines(_start_statement(v) for v in model.variables if v.start))

@@ -25,6 +25,18 @@ communication step that ends between two grid points runs the samples inside it 
 holds the state in between. Otherwise (the default) the model is continuous and such a
 step ends with a partial sub-step (fmu_glue.c, fmi2DoStep).
 
+Variants: ``[variants.NAME]`` gives a variant its ``dims``, ``start`` values and
+``description``; it may also replace the ``[fmu]`` table's ``start_hook`` and ``sources``
+with its own (a variant whose model is built from other files). A variable with
+``variants = ["a", "b"]`` exists in those variants only; without the key it exists in
+every variant. Each name must be a variant of the table.
+
+Per-element dependencies: where an output's elements depend on different inputs (two
+arms in one FMU: the left arm's qdd on the left torques only), the variant's
+``feedthrough`` table gives, per output, one list of scalar input names per element,
+``[variants.NAME.feedthrough] qdd = [["tau[1]", "tau[2]"], ["tau[3]"]]``; it replaces
+that output's ``feedthrough`` and ``initial_feedthrough`` in this variant.
+
 The GUID is a SHA-256 of the exchanged interface, taken from the validated table,
 not from the rendered files: the variant, the version and, per variable, its name,
 type, dims, causality, variability, unit, start values, min and max. Descriptions and
@@ -77,7 +89,8 @@ STRING_CAPACITY = 256  # bytes per String variable, terminator included (fmu_typ
 CAUSALITIES = {"parameter", "input", "output", "local"}
 VARIABILITIES = {"fixed", "tunable", "continuous", "discrete"}
 KNOWN_KEYS = {"name", "type", "dims", "causality", "variability", "unit", "start",
-              "min", "max", "description", "feedthrough", "initial_feedthrough", "values"}
+              "min", "max", "description", "feedthrough", "initial_feedthrough", "values",
+              "variants"}
 C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # prefixes of the identifiers model_vars.h, fmu_types.h and fmu_glue.h define: a
 # named-value constant may not start with one
@@ -104,6 +117,7 @@ class Variable:
     initial_feedthrough: list[str] | None = None                # in initialization mode (None: feedthrough)
     first_vr: int = 0
     values: dict[str, int] = field(default_factory=dict)  # an Integer's named values, {name: value} by value
+    element_feedthrough: list[list[str]] | None = None    # per element, scalar input names (a variant's table)
 
     @property
     def count(self) -> int:
@@ -168,6 +182,9 @@ class Model:
     def dependencies(self, output: Variable, initial: bool = False) -> list[list[int]]:
         """Per scalar element of `output`, the value references of the inputs it depends
         on directly (in initialization mode if `initial`), sorted."""
+        if output.element_feedthrough is not None:
+            vr_of = {sname: vr for vr, _, _, sname in self.scalars()}
+            return [sorted(vr_of[name] for name in names) for names in output.element_feedthrough]
         entries = output.feedthrough if not initial or output.initial_feedthrough is None \
             else output.initial_feedthrough
         by_name = {v.name: v for v in self.variables}
@@ -226,7 +243,7 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     dims = dict(vcfg.get("dims", {}))
     starts = dict(vcfg.get("start", {}))
     fmu_dir = table_path.parent
-    hook = fmu.get("start_hook")
+    hook = vcfg.get("start_hook", fmu.get("start_hook"))
     if hook:
         spec = importlib.util.spec_from_file_location(f"{fmu['name']}_start_hook", fmu_dir / hook)
         module = importlib.util.module_from_spec(spec)
@@ -239,6 +256,8 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     vr = 0
     seen = set()
     for i, raw in enumerate(table.get("var", [])):
+        if not _in_variant(table_path, f"var[{i}] ({raw.get('name', '?')})", raw, variants, variant):
+            continue
         var = _load_variable(table_path, f"var[{i}] ({raw.get('name', '?')})", raw, dims, starts, variant, vr)
         if var.name in seen:
             _fail(table_path, f"var[{i}] ({var.name})", "duplicate name")
@@ -262,6 +281,7 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
                 if same and dep.count != v.count:
                     _fail(table_path, f"var {v.name}", f"{key}: {entry!r} pairs elements, but {name} has "
                           f"{dep.count} and {v.name} {v.count}")
+    _element_feedthrough(table_path, variant, vcfg.get("feedthrough", {}), by_name)
     _check_value_constants(table_path, variables, dims)
     internal_step = fmu.get("internal_step")
     if internal_step not in seen:
@@ -276,10 +296,43 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     return Model(table_path=table_path, fmu_dir=fmu_dir, name=fmu["name"], variant=variant,
                  description=vcfg.get("description", fmu.get("description", "")),
                  version=fmu.get("version", "0.1.0"), dims=dims,
-                 sources=list(fmu.get("sources", [])),
+                 sources=list(vcfg.get("sources", fmu.get("sources", []))),
                  default_experiment=dict(fmu.get("default_experiment", {})),
                  variables=variables, internal_step=internal_step, nonfinite_inputs=nonfinite, sampled=sampled,
                  doc_fragment=doc_path.read_text() if doc_path.exists() else "")
+
+
+def _element_feedthrough(table_path: Path, variant: str, table, by_name: dict) -> None:
+    """A variant's per-element dependencies: {output: [[scalar input names] per element]}."""
+    where = f"variants.{variant}.feedthrough"
+    if not isinstance(table, dict):
+        _fail(table_path, where, "must be a table of output = [[input names] per element]")
+    inputs = {sname for v in by_name.values() if v.causality == "input" for sname in v.scalar_names()}
+    for name, per_element in table.items():
+        var = by_name.get(name)
+        if var is None or var.causality != "output":
+            _fail(table_path, f"{where}.{name}", "is not an output of this variant")
+        if not isinstance(per_element, list) or len(per_element) != var.count or \
+                not all(isinstance(e, list) for e in per_element):
+            _fail(table_path, f"{where}.{name}", f"needs one list of input names per element ({var.count})")
+        for names in per_element:
+            for n in names:
+                if n not in inputs:
+                    _fail(table_path, f"{where}.{name}", f"{n!r} is not a scalar input of this variant")
+        var.element_feedthrough = [list(e) for e in per_element]
+
+
+def _in_variant(table_path: Path, where: str, raw: dict, variants: dict, variant: str) -> bool:
+    """Whether a variable belongs to `variant` (its ``variants`` list, or every variant)."""
+    names = raw.get("variants")
+    if names is None:
+        return True
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        _fail(table_path, f"{where}: variants", "must be a non-empty list of variant names")
+    unknown = sorted(set(names) - set(variants))
+    if unknown:
+        _fail(table_path, f"{where}: variants", f"no variant {unknown[0]!r} (have {sorted(variants)})")
+    return variant in names
 
 
 def _load_variable(table_path: Path, where: str, raw: dict, dims: dict, starts: dict,

@@ -1,0 +1,262 @@
+"""Hardening, the FMUs' part (issue 18): a restored FMU state is checked field by field,
+the work of one call is bounded, and fmi2OK comes only with finite outputs.
+
+Two layers. The misuse driver (tests/c/fmi_misuse.c, ASan and UBSan) holds the C
+regression tests of every example of the issue and is run here with the hardening
+parameter sets; this file checks that each of those tests ran and passed. The rest goes
+through the FMU binaries as a master sees them (fmpy, FmuComponent)."""
+import math
+import os
+import re
+import struct
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import ALL_FMUS, BUILD, FOLDER, ROOT, fmu_path, fmugen
+from orchestrator.cosim import FmuComponent
+from orchestrator.cosim.errors import ComponentError
+
+# The glue's serialized state (fmus/common/fmu_glue.c): a 56-byte header (magic, version,
+# size, GUID), then InstanceCore: state (4 bytes and 4 of padding), t_start, ticks, offset,
+# h_internal (8 bytes each), outputs_dirty, ...
+HEADER = 56
+STATE, T_START, TICKS, OFFSET, H_INTERNAL, OUTPUTS_DIRTY = (HEADER + k for k in (0, 8, 16, 24, 32, 40))
+MAX_SUBSTEPS = 1_000_000
+MIN_INTERNAL_STEP = 1e-6
+
+
+def internal_step(fmu):
+    table = ROOT / "fmus" / FOLDER[fmu] / "variables.toml"
+    return fmugen.load_model(table, fmu).internal_step
+
+
+def bad_tables(folder):
+    """Tables that must be refused quickly: not regular files, too big, too many lines."""
+    fifo = folder / "fifo.csv"
+    os.mkfifo(fifo)
+    big = folder / "big.csv"
+    big.write_bytes(b"# padding\n" * 210_000)  # 2.1 MB
+    blanks = folder / "blanks.csv"
+    blanks.write_bytes(b"\n" * 20_000 + b"0,0.1,0.4\n1,0.1,0.4\n")
+    nul_lines = folder / "nul_lines.csv"
+    nul_lines.write_bytes(b"\0\n" * 20_000)
+    long_line = folder / "long_line.csv"
+    long_line.write_text("0," + "1" * 600 + ",0.4\n1,0.1,0.4\n")
+    rows = folder / "rows.csv"
+    rows.write_text("".join(f"{k},0.1,0.4\n" for k in range(1025)))
+    return [f"kind=2,table_file=/dev/zero@/dev/zero is not a regular file",
+            f"kind=2,table_file={fifo}@is not a regular file",
+            f"kind=2,table_file={folder}@is not a regular file",
+            f"kind=2,table_file={big}@a table has at most 1048576",
+            f"kind=2,table_file={blanks}@too many lines",
+            f"kind=2,table_file={nul_lines}@too many lines",
+            f"kind=2,table_file={long_line}@longer than 511 bytes",
+            f"kind=2,table_file={rows}@too many rows"]
+
+
+def hardening_cases(fmu, folder):
+    step = internal_step(fmu)
+    cases = [f"{step}=1e-12@at least 1e-06", f"{step}=5e-7@at least 1e-06"]
+    if fmu == "blf_controller":
+        cases.append("K_i=1e-200@K_i")  # the barrier's square underflowed: V1 = NaN
+    if fmu == "target":
+        cases += bad_tables(folder)
+    return cases
+
+
+# Lines the driver must print "ok" for: the C regression test of each example (by FMU
+# folder, or by variant where the variants of a folder differ in their state).
+EXPECTED = {
+    None: ["deserializing a state with machine state 0 is refused, naming state",
+           "deserializing a state with 'instantiated' after three steps is refused, naming state",
+           "setting a state with 'initialization mode' after three steps is refused, naming state",
+           "deserializing a state with h_internal = nan is refused, naming h_internal",
+           "deserializing a state with ticks = 2^63 is refused, naming ticks",
+           "the restored instance continues bit for bit",
+           "a step of 1e+07 s is refused",
+           "a step of FMU_MAX_SUBSTEPS + 10 internal steps is refused",
+           "a start time at which the clock cannot tick is refused",
+           "a step that does not advance the time in double precision is refused",
+           "a step past 2^53 internal steps is refused",
+           "solver_step = 1e-12 is refused at initialization, naming it and the limit",
+           "bad parameter solver_step=1e-12@at least 1e-06 is refused"],
+    "target": ["deserializing a state with components = 17 in initialization mode is refused",
+               "deserializing a state with components = 2^30 in initialization mode is refused",
+               "deserializing a state with rows = 0 in a table is refused, naming rows",
+               "setting a state with rows = 5000 is refused, naming rows",
+               "target from t = -5 with fade_in = 0: OK and finite",
+               "bad parameter kind=2,table_file=/dev/zero@/dev/zero is not a regular file is refused"],
+    "human_hand": ["human_hand from t = 1e307: refused at initialization, naming the start time",
+                   "human_hand from t = 1e12 without tremor: OK and u finite",
+                   "deserializing a state with next = 2^63 is refused, naming next",
+                   "input x_hand[2] = 1e+308: the FMU takes its own state back after the step"],
+    "blf_controller": ["blf_controller with x_ref[1] = 1e300: the step is discarded",
+                       "bad parameter K_i=1e-200@K_i is refused, naming K_i",
+                       "deserializing a state with k_d = 0 is refused, naming k_d"],
+    "exo_arm": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
+    "exo_arm5": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
+    "exo_dual": ["deserializing a state with a left chain mass unlike the link's is refused, naming arms",
+                 "deserializing a state with a board frame unlike the parameters is refused, naming arms"],
+    "intention_estimator": ["deserializing a state with K^ = 0 in adaptive_impedance is refused, naming K"],
+}
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_hardening_regressions_under_sanitizers(fmu, tmp_path):
+    binary = BUILD / "ctest" / f"{fmu}_misuse"
+    if not binary.exists():
+        pytest.fail(f"{binary} is missing: run `make ctests`")
+    cases = hardening_cases(fmu, tmp_path)
+    # a FIFO or /dev/zero that were read would block or never end: the timeout says so
+    proc = subprocess.run([str(binary), *cases], capture_output=True, text=True, timeout=120)
+    out = proc.stdout + proc.stderr
+    assert "Sanitizer" not in out and "runtime error" not in out, out[-4000:]
+    failures = [line for line in proc.stdout.splitlines() if line.startswith("not ok")]
+    assert proc.returncode == 0 and not failures, "\n".join(failures) + "\n" + out[-4000:]
+    oks = [line[len("ok - "):] for line in proc.stdout.splitlines() if line.startswith("ok - ")]
+    own = EXPECTED.get(fmu, []) if FOLDER[fmu] == "exo_arm" else EXPECTED.get(FOLDER[fmu], [])
+    for expected in EXPECTED[None] + own:
+        expected = expected.replace("solver_step", internal_step(fmu))
+        assert any(line.startswith(expected) for line in oks), f"no passing check {expected!r}"
+
+
+# ----------------------------------------------------------------------------- as a master sees it
+def running(fmu, steps=3, start=0.0, **params):
+    c = FmuComponent(fmu_path(fmu), fmu)
+    c.set_parameters(params)
+    c.initialize(start)
+    for k in range(steps):
+        c.step(start + k * 1e-3, 1e-3)
+    return c
+
+
+def outputs(c):
+    names = [n for n, p in c.ports().items() if p.causality == "output" and p.type == "Real"]
+    return c.get_outputs(c.resolve(names))
+
+
+def patched(blob, offset, fmt, value):
+    data = bytearray(blob)
+    struct.pack_into(fmt, data, offset, value)
+    return bytes(data)
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+@pytest.mark.parametrize("field, offset, fmt, value", [
+    ("state", STATE, "<I", 1 << 6),              # fatal: never a state one can take
+    ("state", STATE, "<I", 1),                   # 'instantiated' after three steps
+    ("h_internal", H_INTERNAL, "<d", math.nan),  # made doStep loop 2^63 times
+    ("h_internal", H_INTERNAL, "<d", 1e-12),
+    ("ticks", TICKS, "<Q", 1 << 63),
+    ("offset", OFFSET, "<d", math.inf),
+    ("t_start", T_START, "<d", math.nan),
+    ("outputs_dirty", OUTPUTS_DIRTY, "<i", 7),
+])
+def test_a_tampered_serialized_state_is_refused_naming_the_field(fmu, field, offset, fmt, value):
+    c = running(fmu)
+    state = c.get_state()
+    blob = c.serialize_state(state)
+    c.free_state(state)
+    c.free_state(c.deserialize_state(blob))  # the untampered bytes are taken back
+    with pytest.raises(ComponentError, match=rf"fmi2DeSerializeFMUstate: restored state: {field} .*refused"):
+        c.deserialize_state(patched(blob, offset, fmt, value))
+    c.terminate()
+
+
+def test_a_state_refused_on_one_instance_is_taken_by_another_unchanged():
+    c = running("target", 5)
+    state = c.get_state()
+    blob = c.serialize_state(state)
+    expected = outputs(c)
+    other = FmuComponent(fmu_path("target"), "other")  # instantiated: not yet initialized
+    other.set_state(other.deserialize_state(blob))
+    np.testing.assert_array_equal(outputs(other), expected)
+    other.step(5e-3, 1e-3)
+    c.step(5e-3, 1e-3)
+    np.testing.assert_array_equal(outputs(other), outputs(c))
+    c.terminate(), other.terminate()
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_one_step_takes_at_most_a_million_internal_steps(fmu):
+    c = running(fmu, 1)
+    with pytest.raises(ComponentError, match=r"one fmi2DoStep takes at most 1000000 \(split the step\)"):
+        c.step(1e-3, 1e7)
+    c.terminate()
+    c = FmuComponent(fmu_path(fmu), fmu)
+    c.set_parameters({internal_step(fmu): 1e-12})
+    with pytest.raises(ComponentError, match=rf"{internal_step(fmu)}: the internal step must be at least 1e-06 s"):
+        c.initialize(0.0)
+    c.terminate()
+
+
+def test_target_reads_no_fifo_and_no_device(tmp_path):
+    fifo = tmp_path / "table.csv"
+    os.mkfifo(fifo)
+    for path in (fifo, "/dev/zero"):
+        c = FmuComponent(fmu_path("target"), "target")
+        c.set_parameters({"kind": 2, "table_file": str(path)})
+        with pytest.raises(ComponentError, match="is not a regular file"):
+            c.initialize(0.0)
+        c.terminate()
+
+
+@pytest.mark.parametrize("start", [-1.0, -3.5, -1e6])
+def test_target_before_zero_without_fade_in_is_finite(start):
+    for params in ({}, {"kind": 1}, {"fade_in": 2.0}):
+        c = running("target", 20, start, **params)
+        assert np.all(np.isfinite(outputs(c)))
+        c.terminate()
+
+
+def test_target_before_zero_with_fade_in_rests_at_the_centre():
+    c = running("target", 3, -2.0, fade_in=2.0)
+    np.testing.assert_array_equal(c.get(["t[1]", "t[2]", "td[1]", "td[2]", "tdd[1]", "tdd[2]"]),
+                                  [0.15, 0.4, 0.0, 0.0, 0.0, 0.0])
+    c.terminate()
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_a_start_time_at_which_the_clock_cannot_tick_is_refused(fmu):
+    # human_hand from t = 1e307 gave u = NaN (sin of an infinite tremor phase) with fmi2OK;
+    # the fuzzer found a step of 1000 s at t = -1e300 that returned fmi2OK and moved nothing
+    for start in (1e307, -1e300):
+        c = FmuComponent(fmu_path(fmu), fmu)
+        with pytest.raises(ComponentError, match=r"the start time \S+ is too large for internal steps"):
+            c.initialize(start)
+        c.terminate()
+
+
+def test_human_hand_far_in_time_without_tremor_is_finite():
+    c = running("human_hand", 5, 1e5)
+    assert np.all(np.isfinite(outputs(c)))
+    c.terminate()
+
+
+def test_blf_controller_tiny_K_i_is_refused():
+    c = FmuComponent(fmu_path("blf_controller"), "blf")
+    c.set_parameters({"K_i": 1e-200})
+    with pytest.raises(ComponentError, match=r"K_i: gives a barrier k_d .* whose square underflows"):
+        c.initialize(0.0)
+    c.terminate()
+
+
+@pytest.mark.parametrize("fmu, params, port, value", [
+    ("blf_controller", {}, "x_ref[1]", 1e300),                # P = K_i f^N overflows
+    ("blf_controller", {}, "x_ref[2]", 1e300),
+    ("intention_estimator", {"mode": 1}, "xd[1]", 1e300),     # td_hat: inf - inf
+    pytest.param("human_hand", {}, "x_hand[2]", 1e308, marks=pytest.mark.xfail(strict=True, reason=(
+        "known gap: human_hand discards the step itself ('the motor command became non-finite') before the "
+        "glue's check, so the message names neither the output nor the largest input"))),
+])
+def test_a_huge_input_is_discarded_naming_the_output(fmu, params, port, value):
+    c = running(fmu, 2, **params)
+    before = outputs(c)
+    c.set_inputs(c.resolve([port]), [value])
+    with pytest.raises(ComponentError, match=r"Discard .*output \S+ = -?(inf|nan) at t = .* is not finite .*"
+                                             r"largest input: " + re.escape(port) + r" = 1e\+30[08]"):
+        c.step(2e-3, 1e-3)
+    np.testing.assert_array_equal(outputs(c), before)  # the outputs keep their last finite values
+    c.terminate()
