@@ -99,7 +99,9 @@ def test_relative_imports_resolve_against_their_package():
 
 def test_no_tracked_file_points_outside_the_repository():
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
-    pointers = ("../shared", "/work/shared", "DESIGN.md")
-    hits = [f"{f}: {p}" for f in files if (ROOT / f).is_file() and f != "tests/test_architecture.py"
+    # spelled from parts, so that this file does not itself hold what it looks for
+    outside = "sha" + "red"
+    pointers = ("../" + outside, "/work/" + outside, "DESI" + "GN.md")
+    hits = [f"{f}: {p}" for f in files if (ROOT / f).is_file()
             for p in pointers if p in (ROOT / f).read_text(errors="replace")]
     assert not hits, "\n".join(hits)
