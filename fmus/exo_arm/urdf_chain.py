@@ -108,6 +108,11 @@ def start_values(fmu_dir: Path, variant: dict) -> dict:
     n = variant["dims"]["n"]
     if len(joints) != n:
         raise UrdfError(f"{variant['urdf']}: has {len(joints)} joints, the variant says n = {n}")
+    return {**chain_values(joints, links), "ee_offset": tip}
+
+
+def chain_values(joints, links) -> dict:
+    """The per-joint and per-link start values of a chain (every arm variant's)."""
     return {
         "joint.origin_xyz": [j.origin_xyz for j in joints],
         "joint.origin_rpy": [j.origin_rpy for j in joints],
@@ -118,5 +123,4 @@ def start_values(fmu_dir: Path, variant: dict) -> dict:
         "link.mass": [l.mass for l in links],
         "link.com": [l.com for l in links],
         "link.inertia": [l.inertia for l in links],
-        "ee_offset": tip,
     }

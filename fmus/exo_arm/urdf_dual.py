@@ -99,15 +99,7 @@ def start_values(fmu_dir: Path, variant: dict) -> dict:
         raise UrdfError(f"{where}: needs a <visual> cylinder (the board's radius and thickness)")
     pen_xyz, pen_rpy, _ = left[2]["pen_tip"]
     return {
-        "joint.origin_xyz": [j.origin_xyz for j in joints],
-        "joint.origin_rpy": [j.origin_rpy for j in joints],
-        "joint.axis": [j.axis for j in joints],
-        "joint.q_min": [j.lower for j in joints],
-        "joint.q_max": [j.upper for j in joints],
-        "joint.tau_max": [j.effort for j in joints],
-        "link.mass": [l.mass for l in links],
-        "link.com": [l.com for l in links],
-        "link.inertia": [l.inertia for l in links],
+        **_chain.chain_values(joints, links),
         "arm.cuff_offset": [left[2]["cuff"][0], right[2]["cuff"][0]],
         "pen_xyz": pen_xyz,
         "pen_rpy": pen_rpy,
