@@ -7,6 +7,7 @@ the state machine, struct for the DBC frame, the drive's object dictionary as th
 simulated device stores it."""
 from __future__ import annotations
 
+import gc
 import math
 import random
 import struct
@@ -272,20 +273,26 @@ def test_no_heartbeat_goes_out_in_a_cycle_whose_commands_failed():
     # the heartbeat tells the drives that the bridge commands them: on a bus that loses the SYNC
     # and the RPDOs (the quick stop too) the drives' consumers must stop them, even if the
     # heartbeat frame alone would pass
-    arm, device, hw = bridge_and_device(hil_scenario(), wrap_bus=lambda bus, pacer: _CommandsFail(
+    # The consumer time is 1 s, not the default 100 ms: this unpaced loop's cycles before the
+    # failure have no deadline, and a 100 ms pause of the test process there (CI measured one:
+    # the consumers fired in cycle 2) is a lost heartbeat too, before the one this test is about.
+    scenario = hil_scenario(**{"instances.arm_a.can.safety.heartbeat_timeout_ms": 1000})
+    arm, device, hw = bridge_and_device(scenario, wrap_bus=lambda bus, pacer: _CommandsFail(
         bus, 20, 10 ** 6, cycle=lambda: pacer.cycle))
-    assert hw.config.master_id == ARM_MASTER_ID
+    assert hw.config.master_id == ARM_MASTER_ID and hw.config.safety.heartbeat_timeout_ms == 1000
+    gc.disable()
     try:
         arm.initialize(0.0)
         arm.arm()
         handle = arm.resolve(["tau[1]", "tau[2]", "violation"])
-        give_up = time.perf_counter() + 1.0
+        give_up = time.perf_counter() + 5.0
         k = 0
         while len(device.drive_events) < 2 and time.perf_counter() < give_up:
             arm.set_inputs(handle, np.array([0.5, 0.1, 0.0]))
             arm.step(k * 1e-3, 1e-3)
             k += 1
     finally:
+        gc.enable()
         arm.terminate()
         device.stop()
     assert arm.supervisor.tripped.kind == safety.SEND_ERROR and arm.supervisor.tripped.cycle == 22
