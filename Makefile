@@ -28,7 +28,7 @@ FMUGEN := PYTHONPATH=$(COMMON_DIR) $(PY) -m fmugen
 
 # Every FMU as variant:folder. One folder may build several variants. The one list:
 # tests/conftest.py reads it through `make -s print-variants`.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm exo_dual:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller
+FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm exo_dual:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller blf_dual:blf_controller
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))

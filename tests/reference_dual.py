@@ -24,8 +24,8 @@ from conftest import BUILD, ROOT, fmugen
 
 ARM_DIR = ROOT / "fmus" / "exo_arm"
 LIB = BUILD / "testlib" / "exo_dual_relkin.so"
-LIB_SOURCES = [ROOT / "tests" / "c" / "dual_testlib.c"] + [ARM_DIR / f for f in
-                                                             ("chain_left.c", "chain_right.c", "dual_arms.c", "relkin.c")]
+LIB_SOURCES = [ROOT / "tests" / "c" / "dual_testlib.c", ROOT / "fmus" / "common" / "relkin.c"] + [
+    ARM_DIR / f for f in ("chain_left.c", "chain_right.c", "dual_arms.c")]
 # the Makefile's warning flags (WARN)
 CFLAGS = ["-std=c99", "-D_POSIX_C_SOURCE=200809L", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2", "-fPIC",
           "-shared"]

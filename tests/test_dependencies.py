@@ -17,10 +17,39 @@ from fmpy import read_model_description
 
 from conftest import ALL_FMUS, fmu_path
 from orchestrator.cosim import FmuComponent
+from paper_reference.bimanual_law import partition_A
+
+STEPS = 20
 
 # Per FMU: operating points (start values) away from clamps, saturations and switches.
 ARM = [{"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5},
        {"tau[1]": -0.2, "tau[2]": 0.4, "u[1]": -1.0, "u[2]": 3.0, "sensor_lag": 0.002}]
+def dual_points():
+    """blf_dual at generic states: dense kinematics (a sparse Jacobian hides dependencies),
+    e1 and e2 well inside their bounds."""
+    rng = np.random.default_rng(12)
+    points = []
+    while len(points) < 2:
+        Jh, Jt = rng.normal(0, 1, (3, 5)), rng.normal(0, 0.3, (2, 5))
+        A = partition_A(Jh, [1, 2], [0, 3, 4])
+        if np.linalg.cond(Jh[:, [0, 3, 4]]) > 20 or np.linalg.svd(Jt @ A, compute_uv=False)[-1] < 0.2:
+            continue
+        e1, xd_ref = rng.uniform(-0.005, 0.005, 2), rng.normal(0, 0.02, 2)
+        c1 = np.cos(np.pi * (e1 @ e1) / (2 * 0.03 ** 2)) ** 2
+        theta = np.linalg.solve(Jt @ A, -c1 * np.array([27.45, 25.8]) * e1 + xd_ref)
+        qd = rng.normal(0, 0.2, 5)
+        qd[[1, 2]] = theta + rng.uniform(-0.2, 0.2, 2)
+        x_ref = rng.normal(0, 0.05, 2)
+        point = {f"qd[{i + 1}]": qd[i] for i in range(5)}
+        point.update({f"x_ref[{i + 1}]": x_ref[i] for i in range(2)})
+        point.update({f"x_task[{i + 1}]": x_ref[i] + e1[i] for i in range(2)})
+        point.update({f"xd_ref[{i + 1}]": xd_ref[i] for i in range(2)})
+        point.update({f"constraint_jacobian[{r + 1},{k + 1}]": Jh[r, k] for r in range(3) for k in range(5)})
+        point.update({f"task_jacobian[{r + 1},{k + 1}]": Jt[r, k] for r in range(2) for k in range(5)})
+        points.append({**point, "lambda": rng.normal(-2, 0.3)})
+    return points
+
+
 POINTS = {
     "exo_arm": ARM,
     "exo_arm5": ARM,
@@ -31,6 +60,7 @@ POINTS = {
     "target": [{}, {"kind": 1}],
     "intention_estimator": [{"x[1]": 0.15, "x[2]": 0.4, "xd[1]": 0.02, "f_sensor[1]": 1.5, "f_sensor[2]": -0.7},
                             {"mode": 1, "x[1]": 0.2, "xd[2]": 0.1, "f_sensor[1]": 2.0, "gamma_K": 5.0}],
+    "blf_dual": dual_points(),
     "blf_controller": [{"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4,
                         "xd_ref[2]": 0.02, "f_sensor[1]": 1.0, "xdd_ref[1]": 0.1},
                        {"q[1]": 0.4, "q[2]": 1.3, "qd[2]": -0.1, "x_ref[1]": 0.1, "x_ref[2]": 0.5,
@@ -58,7 +88,24 @@ def _rho_edge(pilot):
 
 # Switches (region, violation, saturated) only show a dependency where they are about to
 # flip: operating points put there from a pilot run of the base point (no steps).
+def _bisect(pilot, name, inside, outside):
+    """The value of parameter `name` at which blf_dual's law stops being defined."""
+    lo, hi = outside, inside
+    assert pilot({name: lo})["violation"] and not pilot({name: hi})["violation"]
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if pilot({name: mid})["violation"] else (lo, mid)
+    return {name: hi}
+
+
+DUAL = POINTS["blf_dual"][0]
 EDGES = {
+    "blf_dual": [
+        (DUAL, lambda p: _bisect(p, "epsilon", 1.0, 1e-6)),                   # violation, e1
+        (DUAL, lambda p: _bisect(p, "rho", 10.0, 1e-6)),                      # violation, e2
+        # saturated, after steps: tau reads qd[1], qd[4], qd[5] only through c_hat_2 Phi_2, and c_hat starts at 0
+        (DUAL, lambda p: {f"tau_max[{i}]": abs(p({})[f"tau[{i}]"]) * (1 if i == 1 else 2) for i in range(1, 6)}, STEPS),
+    ],
     "blf_controller": [
         (BLF, lambda p: {"r": _norm_z(p), "r_safe": 2.0 * _norm_z(p)}),        # region
         (BLF, lambda p: {"r": 0.5 * _norm_z(p), "r_safe": _norm_z(p)}),        # violation
@@ -67,7 +114,6 @@ EDGES = {
         ({**BLF, "mode": 3, "epsilon": 0.5}, _rho_edge),                     # violation, tan-BLF
     ],
 }
-STEPS = 20
 SIZES = (1e-6, 5e-2, 0.5)
 
 
@@ -112,6 +158,8 @@ def measured(name: str) -> tuple[dict, dict]:
             fmu.enter_initialization(0.0)
             if pilot:
                 fmu.exit_initialization()
+                for k in range(n_steps):
+                    fmu.step(k * 1e-3, 1e-3)
                 return dict(zip(outputs, fmu.get(outputs)))
             for o, deps in probe(fmu, inputs, outputs).items():
                 initial[o] |= deps
@@ -125,8 +173,9 @@ def measured(name: str) -> tuple[dict, dict]:
 
     for point in POINTS[name]:
         run(point, STEPS)
-    for point, edge in EDGES.get(name, []):
-        run({**point, **edge(lambda extra: run({**point, **extra}, 0, pilot=True))}, 0)
+    for point, edge, *after in EDGES.get(name, []):
+        n = after[0] if after else 0  # steps before the edge is found and probed
+        run({**point, **edge(lambda extra: run({**point, **extra}, n, pilot=True))}, n)
     return steps, initial
 
 

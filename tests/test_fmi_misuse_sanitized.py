@@ -65,6 +65,16 @@ BAD_PARAMETERS["intention_estimator"] = [
     "mode=1,B_e[2]=0.5@B_e[2]",
     "gamma_K=-0.1",
 ]
+BAD_PARAMETERS["blf_dual"] = [
+    "mode=3",                                # the planar modes are blf_controller's
+    "epsilon=0",
+    "rho=0",
+    "omega_a=0",                             # eq. (29) divides by it
+    "lambda_max=0",                          # no inertia model to take it from
+    "lambda_min=4@lambda_min",               # beyond lambda_max
+    "K_f=-1",
+    "safe_damping[3]=-1",
+]
 BAD_PARAMETERS["blf_controller"] = [
     "r_safe=0.03",                           # r >= r_safe: the barrier cannot act
     "r=0.08@r_safe",

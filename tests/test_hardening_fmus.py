@@ -95,6 +95,8 @@ EXPECTED = {
     "blf_controller": ["blf_controller with x_ref[1] = 1e300: the step is discarded",
                        "bad parameter K_i=1e-200@K_i is refused, naming K_i",
                        "deserializing a state with k_d = 0 is refused, naming k_d"],
+    "blf_dual": ["deserializing a state with a safe-mode reason that is none is refused, naming safe",
+                 "blf_dual with x_ref[1] = 1e300: the law stops in its safe mode, outputs finite"],
     "exo_arm": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
     "exo_arm5": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
     "exo_dual": ["deserializing a state with a left chain mass unlike the link's is refused, naming arms",
@@ -116,7 +118,7 @@ def test_hardening_regressions_under_sanitizers(fmu, tmp_path):
     failures = [line for line in proc.stdout.splitlines() if line.startswith("not ok")]
     assert proc.returncode == 0 and not failures, "\n".join(failures) + "\n" + out[-4000:]
     oks = [line[len("ok - "):] for line in proc.stdout.splitlines() if line.startswith("ok - ")]
-    own = EXPECTED.get(fmu, []) if FOLDER[fmu] == "exo_arm" else EXPECTED.get(FOLDER[fmu], [])
+    own = EXPECTED.get(fmu, []) if FOLDER[fmu] in ("exo_arm", "blf_controller") else EXPECTED.get(FOLDER[fmu], [])
     for expected in EXPECTED[None] + own:
         expected = expected.replace("solver_step", internal_step(fmu))
         assert any(line.startswith(expected) for line in oks), f"no passing check {expected!r}"

@@ -22,6 +22,8 @@ RUN = {
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
     "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
     "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2}, ["t_hat[1]", "K_hat[1]", "f_hat[2]"]),
+    "blf_dual": ({**{"constraint_jacobian[1,1]": 1.0, "constraint_jacobian[2,4]": 1.0, "constraint_jacobian[3,5]": 1.0, "constraint_jacobian[1,2]": 0.2, "task_jacobian[1,2]": 0.4, "task_jacobian[2,3]": 0.3, "task_jacobian[1,4]": 0.1}, "x_ref[1]": 0.01, "qd[2]": 0.1, "lambda": -1.5},
+                 ["tau[2]", "tau[3]", "e2[1]", "c_hat[3]"]),
     "blf_controller": ({"q[2]": 1.2, "qd[1]": 0.3, "x_ref[1]": 0.1, "x_ref[2]": 0.5, "xd_ref[1]": 0.05},
                        ["tau[1]", "tau[2]", "V1", "theta_hat[1]"]),
 }
@@ -71,7 +73,8 @@ def test_documentation_names_every_variable_and_the_equations(name):
             assert var.unit in doc
     needle = {"human_hand": ["eq. (1)"], "target": ["multi-sine", "spline"],
               "intention_estimator": ["eq. (8)", "(12)", "Sign convention"],
-              "blf_controller": ["eq. (28)", "k_d", "regressor"]}.get(name, ["eq. (3)", "Sign convention"])
+              "blf_controller": ["eq. (28)", "k_d", "regressor"],
+              "blf_dual": ["(23)", "(33)", "Safe mode", "Sign convention"]}.get(name, ["eq. (3)", "Sign convention"])
     assert all(n in doc for n in needle)
 
 
@@ -116,7 +119,8 @@ def test_the_named_values_cover_the_integer_selectors():
     assert names == {
         ("target", "kind"): {"multisine": 0, "circle": 1, "table": 2},
         ("intention_estimator", "mode"): {"goal_integration": 0, "adaptive_impedance": 1},
-        ("blf_controller", "mode"): {"region_blf": 0, "impedance": 1, "pd": 2, "tan_blf": 3},
+        ("blf_controller", "mode"): {"region_blf": 0, "impedance": 1, "pd": 2, "tan_blf": 3, "bimanual": 4},
+        ("blf_dual", "mode"): {"region_blf": 0, "impedance": 1, "pd": 2, "tan_blf": 3, "bimanual": 4},
         ("human_hand", "mode"): {"tracking": 0, "limb_impedance": 1},
     }
 

@@ -1,4 +1,4 @@
-"""Paper B's relative kinematics as the C module fmus/exo_arm/relkin.c computes them on
+"""Paper B's relative kinematics as the C module fmus/common/relkin.c computes them on
 exo_dual's arms (through tests/c/dual_testlib.c), against pinocchio's frame placements
 of the two URDFs: J_R of eq. (1) by central differences of the relative position and
 rotation, its time derivative, R_A, P and Q of eqs. (1)-(2), and Sec. IV's partition

@@ -44,6 +44,8 @@
  * with sigma_i = sigma_a / (t+1)^2, omega_i = omega_a / (t+1)^2 (Definition 5.1), H the
  * controller model's inertia matrix, and vartheta' analytic. V1 reports the tan-type
  * barrier eps^2/pi tan(pi s). */
+#include "model_vars.h"
+#ifndef DIM_l /* blf_dual's hooks are in bimanual_fmu.c */
 #include <float.h>
 #include <math.h>
 #include <string.h>
@@ -273,6 +275,8 @@ static void compute(const Instance *c, Control *o, double t)
 fmi2Status model_validate(Instance *c)
 {
     fmi2Status st = fmi2OK;
+    st = fmu_worst(st, fmu_require(c, V(mode) != MODE_BIMANUAL, VR_mode, "4 (bimanual) is the mode of the blf_dual "
+                                   "FMU, for exo_dual; this FMU controls one planar arm"));
     st = fmu_worst(st, fmu_require(c, V(r_safe) > V(r), VR_r_safe, "must exceed the human-region radius r, "
                                    "or the barrier k_d = K_i (r_safe^2 - r^2)^N cannot act"));
     st = fmu_worst(st, fmu_require(c, V(K_i) > 0.0, VR_K_i, "must be > 0, or k_d <= 0 and the barrier cannot act"));
@@ -383,3 +387,4 @@ fmi2Status model_validate_state(Instance *c, int initialized)
     return fmu_state_require(c, fabs(S(k_d) - kd) <= 1e-12 * kd, "k_d",
                              "is not the barrier K_i (r_safe^2 - r^2)^N of the parameters");
 }
+#endif

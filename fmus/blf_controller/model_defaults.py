@@ -1,6 +1,7 @@
 """Start values of the blf_controller's own arm model, from the exo_arm's 2-DOF URDF:
 the link lengths and the planar base parameters theta (see doc.html), so that the
-default controller model matches the default arm. fmugen calls start_values()."""
+default controller model matches the default arm; blf_dual's torque limits from
+exo_dual's two URDFs. fmugen calls start_values()."""
 from __future__ import annotations
 
 import importlib.util
@@ -8,9 +9,9 @@ import sys
 from pathlib import Path
 
 
-def _urdf_chain(fmu_dir: Path):
-    path = fmu_dir.parent / "exo_arm" / "urdf_chain.py"
-    spec = importlib.util.spec_from_file_location("exo_urdf_chain", path)
+def _urdf_chain(fmu_dir: Path, name: str = "urdf_chain"):
+    path = fmu_dir.parent / "exo_arm" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"exo_{name}", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
@@ -29,6 +30,10 @@ def planar_theta(links, l1: float) -> list[float]:
 
 
 def start_values(fmu_dir: Path, variant: dict) -> dict:
+    if "urdf_left" in variant:  # blf_dual: exo_dual's two arms, left then right; no planar model
+        dual, urdfs = _urdf_chain(Path(fmu_dir), "urdf_dual"), Path(fmu_dir).parent / "exo_arm"
+        joints = [j for key in ("urdf_left", "urdf_right") for j in dual.read_arm(urdfs / variant[key], ())[0]]
+        return {"tau_max": [j.effort for j in joints]}
     chain = _urdf_chain(Path(fmu_dir))
     joints, links, tip = chain.read_chain(Path(fmu_dir).parent / "exo_arm" / variant["urdf"])
     l1 = joints[1].origin_xyz[0]

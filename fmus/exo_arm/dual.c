@@ -433,6 +433,18 @@ void model_update_outputs(Instance *c)
         V(board_force)[k] = F[k] + S(board_noise)[k];
         V(board_torque)[k] = T[k] + S(board_noise)[3 + k];
     }
+    /* the kinematics a bimanual controller needs (blf_dual): dh/dq of the drawing
+     * constraint, and J_R's rows of the tip on the board plane */
+    {
+        double JR[6 * N], fb[3];
+        dual_relative_jacobian(&e.k, JR);
+        relkin_constraint(N, e.k.x_co, e.k.a_co, JR, V(constraint), &V(constraint_jacobian)[0][0]);
+        memcpy(V(task_jacobian), JR, 2 * N * sizeof JR[0]);
+        /* the left cuff's sensor reading in board coordinates: F_m on the board plane */
+        mat_t_vec(e.k.board_R, V(f_sensor), fb);
+        V(f_sensor_board)[0] = fb[0];
+        V(f_sensor_board)[1] = fb[1];
+    }
 }
 
 #if MODEL_FMU_STATE

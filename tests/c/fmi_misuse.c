@@ -614,6 +614,21 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, nan_x, NULL), "a NaN joint velocity", "x");
     free(b.bytes);
 }
+#elif defined(MODEL_FOLDER_blf_controller) && defined(DIM_l) /* blf_dual */
+static void bad_reason(InstanceCore *k, const void *arg) { (void)arg; k->s.safe = 7; }
+static void nan_c_hat(InstanceCore *k, const void *arg) { (void)arg; k->s.law.c_hat[2] = NAN; }
+static void inf_theta_prev(InstanceCore *k, const void *arg) { (void)arg; k->s.law.theta_prev[1] = INFINITY; }
+
+static void test_model_state(void)
+{
+    fmi2Component c = initialized();
+    Blob b = running_blob(c, 3);
+    fmi2FreeInstance(c);
+    expect_refused(b, tampered(b, bad_reason, NULL), "a safe-mode reason that is none", "safe");
+    expect_refused(b, tampered(b, nan_c_hat, NULL), "a NaN c_hat", "law.c_hat");
+    expect_refused(b, tampered(b, inf_theta_prev, NULL), "an infinite vartheta_1", "law.theta_prev");
+    free(b.bytes);
+}
 #elif defined(MODEL_FOLDER_blf_controller)
 static void zero_kd(InstanceCore *k, const void *arg) { (void)arg; k->s.k_d = 0.0; }
 static void nan_theta(InstanceCore *k, const void *arg) { (void)arg; k->s.theta[3] = NAN; }
@@ -822,6 +837,17 @@ static void test_finite_outputs(void)
                       fmi2GetReal(c, &vu, 1, &x) == fmi2OK && isfinite(x),
                   "human_hand from t = 1e12 without tremor: OK and u finite");
         }
+        fmi2FreeInstance(c);
+    }
+#elif defined(MODEL_FOLDER_blf_controller) && defined(DIM_l)
+    {
+        fmi2Component c = initialized();
+        fmi2ValueReference vx = find_vr("x_ref[1]"), vs = find_vr("safe_mode");
+        fmi2Real big1 = 1e300, safe = 0.0;
+        fmi2SetReal(c, &vx, 1, &big1);
+        check(fmi2DoStep(c, 0.0, 1e-3, fmi2True) <= fmi2Warning && fmi2GetReal(c, &vs, 1, &safe) == fmi2OK &&
+                  safe > 0.0 && outputs_finite(c),
+              "blf_dual with x_ref[1] = 1e300: the law stops in its safe mode, outputs finite");
         fmi2FreeInstance(c);
     }
 #elif defined(MODEL_FOLDER_blf_controller)

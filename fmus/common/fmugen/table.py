@@ -29,7 +29,9 @@ Variants: ``[variants.NAME]`` gives a variant its ``dims``, ``start`` values and
 ``description``; it may also replace the ``[fmu]`` table's ``start_hook`` and ``sources``
 with its own (a variant whose model is built from other files). A variable with
 ``variants = ["a", "b"]`` exists in those variants only; without the key it exists in
-every variant. Each name must be a variant of the table.
+every variant. Each name must be a variant of the table. A dependency on a variable
+that exists in other variants only is dropped in this one (one ``feedthrough`` list
+serves every variant); a name that no variant has is an error.
 
 Per-element dependencies: where an output's elements depend on different inputs (two
 arms in one FMU: the left arm's qdd on the left torques only), the variant's
@@ -268,9 +270,13 @@ def load_model(table_path: str | os.PathLike, variant: str) -> Model:
     if extra:
         _fail(table_path, f"variants.{variant}.start", f"start values for unknown variables {sorted(extra)}")
     by_name = {v.name: v for v in variables}
+    elsewhere = {raw.get("name") for raw in table.get("var", [])} - set(by_name)  # other variants' only
     for v in variables:
         for key in ("feedthrough", "initial_feedthrough"):
-            for entry in getattr(v, key) or []:
+            entries = getattr(v, key)
+            if entries is not None:
+                entries[:] = [e for e in entries if _dependency_entry(e)[0] not in elsewhere]
+            for entry in entries or []:
                 name, same = _dependency_entry(entry)
                 dep = by_name.get(name)
                 if dep is None:

@@ -1,0 +1,173 @@
+/* blf_dual: the FMU hooks of paper B's bimanual law (bimanual.c) for exo_dual. Empty in
+ * the planar variant (its hooks are in model.c).
+ *
+ * Per sample: the law of bimanual.h on the measured qd, X_1 = x_task, lambda and the
+ * plant's kinematics (constraint_jacobian, task_jacobian), tracking X_1d = x_ref with
+ * rate xd_ref, plus the constraint hold below; the torque is saturated at tau_max. The outputs are the law at the
+ * current inputs (direct feedthrough); the sample at t advances c_hat and vartheta_1.
+ *
+ * Safe mode: where the law is undefined (|e1| >= epsilon, |e2| >= the bound at which
+ * beta_1 = 0, a singular partition or J_1) the controller stops it for good, logs why
+ * and the values, and commands only joint damping, tau = -safe_damping qd: no NaN
+ * reaches the arm, and nothing pushes it along a barrier that no longer holds. At
+ * initialization this is Theorem 5.1's precondition |e1(0)| < epsilon, |e2(0)| < rho. */
+#include "model_vars.h"
+#ifdef DIM_l
+#include <math.h>
+#include <string.h>
+
+#include "fmu_glue.h"
+
+#if DIM_n != BIM_N || DIM_m != BIM_N1 || DIM_l != BIM_L
+#error "blf_dual's dimensions must be bimanual.h's"
+#endif
+
+static const char *const REASON[] = {"running", "|e1| reached epsilon", "|e2| reached rho / sqrt(lambda_max)",
+                                     "the partition dh/dq2 is singular", "J_1 is singular"};
+
+static void params(const Instance *c, BimanualParams *p)
+{
+    int i;
+    for (i = 0; i < BIM_N1; i++) {
+        p->K1[i] = V(K1)[i];
+        p->K2[i] = V(K2)[i];
+    }
+    for (i = 0; i < BIM_NC; i++) p->Gamma[i] = V(Gamma)[i];
+    p->eps = V(epsilon);
+    p->rho = V(rho);
+    p->lambda_max = V(lambda_max);
+    p->lambda_min = V(lambda_min);
+    p->omega0 = V(omega_a);
+    p->sigma0 = V(sigma_a);
+    p->Kf = V(K_f);
+    p->lambda_d = V(lambda_d);
+}
+
+static void inputs(const Instance *c, double t, BimanualInputs *in)
+{
+    in->t = t;
+    memcpy(in->qd, V(qd), sizeof in->qd);
+    memcpy(in->X1, V(x_task), sizeof in->X1);
+    memcpy(in->X1d, V(x_ref), sizeof in->X1d);
+    memcpy(in->X1d_dot, V(xd_ref), sizeof in->X1d_dot);
+    memcpy(in->Jh, V(constraint_jacobian), sizeof in->Jh);
+    memcpy(in->Jt, V(task_jacobian), sizeof in->Jt);
+    in->lambda = V(lambda);
+}
+
+/* The law at the current inputs; `advance` takes the sample into the state. Returns the
+ * BIM_* reason (the state's latched one first). */
+static int evaluate(Instance *c, double t, double h, int advance, BimanualOut *out)
+{
+    BimanualParams p;
+    BimanualInputs in;
+    BimanualState trial = S(law);
+    int why;
+    memset(out, 0, sizeof *out);
+    params(c, &p);
+    inputs(c, t, &in);
+    why = bimanual_law(&p, &trial, &in, h, out); /* in safe mode too: e1, e2 are still reported */
+    if (S(safe)) return S(safe);
+    if (why == BIM_OK && advance) S(law) = trial;
+    return why;
+}
+
+static void enter_safe_mode(Instance *c, int why, double t, const BimanualOut *o, int at_start)
+{
+    S(safe) = why;
+    LOG_WARNING(c, "bimanual law stopped at t = %g: %s (|e1| = %g m against epsilon = %g; |e2| = %g rad/s against "
+                "rho / sqrt(lambda_max) = %g)%s; safe mode from now on: joint damping only",
+                t, REASON[why], hypot(o->e1[0], o->e1[1]), V(epsilon), hypot(o->e2[0], o->e2[1]),
+                V(rho) / sqrt(fmax(V(lambda_max), 1.0)),
+                at_start ? ", at initialization: Theorem 5.1 needs |e1(0)| < epsilon and |e2(0)| < rho" : "");
+}
+
+fmi2Status model_validate(Instance *c)
+{
+    fmi2Status st = fmi2OK;
+    st = fmu_worst(st, fmu_require(c, V(mode) == MODE_BIMANUAL, VR_mode, "must be 4 (bimanual): the only law of "
+                                   "blf_dual; the planar modes are blf_controller's"));
+    st = fmu_worst(st, fmu_require(c, V(epsilon) > 0.0, VR_epsilon, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(rho) > 0.0, VR_rho, "must be > 0"));
+    st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
+    st = fmu_worst(st, fmu_require(c, V(lambda_max) > 0.0, VR_lambda_max,
+                                   "must be > 0: blf_dual has no inertia model to take it from"));
+    st = fmu_worst(st, fmu_require(c, V(lambda_min) <= V(lambda_max), VR_lambda_min,
+                                   "must not exceed lambda_max (beta_1 <= beta_2)"));
+    return st;
+}
+
+fmi2Status model_initialize(Instance *c)
+{
+    BimanualOut o;
+    int why;
+    bimanual_reset(&S(law));
+    S(safe) = 0;
+    why = evaluate(c, fmu_time(c), V(solver_step), 0, &o);
+    if (why != BIM_OK) enter_safe_mode(c, why, fmu_time(c), &o, 1);
+    return fmi2OK;
+}
+
+fmi2Status model_substep(Instance *c, double t, double h)
+{
+    BimanualOut o;
+    int i, why = evaluate(c, t, h, 1, &o);
+    if (why != BIM_OK && !S(safe)) enter_safe_mode(c, why, t, &o, 0);
+    for (i = 0; i < BIM_NC; i++)
+        if (!isfinite(S(law).c_hat[i])) return fmi2Discard;
+    return fmi2OK;
+}
+
+void model_end_step(Instance *c) { (void)c; }
+
+/* The constraint hold: paper B's model takes h(q) = 0 as a constraint whose reaction the
+ * plant provides; exo_dual's contact gives the normal only, and nothing holds the pen
+ * perpendicular to the board but the controller. A PD on the tilt rows of h,
+ *     tau_h = -sum_{r = 2, 3} (dh_r/dq)^T (K_h h_r + D_h (dh_r/dq) qd),
+ * acts in the range of (dh/dq)^T, so A^T tau_h = 0 (dh/dq A = 0): the reduced dynamics (22)
+ * and the law on them are untouched. */
+static void constraint_hold(const Instance *c, double tau[BIM_N])
+{
+    int r, k;
+    for (r = 1; r < BIM_L; r++) {
+        const double *row = V(constraint_jacobian)[r];
+        double rate = 0.0, f;
+        for (k = 0; k < BIM_N; k++) rate += row[k] * V(qd)[k];
+        f = V(K_h)[r - 1] * V(constraint)[r] + V(D_h)[r - 1] * rate;
+        for (k = 0; k < BIM_N; k++) tau[k] -= row[k] * f;
+    }
+}
+
+void model_update_outputs(Instance *c)
+{
+    BimanualOut o;
+    double hold[BIM_N] = {0};
+    int i, saturated = 0, why = evaluate(c, fmu_time(c), V(solver_step), 0, &o);
+    if (why == BIM_OK) constraint_hold(c, hold);
+    for (i = 0; i < BIM_N; i++) {
+        double raw = why == BIM_OK ? o.tau[i] + hold[i] : -V(safe_damping)[i] * V(qd)[i];
+        double lim = V(tau_max)[i];
+        V(tau)[i] = raw > lim ? lim : (raw < -lim ? -lim : raw);
+        saturated |= V(tau)[i] != raw;
+    }
+    V(saturated) = saturated;
+    memcpy(V(e1), o.e1, sizeof o.e1);
+    memcpy(V(e2), o.e2, sizeof o.e2);
+    V(tau_f) = why == BIM_OK ? o.tau_f : 0.0;
+    V(barrier_margin) = why == BIM_OK ? o.e1_margin : 0.0;
+    V(violation) = why != BIM_OK;
+    V(safe_mode) = why; /* the latched reason, else the current one */
+    memcpy(V(c_hat), S(law).c_hat, sizeof S(law).c_hat);
+}
+
+fmi2Status model_validate_state(Instance *c, int initialized)
+{
+    fmi2Status st = fmu_state_finite(c, S(law).c_hat, BIM_NC, "law.c_hat");
+    (void)initialized;
+    st = fmu_worst(st, fmu_state_finite(c, S(law).theta_prev, BIM_N1, "law.theta_prev"));
+    st = fmu_worst(st, fmu_state_require(c, S(law).have_prev == 0 || S(law).have_prev == 1, "law.have_prev",
+                                         "must be 0 or 1"));
+    return fmu_worst(st, fmu_state_require(c, S(safe) >= BIM_OK && S(safe) <= BIM_SINGULAR_J1, "safe",
+                                           "is not a BIM_* reason"));
+}
+#endif
