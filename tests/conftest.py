@@ -62,6 +62,32 @@ def vector_params(params: dict) -> dict:
     return out
 
 
+def blf_dual_point(seed: int) -> dict[str, float]:
+    """blf_dual's inputs at a generic state where its law runs: dense kinematics (a sparse
+    Jacobian hides dependencies) with dh/dq2 and J_1 well conditioned, e1 and e2 well
+    inside their bounds (|e1| < 7 mm against 30, |e2| < 0.3 rad/s against 1.06)."""
+    from paper_reference.bimanual_law import partition_A
+    rng = np.random.default_rng(seed)
+    while True:
+        Jh, Jt = rng.normal(0, 1, (3, 5)), rng.normal(0, 0.3, (2, 5))
+        A = partition_A(Jh, [1, 2], [0, 3, 4])
+        if np.linalg.cond(Jh[:, [0, 3, 4]]) < 20 and np.linalg.svd(Jt @ A, compute_uv=False)[-1] > 0.2:
+            break
+    e1, xd_ref, x_ref = rng.uniform(-0.005, 0.005, 2), rng.normal(0, 0.02, 2), rng.normal(0, 0.05, 2)
+    c1 = np.cos(np.pi * (e1 @ e1) / (2 * 0.03 ** 2)) ** 2
+    theta = np.linalg.solve(Jt @ A, -c1 * np.array([27.45, 25.8]) * e1 + xd_ref)
+    qd = rng.normal(0, 0.2, 5)
+    qd[[1, 2]] = theta + rng.uniform(-0.2, 0.2, 2)
+    point = {f"qd[{i + 1}]": qd[i] for i in range(5)}
+    point.update({f"x_ref[{i + 1}]": x_ref[i] for i in range(2)})
+    point.update({f"x_task[{i + 1}]": x_ref[i] + e1[i] for i in range(2)})
+    point.update({f"xd_ref[{i + 1}]": xd_ref[i] for i in range(2)})
+    point.update({f"constraint_jacobian[{r + 1},{k + 1}]": Jh[r, k] for r in range(3) for k in range(5)})
+    point.update({f"task_jacobian[{r + 1},{k + 1}]": Jt[r, k] for r in range(2) for k in range(5)})
+    point.update({f"constraint[{r + 1}]": h for r, h in enumerate(rng.normal(0, 0.01, 3))})
+    return {**point, "lambda": float(rng.normal(-2, 0.3))}
+
+
 def fmu_path(name: str) -> Path:
     path = BUILD / "fmus" / f"{name}.fmu"
     if not path.exists():

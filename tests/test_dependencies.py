@@ -15,41 +15,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from conftest import ALL_FMUS, fmu_path
+from conftest import ALL_FMUS, blf_dual_point, fmu_path
 from orchestrator.cosim import FmuComponent
-from paper_reference.bimanual_law import partition_A
 
 STEPS = 20
 
 # Per FMU: operating points (start values) away from clamps, saturations and switches.
 ARM = [{"tau[1]": 0.6, "tau[2]": -0.3, "u[1]": 2.0, "u[2]": -1.5},
        {"tau[1]": -0.2, "tau[2]": 0.4, "u[1]": -1.0, "u[2]": 3.0, "sensor_lag": 0.002}]
-def dual_points():
-    """blf_dual at generic states: dense kinematics (a sparse Jacobian hides dependencies),
-    e1 and e2 well inside their bounds."""
-    rng = np.random.default_rng(12)
-    points = []
-    while len(points) < 2:
-        Jh, Jt = rng.normal(0, 1, (3, 5)), rng.normal(0, 0.3, (2, 5))
-        A = partition_A(Jh, [1, 2], [0, 3, 4])
-        if np.linalg.cond(Jh[:, [0, 3, 4]]) > 20 or np.linalg.svd(Jt @ A, compute_uv=False)[-1] < 0.2:
-            continue
-        e1, xd_ref = rng.uniform(-0.005, 0.005, 2), rng.normal(0, 0.02, 2)
-        c1 = np.cos(np.pi * (e1 @ e1) / (2 * 0.03 ** 2)) ** 2
-        theta = np.linalg.solve(Jt @ A, -c1 * np.array([27.45, 25.8]) * e1 + xd_ref)
-        qd = rng.normal(0, 0.2, 5)
-        qd[[1, 2]] = theta + rng.uniform(-0.2, 0.2, 2)
-        x_ref = rng.normal(0, 0.05, 2)
-        point = {f"qd[{i + 1}]": qd[i] for i in range(5)}
-        point.update({f"x_ref[{i + 1}]": x_ref[i] for i in range(2)})
-        point.update({f"x_task[{i + 1}]": x_ref[i] + e1[i] for i in range(2)})
-        point.update({f"xd_ref[{i + 1}]": xd_ref[i] for i in range(2)})
-        point.update({f"constraint_jacobian[{r + 1},{k + 1}]": Jh[r, k] for r in range(3) for k in range(5)})
-        point.update({f"task_jacobian[{r + 1},{k + 1}]": Jt[r, k] for r in range(2) for k in range(5)})
-        points.append({**point, "lambda": rng.normal(-2, 0.3)})
-    return points
-
-
 POINTS = {
     "exo_arm": ARM,
     "exo_arm5": ARM,
@@ -60,7 +33,7 @@ POINTS = {
     "target": [{}, {"kind": 1}],
     "intention_estimator": [{"x[1]": 0.15, "x[2]": 0.4, "xd[1]": 0.02, "f_sensor[1]": 1.5, "f_sensor[2]": -0.7},
                             {"mode": 1, "x[1]": 0.2, "xd[2]": 0.1, "f_sensor[1]": 2.0, "gamma_K": 5.0}],
-    "blf_dual": dual_points(),
+    "blf_dual": [blf_dual_point(12), blf_dual_point(13)],
     "blf_controller": [{"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4,
                         "xd_ref[2]": 0.02, "f_sensor[1]": 1.0, "xdd_ref[1]": 0.1},
                        {"q[1]": 0.4, "q[2]": 1.3, "qd[2]": -0.1, "x_ref[1]": 0.1, "x_ref[2]": 0.5,

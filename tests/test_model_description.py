@@ -11,7 +11,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from conftest import ALL_FMUS, FOLDER, ROOT, fmu_path, fmugen
+from conftest import ALL_FMUS, FOLDER, ROOT, blf_dual_point, fmu_path, fmugen
 from orchestrator.cosim.fmu import FmuComponent
 
 # per FMU: start values that make it move, and outputs to compare
@@ -22,8 +22,7 @@ RUN = {
     "human_hand": ({"t[1]": 0.1, "td[2]": 0.05, "motor_noise": 0.1}, ["u[1]", "u[2]", "intention[1]"]),
     "target": ({"kind": 2}, ["t[1]", "td[2]", "tdd[1]"]),
     "intention_estimator": ({"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2}, ["t_hat[1]", "K_hat[1]", "f_hat[2]"]),
-    "blf_dual": ({**{"constraint_jacobian[1,1]": 1.0, "constraint_jacobian[2,4]": 1.0, "constraint_jacobian[3,5]": 1.0, "constraint_jacobian[1,2]": 0.2, "task_jacobian[1,2]": 0.4, "task_jacobian[2,3]": 0.3, "task_jacobian[1,4]": 0.1}, "x_ref[1]": 0.01, "qd[2]": 0.1, "lambda": -1.5},
-                 ["tau[2]", "tau[3]", "e2[1]", "c_hat[3]"]),
+    "blf_dual": (blf_dual_point(12), ["tau[2]", "tau[3]", "e2[1]", "c_hat[3]"]),
     "blf_controller": ({"q[2]": 1.2, "qd[1]": 0.3, "x_ref[1]": 0.1, "x_ref[2]": 0.5, "xd_ref[1]": 0.05},
                        ["tau[1]", "tau[2]", "V1", "theta_hat[1]"]),
 }

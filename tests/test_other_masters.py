@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from conftest import ALL_FMUS, fmu_path
+from conftest import ALL_FMUS, blf_dual_point, fmu_path
 from orchestrator.cosim import FmuComponent
 from orchestrator.cosim.errors import ComponentError
 
@@ -36,6 +36,7 @@ CASES = {
     "intention_estimator": {"mode": 1, "f_sensor[1]": 2.0, "xd[2]": 0.1, "x[1]": 0.2, "gamma_K": 5.0},
     "blf_controller": {"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4,
                        "xd_ref[2]": 0.02, "gamma": 0.01},
+    "blf_dual": blf_dual_point(12),
 }
 CONTINUOUS = {"exo_arm", "exo_arm5", "exo_dual"}  # integrated by RK4; the rest are sampled or analytic
 # A partial RK4 sub-step is at most as long as a whole one, so a run with partial steps

@@ -7,7 +7,7 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 from fmpy import read_model_description
 
-from conftest import ALL_FMUS, fmu_path
+from conftest import ALL_FMUS, blf_dual_point, fmu_path
 from orchestrator.cosim import FmuComponent
 
 STEPS = 2000
@@ -33,6 +33,8 @@ CASES = {
     "blf_controller": ({"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4, "xd_ref[2]": 0.02,
                         "gamma": 0.01},
                        ["tau[1]", "tau[2]", "P", "V1", "region", "theta_hat[1]", "theta_hat[4]", "barrier_margin"]),
+    # the bimanual law at a generic state, its adaptation running fast (c_hat_3 moves first)
+    "blf_dual": ({**blf_dual_point(12), "Gamma[3]": 50.0}, ["c_hat[3]", "tau[1]", "tau[3]", "tau[5]", "e2[1]", "tau_f", "c_hat[2]", "barrier_margin"]),
 }
 
 
