@@ -18,6 +18,7 @@ from conftest import fmu_path, vector_params
 from orchestrator.cosim import FmuComponent
 from orchestrator.cosim.errors import ComponentError
 from paper_reference.bimanual_law import BimanualReference, partition_A
+from paper_reference.conventional_impedance import conventional_tau
 
 STEP = 1e-3
 N, L, M = 5, 3, 2
@@ -123,7 +124,8 @@ def test_initial_errors_outside_the_theorems_bounds_start_the_safe_mode(what):
     fmu.terminate()
 
 
-@pytest.mark.parametrize("variant, mode, why", [("blf_dual", 3, "must be 4"), ("blf_controller", 4, "blf_dual")])
+@pytest.mark.parametrize("variant, mode, why", [("blf_dual", 3, "must be 4"), ("blf_dual", 0, "must be 4"),
+                                               ("blf_controller", 4, "blf_dual")])
 def test_each_variant_refuses_the_others_mode(variant, mode, why):
     fmu = FmuComponent(fmu_path(variant), "ctrl")
     fmu.set_parameters({"mode": mode})
@@ -272,3 +274,27 @@ def test_the_constraint_hold_acts_off_the_reduced_dynamics():
         expected = -sum(Jh[r] * (K_h[r - 1] * h[r] + D_h[r - 1] * (Jh[r] @ qd)) for r in (1, 2))
         np.testing.assert_allclose(hold, expected, rtol=1e-12, atol=1e-14)
         assert np.max(np.abs(A.T @ hold)) < 1e-12 * np.max(np.abs(hold))  # A^T tau_h = 0: (22) is untouched
+
+
+def test_the_conventional_baseline_is_paper_bs_impedance_with_the_same_force_loop():
+    rng = np.random.default_rng(9)
+    B_d, K_d = np.array([7.0, 6.0]), np.array([0.1, 0.1])  # paper B, Sec. VI
+    worst = scale = 0.0
+    fmu = controller(mode=1, K_h=[0.0, 0.0], D_h=[0.0, 0.0])
+    in_h = fmu.resolve(IN)
+    tau_h = fmu.resolve([f"tau[{i}]" for i in range(1, 6)])
+    for k in range(200):
+        Jh, Jt, _ = random_kinematics(rng)
+        qd, X1, X1d, X1d_dot = rng.normal(0, 0.5, N), rng.normal(0, 0.2, M), rng.normal(0, 0.2, M), rng.normal(0, 0.1, M)
+        lam = rng.normal(-2.0, 1.0)
+        fmu.set_inputs(in_h, inputs(None, qd, X1, X1d, X1d_dot, Jh, Jt, lam))  # |e1| past epsilon: no barrier here
+        if k == 0:
+            fmu.initialize(0.0)
+        got = fmu.get_outputs(tau_h)
+        want = conventional_tau(qd, X1, X1d, X1d_dot, Jh, Jt, lam, B_d, K_d, PAPER["Kf"], PAPER["lambda_d"])
+        worst, scale = max(worst, np.max(np.abs(got - want))), max(scale, np.max(np.abs(want)))
+        fmu.step(k * STEP, STEP)
+    assert fmu.get(["safe_mode"])[0] == 0
+    fmu.terminate()
+    print(f"conventional baseline against the reference: worst {worst / scale:.1e} of scale")
+    assert worst < 1e-12 * scale

@@ -67,6 +67,7 @@ BAD_PARAMETERS["intention_estimator"] = [
 ]
 BAD_PARAMETERS["blf_dual"] = [
     "mode=3",                                # the planar modes are blf_controller's
+    "mode=2@mode",
     "epsilon=0",
     "rho=0",
     "omega_a=0",                             # eq. (29) divides by it

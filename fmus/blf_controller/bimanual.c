@@ -36,16 +36,10 @@ double bimanual_e2_bound(const BimanualParams *p)
     return p->rho / sqrt(fmax(p->lambda_max, 1.0));
 }
 
-int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs *in, double h, BimanualOut *out)
+/* The partition of Sec. IV: A(q1) = dq/dq1 from dh/dq, and J1 = dX1/dq1 = Jt A. */
+static int partition(const BimanualInputs *in, double A[BIM_N * BIM_N1], double J1[BIM_N1 * BIM_N1])
 {
-    double A[BIM_N * BIM_N1], J1[BIM_N1 * BIM_N1], ata[BIM_N1 * BIM_N1], rhs[BIM_N1], y[BIM_N1];
-    double theta_dot[BIM_N1], omega, sigma, ne1, ne2, ntheta, nqd, tp1 = in->t + 1.0;
     int i, j, k;
-
-    for (i = 0; i < BIM_N1; i++) out->e1[i] = in->X1[i] - in->X1d[i];
-    ne1 = norm2(out->e1, BIM_N1);
-
-    /* the partition of Sec. IV: A(q1) = dq/dq1 from dh/dq, and J1 = dX1/dq1 = Jt A */
     if (relkin_partition_A(BIM_N, BIM_L, IDX1, IDX2, in->Jh, A) != 0) return BIM_SINGULAR_PARTITION;
     for (i = 0; i < BIM_N1; i++)
         for (j = 0; j < BIM_N1; j++) {
@@ -53,7 +47,42 @@ int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs
             for (k = 0; k < BIM_N; k++) v += in->Jt[i * BIM_N + k] * A[k * BIM_N1 + j];
             J1[i * BIM_N1 + j] = v;
         }
+    return BIM_OK;
+}
 
+/* tau = A (A^T A)^-1 T + Jn^T tau_f, tau_f of (32) (bimanual.h: the readings). */
+static int map_back(const BimanualParams *p, const BimanualInputs *in, const double A[BIM_N * BIM_N1],
+                    BimanualOut *out)
+{
+    double ata[BIM_N1 * BIM_N1], y[BIM_N1];
+    int i, j, k;
+    for (i = 0; i < BIM_N1; i++)
+        for (j = 0; j < BIM_N1; j++) {
+            double v = 0.0;
+            for (k = 0; k < BIM_N; k++) v += A[k * BIM_N1 + i] * A[k * BIM_N1 + j];
+            ata[i * BIM_N1 + j] = v;
+        }
+    memcpy(y, out->T, sizeof y);
+    if (relkin_solve(BIM_N1, ata, y, 1) != 0) return BIM_SINGULAR_PARTITION;
+    for (k = 0; k < BIM_N; k++) {
+        double v = 0.0;
+        for (j = 0; j < BIM_N1; j++) v += A[k * BIM_N1 + j] * y[j];
+        out->tau_m[k] = v;
+    }
+    out->tau_f = p->lambda_d - p->Kf * (in->lambda - p->lambda_d);
+    for (k = 0; k < BIM_N; k++) out->tau[k] = out->tau_m[k] + in->Jh[k] * out->tau_f;
+    return BIM_OK;
+}
+
+int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs *in, double h, BimanualOut *out)
+{
+    double A[BIM_N * BIM_N1], J1[BIM_N1 * BIM_N1], ata[BIM_N1 * BIM_N1], rhs[BIM_N1];
+    double theta_dot[BIM_N1], omega, sigma, ne1, ne2, ntheta, nqd, tp1 = in->t + 1.0;
+    int i, k, why;
+
+    for (i = 0; i < BIM_N1; i++) out->e1[i] = in->X1[i] - in->X1d[i];
+    ne1 = norm2(out->e1, BIM_N1);
+    if ((why = partition(in, A, J1)) != BIM_OK) return why;
     if (!(ne1 < p->eps)) return BIM_E1_OUTSIDE;
     out->cos1 = cos2(PI * ne1 * ne1 / (2.0 * p->eps * p->eps));
 
@@ -95,24 +124,8 @@ int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs
     }
     for (i = 0; i < BIM_N1; i++) out->T[i] = out->Ta[i] + out->Tb[i];
 
-    /* tau_m = A (A^T A)^-1 T, so that A^T tau_m = T */
-    for (i = 0; i < BIM_N1; i++)
-        for (j = 0; j < BIM_N1; j++) {
-            double v = 0.0;
-            for (k = 0; k < BIM_N; k++) v += A[k * BIM_N1 + i] * A[k * BIM_N1 + j];
-            ata[i * BIM_N1 + j] = v;
-        }
-    memcpy(y, out->T, sizeof y);
-    if (relkin_solve(BIM_N1, ata, y, 1) != 0) return BIM_SINGULAR_PARTITION;
-    for (k = 0; k < BIM_N; k++) {
-        double v = 0.0;
-        for (j = 0; j < BIM_N1; j++) v += A[k * BIM_N1 + j] * y[j];
-        out->tau_m[k] = v;
-    }
-
-    /* (32) on the normal, entering as tau_m + Jn^T tau_f (bimanual.h) */
-    out->tau_f = p->lambda_d - p->Kf * (in->lambda - p->lambda_d);
-    for (k = 0; k < BIM_N; k++) out->tau[k] = out->tau_m[k] + in->Jh[k] * out->tau_f;
+    /* tau_m = A (A^T A)^-1 T, so that A^T tau_m = T; (32) on the normal (bimanual.h) */
+    if ((why = map_back(p, in, A, out)) != BIM_OK) return why;
 
     out->e1_margin = 1.0 - ne1 / p->eps;
     out->e2_margin = 1.0 - ne2 / bimanual_e2_bound(p);
@@ -126,4 +139,27 @@ int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs
     memcpy(s->theta_prev, out->theta, sizeof s->theta_prev);
     s->have_prev = 1;
     return BIM_OK;
+}
+
+int bimanual_impedance(const BimanualParams *p, const double B_d[BIM_N1], const double K_d[BIM_N1],
+                       const BimanualInputs *in, BimanualOut *out)
+{
+    double A[BIM_N * BIM_N1], J1[BIM_N1 * BIM_N1], F[BIM_N1];
+    int i, k, why;
+    for (i = 0; i < BIM_N1; i++) out->e1[i] = in->X1[i] - in->X1d[i];
+    if ((why = partition(in, A, J1)) != BIM_OK) return why;
+    /* F = -B_d (X1' - X1d') - K_d e1, X1' = J1 qd1: the robot a damper and a spring about X1d */
+    for (i = 0; i < BIM_N1; i++) {
+        double x1d = 0.0;
+        for (k = 0; k < BIM_N1; k++) x1d += J1[i * BIM_N1 + k] * in->qd[IDX1[k]];
+        F[i] = -B_d[i] * (x1d - in->X1d_dot[i]) - K_d[i] * out->e1[i];
+    }
+    for (i = 0; i < BIM_N1; i++) { /* T = J1^T F */
+        out->T[i] = 0.0;
+        for (k = 0; k < BIM_N1; k++) out->T[i] += J1[k * BIM_N1 + i] * F[k];
+        out->e2[i] = 0.0;
+    }
+    why = map_back(p, in, A, out);
+    out->e1_margin = 1.0 - norm2(out->e1, BIM_N1) / p->eps;
+    return why;
 }

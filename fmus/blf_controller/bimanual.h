@@ -76,6 +76,13 @@ double bimanual_e2_bound(const BimanualParams *p);
  * here; then out->tau is untouched and the state does not advance. */
 int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs *in, double h, BimanualOut *out);
 
+/* Paper B's conventional baseline (Sec. VI): impedance control with M_d = 0, the robot a
+ * damper B_d and a spring K_d about X1d on the board plane, T = J1^T F with
+ * F = -B_d (X1' - X1d') - K_d e1 (X1' = J1 qd1), mapped back and force-controlled as the
+ * law is. It needs no barrier: undefined only where the partition is singular. */
+int bimanual_impedance(const BimanualParams *p, const double B_d[BIM_N1], const double K_d[BIM_N1],
+                       const BimanualInputs *in, BimanualOut *out);
+
 /* The adaptive robust term's reference state: c_hat = 0, no previous sample. */
 void bimanual_reset(BimanualState *s);
 

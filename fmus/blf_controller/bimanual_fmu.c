@@ -6,6 +6,9 @@
  * rate xd_ref, plus the constraint hold below; the torque is saturated at tau_max. The outputs are the law at the
  * current inputs (direct feedthrough); the sample at t advances c_hat and vartheta_1.
  *
+ * mode = impedance (1): paper B's conventional baseline instead of the law
+ * (bimanual_impedance), with the same mapping, force loop and constraint hold.
+ *
  * Safe mode: where the law is undefined (|e1| >= epsilon, |e2| >= the bound at which
  * beta_1 = 0, a singular partition or J_1) the controller stops it for good, logs why
  * and the values, and commands only joint damping, tau = -safe_damping qd: no NaN
@@ -66,7 +69,8 @@ static int evaluate(Instance *c, double t, double h, int advance, BimanualOut *o
     memset(out, 0, sizeof *out);
     params(c, &p);
     inputs(c, t, &in);
-    why = bimanual_law(&p, &trial, &in, h, out); /* in safe mode too: e1, e2 are still reported */
+    why = V(mode) == MODE_IMPEDANCE ? bimanual_impedance(&p, V(B_d), V(K_d), &in, out)
+                                    : bimanual_law(&p, &trial, &in, h, out); /* in safe mode too: e1, e2 are reported */
     if (S(safe)) return S(safe);
     if (why == BIM_OK && advance) S(law) = trial;
     return why;
@@ -85,8 +89,9 @@ static void enter_safe_mode(Instance *c, int why, double t, const BimanualOut *o
 fmi2Status model_validate(Instance *c)
 {
     fmi2Status st = fmi2OK;
-    st = fmu_worst(st, fmu_require(c, V(mode) == MODE_BIMANUAL, VR_mode, "must be 4 (bimanual): the only law of "
-                                   "blf_dual; the planar modes are blf_controller's"));
+    st = fmu_worst(st, fmu_require(c, V(mode) == MODE_BIMANUAL || V(mode) == MODE_IMPEDANCE, VR_mode,
+                                   "must be 4 (bimanual, paper B's law) or 1 (paper B's conventional impedance); "
+                                   "the other modes are blf_controller's"));
     st = fmu_worst(st, fmu_require(c, V(epsilon) > 0.0, VR_epsilon, "must be > 0"));
     st = fmu_worst(st, fmu_require(c, V(rho) > 0.0, VR_rho, "must be > 0"));
     st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));

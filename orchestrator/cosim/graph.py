@@ -14,17 +14,18 @@ from .component import Component, PortInfo
 from .errors import ScenarioError
 from .scenario import PortRef, Scenario
 
-_INDEX = re.compile(r"\[(\d+)\]")
+_INDEX = re.compile(r"\[(\d+(?:,\d+)*)\]")  # [3] and, for a matrix, [2,5]
 INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
 
 
 def expand(ports: dict[str, PortInfo], name: str) -> list[str]:
     """The scalar port names behind `name`: ``q`` -> ``q[1], q[2]``; ``joint.q0`` ->
-    ``joint[1].q0, joint[2].q0``; a scalar or an indexed name -> itself. Empty if unknown."""
+    ``joint[1].q0, joint[2].q0``; a matrix ``J`` -> ``J[1,1], J[1,2], ...`` row by row; a
+    scalar or an indexed name -> itself. Empty if unknown."""
     if name in ports:
         return [name]
     matches = [p for p in ports if _base_name(p) == name]
-    return sorted(matches, key=lambda p: tuple(int(i) for i in _INDEX.findall(p)))
+    return sorted(matches, key=lambda p: tuple(int(i) for g in _INDEX.findall(p) for i in g.split(",")))
 
 
 @lru_cache(maxsize=None)

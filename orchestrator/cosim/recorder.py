@@ -3,7 +3,9 @@ temporary file and renamed into place (``atomic_path``, the one atomic-write hel
 so a run killed midway leaves no partial results file."""
 from __future__ import annotations
 
+import csv
 import functools
+import io
 import json
 import os
 import shutil
@@ -55,8 +57,12 @@ def fresh_folder(path: Path):
 
 
 def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
+    """RFC 4180: a matrix element's name (``J[1,2]``) is quoted, so the header keeps one
+    field per column for any CSV reader."""
+    header = io.StringIO()
+    csv.writer(header, lineterminator="").writerow(columns)
     with atomic_path(path) as tmp:
-        np.savetxt(tmp, data, delimiter=",", header=",".join(columns), comments="", fmt="%.17g")
+        np.savetxt(tmp, data, delimiter=",", header=header.getvalue(), comments="", fmt="%.17g")
 
 
 def write_json(path: Path, payload: dict) -> None:

@@ -189,9 +189,9 @@ def load(path: str | Path) -> Scenario:
 
 def resolve_path(path: str | Path) -> Path:
     path = Path(path)
-    if not path.exists() and not path.is_absolute() and len(path.parts) == 1:
+    if not path.exists() and not path.is_absolute():  # a name in the scenario folder: EX4, paperB/proposed
         try:
-            candidate = paths.scenario_dir() / (path.name if path.suffix else path.name + ".toml")
+            candidate = paths.scenario_dir() / (path if path.suffix else path.with_name(path.name + ".toml"))
         except NotFoundError:
             return path
         if candidate.exists():

@@ -1,0 +1,214 @@
+"""Paper B's part of ``reproduce``: ``paperB/metrics.json``, the figures and the report
+section, every number computed from this run beside the paper's.
+
+``paperB/metrics.json``::
+
+    {"runs": {"proposed/subject1": {run metrics (metrics.run_metrics)}, ...},
+     "table_i": {"subject1": D, ...},                       # proposed runs, N
+     "table_ii": {"shoulder": {"proposed": {L2_e, e_F, L2_U, U_m},
+                               "conventional": {...}, "paper_gains": {...}}, "elbow": {...}},
+     "fig_10": {"subject1": {"completion_time": s, "F_d_mean": N}, ...},
+     "claims": {name: {"holds": bool, "why": text}},
+     "paper": {paper B's Tables I, II and Fig. 10, as data/paper_b.toml}}
+
+Table II's entries are means over the five subjects (e in rad; U in N.m here, A in the
+paper)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ...cosim import atomic_path, write_json
+from ..experiment import paper_data
+from . import metrics
+from .runs import FIG10_SUBJECTS, SERIES, run_all
+
+CONTROLLERS = ("proposed", "conventional", "paper_gains")
+LAMBDA_CONVERGED = 0.05  # the force loop converged: mean |lambda - lambda_d| over the last 2 s below 5 % of |lambda_d|
+
+
+def tables(runs: dict) -> dict:
+    by_kind = {}
+    for key, m in runs.items():
+        kind, subject = key.split("/")
+        by_kind.setdefault(kind, {})[subject] = m
+    table_ii = {joint: {c: metrics.mean_over(by_kind[c])[joint] for c in CONTROLLERS if c in by_kind}
+                for joint in metrics.JOINTS}
+    table_i = {s: m["D"] for s, m in by_kind.get("proposed", {}).items()}
+    fig_10 = {s: {"completion_time": m["completion_time"], "F_d_mean": m["F_d_mean"]}
+              for s, m in by_kind.get("fd_varying", {}).items()}
+    return {"table_i": table_i, "table_ii": table_ii, "fig_10": fig_10, "by_kind": by_kind}
+
+
+def claims(t: dict) -> dict:
+    """Paper B's claims, each decided by this run's numbers."""
+    out = {}
+    ii = t["table_ii"]
+    better = all(ii[j]["proposed"]["L2_e"] < ii[j]["conventional"]["L2_e"] for j in ii)
+    out["tracks_better"] = {"holds": better, "why": "; ".join(
+        f"{j}: L2(e) {ii[j]['proposed']['L2_e']:.4f} (proposed) vs {ii[j]['conventional']['L2_e']:.4f} rad "
+        f"(conventional), against the estimated intention" for j in ii)}
+    bk = t["by_kind"]
+    h_p = np.mean([m["L2_hand_error"] for m in bk["proposed"].values()])
+    h_c = np.mean([m["L2_hand_error"] for m in bk["conventional"].values()])
+    out["follows_the_subjects_intention_better"] = {
+        "holds": bool(h_p < h_c), "why": f"L2 of the hand against the subject's intention X_e {1e3 * h_p:.2f} mm "
+                                          f"(proposed) vs {1e3 * h_c:.2f} mm (conventional), mean over subjects"}
+    f_p = np.mean([m["interaction_force_rms"] for m in bk["proposed"].values()])
+    f_c = np.mean([m["interaction_force_rms"] for m in bk["conventional"].values()])
+    out["less_interaction_force"] = {"holds": bool(f_p < f_c),
+                                     "why": f"RMS |F_m| {f_p:.3f} N (proposed) vs {f_c:.3f} N (conventional), "
+                                            "mean over subjects"}
+    worst = max(m["lambda_error_final"] for m in bk["proposed"].values())
+    out["lambda_converges"] = {"holds": bool(worst < LAMBDA_CONVERGED * abs(metrics.LAMBDA_D)),
+                               "why": f"largest mean |lambda - lambda_d| over the last 2 s: {worst:.4f} N "
+                                      f"(criterion {LAMBDA_CONVERGED:.0%} of |lambda_d|)"}
+    fig = {s: v for s, v in t["fig_10"].items() if v["completion_time"] is not None}
+    if len(fig) >= 2:
+        order = sorted(fig, key=lambda s: fig[s]["F_d_mean"])
+        times = [fig[s]["completion_time"] for s in order]
+        out["completion_time_falls_with_F_d"] = {
+            "holds": bool(all(a > b for a, b in zip(times, times[1:]))),
+            "why": ", ".join(f"{s}: |F_d| {fig[s]['F_d_mean']:.3f} N -> {fig[s]['completion_time']:.1f} s" for s in order)
+            + " (the subject's lap time follows |F_d| by the human model's construction; the pen's adds the robot)"}
+    else:
+        out["completion_time_falls_with_F_d"] = {"holds": False, "why": "fewer than two runs finished the drawing"}
+    return out
+
+
+def figures(folder: Path, series: dict, runs: dict) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    col = {name: i + 1 for i, name in enumerate(SERIES)}
+    written = []
+
+    def save(fig, name):
+        with atomic_path(folder / name) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+        plt.close(fig)
+        written.append(name)
+
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for key, s in series.items():
+        if key.startswith("proposed/"):
+            ax.plot(s[:, 0], s[:, col["plant.lambda_n"]], lw=0.8, label=key.split("/")[1])
+    ax.axhline(metrics.LAMBDA_D, color="k", ls="--", lw=0.8, label="lambda_d")
+    ax.set(xlabel="t [s]", ylabel="lambda [N]", title="Fig. 8: the normal force on the board (proposed)")
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    save(fig, "fig8_lambda.png")
+
+    for subject in FIG10_SUBJECTS:
+        s = series.get(f"proposed/{subject}")
+        if s is None:
+            continue
+        fig, axes = plt.subplots(1, 3, figsize=(11, 3))
+        t = s[:, 0]
+        for k in (1, 2):
+            axes[0].plot(t, s[:, col[f"estimator.K_hat[{k}]"]], label=f"K^_{k} [N/m]")
+            axes[0].plot(t, s[:, col[f"estimator.B_hat[{k}]"]], ls="--", label=f"B^_{k} [N.s/m]")
+            axes[1].plot(t, s[:, col[f"estimator.Xi_hat[{k}]"]], label=f"Xi^_{k}")
+            axes[2].plot(t, -s[:, col[f"plant.f_sensor_board[{k}]"]], lw=0.8, label=f"F_m{k}")
+            axes[2].plot(t, -s[:, col[f"estimator.f_hat[{k}]"]], lw=0.8, ls="--", label=f"F^_m{k}")
+        axes[0].set_title("estimated limb impedance")
+        axes[1].set_title("Xi^ [N]")
+        axes[2].set_title("F_m against F^_m [N]")
+        for a in axes:
+            a.set_xlabel("t [s]")
+            a.legend(fontsize=6)
+        fig.suptitle(f"Figs. 2-4: {subject}, proposed")
+        fig.tight_layout()
+        save(fig, f"fig2-4_{subject}.png")
+
+        fig, ax = plt.subplots(figsize=(4, 4))
+        for kind, style in (("proposed", "-"), ("conventional", ":")):
+            r = series.get(f"{kind}/{subject}")
+            if r is not None:
+                ax.plot(r[:, col["plant.x_co[1]"]], r[:, col["plant.x_co[2]"]], style, lw=1, label=f"pen, {kind}")
+        ax.plot(s[:, col["estimator.t_hat[1]"]], s[:, col["estimator.t_hat[2]"]], "--", lw=0.8, label="X_1d (proposed)")
+        ax.set(xlabel="x on the board [m]", ylabel="y on the board [m]", title=f"Figs. 5-7: {subject}")
+        ax.set_aspect("equal")
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        save(fig, f"fig5-7_{subject}.png")
+
+    fig10 = {s: runs[f"fd_varying/{s}"] for s in FIG10_SUBJECTS if f"fd_varying/{s}" in runs}
+    paper = paper_data("paper_b")["fig_10"]
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    xs = [m["F_d_mean"] for m in fig10.values()]
+    ax.plot(xs, [m["completion_time"] or np.nan for m in fig10.values()], "o-", label="this run (pen)")
+    ax.plot(xs, [paper[s] for s in fig10], "s--", label="paper B")
+    ax.set(xlabel="mean |F_d| [N]", ylabel="completion time [s]", title="Fig. 10")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save(fig, "fig10_completion.png")
+    return written
+
+
+def _row(name, values, fmt="{:.4f}"):
+    return f"| {name} | " + " | ".join("n/a" if v is None else fmt.format(v) for v in values) + " |"
+
+
+def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> str:
+    paper = paper_data("paper_b")
+    lines = ["# Paper B: the asymmetric bimanual task", "",
+             "Z. Li, B. Huang, A. Ajoudani, C. Yang, C.-Y. Su, A. Bicchi, \"Asymmetric Bimanual Control of "
+             "Dual-Arm Exoskeletons for Human-Cooperative Manipulations\", IEEE Transactions on Robotics 34(1), "
+             "264-271, 2018. Scenario choices: scenarios/paperB/proposed.toml's header; the controller: "
+             "docs/paperB-control.md.", "",
+             "## Table I: force estimation, D [N]", "", "| subject | this run | paper |", "|---|---|---|"]
+    for s, d in t["table_i"].items():
+        lines.append(f"| {s} | {d:.4f} | {paper['table_i'].get(s, float('nan')):.4f} |")
+    lines += ["", "## Table II: per joint of the drawing arm, mean over the five subjects", "",
+              "e: rad, against the desired trajectory X_1d (each controller's own, the estimated intention); "
+              "U: N.m here, A in the paper.", "",
+              "| joint | controller | L2(e) | e_F | L2(U) | U_m | paper L2(e) | paper e_F | paper L2(U) "
+              "| paper U_m |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for joint, per in t["table_ii"].items():
+        for c, v in per.items():
+            p = paper["table_ii"][joint].get(c, {})
+            lines.append(f"| {joint} | {c} | {v['L2_e']:.4f} | {v['e_F']:.4f} | {v['L2_U']:.3f} | {v['U_m']:.3f} | "
+                         + " | ".join(f"{p[k]:.4f}" if k in p else "" for k in
+                                                                 ("L2_e", "e_F", "L2_U", "U_m")) + " |")
+    lines += ["", "## Per run", "", "| run | D [N] | RMS F_m [N] | L2 hand vs X_e [mm] | mean lambda [N] | final lambda err [N] | max |e1| [mm] "
+              "| max |e2| [rad/s] | max tilt [rad] | safe mode at [s] | completion [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, m in runs.items():
+        lines.append(f"| {key} | {m['D']:.3f} | {m['interaction_force_rms']:.3f} | {1e3 * m['L2_hand_error']:.2f} | "
+                     f"{m['lambda_mean']:.3f} | "
+                     f"{m['lambda_error_final']:.4f} | {1e3 * m['e1_max']:.2f} | {m['e2_max']:.3f} | {m['tilt_max']:.4f} | "
+                     f"{'-' if m['safe_mode_at'] is None else round(m['safe_mode_at'], 3)} | "
+                     f"{'-' if m['completion_time'] is None else round(m['completion_time'], 2)} |")
+    lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | mean |F_d| [N] | this run [s] "
+              "| paper [s] |", "|---|---|---|---|"]
+    for s, v in t["fig_10"].items():
+        ct = "n/a" if v["completion_time"] is None else f"{v['completion_time']:.2f}"
+        lines.append(f"| {s} | {v['F_d_mean']:.3f} | {ct} | {paper['fig_10'].get(s, float('nan'))} |")
+    lines += ["", "## Paper B's claims, from this run's numbers", ""]
+    for name, c in claim.items():
+        lines.append(f"- **{name.replace('_', ' ')}**: {'holds' if c['holds'] else 'does not hold'} ({c['why']})")
+    lines += ["", "## Figures", ""] + [f"![{f}]({prefix}{f})" for f in figs]
+    return "\n".join(lines) + "\n"
+
+
+def reproduce_b(out_dir: Path, *, progress: bool = True, workers: int | None = None,
+                scheduler: str | None = None) -> dict:
+    """Run paper B's matrix; write ``paperB/metrics.json`` and the figures into
+    `out_dir`/paperB; return {"markdown": the report section, "metrics": the json}."""
+    folder = Path(out_dir) / "paperB"
+    runs, series = run_all(progress=progress, workers=workers, scheduler=scheduler)
+    for key, s in series.items():
+        runs[key]["F_d_mean"] = float(np.mean(np.hypot(s[:, SERIES.index("human_left.F_d[1]") + 1],
+                                                       s[:, SERIES.index("human_left.F_d[2]") + 1])))
+    t = tables(runs)
+    claim = claims(t)
+    figs = figures(folder, series, runs)
+    payload = {"runs": runs, "table_i": t["table_i"], "table_ii": t["table_ii"], "fig_10": t["fig_10"],
+               "claims": claim, "paper": paper_data("paper_b")}
+    write_json(folder / "metrics.json", payload)
+    text = markdown(t, claim, runs, figs, "paperB/")
+    with atomic_path(folder / "report.md") as tmp:
+        tmp.write_text(markdown(t, claim, runs, figs, ""))
+    return {"markdown": text, "metrics": payload}

@@ -1,0 +1,116 @@
+"""Paper B's run matrix, every run a Dask task (``orchestrator.sweep.engine``):
+
+- ``proposed`` and ``conventional`` for the five subjects, with a constant intention
+  F_d = fd_a (the scenario files ``paperB/proposed.toml`` and ``paperB/conventional.toml``);
+- ``paper_gains``: ``proposed`` with the estimator's gains as paper B prints them
+  (gamma_e = 0.01 1/s instead of the scenario's SI-rescaled 25 1/s);
+- ``fd_varying``: the proposed controller for subjects 1, 3 and 5 with paper B Fig. 10's
+  time-varying intention F_d = fd_a + fd_b t (the subjects file's);
+- ``gravity``: subject 1, proposed, with the plant's gravity on: what the scenario
+  files' gravity-balanced arms hide.
+
+A run lasts the subject's lap plus ``TAIL`` seconds. Each returns its metrics and a
+decimated series of the signals the figures draw."""
+from __future__ import annotations
+
+from contextlib import nullcontext
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from ...cosim import load, run_scenario
+from ...cosim.fmu import start_values
+from . import metrics
+from .subjects import apply, load_subjects
+
+TAIL = 5.0            # s after the lap
+PAPER_GAMMA_E = 0.01  # 1/s, paper B Sec. VI
+SERIES_EVERY = 10     # samples: the figures' series at 10 ms
+FIG10_SUBJECTS = ("subject1", "subject3", "subject5")
+SERIES = ["plant.lambda_n", "plant.x_co[1]", "plant.x_co[2]", "estimator.t_hat[1]", "estimator.t_hat[2]",
+          "plant.f_sensor_board[1]", "plant.f_sensor_board[2]", "estimator.f_hat[1]", "estimator.f_hat[2]",
+          "estimator.K_hat[1]", "estimator.K_hat[2]", "estimator.B_hat[1]", "estimator.B_hat[2]",
+          "estimator.Xi_hat[1]", "estimator.Xi_hat[2]", "human_left.F_d[1]", "human_left.F_d[2]"]
+
+
+@dataclass(frozen=True)
+class Job:
+    kind: str      # proposed, conventional, fd_varying, gravity
+    subject: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.kind}/{self.subject}"
+
+    @property
+    def scenario_name(self) -> str:
+        return "paperB/conventional" if self.kind == "conventional" else "paperB/proposed"
+
+
+def jobs(subjects: dict) -> list[Job]:
+    out = [Job(kind, s) for kind in ("proposed", "conventional", "paper_gains") for s in subjects]
+    out += [Job("fd_varying", s) for s in FIG10_SUBJECTS if s in subjects]
+    return out + [Job("gravity", next(iter(subjects)))]
+
+
+def lap_time(human: dict, varying: bool) -> float:
+    """One lap of X_e: its phase rate is 2 pi |F_d(t)| / path_lap_time (human_hand)."""
+    fd_a, fd_b = np.asarray(human["fd_a"], float), np.asarray(human["fd_b"], float) if varying else np.zeros(2)
+    t, phase, h = 0.0, 0.0, 1e-3
+    while phase < 2 * np.pi:
+        phase += h * 2 * np.pi / human["path_lap_time"] * np.hypot(*(fd_a + fd_b * (t + 0.5 * h)))
+        t += h
+    return t
+
+
+def scenario_of(job: Job, subjects: dict | None = None):
+    subjects = subjects or load_subjects()
+    subject = subjects[job.subject]
+    varying = job.kind == "fd_varying"
+    overrides = {} if varying else {"human_left": {"fd_b": [0.0, 0.0]}, "estimator": {"fd_b": [0.0, 0.0]}}
+    if job.kind == "gravity":
+        overrides["plant"] = {"gravity": [0.0, 0.0, -9.81]}
+    if job.kind == "paper_gains":
+        overrides["estimator"] = {**overrides["estimator"], "gamma_e": PAPER_GAMMA_E}
+    scenario = apply(load(job.scenario_name), subject, overrides=overrides)
+    stop = lap_time(subject["human_left"], varying) + TAIL
+    return scenario.with_overrides({"scenario.stop_time": round(stop, 3), "record.signals": metrics.RECORD})
+
+
+def run_job(job: Job):
+    """A task: the run's metrics and its figure series (time first)."""
+    subjects = load_subjects()
+    scenario = scenario_of(job, subjects)
+    result = run_scenario(scenario, progress=False)
+    m = metrics.run_metrics(result.trace, subjects[job.subject], plant_path(scenario))
+    m["stop_time"] = scenario.stop_time
+    trace = result.trace
+    series = np.column_stack([trace.time] + [trace[s] for s in SERIES])[::SERIES_EVERY]
+    return m, series
+
+
+def plant_path(scenario) -> dict:
+    """The drawn circle of the scenario's exo_dual: its parameters, else the FMU's start values."""
+    inst = scenario.instances["plant"]
+    out = {}
+    for name in ("path_centre", "path_radius"):
+        value = inst.parameters.get(name, start_values(inst.fmu, name))
+        out[name] = [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
+    return out
+
+
+def run_all(*, progress: bool, cluster=None, workers: int | None = None, scheduler: str | None = None):
+    """{job key: metrics}, {job key: series}, every run a task on one Dask cluster."""
+    from ...sweep.engine import Cluster
+    todo = jobs(load_subjects())
+    results, series = {}, {}
+    with (Cluster(workers=workers, scheduler=scheduler) if cluster is None else nullcontext(cluster)) as cluster, \
+            tqdm(total=len(todo), desc="paper B", unit="run", disable=not progress, leave=False) as bar:
+        for i, outcome in cluster.map(run_job, todo, keys=[f"paperB-{j.kind}-{j.subject}" for j in todo]):
+            if isinstance(outcome, BaseException):
+                raise outcome
+            results[todo[i].key], series[todo[i].key] = outcome
+            bar.update(1)
+    order = [j.key for j in todo]
+    return {k: results[k] for k in order}, {k: series[k] for k in order}
