@@ -15,6 +15,11 @@
 #include <string.h>
 
 #include "fmu_glue.h"
+#include "rk4.h"
+
+#if NX > RK4_MAX_STATE
+#error "the state is larger than rk4.c's scratch arrays"
+#endif
 
 #ifndef DIM_arms /* exo_arm and exo_arm5; exo_dual's hooks are in dual.c */
 #define N DIM_n
@@ -182,25 +187,7 @@ fmi2Status model_initialize(Instance *c)
 
 fmi2Status model_substep(Instance *c, double t, double h)
 {
-    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX], next[NX];
-    int j;
-    const double *x = S(x);
-    derivative(c, x, k1);
-    for (j = 0; j < NX; j++) tmp[j] = x[j] + 0.5 * h * k1[j];
-    derivative(c, tmp, k2);
-    for (j = 0; j < NX; j++) tmp[j] = x[j] + 0.5 * h * k2[j];
-    derivative(c, tmp, k3);
-    for (j = 0; j < NX; j++) tmp[j] = x[j] + h * k3[j];
-    derivative(c, tmp, k4);
-    for (j = 0; j < NX; j++) {
-        next[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
-        if (!isfinite(next[j])) {
-            LOG_WARNING(c, "fmi2DoStep: the state became non-finite at t = %g; step discarded", t);
-            return fmi2Discard;
-        }
-    }
-    memcpy(S(x), next, sizeof next);
-    return fmi2OK;
+    return rk4_substep(c, t, h, S(x), NX, derivative);
 }
 
 void model_end_step(Instance *c) { draw_noise(c); }

@@ -1,0 +1,158 @@
+"""Paper B's experiment (orchestrator/experiments/paper_b): the metrics against the
+definitions computed here on signals whose answers are known, the subjects' application,
+a closed loop of the real FMUs, and the reproduce section's files and claims."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from orchestrator.cosim import load, run_scenario
+from orchestrator.cosim.master import Trace
+from orchestrator.cosim.recorder import write_csv
+from orchestrator.experiments.paper_b import metrics, runs
+from orchestrator.experiments.paper_b.subjects import apply, flat, load_subjects
+from paper_reference.bimanual_law import partition_A
+
+STEP = 1e-3
+
+
+def synthetic_trace(n=4001, seed=0):
+    """Constant random kinematics, e1 a known sinusoid, F_m and F^_m differing by a known
+    vector, lambda a known offset from lambda_d."""
+    rng = np.random.default_rng(seed)
+    Jh, Jt = rng.normal(0, 1, (3, 5)), rng.normal(0, 0.3, (2, 5))
+    t = np.arange(n) * STEP
+    e1 = np.column_stack([0.002 * np.sin(2 * np.pi * t), 0.001 * np.cos(2 * np.pi * t)])
+    f_m = np.column_stack([np.sin(t), np.cos(t)])
+    f_hat = f_m + np.array([0.3, 0.4])                  # |F_m - F^_m| = 0.5 N throughout
+    lam = np.full(n, -2.0) + 0.1 * (t >= 0.5)           # 0.1 N off lambda_d after 0.5 s
+    tau = np.zeros((n, 5))
+    tau[:, 1], tau[:, 2] = 3.0 * np.sin(2 * np.pi * t), -1.5
+    signals = {
+        "plant.q": np.zeros((n, 5)), "plant.x_hand": np.zeros((n, 6)), "plant.x_co": np.zeros((n, 3)),
+        "plant.lambda_n": lam, "plant.contact": np.ones(n), "plant.constraint": np.zeros((n, 3)),
+        "plant.path_error": np.zeros(n), "plant.f_sensor_board": f_m,
+        "plant.constraint_jacobian": np.tile(Jh.ravel(), (n, 1)), "plant.task_jacobian": np.tile(Jt.ravel(), (n, 1)),
+        "ctrl.tau": tau, "ctrl.e1": e1, "ctrl.e2": np.zeros((n, 2)), "ctrl.tau_f": np.zeros(n),
+        "ctrl.c_hat": np.zeros((n, 4)), "ctrl.safe_mode": np.zeros(n), "estimator.t_hat": np.zeros((n, 2)),
+        "estimator.K_hat": np.full((n, 2), 300.0), "estimator.B_hat": np.full((n, 2), 12.0),
+        "estimator.Xi_hat": np.zeros((n, 2)), "estimator.f_hat": f_hat, "human_left.intention": np.zeros((n, 2)),
+        "human_left.F_d": np.zeros((n, 2)),
+    }
+    columns, data = [], []
+    for name, values in signals.items():
+        values = values.reshape(n, -1)
+        if values.shape[1] == 1:
+            columns.append(name)
+        elif name.endswith("jacobian"):
+            rows = 3 if "constraint" in name else 2
+            columns += [f"{name}[{r},{k}]" for r in range(1, rows + 1) for k in range(1, 6)]
+        else:
+            columns += [f"{name}[{i}]" for i in range(1, values.shape[1] + 1)]
+        data.append(values)
+    trace = Trace(columns, np.hstack(data), STEP, [], "gauss-seidel")
+    return trace, Jh, Jt, t, e1
+
+
+def test_table_i_and_ii_are_the_papers_definitions():
+    trace, Jh, Jt, t, e1 = synthetic_trace()
+    subject = {"human_left": {"path_centre": [0.0, 0.0], "path_phase0": 0.0}}
+    m = metrics.run_metrics(trace, subject, {"path_centre": [-0.08, 0.04], "path_radius": 0.05})
+    J1 = Jt @ partition_A(Jh, [1, 2], [0, 3, 4])
+    e = np.linalg.solve(J1, e1.T).T                   # the joint image of e1, per sample
+    T = t[-1]
+    for name, j in metrics.JOINTS.items():
+        got = m["joints"][name]
+        # L2 = sqrt(1/T int e^2 dt), trapezoidal here as well; e_F = max |e| over the last 2 s
+        assert got["L2_e"] == pytest.approx(np.sqrt(np.trapezoid(e[:, j] ** 2, t) / T), rel=1e-12)
+        assert got["e_F"] == pytest.approx(np.max(np.abs(e[t >= T - 2.0, j])), rel=1e-12)
+    assert m["joints"]["shoulder"]["L2_U"] == pytest.approx(3.0 / np.sqrt(2), rel=1e-4)  # a 1 Hz sine over 4 s
+    assert m["joints"]["elbow"]["L2_U"] == pytest.approx(1.5, rel=1e-12) and m["joints"]["elbow"]["U_m"] == 1.5
+    assert m["D"] == pytest.approx(0.5, rel=1e-12)     # Table I's metric: the mean of |F_m - F^_m|
+    assert m["lambda_error_rms"] == pytest.approx(0.1, rel=1e-9)  # after SETTLE = 1 s
+    assert m["interaction_force_rms"] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_a_subjects_parameters_reach_the_instances():
+    subjects = load_subjects()
+    s = subjects["subject3"]
+    scenario = apply(load("paperB/proposed"), s, overrides={"human_left": {"fd_b": [0.0, 0.0]}})
+    plant = scenario.instances["plant"].parameters
+    xyz = s["exo_dual"]["joint.origin_xyz"]
+    assert plant["joint[4].origin_xyz[2]"] == xyz[3][1] and plant["joint.q0"] == s["exo_dual"]["joint.q0"]
+    assert scenario.instances["human_left"].parameters["limb_stiffness"] == s["human_left"]["limb_stiffness"]
+    assert scenario.instances["human_left"].parameters["fd_b"] == [0.0, 0.0]          # the override wins
+    assert scenario.instances["estimator"].parameters["fd_a"] == s["human_left"]["fd_a"]  # (16)'s F_d
+    assert flat({"M": [[1, 2], [3, 4]]}) == {"M[1,1]": 1.0, "M[1,2]": 2.0, "M[2,1]": 3.0, "M[2,2]": 4.0}
+
+
+def test_the_lap_time_is_the_human_models():
+    human = load_subjects()["subject1"]["human_left"]
+    # constant F_d: X_e's phase rate is 2 pi |fd_a| / path_lap_time
+    assert runs.lap_time(human, varying=False) == pytest.approx(human["path_lap_time"] / np.hypot(*human["fd_a"]),
+                                                              abs=2e-3)
+    # time-varying: the subjects file made it paper B's completion time (Fig. 10)
+    assert runs.lap_time(human, varying=True) == pytest.approx(load_subjects()["subject1"]["completion_time"],
+                                                             abs=2e-3)
+
+
+def test_the_proposed_loop_holds_lambda_d_and_the_pen_on_its_reference():
+    scenario = runs.scenario_of(runs.Job("proposed", "subject1")).with_overrides({"scenario.stop_time": 4.0})
+    result = run_scenario(scenario, progress=False)
+    tr, t = result.trace, result.trace.time
+    late = t >= 1.0
+    lam_err = np.max(np.abs(tr["plant.lambda_n"][late] + 2.0))
+    e1 = np.max(np.hypot(*tr["ctrl.e1"].T))
+    print(f"proposed, subject 1, 4 s: max |lambda - lambda_d| after 1 s {lam_err:.4f} N, max |e1| {1e3 * e1:.2f} mm")
+    assert tr["plant.contact"][t > 0.01].all() and not tr["ctrl.safe_mode"].any()
+    assert lam_err < 0.075  # measured 0.025 N (3x): the force loop (33) with K_f = 5
+    assert e1 < 0.0055      # measured 1.82 mm (3x), against the barrier's 30 mm
+
+
+@pytest.fixture(scope="module")
+def section(tmp_path_factory):
+    from orchestrator.experiments.paper_b.report import reproduce_b
+    out = tmp_path_factory.mktemp("paperB")
+    return out, reproduce_b(out, progress=False, workers=2)
+
+
+def test_reproduce_writes_tables_i_and_ii_beside_the_papers(section):
+    out, b = section
+    payload = json.loads((out / "paperB" / "metrics.json").read_text())
+    assert set(payload) == {"runs", "table_i", "table_ii", "fig_10", "claims", "paper"}
+    assert set(payload["table_i"]) == {f"subject{i}" for i in range(1, 6)}
+    assert set(payload["table_ii"]) == {"shoulder", "elbow"}
+    assert set(payload["table_ii"]["shoulder"]) == {"proposed", "conventional", "paper_gains"}
+    assert set(payload["fig_10"]) == {"subject1", "subject3", "subject5"}
+    for figure in ("fig8_lambda.png", "fig10_completion.png", "fig2-4_subject1.png", "fig5-7_subject5.png"):
+        assert (out / "paperB" / figure).stat().st_size > 1000
+    text = b["markdown"]
+    assert "0.1738" in text and "0.0849" in text and "22.4" in text  # the paper's values beside
+    # Table II is the mean over the subjects of the runs' own numbers
+    runs_ = payload["runs"]
+    mean = np.mean([runs_[f"proposed/subject{i}"]["joints"]["elbow"]["L2_e"] for i in range(1, 6)])
+    assert payload["table_ii"]["elbow"]["proposed"]["L2_e"] == pytest.approx(mean, rel=1e-12)
+
+
+def test_the_claims_are_decided_by_the_numbers(section):
+    _, b = section
+    payload = b["metrics"]
+    r = payload["runs"]
+    f_p = np.mean([r[f"proposed/subject{i}"]["interaction_force_rms"] for i in range(1, 6)])
+    f_c = np.mean([r[f"conventional/subject{i}"]["interaction_force_rms"] for i in range(1, 6)])
+    assert payload["claims"]["less_interaction_force"]["holds"] == bool(f_p < f_c)
+    worst = max(r[f"proposed/subject{i}"]["lambda_error_final"] for i in range(1, 6))
+    assert payload["claims"]["lambda_converges"]["holds"] == bool(worst < 0.1)
+    ii = payload["table_ii"]
+    assert payload["claims"]["tracks_better"]["holds"] == all(
+        ii[j]["proposed"]["L2_e"] < ii[j]["conventional"]["L2_e"] for j in ii)
+
+
+def test_matrix_ports_survive_the_csv(tmp_path):
+    # a matrix element's name holds a comma: the header must quote it (RFC 4180)
+    path = tmp_path / "results.csv"
+    write_csv(path, ["time", "plant.task_jacobian[1,2]", "ctrl.e1[1]"], np.array([[0.0, 1.5, 2.5]]))
+    with open(path, newline="") as f:
+        header, row = list(csv.reader(f))
+    assert header == ["time", "plant.task_jacobian[1,2]", "ctrl.e1[1]"] and [float(x) for x in row] == [0, 1.5, 2.5]
