@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.cosim import load, run_scenario
+from orchestrator.cosim import ScenarioError, build, load, prepare, run_scenario
 from orchestrator.cosim.master import Trace
 from orchestrator.cosim.recorder import write_csv
 from orchestrator.experiments.paper_b import metrics, runs
-from orchestrator.experiments.paper_b.subjects import apply, flat, load_subjects
+from orchestrator.experiments.paper_b.subjects import load_subjects
 from paper_reference.bimanual_law import partition_A
 
 STEP = 1e-3
@@ -75,16 +75,24 @@ def test_table_i_and_ii_are_the_papers_definitions():
 
 
 def test_a_subjects_parameters_reach_the_instances():
-    subjects = load_subjects()
-    s = subjects["subject3"]
-    scenario = apply(load("paperB/proposed"), s, overrides={"human_left": {"fd_b": [0.0, 0.0]}})
-    plant = scenario.instances["plant"].parameters
+    s = load_subjects()["subject3"]
+    scenario = load("paperB/proposed").with_overrides({"paper_b.subject": "subject3"})
+    system = build(scenario, prepare(scenario).parameters)
+    try:
+        plant, left, est = (system.parameters[i] for i in ("plant", "human_left", "estimator"))
+    finally:
+        system.terminate()
     xyz = s["exo_dual"]["joint.origin_xyz"]
-    assert plant["joint[4].origin_xyz[2]"] == xyz[3][1] and plant["joint.q0"] == s["exo_dual"]["joint.q0"]
-    assert scenario.instances["human_left"].parameters["limb_stiffness"] == s["human_left"]["limb_stiffness"]
-    assert scenario.instances["human_left"].parameters["fd_b"] == [0.0, 0.0]          # the override wins
-    assert scenario.instances["estimator"].parameters["fd_a"] == s["human_left"]["fd_a"]  # (16)'s F_d
-    assert flat({"M": [[1, 2], [3, 4]]}) == {"M[1,1]": 1.0, "M[1,2]": 2.0, "M[2,1]": 3.0, "M[2,2]": 4.0}
+    assert plant["joint[4].origin_xyz[2]"] == xyz[3][1]                     # a matrix, row by row
+    assert [plant[f"joint[{i}].q0"] for i in range(1, 6)] == s["exo_dual"]["joint.q0"]
+    assert [left["limb_stiffness[1]"], left["limb_stiffness[2]"]] == s["human_left"]["limb_stiffness"]
+    assert [left["fd_b[1]"], left["fd_b[2]"]] == [0.0, 0.0]                 # the scenario's own value wins
+    assert [est["fd_a[1]"], est["fd_a[2]"]] == s["human_left"]["fd_a"]     # (16)'s F_d
+
+
+def test_an_unknown_subject_is_refused_naming_the_field():
+    with pytest.raises(ScenarioError, match=r"paper_b\.subject.*'subject9' is not in subjects_paperB\.toml"):
+        load("paperB/proposed").with_overrides({"paper_b.subject": "subject9"})
 
 
 def test_the_lap_time_is_the_human_models():

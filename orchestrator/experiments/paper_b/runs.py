@@ -20,9 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ...cosim import load, run_scenario
-from ...cosim.fmu import start_values
-from . import metrics
-from .subjects import apply, load_subjects
+from .subjects import load_subjects
 
 TAIL = 5.0            # s after the lap
 PAPER_GAMMA_E = 0.01  # 1/s, paper B Sec. VI
@@ -65,39 +63,30 @@ def lap_time(human: dict, varying: bool) -> float:
 
 
 def scenario_of(job: Job, subjects: dict | None = None):
+    """The job's scenario: the file with ``[paper_b] subject``, the job's changes, and a
+    stop time of the lap plus TAIL."""
     subjects = subjects or load_subjects()
-    subject = subjects[job.subject]
+    human = subjects[job.subject]["human_left"]
     varying = job.kind == "fd_varying"
-    overrides = {} if varying else {"human_left": {"fd_b": [0.0, 0.0]}, "estimator": {"fd_b": [0.0, 0.0]}}
+    values = {"paper_b.subject": job.subject}
+    if varying:  # the scenario files hold F_d constant; Fig. 10's runs take the subject's rate
+        values.update({("instances", inst, "parameters", "fd_b"): human["fd_b"] for inst in ("human_left", "estimator")})
     if job.kind == "gravity":
-        overrides["plant"] = {"gravity": [0.0, 0.0, -9.81]}
+        values[("instances", "plant", "parameters", "gravity")] = [0.0, 0.0, -9.81]
     if job.kind == "paper_gains":
-        overrides["estimator"] = {**overrides["estimator"], "gamma_e": PAPER_GAMMA_E}
-    scenario = apply(load(job.scenario_name), subject, overrides=overrides)
-    stop = lap_time(subject["human_left"], varying) + TAIL
-    return scenario.with_overrides({"scenario.stop_time": round(stop, 3), "record.signals": metrics.RECORD})
+        values[("instances", "estimator", "parameters", "gamma_e")] = PAPER_GAMMA_E
+    values["scenario.stop_time"] = round(lap_time(human, varying) + TAIL, 3)
+    return load(job.scenario_name).with_overrides(values)
 
 
 def run_job(job: Job):
     """A task: the run's metrics and its figure series (time first)."""
-    subjects = load_subjects()
-    scenario = scenario_of(job, subjects)
+    scenario = scenario_of(job)
     result = run_scenario(scenario, progress=False)
-    m = metrics.run_metrics(result.trace, subjects[job.subject], plant_path(scenario))
-    m["stop_time"] = scenario.stop_time
+    m = dict(result.metrics["paper_b"], stop_time=scenario.stop_time)
     trace = result.trace
     series = np.column_stack([trace.time] + [trace[s] for s in SERIES])[::SERIES_EVERY]
     return m, series
-
-
-def plant_path(scenario) -> dict:
-    """The drawn circle of the scenario's exo_dual: its parameters, else the FMU's start values."""
-    inst = scenario.instances["plant"]
-    out = {}
-    for name in ("path_centre", "path_radius"):
-        value = inst.parameters.get(name, start_values(inst.fmu, name))
-        out[name] = [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
-    return out
 
 
 def run_all(*, progress: bool, cluster=None, workers: int | None = None, scheduler: str | None = None):

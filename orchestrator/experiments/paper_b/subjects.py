@@ -1,8 +1,6 @@
 """Paper B's five subjects (``subjects_paperB.toml`` in the scenario folder, written by
-``tools/paperB_plant.py``) applied to a paper-B scenario: each subject's ``exo_dual``
-table goes to the scenario's exo_dual instance, ``human_left`` and ``human_right`` to the
-instances of those names. The estimator is given the drawing hand's intention F_d, as
-(16) takes it."""
+``tools/paperB_plant.py``), and what a subject sets in a paper-B scenario (the
+``[paper_b]`` table's extension applies it before a run)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,23 +31,6 @@ def load_subjects(path: Path | None = None) -> dict[str, dict]:
     return subjects
 
 
-def flat(params: dict) -> dict:
-    """The FMU's scalar names for a table whose values may be lists of lists:
-    ``{"joint.origin_xyz": [[x, y, z], ...]}`` -> ``{"joint[1].origin_xyz[1]": x, ...}``,
-    ``{"M": [[a, b]]}`` -> ``{"M[1,1]": a, "M[1,2]": b}``; flat lists and scalars as they
-    are (the scenario expands those)."""
-    out = {}
-    for key, value in params.items():
-        if not isinstance(value, list) or not any(isinstance(v, list) for v in value):
-            out[key] = value
-            continue
-        head, _, tail = key.partition(".")
-        for i, row in enumerate(value):
-            for j, x in enumerate(row):
-                out[f"{head}[{i + 1}].{tail}[{j + 1}]" if tail else f"{key}[{i + 1},{j + 1}]"] = float(x)
-    return out
-
-
 def plant_instance(scenario: Scenario) -> str:
     names = [n for n, inst in scenario.instances.items() if inst.fmu.stem == "exo_dual"]
     if len(names) != 1:
@@ -57,16 +38,16 @@ def plant_instance(scenario: Scenario) -> str:
     return names[0]
 
 
-def apply(scenario: Scenario, subject: dict, *, overrides: dict | None = None) -> Scenario:
-    """`scenario` with `subject`'s parameters, then `overrides` ({instance: {parameter: value}})."""
-    tables = {plant_instance(scenario): subject["exo_dual"], **{h: subject[h] for h in HUMANS}}
+def parameters_of(scenario: Scenario, subject: dict) -> dict[str, dict]:
+    """{instance: parameters} of `subject` for `scenario`: exo_dual's table to its exo_dual
+    instance, the humans' to the instances of their names, and the drawing hand's F_d to
+    the estimator (an instance named ``estimator``), as (16) takes it. Values may be
+    lists of lists (the engine flattens them row by row)."""
+    out = {plant_instance(scenario): dict(subject["exo_dual"])}
+    for human in HUMANS:
+        if human not in scenario.instances:
+            raise ScenarioError(scenario.source, f"instances.{human}", "paper B's subjects need this instance")
+        out[human] = dict(subject[human])
     if "estimator" in scenario.instances:
-        tables["estimator"] = {k: subject["human_left"][k] for k in ("fd_a", "fd_b")}
-    values = {}
-    for inst, params in tables.items():
-        if inst not in scenario.instances:
-            raise ScenarioError(scenario.source, f"instances.{inst}", "paper B's subjects need this instance")
-        values.update({("instances", inst, "parameters", k): v for k, v in flat(params).items()})
-    for inst, params in (overrides or {}).items():
-        values.update({("instances", inst, "parameters", k): v for k, v in params.items()})
-    return scenario.with_overrides(values)
+        out["estimator"] = {k: subject["human_left"][k] for k in ("fd_a", "fd_b")}
+    return out

@@ -1,0 +1,68 @@
+"""Paper B's scenario table, as an extension of the engine (entry point ``paper_b`` in
+``exo_cosim.extensions``)::
+
+    [paper_b]
+    subject = "subject1"      # one of scenarios/subjects_paperB.toml
+
+Before a run the subject's parameters go to the scenario's instances (``subjects.parameters_of``;
+what the scenario file sets itself wins), the run records what paper B's metrics read,
+and its metrics.json gets them (``metrics.run_metrics``). So ``exo-cosim run
+paperB/proposed`` runs paper B's task for a subject on its own, and ``reproduce`` runs the
+same files."""
+from __future__ import annotations
+
+from ...cosim import Extension, Preparation, Scenario, Trace
+from ...cosim.fmu import start_values
+from . import metrics
+from .subjects import load_subjects, parameters_of, subjects_file
+
+NAME = "paper_b"
+
+
+class PaperBSubject(Extension):
+    tables = (NAME,)
+
+    def parse(self, raw_tables, scenario: Scenario):
+        table = raw_tables[NAME]
+        table.only("subject")
+        subjects = load_subjects()
+        name = table.string("subject")
+        if name not in subjects:
+            raise table.error("subject", f"{name!r} is not in {subjects_file().name} (have {', '.join(subjects)})")
+        return name
+
+    def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
+        subject = load_subjects()[scenario.extensions[NAME]]
+        return Preparation(parameters=parameters_of(scenario, subject), metadata={"paper_b_subject": subject_summary(
+            scenario.extensions[NAME], subject)})
+
+    def record(self, scenario: Scenario) -> list[str]:
+        return list(metrics.RECORD)
+
+    def evaluate(self, scenario: Scenario, trace: Trace) -> dict:
+        subject = load_subjects()[scenario.extensions[NAME]]
+        return {"paper_b": metrics.run_metrics(trace, subject, plant_path(scenario))}
+
+    def summary(self, result) -> list[str]:
+        m = result.metrics.get("paper_b")
+        if not m:
+            return []
+        j = m["joints"]
+        return [f"paper B ({result.scenario.extensions[NAME]}): L2(e) shoulder {j['shoulder']['L2_e']:.4f}, elbow "
+                f"{j['elbow']['L2_e']:.4f} rad; D {m['D']:.3f} N; mean lambda {m['lambda_mean']:.3f} N; "
+                f"safe mode {'at ' + format(m['safe_mode_at'], '.3f') + ' s' if m['safe_mode_at'] is not None else 'never'}"]
+
+
+def subject_summary(name: str, subject: dict) -> dict:
+    return {"name": name, **{k: subject[k] for k in ("sex", "age", "height_m", "weight_kg") if k in subject}}
+
+
+def plant_path(scenario: Scenario) -> dict:
+    """The drawn circle of the scenario's exo_dual: its parameters, else the FMU's start values."""
+    from .subjects import plant_instance
+    inst = scenario.instances[plant_instance(scenario)]
+    out = {}
+    for name in ("path_centre", "path_radius"):
+        value = inst.parameters.get(name, start_values(inst.fmu, name))
+        out[name] = [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
+    return out
