@@ -249,9 +249,8 @@ def test_blf_controller_tiny_K_i_is_refused():
     ("blf_controller", {}, "x_ref[1]", 1e300),                # P = K_i f^N overflows
     ("blf_controller", {}, "x_ref[2]", 1e300),
     ("intention_estimator", {"mode": 1}, "xd[1]", 1e300),     # td_hat: inf - inf
-    pytest.param("human_hand", {}, "x_hand[2]", 1e308, marks=pytest.mark.xfail(strict=True, reason=(
-        "known gap: human_hand discards the step itself ('the motor command became non-finite') before the "
-        "glue's check, so the message names neither the output nor the largest input"))),
+    # human_hand discards the step itself (its motor command, u's source), in the glue's words (issue 18)
+    ("human_hand", {}, "x_hand[2]", 1e308),
 ])
 def test_a_huge_input_is_discarded_naming_the_output(fmu, params, port, value):
     c = running(fmu, 2, **params)

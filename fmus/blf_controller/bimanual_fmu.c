@@ -58,9 +58,9 @@ static void inputs(const Instance *c, double t, BimanualInputs *in)
     in->lambda = V(lambda);
 }
 
-/* The law at the current inputs; `advance` takes the sample into the state. Returns the
- * BIM_* reason (the state's latched one first). */
-static int evaluate(Instance *c, double t, double h, int advance, BimanualOut *out)
+/* The law at the current inputs; `next` (if not NULL) gets the state after the sample.
+ * Returns the BIM_* reason (the state's latched one first). */
+static int evaluate(Instance *c, double t, double h, BimanualState *next, BimanualOut *out)
 {
     BimanualParams p;
     BimanualInputs in;
@@ -71,9 +71,8 @@ static int evaluate(Instance *c, double t, double h, int advance, BimanualOut *o
     inputs(c, t, &in);
     why = V(mode) == MODE_IMPEDANCE ? bimanual_impedance(&p, V(B_d), V(K_d), &in, out)
                                     : bimanual_law(&p, &trial, &in, h, out); /* in safe mode too: e1, e2 are reported */
-    if (S(safe)) return S(safe);
-    if (why == BIM_OK && advance) S(law) = trial;
-    return why;
+    if (next) *next = trial;
+    return S(safe) ? S(safe) : why;
 }
 
 static void enter_safe_mode(Instance *c, int why, double t, const BimanualOut *o, int at_start)
@@ -108,7 +107,7 @@ fmi2Status model_initialize(Instance *c)
     int why;
     bimanual_reset(&S(law));
     S(safe) = 0;
-    why = evaluate(c, fmu_time(c), V(solver_step), 0, &o);
+    why = evaluate(c, fmu_time(c), V(solver_step), NULL, &o);
     if (why != BIM_OK) enter_safe_mode(c, why, fmu_time(c), &o, 1);
     return fmi2OK;
 }
@@ -116,10 +115,15 @@ fmi2Status model_initialize(Instance *c)
 fmi2Status model_substep(Instance *c, double t, double h)
 {
     BimanualOut o;
-    int i, why = evaluate(c, t, h, 1, &o);
-    if (why != BIM_OK && !S(safe)) enter_safe_mode(c, why, t, &o, 0);
+    BimanualState next;
+    int i, why = evaluate(c, t, h, &next, &o);
+    if (why != BIM_OK) {
+        if (!S(safe)) enter_safe_mode(c, why, t, &o, 0);
+        return fmi2OK;
+    }
     for (i = 0; i < BIM_NC; i++)
-        if (!isfinite(S(law).c_hat[i])) return fmi2Discard;
+        if (!isfinite(next.c_hat[i])) return fmu_discard_nonfinite(c, "the adaptive bound c_hat", next.c_hat[i]);
+    S(law) = next;
     return fmi2OK;
 }
 
@@ -147,7 +151,7 @@ void model_update_outputs(Instance *c)
 {
     BimanualOut o;
     double hold[BIM_N] = {0};
-    int i, saturated = 0, why = evaluate(c, fmu_time(c), V(solver_step), 0, &o);
+    int i, saturated = 0, why = evaluate(c, fmu_time(c), V(solver_step), NULL, &o);
     if (why == BIM_OK) constraint_hold(c, hold);
     for (i = 0; i < BIM_N; i++) {
         double raw = why == BIM_OK ? o.tau[i] + hold[i] : -V(safe_damping)[i] * V(qd)[i];

@@ -322,7 +322,7 @@ fmi2Status model_substep(Instance *c, double t, double h)
         if (o.violation) return fmi2OK; /* no adaptation while restoring */
         for (j = 0; j < 4; j++) {
             c_next[j] = S(c_hat)[j] + h * o.c_rate[j];
-            if (!isfinite(c_next[j])) return fmi2Discard;
+            if (!isfinite(c_next[j])) return fmu_discard_nonfinite(c, "the adaptive bound c_hat", c_next[j]);
         }
         memcpy(S(c_hat), c_next, sizeof c_next);
         return fmi2OK;
@@ -333,18 +333,12 @@ fmi2Status model_substep(Instance *c, double t, double h)
     for (j = 0; j < K; j++) { /* eq. (24), forward Euler over the sample */
         next[j] = V(gamma) == 0.0 ? S(theta)[j]
                                   : S(theta)[j] - V(gamma) * h * (o.Yd[0][j] * o.v[0] + o.Yd[1][j] * o.v[1]);
-        if (!isfinite(next[j])) {
-            LOG_WARNING(c, "fmi2DoStep: the parameter estimate became non-finite at t = %g; step discarded", t);
-            return fmi2Discard;
-        }
+        if (!isfinite(next[j])) return fmu_discard_nonfinite(c, "the parameter estimate theta_hat", next[j]);
     }
     for (j = 0; j < 2; j++) { /* the friction columns, adapted alike */
         next_f[j] = !friction ? S(theta_f)[j]
                               : S(theta_f)[j] - V(gamma_friction) * h * (o.Ydf[0][j] * o.v[0] + o.Ydf[1][j] * o.v[1]);
-        if (!isfinite(next_f[j])) {
-            LOG_WARNING(c, "fmi2DoStep: the friction estimate became non-finite at t = %g; step discarded", t);
-            return fmi2Discard;
-        }
+        if (!isfinite(next_f[j])) return fmu_discard_nonfinite(c, "the friction estimate theta_friction_hat", next_f[j]);
     }
     memcpy(S(theta), next, sizeof next);
     memcpy(S(theta_f), next_f, sizeof next_f);

@@ -289,37 +289,56 @@ static void restore_outputs(Instance *c, const OutputBackup *b)
     for (k = 0; k < MODEL_NUM_REAL_OUTPUTS; k++) *real_output(c, k) = b->x[k];
 }
 
+/* Why a result may not be finite: the input of largest magnitude, as a hint. */
+static void nonfinite_cause(const Instance *c, char *cause, size_t size)
+{
+    double largest = -1.0;
+    fmi2ValueReference vr, arg = 0;
+    for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) {
+        const VariableInfo *vi = &MODEL_VARIABLES[vr];
+        double in;
+        if (vi->type != VT_REAL || vi->causality != CAUS_INPUT) continue;
+        in = fabs(*(const double *)((const char *)&c->core.v + vi->offset));
+        if (in > largest) {
+            largest = in;
+            arg = vr;
+        }
+    }
+    if (largest >= 0.0)
+        snprintf(cause, size, "a parameter, an input or the time is too large or too small for the model; largest "
+                 "input: %s = %g", MODEL_VARIABLES[arg].name,
+                 *(const double *)((const char *)&c->core.v + MODEL_VARIABLES[arg].offset));
+    else
+        snprintf(cause, size, "a parameter or the time is too large or too small for the model");
+}
+
+static void log_nonfinite(Instance *c, fmi2Status status, const char *fn, const char *what, double value)
+{
+    char cause[320];
+    nonfinite_cause(c, cause, sizeof cause);
+    fmu_log(c, status, status == fmi2Discard ? "logStatusWarning" : "logStatusError",
+            "%s: %s = %g at t = %.17g is not finite (%s); %s", fn, what, value, fmu_time(c), cause,
+            status == fmi2Discard ? "the step is discarded, the outputs keep their last finite values"
+                                  : "the outputs keep their last finite values");
+}
+
+fmi2Status fmu_discard_nonfinite(Instance *c, const char *what, double value)
+{
+    log_nonfinite(c, fmi2Discard, "fmi2DoStep", what, value);
+    return fmi2Discard;
+}
+
 /* Nonzero if every Real output is finite; otherwise logs the first that is not, with
  * status (fmi2Error or fmi2Discard), and returns 0. */
 static int outputs_finite(Instance *c, const char *fn, fmi2Status status)
 {
     int k;
     for (k = 0; k < MODEL_NUM_REAL_OUTPUTS; k++) {
-        double x = *real_output(c, k), largest = -1.0;
-        fmi2ValueReference vr, arg = 0;
-        char cause[320];
+        double x = *real_output(c, k);
+        char what[160];
         if (isfinite(x)) continue;
-        for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) { /* the input of largest magnitude, as a hint */
-            const VariableInfo *vi = &MODEL_VARIABLES[vr];
-            double in;
-            if (vi->type != VT_REAL || vi->causality != CAUS_INPUT) continue;
-            in = fabs(*(const double *)((const char *)&c->core.v + vi->offset));
-            if (in > largest) {
-                largest = in;
-                arg = vr;
-            }
-        }
-        if (largest >= 0.0)
-            snprintf(cause, sizeof cause, "a parameter, an input or the time is too large or too small for the "
-                     "model; largest input: %s = %g", MODEL_VARIABLES[arg].name,
-                     *(const double *)((const char *)&c->core.v + MODEL_VARIABLES[arg].offset));
-        else
-            snprintf(cause, sizeof cause, "a parameter or the time is too large or too small for the model");
-        fmu_log(c, status, status == fmi2Discard ? "logStatusWarning" : "logStatusError",
-                "%s: output %s = %g at t = %.17g is not finite (%s); %s", fn,
-                MODEL_VARIABLES[MODEL_REAL_OUTPUTS[k]].name, x, fmu_time(c), cause,
-                status == fmi2Discard ? "the step is discarded, the outputs keep their last finite values"
-                                      : "the outputs keep their last finite values");
+        snprintf(what, sizeof what, "output %s", MODEL_VARIABLES[MODEL_REAL_OUTPUTS[k]].name);
+        log_nonfinite(c, status, fn, what, x);
         return 0;
     }
     return 1;

@@ -99,6 +99,10 @@ double fmu_time(const Instance *c);
 fmi2Status fmu_state_require(Instance *c, int ok, const char *field, const char *why);
 /* Every x[0..n-1] finite. */
 fmi2Status fmu_state_finite(Instance *c, const double *x, size_t n, const char *field);
+/* A model's own result went non-finite in a sub-step: log it as the glue logs a
+ * non-finite output (naming `what`, e.g. "output u[2]" or "state x[3]", the time and the
+ * input of largest magnitude) and return fmi2Discard. The model leaves its state untouched. */
+fmi2Status fmu_discard_nonfinite(Instance *c, const char *what, double value);
 /* A random generator's state (rng.h's Rng: s[4], spare, has_spare) that can go on. */
 fmi2Status fmu_state_rng(Instance *c, const uint64_t s[4], double spare, int has_spare, const char *field);
 #define FMU_STATE_RNG(c, rng, field) fmu_state_rng((c), (rng).s, (rng).spare, (rng).has_spare, (field))

@@ -187,7 +187,8 @@ fmi2Status model_initialize(Instance *c)
 
 fmi2Status model_substep(Instance *c, double t, double h)
 {
-    return rk4_substep(c, t, h, S(x), NX, derivative);
+    (void)t; /* fmu_time(c) is t: the discard message takes it from there */
+    return rk4_substep(c, h, S(x), NX, derivative);
 }
 
 void model_end_step(Instance *c) { draw_noise(c); }

@@ -1,9 +1,10 @@
 #include "rk4.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
-fmi2Status rk4_substep(Instance *c, double t, double h, double *x, int nx, Rk4Derivative f)
+fmi2Status rk4_substep(Instance *c, double h, double *x, int nx, Rk4Derivative f)
 {
     double k1[RK4_MAX_STATE], k2[RK4_MAX_STATE], k3[RK4_MAX_STATE], k4[RK4_MAX_STATE];
     double tmp[RK4_MAX_STATE], next[RK4_MAX_STATE];
@@ -18,8 +19,9 @@ fmi2Status rk4_substep(Instance *c, double t, double h, double *x, int nx, Rk4De
     for (j = 0; j < nx; j++) {
         next[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         if (!isfinite(next[j])) {
-            LOG_WARNING(c, "fmi2DoStep: the state became non-finite at t = %g; step discarded", t);
-            return fmi2Discard;
+            char what[32];
+            snprintf(what, sizeof what, "state x[%d]", j + 1);
+            return fmu_discard_nonfinite(c, what, next[j]);
         }
     }
     memcpy(x, next, (size_t)nx * sizeof *x);

@@ -10,7 +10,7 @@
 typedef void (*Rk4Derivative)(const Instance *c, const double *x, double *dx);
 
 /* x <- x + h (k1 + 2 k2 + 2 k3 + k4) / 6 for the nx states, or fmi2Discard with x untouched
- * (and a warning naming t) if the step would leave a non-finite state. */
-fmi2Status rk4_substep(Instance *c, double t, double h, double *x, int nx, Rk4Derivative f);
+ * (fmu_discard_nonfinite names the state) if the step would leave a non-finite state. */
+fmi2Status rk4_substep(Instance *c, double h, double *x, int nx, Rk4Derivative f);
 
 #endif

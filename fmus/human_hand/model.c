@@ -263,11 +263,13 @@ fmi2Status model_substep(Instance *c, double t, double h)
     memcpy(rest, (char *)&c->core.s + offsetof(ModelState, next), sizeof rest);
     st = substep(c, t, h);
     for (k = 0; k < M; k++) {
-        if (isfinite(S(u_cmd)[k])) continue;
+        char what[48];
+        double bad = S(u_cmd)[k];
+        if (isfinite(bad)) continue;
         memcpy((char *)&c->core.s + offsetof(ModelState, next), rest, sizeof rest);
         S(seen)[slot] = seen;
-        LOG_WARNING(c, "fmi2DoStep: the motor command became non-finite at t = %g; step discarded", t);
-        return fmi2Discard;
+        snprintf(what, sizeof what, "output u[%d]", k + 1); /* the motor command is u's source */
+        return fmu_discard_nonfinite(c, what, bad);
     }
     return st;
 }

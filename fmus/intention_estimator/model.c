@@ -21,6 +21,7 @@
  * tdd_hat passes td_hat through a first-order derivative filter of time constant
  * accel_filter_time: tdd = (td - z) / T, z' = (td - z) / T. */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmu_glue.h"
@@ -120,8 +121,13 @@ fmi2Status model_substep(Instance *c, double t, double h)
         next.vel_lp[i] = a.td_hat + (S(vel_lp)[i] - a.td_hat) * lp;
         if (!isfinite(next.th[i]) || !isfinite(next.Xi[i]) || !isfinite(next.vel_lp[i]) || !isfinite(next.K[i]) ||
             !isfinite(next.B[i])) {
-            LOG_WARNING(c, "fmi2DoStep: the estimate became non-finite at t = %g; step discarded", t);
-            return fmi2Discard;
+            const double values[5] = {next.th[i], next.Xi[i], next.vel_lp[i], next.K[i], next.B[i]};
+            static const char *const names[5] = {"X^_r", "Xi^", "the velocity filter", "K^", "B^"};
+            char what[64];
+            int v = 0;
+            while (isfinite(values[v])) v++;
+            snprintf(what, sizeof what, "the estimate %s[%d]", names[v], i + 1);
+            return fmu_discard_nonfinite(c, what, values[v]);
         }
     }
     c->core.s = next;
