@@ -115,7 +115,7 @@ def test_initial_errors_outside_the_theorems_bounds_start_the_safe_mode(what):
     np.testing.assert_array_equal([got[f"tau[{i}]"] for i in range(1, 6)], -3.0 * qd)
     assert got["tau_f"] == 0.0
     message = " ".join(fmu.messages)
-    assert "Theorem 5.1" in message and ("|e1| reached epsilon" if what == "e1" else "|e2| reached") in message
+    assert "Theorem 5.1" in message and ("|e1| reached epsilon" if what == "e1" else "|e2| reached its bound") in message
     # it stays in the safe mode though the errors come back inside: latched
     fmu.set_inputs(fmu.resolve(IN), inputs(q, np.zeros(N), X1, X1, np.zeros(M), Jh, Jt, -2.0))
     fmu.step(0.0, STEP)
@@ -246,7 +246,7 @@ def test_fifty_disturbed_runs_keep_the_errors_inside_their_bounds():
         worst_e1, worst_e2 = max(worst_e1, rows[:, 0].max()), max(worst_e2, rows[:, 1].max())
     print(f"50 disturbed runs: {refused} refused at t = 0 (rho / sqrt(lambda_max) <= |e2(0)| < rho); the others: "
           f"max |e1| / eps = {worst_e1 / PAPER['eps']:.3f}, max |e2| / rho = {worst_e2 / PAPER['rho']:.3f}")
-    assert refused <= 10  # the draws are mostly inside the bound: the runs test the law, not its refusal
+    assert refused <= 4  # measured 2 (2x): the draws are mostly inside the bound, the runs test the law
     # the claim of Theorem 5.1 itself; measured 0.998 eps and 0.49 rho: the barrier was nearly reached, and held
     assert worst_e1 < PAPER["eps"] and worst_e2 < PAPER["rho"]
     assert worst_e1 > 0.9 * PAPER["eps"]  # the runs came near the barrier: they test it

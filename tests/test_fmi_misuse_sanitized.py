@@ -73,6 +73,7 @@ BAD_PARAMETERS["blf_dual"] = [
     "omega_a=0",                             # eq. (29) divides by it
     "lambda_max=0",                          # no inertia model to take it from
     "lambda_min=4@lambda_min",               # beyond lambda_max
+    "lambda_min=0@lambda_min",               # no inertia model to take it from
     "K_f=-1",
     "safe_damping[3]=-1",
 ]

@@ -143,18 +143,35 @@ def test_reproduce_writes_tables_i_and_ii_beside_the_papers(section):
     assert payload["table_ii"]["elbow"]["proposed"]["L2_e"] == pytest.approx(mean, rel=1e-12)
 
 
-def test_the_claims_are_decided_by_the_numbers(section):
+def test_the_claims_follow_the_numbers_both_ways(section):
+    # each claim is decided by the run's numbers: swap the controllers' numbers and it flips
+    from orchestrator.experiments.paper_b.report import claims, tables
     _, b = section
-    payload = b["metrics"]
-    r = payload["runs"]
-    f_p = np.mean([r[f"proposed/subject{i}"]["interaction_force_rms"] for i in range(1, 6)])
-    f_c = np.mean([r[f"conventional/subject{i}"]["interaction_force_rms"] for i in range(1, 6)])
-    assert payload["claims"]["less_interaction_force"]["holds"] == bool(f_p < f_c)
-    worst = max(r[f"proposed/subject{i}"]["lambda_error_final"] for i in range(1, 6))
-    assert payload["claims"]["lambda_converges"]["holds"] == bool(worst < 0.1)
-    ii = payload["table_ii"]
-    assert payload["claims"]["tracks_better"]["holds"] == all(
-        ii[j]["proposed"]["L2_e"] < ii[j]["conventional"]["L2_e"] for j in ii)
+    runs_ = b["metrics"]["runs"]
+    given = claims(tables(runs_))
+    swapped = {}
+    for key, m in runs_.items():
+        kind, subject = key.split("/")
+        other = {"proposed": "conventional", "conventional": "proposed"}.get(kind, kind)
+        swapped[f"{other}/{subject}"] = m
+    flipped = claims(tables(swapped))
+    for name in ("tracks_better", "follows_the_subjects_intention_better", "less_interaction_force"):
+        assert flipped[name]["holds"] == (not given[name]["holds"]), name
+    # lambda's criterion: 5 % of |lambda_d| over the last 2 s, in every proposed run
+    worst = max(m["lambda_error_final"] for k, m in runs_.items() if k.startswith("proposed/"))
+    assert given["lambda_converges"]["holds"] == (worst < 0.05 * 2.0)
+    off = {k: (dict(m, lambda_error_final=0.2) if k == "proposed/subject2" else m) for k, m in runs_.items()}
+    assert not claims(tables(off))["lambda_converges"]["holds"]
+
+
+def test_a_lap_is_an_angle_of_two_pi_about_the_centre():
+    t = np.arange(0, 12, 1e-3)
+    theta = 2 * np.pi * np.clip(t / 10.0, 0, None)          # round in 10 s, then on
+    pts = np.column_stack([0.3 + 0.05 * np.cos(theta), -0.1 + 0.05 * np.sin(theta)])
+    assert metrics.lap_done_at(t, pts, [0.3, -0.1]) == pytest.approx(10.0, abs=1e-3)
+    assert metrics.lap_done_at(t[t < 9.9], pts[t < 9.9], [0.3, -0.1]) is None  # not yet round
+    still = np.tile(pts[:1], (len(t), 1))                     # a pen that never moves never finishes
+    assert metrics.lap_done_at(t, still, [0.3, -0.1]) is None
 
 
 def test_matrix_ports_survive_the_csv(tmp_path):

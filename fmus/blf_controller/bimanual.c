@@ -128,7 +128,6 @@ int bimanual_law(const BimanualParams *p, BimanualState *s, const BimanualInputs
     if ((why = map_back(p, in, A, out)) != BIM_OK) return why;
 
     out->e1_margin = 1.0 - ne1 / p->eps;
-    out->e2_margin = 1.0 - ne2 / bimanual_e2_bound(p);
 
     /* the state advances: c_hat' = -Gamma_i (sigma_i c_i - Phi_i^2 |e2|^2 / (beta_1 (Phi_i |e2| + beta_1 omega_i))) */
     for (k = 0; k < BIM_NC; k++) {

@@ -1,6 +1,7 @@
 /* Paper B's bimanual law: the tan-type BLF adaptive robust motion control on the
  * constrained reduced dynamics, B(23) and B(27)-(29), with the force control B(30)-(33).
- * Plain arrays and no FMI: the FMU mode and the tests (through ctypes) call the same code.
+ * Plain arrays and no FMI (the FMU hooks are in bimanual_fmu.c); compiled into blf_dual's
+ * binary and, unused, into blf_controller's (one folder, one source list).
  *
  * The task of paper B Sec. VI on exo_dual: n = 5 joints (left 3, right 2), l = 3
  * constraints h(q) = [pen tip height above the board; pen axis x, y in board coordinates]
@@ -62,7 +63,7 @@ typedef struct {
     double T[BIM_N1], Ta[BIM_N1], Tb[BIM_N1];
     double beta1, beta2, cos1;      /* cos1 = cos^2(pi e1.e1 / (2 eps^2)) */
     double Phi[BIM_NC];
-    double e1_margin, e2_margin;    /* 1 - |e1| / eps and 1 - |e2| / e2_bound */
+    double e1_margin;               /* 1 - |e1| / eps */
 } BimanualOut;
 
 /* Why a sample is refused (the law undefined or Theorem 5.1's precondition broken). */

@@ -17,6 +17,7 @@
 #include "model_vars.h"
 #ifdef DIM_l
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmu_glue.h"
@@ -25,7 +26,7 @@
 #error "blf_dual's dimensions must be bimanual.h's"
 #endif
 
-static const char *const REASON[] = {"running", "|e1| reached epsilon", "|e2| reached rho / sqrt(lambda_max)",
+static const char *const REASON[] = {"running", "|e1| reached epsilon", "|e2| reached its bound (where beta_1 = 0)",
                                      "the partition dh/dq2 is singular", "J_1 is singular"};
 
 static void params(const Instance *c, BimanualParams *p)
@@ -77,11 +78,15 @@ static int evaluate(Instance *c, double t, double h, BimanualState *next, Bimanu
 
 static void enter_safe_mode(Instance *c, int why, double t, const BimanualOut *o, int at_start)
 {
+    BimanualParams p;
+    char e2[96] = "|e2| not computed";
+    params(c, &p);
+    if (why == BIM_E2_OUTSIDE)
+        snprintf(e2, sizeof e2, "|e2| = %g rad/s against its bound %g", hypot(o->e2[0], o->e2[1]),
+                 bimanual_e2_bound(&p));
     S(safe) = why;
-    LOG_WARNING(c, "bimanual law stopped at t = %g: %s (|e1| = %g m against epsilon = %g; |e2| = %g rad/s against "
-                "rho / sqrt(lambda_max) = %g)%s; safe mode from now on: joint damping only",
-                t, REASON[why], hypot(o->e1[0], o->e1[1]), V(epsilon), hypot(o->e2[0], o->e2[1]),
-                V(rho) / sqrt(fmax(V(lambda_max), 1.0)),
+    LOG_WARNING(c, "bimanual law stopped at t = %g: %s (|e1| = %g m against epsilon = %g; %s)%s; safe mode from "
+                "now on: joint damping only", t, REASON[why], hypot(o->e1[0], o->e1[1]), V(epsilon), e2,
                 at_start ? ", at initialization: Theorem 5.1 needs |e1(0)| < epsilon and |e2(0)| < rho" : "");
 }
 
@@ -96,8 +101,9 @@ fmi2Status model_validate(Instance *c)
     st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
     st = fmu_worst(st, fmu_require(c, V(lambda_max) > 0.0, VR_lambda_max,
                                    "must be > 0: blf_dual has no inertia model to take it from"));
-    st = fmu_worst(st, fmu_require(c, V(lambda_min) <= V(lambda_max), VR_lambda_min,
-                                   "must not exceed lambda_max (beta_1 <= beta_2)"));
+    st = fmu_worst(st, fmu_require(c, V(lambda_min) > 0.0 && V(lambda_min) <= V(lambda_max), VR_lambda_min,
+                                   "must be > 0 (blf_dual has no inertia model to take it from) and not exceed "
+                                   "lambda_max (beta_1 <= beta_2)"));
     return st;
 }
 

@@ -1014,7 +1014,10 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     save_outputs(c, &outputs);
     model_update_outputs(c);
     if (!outputs_finite(c, "fmi2DoStep", fmi2Discard)) {
-        /* as a failed sub-step: back to the start of the step (the state too, where it was copied) */
+        /* as a failed sub-step: back to the start of the step, the state too where it was
+         * copied. After a single sub-step the model's state stays advanced (no copy is taken
+         * for one), which no master sees: a failed step takes no further step until a state
+         * is restored (fmi2SetFMUstate) or the instance is reset. */
         if (n_sub > 1) c->core = before;
         restore_outputs(c, &outputs);
         c->core.ticks = ticks0;

@@ -14,7 +14,8 @@ class Reproduce(Command):
     def add_arguments(self, parser):
         parser.add_argument("--out", type=Path, default=Path("results/reproduce"), help="report folder")
         parser.add_argument("--paper", choices=("A", "B", "all"), default="all", help="which paper (default: both)")
-        parser.add_argument("--baseline-only", action="store_true", help="paper A: skip the sensitivity variants")
+        parser.add_argument("--baseline-only", action="store_true", help="paper A: skip the sensitivity variants "
+                            "(paper B has none)")
         parser.add_argument("--no-progress", action="store_true")
 
     def run(self, args):
@@ -39,7 +40,10 @@ class Reproduce(Command):
             for name, c in b["metrics"]["claims"].items():
                 print(f"  {name}: {'holds' if c['holds'] else 'does not hold'}")
             sections.append(b["markdown"])
-        with atomic_path(report) as tmp:
-            tmp.write_text("\n".join(sections))
-        print(f"report: {report} (metrics.json, paperB/metrics.json, figures and per-run results beside it)")
+        if args.paper == "B":  # paper A's report.md, if any, stays as it is
+            report = args.out / "paperB" / "report.md"
+        else:
+            with atomic_path(report) as tmp:
+                tmp.write_text("\n".join(sections))
+        print(f"report: {report} (metrics.json, figures and per-run results beside it)")
         return 0

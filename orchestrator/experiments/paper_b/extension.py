@@ -41,7 +41,7 @@ class PaperBSubject(Extension):
 
     def evaluate(self, scenario: Scenario, trace: Trace) -> dict:
         subject = load_subjects()[scenario.extensions[NAME]]
-        return {"paper_b": metrics.run_metrics(trace, subject, plant_path(scenario))}
+        return {"paper_b": metrics.run_metrics(trace, subject, plant_path(scenario), target_force(scenario))}
 
     def summary(self, result) -> list[str]:
         m = result.metrics.get("paper_b")
@@ -57,12 +57,22 @@ def subject_summary(name: str, subject: dict) -> dict:
     return {"name": name, **{k: subject[k] for k in ("sex", "age", "height_m", "weight_kg") if k in subject}}
 
 
+def _parameter(inst, name: str):
+    """An instance's parameter: the scenario's value, else its FMU's start value."""
+    value = inst.parameters.get(name, start_values(inst.fmu, name))
+    return [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
+
+
 def plant_path(scenario: Scenario) -> dict:
-    """The drawn circle of the scenario's exo_dual: its parameters, else the FMU's start values."""
+    """The drawn circle of the scenario's exo_dual."""
     from .subjects import plant_instance
     inst = scenario.instances[plant_instance(scenario)]
-    out = {}
-    for name in ("path_centre", "path_radius"):
-        value = inst.parameters.get(name, start_values(inst.fmu, name))
-        out[name] = [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
-    return out
+    return {name: _parameter(inst, name) for name in ("path_centre", "path_radius")}
+
+
+def target_force(scenario: Scenario) -> float:
+    """The controller's lambda_d (blf_dual's instance), else paper B's."""
+    for inst in scenario.instances.values():
+        if inst.fmu.stem == "blf_dual":
+            return _parameter(inst, "lambda_d")
+    return metrics.LAMBDA_D

@@ -71,7 +71,7 @@ def claims(t: dict) -> dict:
         out["completion_time_falls_with_F_d"] = {
             "holds": bool(all(a > b for a, b in zip(times, times[1:]))),
             "why": ", ".join(f"{s}: |F_d| {fig[s]['F_d_mean']:.3f} N -> {fig[s]['completion_time']:.1f} s" for s in order)
-            + " (the subject's lap time follows |F_d| by the human model's construction; the pen's adds the robot)"}
+            + " (the pen's lap; the subject's own follows |F_d| by the human model's construction)"}
     else:
         out["completion_time_falls_with_F_d"] = {"holds": False, "why": "fewer than two runs finished the drawing"}
     return out

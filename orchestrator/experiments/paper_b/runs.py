@@ -24,6 +24,7 @@ from .subjects import load_subjects
 
 TAIL = 5.0            # s after the lap
 PAPER_GAMMA_E = 0.01  # 1/s, paper B Sec. VI
+MAX_LAP = 600.0       # s: a lap longer than this is an intention that hardly moves
 SERIES_EVERY = 10     # samples: the figures' series at 10 ms
 FIG10_SUBJECTS = ("subject1", "subject3", "subject5")
 SERIES = ["plant.lambda_n", "plant.x_co[1]", "plant.x_co[2]", "estimator.t_hat[1]", "estimator.t_hat[2]",
@@ -57,6 +58,9 @@ def lap_time(human: dict, varying: bool) -> float:
     fd_a, fd_b = np.asarray(human["fd_a"], float), np.asarray(human["fd_b"], float) if varying else np.zeros(2)
     t, phase, h = 0.0, 0.0, 1e-3
     while phase < 2 * np.pi:
+        if t > MAX_LAP:
+            raise ValueError(f"the intention F_d = {fd_a.tolist()} + {fd_b.tolist()} t does not go round the "
+                             f"circle in {MAX_LAP:.0f} s")
         phase += h * 2 * np.pi / human["path_lap_time"] * np.hypot(*(fd_a + fd_b * (t + 0.5 * h)))
         t += h
     return t
