@@ -116,7 +116,7 @@ lint: | $(STAMP)
 	$(PY) tools/lint.py
 
 test: lint fmus ctests testlibs fuzz-smoke
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -rs tests
 
 run: fmus
 	$(PY) -m orchestrator reproduce --out results/reproduce

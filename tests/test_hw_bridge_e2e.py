@@ -44,8 +44,20 @@ def _hil(out, interface, channel, extra_args=()):
             "--set", f'instances.arm_a.can.channel="{channel}"', "--set", "scenario.stop_time=10.0", *extra_args]
 
 
-@pytest.mark.skipif(netns.available() is not None, reason=f"no private network namespace: {netns.available()}")
-def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
+@pytest.fixture
+def private_network():
+    """A private network namespace for the cross-process runs. Without one the test is
+    skipped, with the reason in the summary (make test runs pytest -rs), except as root,
+    where one can always be made: there (CI) its absence is a failure, not a skip."""
+    why = netns.available()
+    if why is None:
+        return
+    if os.geteuid() == 0:
+        pytest.fail(f"running as root, yet no private network namespace can be made: {why}")
+    pytest.skip(f"no private network namespace (not root): {why}")
+
+
+def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path, private_network):
     out = tmp_path / "hil"
     proc = subprocess.run(netns.command(_hil(out, "udp_multicast", "239.74.163.2")), cwd=ROOT,
                           capture_output=True, text=True, timeout=600)
@@ -67,8 +79,7 @@ def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path):
     assert sum(row["cycle"] is not None for row in device_log) >= 10_000
 
 
-@pytest.mark.skipif(netns.available() is not None, reason=f"no private network namespace: {netns.available()}")
-def test_ctrl_c_to_the_process_group_stops_safely_against_the_device_in_its_child(tmp_path):
+def test_ctrl_c_to_the_process_group_stops_safely_against_the_device_in_its_child(tmp_path, private_network):
     # a terminal's Ctrl-C reaches its whole process group: the simulated exoskeleton's child
     # must keep answering (it has a session of its own) until the bridge's safe stop is done
     out = tmp_path / "hil"
