@@ -5,6 +5,7 @@ consumer (0x1016) on the drive's own clock, EMCY on faults, and its own PDO engi
 which reads the mapping the bridge wrote by SDO from its object dictionary."""
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Callable
@@ -127,6 +128,10 @@ class SimDrive:
                  on_heartbeat_lost: Callable[["SimDrive", float, float], None] | None = None):
         self.id, self.index = node_id, index
         self.gear = config.gear_ratio[index]
+        # the drive's own encoder: 4 counts per line (quadrature) of the motor's encoder, so
+        # counts per joint rad = 4 x lines x gear / 2 pi; the bridge converts with its own
+        # code (protocol/scaling.py), and a scaling error there does not cancel out here
+        self._counts_per_rad = 4 * config.encoder_lines * self.gear / (2 * math.pi)
         self.node = canopen.LocalNode(self.id, drive_dictionary(self.id))
         network.add_node(self.node)
         self.node.add_write_callback(self._on_write)
@@ -200,6 +205,14 @@ class SimDrive:
         self.store(pdo.ERROR_REGISTER, 0x01, 1)
         self._set_state("FAULT")  # 14
         self.node.emcy.send(code, 0x01)
+
+    # -- measurement
+    def position_counts(self, rad: float) -> int:
+        """A joint angle or rate (rad, rad/s) as the drive reports it in 0x6064 or 0x606C."""
+        counts = round(rad * self._counts_per_rad)
+        if not -(1 << 31) <= counts < (1 << 31):
+            raise OverflowError(f"drive {self.id}: {rad} rad is {counts} counts, beyond int32")
+        return counts
 
     # -- torque
     def latch_torque(self) -> float:

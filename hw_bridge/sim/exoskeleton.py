@@ -40,7 +40,7 @@ from orchestrator.cosim import Scenario, Stepper, build
 
 from ..protocol import pdo
 from ..protocol.config import BusConfig
-from ..protocol.scaling import ForceScaling, JointScaling
+from ..protocol.scaling import ForceScaling
 from ..protocol.transport import open_bus
 from .drive import EMCY_HEARTBEAT, SimDrive
 from .faults import FaultPlan
@@ -69,7 +69,6 @@ class SimExoskeleton:
                  faults: FaultPlan | None = None, bus: can.BusABC | None = None):
         self.config, self.arm, self.faults = config, arm, faults or FaultPlan()
         self._rng = random.Random(self.faults.seed)
-        self.joints = JointScaling(config)
         self.force = ForceScaling(config.sensor)
         n, nf = config.joints, len(config.sensor.signals)
         self.system = build(physics, parameters or {})
@@ -231,8 +230,8 @@ class SimExoskeleton:
         self._encoded = (self._sensor_counter + 1, self.force.encode(self._measured[self._f],
                                                                      self._sensor_counter + 1))
         for i, d in enumerate(self.drives):
-            d.store(pdo.POSITION_ACTUAL, self.joints.counts(i, q[i]), 4, signed=True)
-            d.store(pdo.VELOCITY_ACTUAL, self.joints.counts(i, qd[i]), 4, signed=True)
+            d.store(pdo.POSITION_ACTUAL, d.position_counts(q[i]), 4, signed=True)
+            d.store(pdo.VELOCITY_ACTUAL, d.position_counts(qd[i]), 4, signed=True)
 
     def _inject_state_faults(self, k: int):
         plan = self.faults
