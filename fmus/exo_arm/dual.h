@@ -85,13 +85,7 @@ void dual_constraint(void *ctx, const double *q, double *h, double *Jh);
 void dual_axes_left(const ChainKinL *k, double z[NA][3], double o[NA][3]);
 void dual_axes_right(const ChainKinR *k, double z[NB][3], double o[NB][3]);
 
-/* continuous state: q, qd, both hands, both lagged cuff sensors (as exo_arm's model.h) */
-#define IX_Q 0
-#define IX_QD DIM_n
-#define IX_XH (2 * DIM_n)
-#define IX_XDH (2 * DIM_n + DIM_m)
-#define IX_FLAG (2 * DIM_n + 2 * DIM_m)
-#define NX (2 * DIM_n + 3 * DIM_m)
+#include "arm_state.h" /* q, qd, both hands, both lagged cuff sensors */
 
 typedef struct {
     DualArms arms;            /* derived from the parameters at initialization */

@@ -9,13 +9,7 @@
 #include "chain.h"
 #include "rng.h"
 
-/* continuous state: q, qd, x_hand, xd_hand, lagged sensor force */
-#define IX_Q 0
-#define IX_QD DIM_n
-#define IX_XH (2 * DIM_n)
-#define IX_XDH (2 * DIM_n + DIM_m)
-#define IX_FLAG (2 * DIM_n + 2 * DIM_m)
-#define NX (2 * DIM_n + 3 * DIM_m)
+#include "arm_state.h" /* q, qd, x_hand, xd_hand, lagged sensor force */
 
 typedef struct {
     Chain chain;             /* derived from the parameters at initialization */

@@ -11,12 +11,20 @@ paperB/proposed`` runs paper B's task for a subject on its own, and ``reproduce`
 same files."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from ...cosim import Extension, Preparation, Scenario, Trace
 from ...cosim.fmu import start_values
 from . import metrics
 from .subjects import load_subjects, parameters_of, subjects_file
 
 NAME = "paper_b"
+
+
+class Subject(NamedTuple):
+    """The parsed table: the subject's name and its tables, read once with the scenario."""
+    name: str
+    parameters: dict
 
 
 class PaperBSubject(Extension):
@@ -29,18 +37,18 @@ class PaperBSubject(Extension):
         name = table.string("subject")
         if name not in subjects:
             raise table.error("subject", f"{name!r} is not in {subjects_file().name} (have {', '.join(subjects)})")
-        return name
+        return Subject(name, subjects[name])
 
     def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
-        subject = load_subjects()[scenario.extensions[NAME]]
-        return Preparation(parameters=parameters_of(scenario, subject), metadata={"paper_b_subject": subject_summary(
-            scenario.extensions[NAME], subject)})
+        name, subject = scenario.extensions[NAME]
+        return Preparation(parameters=parameters_of(scenario, subject),
+                           metadata={"paper_b_subject": subject_summary(name, subject)})
 
     def record(self, scenario: Scenario) -> list[str]:
         return list(metrics.RECORD)
 
     def evaluate(self, scenario: Scenario, trace: Trace) -> dict:
-        subject = load_subjects()[scenario.extensions[NAME]]
+        subject = scenario.extensions[NAME].parameters
         return {"paper_b": metrics.run_metrics(trace, subject, plant_path(scenario), target_force(scenario))}
 
     def summary(self, result) -> list[str]:
@@ -48,7 +56,7 @@ class PaperBSubject(Extension):
         if not m:
             return []
         j = m["joints"]
-        return [f"paper B ({result.scenario.extensions[NAME]}): L2(e) shoulder {j['shoulder']['L2_e']:.4f}, elbow "
+        return [f"paper B ({result.scenario.extensions[NAME].name}): L2(e) shoulder {j['shoulder']['L2_e']:.4f}, elbow "
                 f"{j['elbow']['L2_e']:.4f} rad; D {m['D']:.3f} N; mean lambda {m['lambda_mean']:.3f} N; "
                 f"safe mode {'at ' + format(m['safe_mode_at'], '.3f') + ' s' if m['safe_mode_at'] is not None else 'never'}"]
 
