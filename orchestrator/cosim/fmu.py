@@ -1,9 +1,11 @@
 """The FMU backend of the component interface, on fmpy's FMI 2.0 co-simulation API."""
 from __future__ import annotations
 
-from functools import lru_cache
+from collections.abc import Mapping
 from ctypes import POINTER, c_double, c_uint, cast
+from functools import lru_cache
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 from fmpy import read_model_description
@@ -66,6 +68,7 @@ class FmuComponent(Component):
             raise
         depends = {o.variable.name: tuple(d.name for d in (o.dependencies or []))
                    for o in self.model_description.outputs}
+        self._ports_view = None
         self._ports = {
             v.name: PortInfo(v.name, v.causality, getattr(v, "unit", None) or None,
                              _float_or_none(v.min), _float_or_none(v.max), _float_or_none(v.start),
@@ -98,8 +101,12 @@ class FmuComponent(Component):
         return var
 
     # -------------------------------------------------------------- interface
-    def ports(self) -> dict[str, PortInfo]:
-        return dict(self._ports)
+    def ports(self) -> Mapping[str, PortInfo]:
+        """The ports, read-only and the same table every call: the graph indexes it once
+        per instance, and a pooled instance keeps it across runs."""
+        if self._ports_view is None:
+            self._ports_view = MappingProxyType(self._ports)
+        return self._ports_view
 
     def describe(self) -> str:
         return self.path.name

@@ -24,8 +24,29 @@ def expand(ports: dict[str, PortInfo], name: str) -> list[str]:
     scalar or an indexed name -> itself. Empty if unknown."""
     if name in ports:
         return [name]
-    matches = [p for p in ports if _base_name(p) == name]
-    return sorted(matches, key=lambda p: tuple(int(i) for g in _INDEX.findall(p) for i in g.split(",")))
+    return list(_by_base_name(ports).get(name, ()))
+
+
+_BASE_INDEX: dict[int, tuple[dict, dict[str, tuple[str, ...]], int]] = {}
+
+
+def _by_base_name(ports: dict[str, PortInfo]) -> dict[str, tuple[str, ...]]:
+    """base name -> its scalar ports in index order, once per ports table: a run expands
+    ~150 names, and a scan of every port per name was ~1 ms of a 6 ms run. Keyed by the
+    table's identity (the entry keeps it alive, so the id is not reused while cached);
+    a table is not changed once a component has given it out (an FMU's is read-only)."""
+    hit = _BASE_INDEX.get(id(ports))
+    if hit is not None and hit[0] is ports and len(ports) == hit[2]:
+        return hit[1]
+    groups: dict[str, list[str]] = {}
+    for p in ports:
+        groups.setdefault(_base_name(p), []).append(p)
+    index = {b: tuple(sorted(v, key=lambda p: tuple(int(i) for g in _INDEX.findall(p) for i in g.split(","))))
+             for b, v in groups.items()}
+    if len(_BASE_INDEX) >= 256:
+        _BASE_INDEX.clear()
+    _BASE_INDEX[id(ports)] = (ports, index, len(ports))
+    return index
 
 
 @lru_cache(maxsize=None)

@@ -98,10 +98,14 @@ class TimeSeriesRecorder(Observer):
         self.index = np.zeros(0, dtype=np.intp)
         self._filled = 0
         self._signals = None
+        self._sources = None
 
     def sources(self, system: "System") -> dict[str, tuple[str, str]]:
-        """label -> (instance, output), in recording order."""
-        return dict(item for ref in self.refs for item in system.signal(ref))
+        """label -> (instance, output), in recording order (resolved once per system:
+        the master asks three times a run)."""
+        if self._sources is None or self._sources[0] is not system:
+            self._sources = (system, dict(item for ref in self.refs for item in system.signal(ref)))
+        return dict(self._sources[1])
 
     def observed(self, system: "System") -> list[tuple[str, str]]:
         return list(self.sources(system).values())

@@ -14,6 +14,7 @@ The native library is optional: without it the master steps in Python.
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 from pathlib import Path
 
 from .errors import NotFoundError
@@ -24,10 +25,17 @@ NATIVE_LIBRARY = "libstepper.so"
 
 
 def _candidates(env: str, relative: str) -> list[Path]:
-    if os.environ.get(env):
-        return [Path(os.environ[env]).expanduser()]
-    found = [Path.cwd() / relative, SOURCE_TREE / relative]
-    return list(dict.fromkeys(p.resolve() for p in found))
+    return list(_places(os.environ.get(env) or None, os.getcwd(), relative))
+
+
+@lru_cache(maxsize=64)
+def _places(env_value: str | None, cwd: str, relative: str) -> tuple[Path, ...]:
+    """Resolved once per setting and working directory: a sweep's worker looks up its
+    folders several times a run, and resolving the paths each time was ~1 ms a run."""
+    if env_value:
+        return (Path(env_value).expanduser(),)
+    found = [Path(cwd) / relative, SOURCE_TREE / relative]
+    return tuple(dict.fromkeys(p.resolve() for p in found))
 
 
 def _first_dir(env: str, relative: str, what: str, hint: str) -> Path:
