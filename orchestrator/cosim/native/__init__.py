@@ -38,7 +38,7 @@ def _library():
     if _lib is None:
         _lib = ctypes.CDLL(str(native_library()))
         _lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
-                                     POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure)]
+                                     POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure), POINTER(c_double)]
         _lib.stepper_run.restype = c_int
     return _lib
 
@@ -67,13 +67,21 @@ class NativeLoop:
         self._rec_ptr = self.rec_index.ctypes.data_as(POINTER(c_long))
         self.jacobi = int(jacobi)
         self.failure = Failure()
+        self.busy = None  # profile(): seconds per slot and call (set, step, get)
+
+    def profile(self) -> np.ndarray:
+        """Starts adding up each FMI call's wall time, per slot: rows in stepping order,
+        columns fmi2SetReal, fmi2DoStep, fmi2GetReal (two clock reads per call)."""
+        self.busy = np.zeros((len(self.bindings), len(CALLS)))
+        return self.busy
 
     def run(self, k0: int, n_steps: int, h: float, rows: np.ndarray) -> None:
         """Steps k0 .. k0 + n_steps - 1, recording into `rows` (n_steps x n_rec, C order)."""
         assert rows.flags.c_contiguous and rows.shape == (n_steps, self.rec_index.size)
         status = self._lib.stepper_run(self.slots, len(self.bindings), self._signals_ptr, k0, n_steps, h,
                                        self.jacobi, self._rec_ptr, int(self.rec_index.size),
-                                       rows.ctypes.data_as(POINTER(c_double)), ctypes.byref(self.failure))
+                                       rows.ctypes.data_as(POINTER(c_double)), ctypes.byref(self.failure),
+                                       None if self.busy is None else self.busy.ctypes.data_as(POINTER(c_double)))
         if status:
             f = self.failure
             b = self.bindings[f.slot]

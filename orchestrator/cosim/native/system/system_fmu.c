@@ -284,38 +284,15 @@ fmi2Status model_initialize(Instance *c)
     return fmi2OK;
 }
 
-/* One macro step of length h from t, for a step off the grid k h (a partial step, or
- * a start time other than 0): stepper_run's loop, which counts t = k h, at t. */
-static int macro_step(const Slot *slots, double *signals, double t, double h, Failure *fail)
-{
-    const long k = 0;
-    int j;
-    if (SYS_JACOBI) {
-        for (j = 0; j < SYS_N_INNER; j++) CHECK(push(&slots[j], signals), CALL_SET);
-        for (j = 0; j < SYS_N_INNER; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);
-        for (j = 0; j < SYS_N_INNER; j++) CHECK(pull(&slots[j]), CALL_GET);
-    } else {
-        for (j = 0; j < SYS_N_INNER; j++) {
-            CHECK(push(&slots[j], signals), CALL_SET);
-            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);
-            CHECK(pull(&slots[j]), CALL_GET);
-        }
-    }
-    return 0;
-}
-
-/* One macro step: on the grid t = k h it is stepper_run's, the orchestrator's own. */
+/* One macro step of the orchestrator's own loop (stepper.c), from t: on the grid t = k h
+ * as the orchestrator counts it, or off it (a partial step, or a start time other than 0). */
 fmi2Status model_substep(Instance *c, double t, double h)
 {
     struct SysRuntime *rt = RUNTIME(c);
     Failure fail;
     int status;
     take_inputs(c);
-    if (c->core.t_start == 0.0 && h == c->core.h_internal && t == (double)c->core.ticks * h)
-        status = stepper_run(rt->slots, SYS_N_INNER, rt->signals, (long)c->core.ticks, 1, h, SYS_JACOBI, NULL, 0,
-                             NULL, &fail);
-    else
-        status = macro_step(rt->slots, rt->signals, t, h, &fail);
+    status = macro_step(rt->slots, SYS_N_INNER, rt->signals, t, (long)c->core.ticks, h, SYS_JACOBI, &fail, NULL);
     if (status) {
         LOG_ERROR(c, "fmi2DoStep: %s: %s returned status %d at t = %.17g", SYS_INNER[fail.slot].name,
                   CALL_NAMES[fail.call], fail.status, t);
