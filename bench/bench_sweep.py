@@ -7,7 +7,8 @@
    best of three passes (the machine is shared). Throughput in runs/s; parallel
    efficiency per worker = throughput / (workers x pooled serial throughput). Cluster
    start-up is timed apart. Beside it, what the machine gives two processes right now:
-   two pure-Python loops at once against one alone.
+   two pure-Python loops at once against one alone. Two workers are also timed with one
+   task per run (``--runs-per-task 1``), the engine before it batched runs.
 2. The per-run overhead, everything but the C stepping loop, by phase (build = load +
    instantiate + wire + parameters; initialize; metrics; metadata; end of run; the rest:
    parse, subjects, recorder), for a 1 s run before and after the pool, and what a Dask
@@ -104,9 +105,9 @@ def serial(tasks) -> tuple[float, dict]:
     return best
 
 
-def on_cluster(spec_path: Path, workers: int, out: Path) -> dict:
+def on_cluster(spec_path: Path, workers: int, out: Path, runs_per_task: int | None = None) -> dict:
     """Best of PASSES sweeps on one local cluster: the span from the first run's start
-    to the last row, and the mean run time on the workers."""
+    to the last row, the mean run time on the workers, and the runs per task."""
     t0 = time.perf_counter()
     with Cluster(workers=workers) as cluster:
         cluster.wait_for_workers(workers)
@@ -114,13 +115,15 @@ def on_cluster(spec_path: Path, workers: int, out: Path) -> dict:
         passes = []
         for k in range(PASSES):
             t1 = time.perf_counter()
-            outcome = run_sweep(spec_path, out=out / f"pass{k}", progress=False, echo=lambda *_: None, cluster=cluster)
+            outcome = run_sweep(spec_path, out=out / f"pass{k}", progress=False, echo=lambda *_: None, cluster=cluster,
+                                runs_per_task=runs_per_task)
             wall = time.perf_counter() - t1
             rows = table.read(out / f"pass{k}")
             assert outcome.failed == 0 and len(rows) == len(outcome.plan.runs)
             ends = [datetime.fromisoformat(r["finished"]).timestamp() for r in rows]
             span = max(ends) - min(e - r["duration"] for e, r in zip(ends, rows))
-            passes.append({"span": span, "wall": wall, "run": statistics.mean(r["duration"] for r in rows)})
+            passes.append({"span": span, "wall": wall, "run": statistics.mean(r["duration"] for r in rows),
+                           "batch": table.read_metadata(out / f"pass{k}")["cluster"]["runs_per_task"]})
     best = min(passes, key=lambda p: p["span"])
     return {**best, "startup": startup}
 
@@ -155,6 +158,7 @@ def main() -> int:
         pooled_short, short_phases = serial(short_tasks)
         POOL.clear()
         clusters = {w: on_cluster(long_spec, w, tmp / f"long{w}") for w in (1, 2)}
+        single = on_cluster(long_spec, 2, tmp / "single", runs_per_task=1)
         short1 = on_cluster(short_spec, 1, tmp / "short1")
         parallel = machine_parallelism()
 
@@ -162,11 +166,11 @@ def main() -> int:
     print(f"Sweep: {RUNS} runs of EX2 at {SECONDS:g} s (best of {PASSES})")
     print(f"  serial, fresh FMUs per run:   {RUNS / fresh_long:6.2f} runs/s")
     print(f"  serial, FMU pool:             {base:6.2f} runs/s (the reference for the efficiency)")
-    for w, c in clusters.items():
+    for w, c in [*clusters.items(), (2, single)]:
         rate = RUNS / c["span"]
-        print(f"  {w} worker{'s' if w > 1 else ' '} (Dask LocalCluster): {rate:6.2f} runs/s, parallel efficiency per "
-              f"worker {rate / (w * base):.0%}  (a run takes {c['run'] * 1e3:.1f} ms on its worker; cluster "
-              f"start-up {c['startup']:.1f} s apart)")
+        print(f"  {w} worker{'s' if w > 1 else ' '} (Dask LocalCluster, {c['batch']:2d} runs/task): {rate:6.2f} runs/s, "
+              f"parallel efficiency per worker {rate / (w * base):.0%}  (a run takes {c['run'] * 1e3:.1f} ms on its "
+              f"worker; cluster start-up {c['startup']:.1f} s apart)")
     print(f"  this machine, now: two pure-Python processes at once get {parallel:.2f} processes' worth of CPU "
           f"(2.00 on an idle machine); the efficiency of 2 workers is bounded by {parallel / 2:.0%}")
     step_long = long_phases["stepping"] / RUNS
@@ -174,6 +178,9 @@ def main() -> int:
     print(f"  per-run overhead on 1 worker, {SECONDS:g} s run: {(per_long - step_long) * 1e3:.2f} ms of "
           f"{per_long * 1e3:.2f} ms ({(per_long - step_long) / per_long:.0%}; goal < 5 %); "
           f"stepping {step_long * 1e3:.2f} ms")
+    serial_long = pooled_long / RUNS
+    print(f"  what the sweep adds to the same run in a loop (1 worker against serial with the pool): "
+          f"{(per_long - serial_long) * 1e3:.2f} ms of {per_long * 1e3:.2f} ms ({(per_long - serial_long) / per_long:.1%})")
     print(f"  ... of which recording and metrics grow with the run: serial {SECONDS:g} s run "
           f"{pooled_long / RUNS * 1e3:.2f} ms vs {SHORT:g} s run {pooled_short / RUNS * 1e3:.2f} ms")
     print(f"Per-run overhead of a {SHORT:g} s run (everything but the C stepping loop):")
@@ -184,8 +191,8 @@ def main() -> int:
               f"{(per - step) * 1e3:.2f} ms ({(per - step) / per:.0%} of the run)")
         print(phase_line(phases, RUNS, per))
     span1, run1 = short1["span"] / RUNS, short1["run"]
-    print(f"  as a Dask task on 1 worker: {span1 * 1e3:.2f} ms per run, of which the run itself {run1 * 1e3:.2f} ms: "
-          f"{(span1 - run1) * 1e3:.2f} ms per task for scheduling, transfer and the table")
+    print(f"  in a sweep on 1 worker ({short1['batch']} runs/task): {span1 * 1e3:.2f} ms per run, of which the run "
+          f"itself {run1 * 1e3:.2f} ms: {(span1 - run1) * 1e3:.2f} ms per run for scheduling, transfer and the table")
     return 0
 
 

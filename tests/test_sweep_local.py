@@ -1,14 +1,16 @@
 """A sweep on a real Dask LocalCluster with two worker processes: its metrics are the
 same, to the bit, as the same runs done one after another in this process through the
 papers' own pipeline (fresh FMU instances, no pool); a run that fails inside the grid is
-a row with its error while the others succeed; the table, metadata, a recorded trace
-and the figures are written."""
+a row with its error while the others succeed, also when it shares its Dask task with
+another run (two runs per task); the table, metadata, a recorded trace and the figures
+are written."""
 from __future__ import annotations
 
 import json
 import textwrap
 
 import pyarrow.parquet as pq
+import pytest
 
 from orchestrator import experiments
 from orchestrator.cosim import parse
@@ -39,10 +41,12 @@ scale = 1000.0
 """
 
 
-def test_a_local_sweep_matches_serial_runs_to_the_bit_and_records_the_failing_run(tmp_path):
+@pytest.mark.parametrize("runs_per_task", [None, 2], ids=["auto", "two-per-task"])
+def test_a_local_sweep_matches_serial_runs_to_the_bit_and_records_the_failing_run(tmp_path, runs_per_task):
     path = tmp_path / "local.toml"
     path.write_text(textwrap.dedent(SPEC))
-    outcome = run_sweep(path, out=tmp_path / "out", workers=2, progress=False, timeout=120, echo=lambda *_: None)
+    outcome = run_sweep(path, out=tmp_path / "out", workers=2, progress=False, timeout=120, echo=lambda *_: None,
+                        runs_per_task=runs_per_task)
     rows = table.read(tmp_path / "out")
     assert [r["run"] for r in rows] == [0, 1, 2, 3, 4] and outcome.failed == 1
     bad = rows[2]
@@ -65,6 +69,7 @@ def test_a_local_sweep_matches_serial_runs_to_the_bit_and_records_the_failing_ru
     assert meta["spec"]["sweep"]["name"] == "local" and meta["git_revision"] and meta["runs"] == 5
     assert meta["fmus"]["human_hand"]["guid"] and len(meta["fmus"]["human_hand"]["sha256"]) == 64
     assert meta["cluster"]["workers"] == 2 and meta["status"] == {"ok": 4, "error": 1}
+    assert meta["cluster"]["runs_per_task"] == (runs_per_task or 1)  # five runs: one task each
     recorded = tmp_path / "out" / "runs" / "00001"
     assert (recorded / "results.csv").is_file() and not (tmp_path / "out" / "runs" / "00000").exists()
     assert table.flatten(json.loads((recorded / "metrics.json").read_text())) == {

@@ -230,3 +230,9 @@ def test_the_cli_prints_the_error_on_one_line_and_exits_2(tmp_path, capsys):
     assert main(["sweep", str(path), "--check"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"exo-cosim: error: {path}: axes[0].path: run 1 (r = -0.01)") and "\n" not in err
+
+
+def test_runs_per_task_below_one_is_refused_before_any_cluster_starts(tmp_path, capsys):
+    path = spec(tmp_path, BAD[5][1].replace("-0.01", "0.01"))
+    assert main(["sweep", str(path), "--runs-per-task", "0", "--no-progress"]) == 2
+    assert "--runs-per-task must be at least 1, got 0" in capsys.readouterr().err

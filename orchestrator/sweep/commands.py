@@ -24,6 +24,8 @@ class Sweep(Command):
                            "(its workers get the FMUs, scenario files and native library shipped)")
         parser.add_argument("--resume", action="store_true", help="keep the runs already in the table, run the rest")
         parser.add_argument("--out", type=Path, help="results folder (default results/sweeps/<name>)")
+        parser.add_argument("--runs-per-task", type=int, metavar="N", help="runs a Dask task carries, one after "
+                            "another (default: about four tasks per worker, at most 16 runs; 1 is a task per run)")
         parser.add_argument("--ship", action="store_true", help="ship the files to a local cluster's workers too")
         parser.add_argument("--check", action="store_true", help="expand and validate the matrix, run nothing")
         parser.add_argument("--no-progress", action="store_true")
@@ -37,7 +39,8 @@ class Sweep(Command):
             print(f"{args.spec}: {len(plan.runs)} runs, all valid ({', '.join(spec.label_names) or 'no axes'})")
             return 0
         outcome = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                            progress=not args.no_progress, ship=True if args.ship else None)
+                            progress=not args.no_progress, ship=True if args.ship else None,
+                            runs_per_task=args.runs_per_task)
         print(f"{outcome.ran} runs done ({outcome.failed} failed), {outcome.skipped} kept from before; "
               f"table {outcome.folder / 'runs.parquet'}, metadata {outcome.folder / 'sweep.json'}"
               + (f", figures {', '.join(p.name for p in outcome.figures)}" if outcome.figures else ""))

@@ -121,41 +121,64 @@ class Cluster:
 
     # ------------------------------------------------------------------ tasks
     def map(self, fn, items: list, *, keys: list[str] | None = None, timeout: float | None = None,
-            window: int | None = None):
-        """Run ``fn(item)`` for every item as a task; yield ``(index, result)`` as each
-        finishes, or ``(index, exception)`` for a task that Dask gave up on (its workers
-        died too often). At most `window` tasks are in flight (default
-        ``WINDOW_PER_WORKER`` per worker), so a matrix of any size fits the scheduler."""
+            window: int | None = None, batch: int = 1):
+        """Run ``fn(item)`` for every item; yield ``(index, result)`` as each finishes, or
+        ``(index, exception)`` for an item whose task Dask gave up on (its workers died
+        too often). A task runs `batch` consecutive items, one after another on its
+        worker: a task costs the scheduler and the transfer ~1.5 ms, a batch pays that
+        once. At most `window` tasks are in flight (default ``WINDOW_PER_WORKER`` per
+        worker), so a matrix of any size fits the scheduler."""
         from distributed import as_completed
         if not items:
             return
+        if batch < 1:
+            raise ValueError(f"batch must be at least 1, got {batch}")
         self.wait_for_workers(1)
         window = window or WINDOW_PER_WORKER * max(1, self.worker_count())
         deadline = None if timeout is None else time.monotonic() + timeout
-        pending = iter(range(len(items)))
-        index_of = {}
+        chunks = iter([list(range(i, min(i + batch, len(items)))) for i in range(0, len(items), batch)])
+        members = {}
         done = as_completed()
 
         def submit_next() -> None:
-            i = next(pending, None)
-            if i is not None:
-                future = self.client.submit(fn, items[i], key=keys[i] if keys else None, pure=False)
-                index_of[future.key] = i
-                done.add(future)
+            chunk = next(chunks, None)
+            if chunk is None:
+                return
+            if batch == 1:
+                future = self.client.submit(fn, items[chunk[0]], key=keys[chunk[0]] if keys else None, pure=False)
+            else:
+                key = f"{keys[chunk[0]]}+{len(chunk) - 1}" if keys else None
+                future = self.client.submit(_run_batch, fn, [items[i] for i in chunk], key=key, pure=False)
+            members[future.key] = chunk
+            done.add(future)
 
         for _ in range(window):
             submit_next()
-        while index_of:
+        while members:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
             future = _next(done, left)
-            i = index_of.pop(future.key)
+            chunk = members.pop(future.key)
             try:
-                result = future.result()
+                results = future.result()
+                results = [results] if batch == 1 else results
             except Exception as e:  # KilledWorker and the like: the task did not run to its end
-                result = e
+                results = [e] * len(chunk)
             future.release()
             submit_next()
-            yield i, result
+            yield from zip(chunk, results)
+
+
+def _run_batch(fn, items: list) -> list:
+    """A task of several items: fn of each, in order (fn handles its own failures)."""
+    return [fn(item) for item in items]
+
+
+def batch_size(runs: int, workers: int, tasks_per_worker: int = 4, largest: int = 16) -> int:
+    """Runs per task: about `tasks_per_worker` tasks per worker, so that the last tasks
+    of a worker are a small share of its work and a slow worker is caught up by the
+    others, and at most `largest` runs, so that progress is reported often and a lost
+    task costs little to redo."""
+    return max(1, min(largest, -(-runs // (max(1, workers) * tasks_per_worker))))
 
 
 def _local_env() -> dict[str, str]:

@@ -1,11 +1,15 @@
-"""Running a sweep: its matrix (``spec.expand``), one Dask task per run
+"""Running a sweep: its matrix (``spec.expand``), the runs as Dask tasks
 (``engine.Cluster``), the rows into the table as they finish (``table``), the traces
 asked for, and the figures.
 
-A task runs on a worker: the resolved scenario table is parsed there (against the
+Each run has its own key, row and error. A Dask task carries a few consecutive runs
+(``engine.batch_size``: about four tasks per worker, at most 16 runs; ``--runs-per-task``
+sets it), because a task costs the scheduler and the transfer ~1.5 ms, a third of a
+short run. A run on a worker: the resolved scenario table is parsed there (against the
 worker's copies of the files), the run goes through the engine's one pipeline with the
-regime's subject preparation, and the task returns the row. A run that fails is a row
-with its error; the sweep goes on.
+regime's subject preparation, and it returns its row. A run that fails is a row with its
+error; the sweep goes on. A task lost with its worker is redone whole by Dask; its runs
+reach the table only from the task that finished, so each is there once.
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ from tqdm import tqdm
 from ..cosim import CosimError, parse, require_simulation, run_scenario
 from ..cosim.execution import save
 from . import figures, table
-from .engine import Cluster
+from .engine import Cluster, batch_size
 from .spec import Plan, RunSpec, Spec, canonical, expand, load_spec
 from .worker import POOL, check_setup, local_folder, worker_name
 
@@ -120,7 +124,8 @@ class Outcome:
 
 def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, progress: bool = True, ship: bool | None = None,
-              timeout: float | None = None, echo=print, cluster: Cluster | None = None) -> Outcome:
+              timeout: float | None = None, echo=print, cluster: Cluster | None = None,
+              runs_per_task: int | None = None) -> Outcome:
     """Run a sweep file (or a loaded spec) and write its table, metadata and figures.
 
     Parameters
@@ -135,7 +140,11 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
     timeout : give up (TimeoutError) when the runs take longer than this, s
     echo : where the status lines go
     cluster : a ``Cluster`` already entered, instead of one for this sweep
+    runs_per_task : runs a Dask task carries (default ``engine.batch_size``); each run
+        keeps its own key, row and error whatever the task it ran in
     """
+    if runs_per_task is not None and runs_per_task < 1:
+        raise CosimError(f"--runs-per-task must be at least 1, got {runs_per_task}")
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
     plan = expand(spec)
     folder = Path(out) if out is not None else RESULTS / spec.name
@@ -155,16 +164,18 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
         own = Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) if cluster is None else None
         with own or nullcontext(cluster) as cluster:
             info = cluster.describe()
+            batch = runs_per_task or batch_size(len(todo), info["workers"])
             echo(f"sweep {spec.name}: {len(todo)} runs to do ({len(plan.runs)} in the matrix) on "
                  f"{'a local cluster' if info['local'] else info['scheduler']} with {info['workers']} workers; "
                  f"dashboard {info['dashboard'] or 'not available'}")
-            meta["cluster"] = info
+            meta["cluster"] = {**info, "runs_per_task": batch}
             results.write_metadata(meta)
             bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="run", disable=not progress,
                        dynamic_ncols=True)
             try:
                 for i, result in cluster.map(run_task, [task_of(r) for r in todo],
-                                             keys=[f"exo-cosim-run-{r.key}" for r in todo], timeout=timeout):
+                                             keys=[f"exo-cosim-run-{r.key}" for r in todo], timeout=timeout,
+                                             batch=batch):
                     run = todo[i]
                     if isinstance(result, BaseException):
                         outcome, recorded = {"status": "error", "error": f"lost: {one_line(result)}",
