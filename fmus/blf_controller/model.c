@@ -58,6 +58,7 @@
 static const double M_PI_VALUE = 3.14159265358979323846264338327950288;
 
 typedef struct {
+    double cs1[2], cs2[2], cs12[2]; /* cos and sin of q1, q2 and q1 + q2, once per evaluation */
     double x[2], xd[2], J[2][2], Jinv[2][2], Jdot[2][2];
     double z[2], zd[2], P, dP[2], d2P[2][2], V1, margin;
     double alpha[2], alphad[2], v[2], g[2];
@@ -70,8 +71,13 @@ typedef struct {
 static void kinematics(const Instance *c, Control *o)
 {
     const double *q = V(q), *qd = V(qd), l1 = V(model_l)[0], l2 = V(model_l)[1];
-    double c1 = cos(q[0]), s1 = sin(q[0]), c12 = cos(q[0] + q[1]), s12 = sin(q[0] + q[1]);
-    double w12 = qd[0] + qd[1], det;
+    double c1, s1, c12, s12, w12 = qd[0] + qd[1], det;
+    o->cs1[0] = c1 = cos(q[0]);
+    o->cs1[1] = s1 = sin(q[0]);
+    o->cs12[0] = c12 = cos(q[0] + q[1]);
+    o->cs12[1] = s12 = sin(q[0] + q[1]);
+    o->cs2[0] = cos(q[1]);
+    o->cs2[1] = sin(q[1]);
     o->x[0] = l1 * c1 + l2 * c12;
     o->x[1] = l1 * s1 + l2 * s12;
     o->J[0][0] = -l1 * s1 - l2 * s12; o->J[0][1] = -l2 * s12;
@@ -87,12 +93,13 @@ static void kinematics(const Instance *c, Control *o)
     o->Jinv[1][0] = -o->J[1][0] / det; o->Jinv[1][1] = o->J[0][0] / det;
 }
 
-/* Y_q of the planar 2R model (see the header comment) at (q, qd, qd_r, qdd_r). */
-static void joint_regressor(const Instance *c, const double qdr[2], const double qddr[2], double Y[2][K])
+/* Y_q of the planar 2R model (see the header comment) at (q, qd, qd_r, qdd_r), with the
+ * angles' cos and sin that kinematics() took. */
+static void joint_regressor(const Instance *c, const Control *o, const double qdr[2], const double qddr[2],
+                            double Y[2][K])
 {
-    const double *q = V(q), *qd = V(qd), gx = V(gravity)[0], gy = V(gravity)[1];
-    double c2 = cos(q[1]), s2 = sin(q[1]), s1 = sin(q[0]), c1 = cos(q[0]);
-    double s12 = sin(q[0] + q[1]), c12 = cos(q[0] + q[1]);
+    const double *qd = V(qd), gx = V(gravity)[0], gy = V(gravity)[1];
+    double c1 = o->cs1[0], s1 = o->cs1[1], c2 = o->cs2[0], s2 = o->cs2[1], c12 = o->cs12[0], s12 = o->cs12[1];
     memset(Y, 0, 2 * K * sizeof(double));
     Y[0][0] = qddr[0];
     Y[0][1] = 2.0 * c2 * qddr[0] + c2 * qddr[1] - s2 * qd[1] * qdr[0] - s2 * (qd[0] + qd[1]) * qdr[1];
@@ -124,9 +131,9 @@ static void saturate(const Instance *c, Control *o)
 }
 
 /* The controller model's joint-space inertia H(q) = M(q) from theta^ (see joint_regressor). */
-static void model_inertia_eigenvalues(const Instance *c, double *lo, double *hi)
+static void model_inertia_eigenvalues(const Instance *c, const Control *o, double *lo, double *hi)
 {
-    double c2 = cos(V(q)[1]), s2 = sin(V(q)[1]);
+    double c2 = o->cs2[0], s2 = o->cs2[1];
     const double *th = c->core.s.theta;
     double m11 = th[0] + 2.0 * (th[1] * c2 - th[2] * s2), m12 = th[3] + th[1] * c2 - th[2] * s2, m22 = th[3];
     double mean = 0.5 * (m11 + m22), rad = sqrt(0.25 * (m11 - m22) * (m11 - m22) + m12 * m12);
@@ -156,7 +163,7 @@ static void tan_blf(const Instance *c, Control *o, double t)
     for (i = 0; i < 2; i++) e2[i] = qd[i] - th[i];
     e2sq = e2[0] * e2[0] + e2[1] * e2[1];
     e2n = sqrt(e2sq);
-    model_inertia_eigenvalues(c, &lo, &hi);
+    model_inertia_eigenvalues(c, o, &lo, &hi);
     if (V(lambda_max) > 0.0) hi = V(lambda_max); /* paper B's printed constants, when given */
     if (V(lambda_min) > 0.0) lo = V(lambda_min);
     b1 = cos(M_PI_VALUE * hi * e2sq / (2.0 * rho * rho));
@@ -247,7 +254,7 @@ static void compute(const Instance *c, Control *o, double t)
     for (i = 0; i < 2; i++) qdr[i] = o->Jinv[i][0] * o->alpha[0] + o->Jinv[i][1] * o->alpha[1];
     for (i = 0; i < 2; i++) tmp[i] = o->alphad[i] - (o->Jdot[i][0] * qdr[0] + o->Jdot[i][1] * qdr[1]);
     for (i = 0; i < 2; i++) qddr[i] = o->Jinv[i][0] * tmp[0] + o->Jinv[i][1] * tmp[1];
-    joint_regressor(c, qdr, qddr, Yq);
+    joint_regressor(c, o, qdr, qddr, Yq);
     for (i = 0; i < 2; i++) /* Y_d = J^-T Y_q */
         for (j = 0; j < K; j++) o->Yd[i][j] = o->Jinv[0][i] * Yq[0][j] + o->Jinv[1][i] * Yq[1][j];
     for (i = 0; i < 2; i++) /* the viscous columns: Y_q[j][K + j] = qd_r,j */
