@@ -57,16 +57,6 @@
 
 static const double M_PI_VALUE = 3.14159265358979323846264338327950288;
 
-typedef struct {
-    double cs1[2], cs2[2], cs12[2]; /* cos and sin of q1, q2 and q1 + q2, once per evaluation */
-    double x[2], xd[2], J[2][2], Jinv[2][2], Jdot[2][2];
-    double z[2], zd[2], P, dP[2], d2P[2][2], V1, margin;
-    double alpha[2], alphad[2], v[2], g[2];
-    double Yd[2][K], f[2], tau_raw[2], tau[2];
-    double Ydf[2][2]; /* friction_regressor: J^-T diag(qd_r), the viscous columns */
-    double c_rate[4]; /* tan-BLF: c^_i' */
-    int region, violation, saturated;
-} Control;
 
 static void kinematics(const Instance *c, Control *o)
 {
@@ -201,25 +191,31 @@ static void tan_blf(const Instance *c, Control *o, double t)
     }
 }
 
-static void compute(const Instance *c, Control *o, double t)
+/* The arm's motion and its error to the reference. */
+static void tracking(const Instance *c, Control *o)
 {
-    double zz, fz, qdr[2], qddr[2], tmp[2], Yq[2][K], kd = S(k_d);
-    int i, j, N = V(N);
+    int i;
     kinematics(c, o);
     for (i = 0; i < 2; i++) {
         o->z[i] = o->x[i] - V(x_ref)[i];
         o->zd[i] = o->xd[i] - V(xd_ref)[i];
     }
-    if (V(mode) == MODE_TAN_BLF) {
-        tan_blf(c, o, t);
-        saturate(c, o);
-        return;
-    }
+}
+
+/* Modes 0-2: the regions, the barrier, the reference motion and the regressor at this
+ * sample (eqs. (16)-(23)): everything but the estimates' share of the command, so that a
+ * sub-step's evaluation serves the outputs that follow it (see model_update_outputs). */
+static void motion(const Instance *c, Control *o)
+{
+    double zz, fz, qdr[2], qddr[2], tmp[2], Yq[2][K], kd = S(k_d);
+    int i, j, N = V(N);
+    tracking(c, o);
     zz = o->z[0] * o->z[0] + o->z[1] * o->z[1];
     fz = zz - V(r) * V(r);
+    o->norm_z = sqrt(zz);
     o->region = fz > 0.0;
-    o->violation = sqrt(zz) >= V(r_safe);
-    o->margin = V(r_safe) - sqrt(zz);
+    o->violation = o->norm_z >= V(r_safe);
+    o->margin = V(r_safe) - o->norm_z;
     memset(o->dP, 0, sizeof o->dP);
     memset(o->d2P, 0, sizeof o->d2P);
     o->P = 0.0;
@@ -259,14 +255,19 @@ static void compute(const Instance *c, Control *o, double t)
         for (j = 0; j < K; j++) o->Yd[i][j] = o->Jinv[0][i] * Yq[0][j] + o->Jinv[1][i] * Yq[1][j];
     for (i = 0; i < 2; i++) /* the viscous columns: Y_q[j][K + j] = qd_r,j */
         for (j = 0; j < 2; j++) o->Ydf[i][j] = o->Jinv[j][i] * qdr[j];
+}
+
+/* Modes 0-2: the command from the motion and the current estimates (eq. (28)). */
+static void command(const Instance *c, Control *o)
+{
+    int i, j;
     for (i = 0; i < 2; i++) {
         double model = 0.0;
         for (j = 0; j < K; j++) model += o->Yd[i][j] * S(theta)[j];
         if (V(friction_regressor))
             model += o->Ydf[i][0] * S(theta_f)[0] + o->Ydf[i][1] * S(theta_f)[1];
         if (V(mode) == MODE_REGION_BLF && o->violation) { /* bounded restoring force toward the reference */
-            double nz = sqrt(zz);
-            o->f[i] = -V(restore_force) * o->z[i] / nz - V(K_s)[i] * o->zd[i];
+            o->f[i] = -V(restore_force) * o->z[i] / o->norm_z - V(K_s)[i] * o->zd[i];
         } else if (V(mode) == MODE_REGION_BLF) {
             o->f[i] = o->g[i] - V(K_s)[i] * o->v[i] + model - (o->region ? 1.0 : 0.0) * V(f_sensor)[i];
         } else if (V(mode) == MODE_IMPEDANCE) {
@@ -277,6 +278,18 @@ static void compute(const Instance *c, Control *o, double t)
     }
     for (i = 0; i < 2; i++) o->tau_raw[i] = o->J[0][i] * o->f[0] + o->J[1][i] * o->f[1];
     saturate(c, o);
+}
+
+static void compute(const Instance *c, Control *o, double t)
+{
+    if (V(mode) == MODE_TAN_BLF) {
+        tracking(c, o);
+        tan_blf(c, o, t);
+        saturate(c, o);
+        return;
+    }
+    motion(c, o);
+    command(c, o);
 }
 
 fmi2Status model_validate(Instance *c)
@@ -320,9 +333,10 @@ fmi2Status model_initialize(Instance *c)
 
 fmi2Status model_substep(Instance *c, double t, double h)
 {
-    Control o;
+    Control o, *m;
     double next[K], next_f[2];
     int j, friction = V(friction_regressor) && V(gamma_friction) != 0.0;
+    c->scratch.ready = 0;
     if (V(mode) == MODE_TAN_BLF) {
         double c_next[4];
         compute(c, &o, t);
@@ -335,16 +349,18 @@ fmi2Status model_substep(Instance *c, double t, double h)
         return fmi2OK;
     }
     if (V(mode) != MODE_REGION_BLF || (V(gamma) == 0.0 && !friction)) return fmi2OK;
-    compute(c, &o, t);
-    if (o.violation) return fmi2OK; /* no adaptation while restoring */
+    m = &c->scratch.motion;
+    motion(c, m);
+    c->scratch.ready = 1;
+    if (m->violation) return fmi2OK; /* no adaptation while restoring */
     for (j = 0; j < K; j++) { /* eq. (24), forward Euler over the sample */
         next[j] = V(gamma) == 0.0 ? S(theta)[j]
-                                  : S(theta)[j] - V(gamma) * h * (o.Yd[0][j] * o.v[0] + o.Yd[1][j] * o.v[1]);
+                                  : S(theta)[j] - V(gamma) * h * (m->Yd[0][j] * m->v[0] + m->Yd[1][j] * m->v[1]);
         if (!isfinite(next[j])) return fmu_discard_nonfinite(c, "the parameter estimate theta_hat", next[j]);
     }
     for (j = 0; j < 2; j++) { /* the friction columns, adapted alike */
         next_f[j] = !friction ? S(theta_f)[j]
-                              : S(theta_f)[j] - V(gamma_friction) * h * (o.Ydf[0][j] * o.v[0] + o.Ydf[1][j] * o.v[1]);
+                              : S(theta_f)[j] - V(gamma_friction) * h * (m->Ydf[0][j] * m->v[0] + m->Ydf[1][j] * m->v[1]);
         if (!isfinite(next_f[j])) return fmu_discard_nonfinite(c, "the friction estimate theta_friction_hat", next_f[j]);
     }
     memcpy(S(theta), next, sizeof next);
@@ -354,21 +370,31 @@ fmi2Status model_substep(Instance *c, double t, double h)
 
 void model_end_step(Instance *c) { (void)c; }
 
+/* After a fmi2DoStep's sub-steps, the motion the last one evaluated (the same inputs and
+ * parameters; the motion does not depend on time or on the estimates) is taken as it is,
+ * and only the command is computed again, with the estimates that sub-step adapted: the
+ * law was evaluated twice a step. */
 void model_update_outputs(Instance *c)
 {
-    Control o;
+    Control fresh, *o = &fresh;
     int i;
-    compute(c, &o, fmu_time(c));
-    for (i = 0; i < 2; i++) {
-        V(tau)[i] = o.tau[i];
-        V(z)[i] = o.z[i];
+    if (fmu_after_substeps(c) && c->scratch.ready) {
+        o = &c->scratch.motion;
+        command(c, o);
+    } else {
+        compute(c, o, fmu_time(c));
     }
-    V(P) = o.P;
-    V(V1) = o.V1;
-    V(region) = o.region;
-    V(barrier_margin) = o.margin;
-    V(saturated) = o.saturated;
-    V(violation) = o.violation;
+    c->scratch.ready = 0;
+    for (i = 0; i < 2; i++) {
+        V(tau)[i] = o->tau[i];
+        V(z)[i] = o->z[i];
+    }
+    V(P) = o->P;
+    V(V1) = o->V1;
+    V(region) = o->region;
+    V(barrier_margin) = o->margin;
+    V(saturated) = o->saturated;
+    V(violation) = o->violation;
     memcpy(V(theta_hat), S(theta), sizeof S(theta));
     memcpy(V(c_hat), S(c_hat), sizeof S(c_hat));
     memcpy(V(theta_friction_hat), S(theta_f), sizeof S(theta_f));

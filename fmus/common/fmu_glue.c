@@ -322,6 +322,8 @@ static void log_nonfinite(Instance *c, fmi2Status status, const char *fn, const 
                                   : "the outputs keep their last finite values");
 }
 
+int fmu_after_substeps(const Instance *c) { return c->after_substeps; }
+
 fmi2Status fmu_discard_nonfinite(Instance *c, const char *what, double value)
 {
     log_nonfinite(c, fmi2Discard, "fmi2DoStep", what, value);
@@ -1012,7 +1014,9 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     c->core.offset = end_offset;
     if (n_sub > 0) model_end_step(c);
     save_outputs(c, &outputs);
+    c->after_substeps = n_sub > 0;
     model_update_outputs(c);
+    c->after_substeps = 0;
     if (!outputs_finite(c, "fmi2DoStep", fmi2Discard)) {
         /* as a failed sub-step: back to the start of the step, the state too where it was
          * copied. After a single sub-step the model's state stays advanced (no copy is taken

@@ -68,7 +68,11 @@ typedef struct Instance {
     fmi2Boolean logging_on;
     unsigned log_mask;
     const char *checking;    /* the FMI function whose restored state is being checked */
+    int after_substeps;      /* model_update_outputs follows this fmi2DoStep's sub-steps */
     InstanceCore core;
+#ifdef MODEL_SCRATCH
+    ModelScratch scratch;    /* a model's working values between two hooks; not FMU state */
+#endif
 } Instance;
 
 #define V(field) (c->core.v.field)
@@ -122,6 +126,12 @@ fmi2Status model_substep(Instance *c, double t, double h);
 void model_end_step(Instance *c);
 /* Compute the outputs from the state and the current inputs. */
 void model_update_outputs(Instance *c);
+/* Nonzero while model_update_outputs runs at the end of a fmi2DoStep whose sub-steps
+ * succeeded: the last model_substep saw the same inputs and parameters. A model that
+ * defines MODEL_SCRATCH (and a ModelScratch type) in model.h may then reuse what that
+ * sub-step left in c->scratch; anywhere else (initialization, outputs recomputed after
+ * fmi2SetReal) the scratch is stale. The scratch is not part of an FMU state. */
+int fmu_after_substeps(const Instance *c);
 #if MODEL_FMU_STATE
 /* Is c->core.s a ModelState this model can go on from? Called on a restored FMU state,
  * after the glue has checked its own fields and every variable against its bounds.
