@@ -161,6 +161,7 @@ static int check_array_args(Instance *c, const char *fn, const void *vr, size_t 
 /* ------------------------------------------------------------------ instance */
 static void reset_core(Instance *c)
 {
+    c->generation++;
     memset(&c->core, 0, sizeof c->core);
     c->core.state = ST_INSTANTIATED;
     model_set_start_values(&c->core.v);
@@ -323,6 +324,8 @@ static void log_nonfinite(Instance *c, fmi2Status status, const char *fn, const 
 }
 
 int fmu_after_substeps(const Instance *c) { return c->after_substeps; }
+
+uint64_t fmu_generation(const Instance *c) { return c->generation; }
 
 fmi2Status fmu_discard_nonfinite(Instance *c, const char *what, double value)
 {
@@ -520,6 +523,7 @@ static fmi2Status set_values(Instance *c, const char *fn, const fmi2ValueReferen
         if (status != fmi2OK) return finish(c, status); /* a discard leaves the instance usable */
     }
     for (k = 0; k < nvr; k++) {
+        if (MODEL_VARIABLES[vr[k]].causality != CAUS_INPUT) c->generation++;
         if (type == VT_REAL) *(double *)value_ptr(c, vr[k]) = ((const fmi2Real *)in)[k];
         else if (type == VT_BOOLEAN) *(int *)value_ptr(c, vr[k]) = ((const fmi2Boolean *)in)[k] ? 1 : 0;
         else *(int *)value_ptr(c, vr[k]) = ((const fmi2Integer *)in)[k];
@@ -598,6 +602,7 @@ fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[],
         }
     }
     for (k = 0; k < nvr; k++) strcpy((char *)value_ptr(c, vr[k]), value[k]);
+    if (nvr) c->generation++;
     if (nvr) c->core.outputs_dirty = 1;
     return fmi2OK;
 }
@@ -799,6 +804,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate)
     snap = own_snapshot(c, FMUstate, "fmi2SetFMUstate");
     if (!snap || check_restored(c, &snap->core, "fmi2SetFMUstate") > fmi2Warning) return finish(c, fmi2Error);
     memcpy(&c->core, &snap->core, sizeof c->core);
+    c->generation++;
     LOG_EVENT(c, "state restored at t = %g", fmu_time(c));
     return fmi2OK;
 }
@@ -1006,6 +1012,7 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     if (status > fmi2Warning) {
         /* leave the instance exactly as it was at the start of the step */
         if (n_sub > 1) c->core = before;
+        c->generation++;
         c->core.ticks = ticks0;
         c->core.offset = offset0;
         c->core.state = status == fmi2Discard ? ST_STEP_FAILED : ST_ERROR;
@@ -1023,6 +1030,7 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
          * for one), which no master sees: a failed step takes no further step until a state
          * is restored (fmi2SetFMUstate) or the instance is reset. */
         if (n_sub > 1) c->core = before;
+        c->generation++;
         restore_outputs(c, &outputs);
         c->core.ticks = ticks0;
         c->core.offset = offset0;

@@ -69,6 +69,7 @@ typedef struct Instance {
     unsigned log_mask;
     const char *checking;    /* the FMI function whose restored state is being checked */
     int after_substeps;      /* model_update_outputs follows this fmi2DoStep's sub-steps */
+    uint64_t generation;     /* counts what changed the core outside the model's hooks */
     InstanceCore core;
 #ifdef MODEL_SCRATCH
     ModelScratch scratch;    /* a model's working values between two hooks; not FMU state */
@@ -132,6 +133,12 @@ void model_update_outputs(Instance *c);
  * sub-step left in c->scratch; anywhere else (initialization, outputs recomputed after
  * fmi2SetReal) the scratch is stale. The scratch is not part of an FMU state. */
 int fmu_after_substeps(const Instance *c);
+/* A count that changes whenever the parameters or the state may have changed other than
+ * by the model's own hooks or an input's fmi2SetReal: a parameter set, fmi2SetFMUstate,
+ * fmi2Reset. A model may keep in c->scratch what it derived from the state alone (in
+ * model_update_outputs, say) and reuse it in its next model_substep if the count is the
+ * same and no sub-step has run since. */
+uint64_t fmu_generation(const Instance *c);
 #if MODEL_FMU_STATE
 /* Is c->core.s a ModelState this model can go on from? Called on a restored FMU state,
  * after the glue has checked its own fields and every variable against its bounds.

@@ -26,14 +26,6 @@
 #define N DIM_n
 #define M DIM_m
 
-typedef struct {
-    ChainKin kin;
-    double xd[M];          /* end-effector velocity */
-    double f_cuff[M];      /* hand on end effector */
-    double tau_applied[N];
-    double qdd[N];
-    double xdd_hand[M];
-} Eval;
 
 static double saturate(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
 
@@ -46,10 +38,11 @@ static double stop_torque(const Instance *c, int i, double q, double qd)
     return 0.0;
 }
 
-static void evaluate(const Instance *c, const double x[NX], Eval *e)
+/* What the state alone gives: the kinematics, the cuff force and the joints' passive
+ * torques (friction, end stops). */
+static void passive(const Instance *c, const double x[NX], Eval *e)
 {
     const double *q = x + IX_Q, *qd = x + IX_QD, *xh = x + IX_XH, *xdh = x + IX_XDH;
-    double tau[N];
     int i, k;
     chain_kinematics(&S(chain), q, &e->kin);
     for (k = 0; k < M; k++) {
@@ -58,20 +51,46 @@ static void evaluate(const Instance *c, const double x[NX], Eval *e)
         e->f_cuff[k] = V(cuff_stiffness) * (xh[k] - e->kin.pe[k]) + V(cuff_damping) * (xdh[k] - e->xd[k]);
     }
     for (i = 0; i < N; i++) {
+        e->viscous[i] = V(joint_viscous)[i] * qd[i];
+        e->coulomb[i] = V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity));
+        e->stop[i] = stop_torque(c, i, q[i], qd[i]);
+    }
+}
+
+/* The accelerations, from the passive part and the inputs tau and u. */
+static void active(const Instance *c, const double x[NX], Eval *e)
+{
+    const double *qd = x + IX_QD;
+    double tau[N];
+    int i, k;
+    for (i = 0; i < N; i++) {
         e->tau_applied[i] = saturate(V(tau)[i], V(joint_tau_max)[i]);
-        tau[i] = e->tau_applied[i] - V(joint_viscous)[i] * qd[i] -
-                 V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity)) + stop_torque(c, i, q[i], qd[i]);
+        tau[i] = e->tau_applied[i] - e->viscous[i] - e->coulomb[i] + e->stop[i];
         for (k = 0; k < M; k++) tau[i] += e->kin.J[k][i] * e->f_cuff[k];
     }
     chain_forward_dynamics(&S(chain), &e->kin, qd, tau, e->qdd);
     for (k = 0; k < M; k++) e->xdd_hand[k] = (V(u)[k] - e->f_cuff[k]) / V(hand_mass) + V(gravity)[k];
 }
 
+static void evaluate(const Instance *c, const double x[NX], Eval *e)
+{
+    passive(c, x, e);
+    active(c, x, e);
+}
+
+/* The first RK4 stage is at the state the outputs were last computed at (the end of the
+ * previous step), and only the inputs have changed since: its passive part is taken from
+ * there (model_update_outputs, model_substep), not computed a second time. */
 static void derivative(const Instance *c, const double x[NX], double dx[NX])
 {
     Eval e;
     int k;
-    evaluate(c, x, &e);
+    if (x == c->core.s.x && c->scratch.reuse) {
+        e = c->scratch.at_state;
+        active(c, x, &e);
+    } else {
+        evaluate(c, x, &e);
+    }
     memcpy(dx + IX_Q, x + IX_QD, N * sizeof(double));
     memcpy(dx + IX_QD, e.qdd, N * sizeof(double));
     memcpy(dx + IX_XH, x + IX_XDH, M * sizeof(double));
@@ -149,8 +168,13 @@ fmi2Status model_initialize(Instance *c)
 
 fmi2Status model_substep(Instance *c, double t, double h)
 {
+    fmi2Status st;
     (void)t; /* fmu_time(c) is t: the discard message takes it from there */
-    return rk4_substep(c, h, S(x), NX, derivative);
+    c->scratch.reuse = c->scratch.valid && c->scratch.generation == fmu_generation(c);
+    c->scratch.valid = 0; /* the state moves on */
+    st = rk4_substep(c, h, S(x), NX, derivative);
+    c->scratch.reuse = 0;
+    return st;
 }
 
 void model_end_step(Instance *c) { draw_noise(c); }
@@ -161,6 +185,9 @@ void model_update_outputs(Instance *c)
     double jdqd[3];
     int i, k;
     evaluate(c, S(x), &e);
+    c->scratch.at_state = e;
+    c->scratch.generation = fmu_generation(c);
+    c->scratch.valid = 1;
     chain_jdot_qdot(&S(chain), &e.kin, S(x) + IX_QD, jdqd);
     for (i = 0; i < N; i++) {
         V(q)[i] = S(x)[IX_Q + i];
