@@ -79,9 +79,11 @@ METRICS = "tests/test_paper_reference_metrics.py"
 MASTER = "tests/test_paper_reference_master.py"
 SCALING = "tests/test_paper_reference_scaling.py"
 BRIDGE_PROTOCOL = "tests/test_hw_bridge_protocol.py"
+STATE = "tests/test_instances_and_state.py"
 
 BLF_C, EST_C, HAND_C = "fmus/blf_controller/model.c", "fmus/intention_estimator/model.c", "fmus/human_hand/model.c"
 ARM_C, CHAIN_C = "fmus/exo_arm/model.c", "fmus/exo_arm/chain.c"
+GLUE_C = "fmus/common/fmu_glue.c"
 STEPPER_C, MASTER_PY = "orchestrator/cosim/native/stepper.c", "orchestrator/cosim/master.py"
 METRICS_PY = "orchestrator/experiments/metrics.py"
 SCALING_PY = ("hw_bridge/protocol/scaling.py", "hw_bridge/scaling.py")
@@ -164,12 +166,12 @@ MUTANTS = [
            "if (q > V(joint_q_max)[i]) return -k * (q - V(joint_q_max)[i]) - d * qd;", (ARM_PHYS, CONTACT),
            "the upper stop also pulls in"),
     Mutant("arm_friction_inside_saturation", ARM_C,
-           "tau[i] = e->tau_applied[i] - V(joint_viscous)[i] * qd[i] -\n"
-           "                 V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity)) + stop_torque(c, i, q[i], qd[i]);",
-           "tau[i] = saturate(V(tau)[i] - V(joint_viscous)[i] * qd[i] -\n"
-           "                 V(joint_coulomb)[i] * tanh(qd[i] / V(friction_velocity)), V(joint_tau_max)[i]) +\n"
-           "                 stop_torque(c, i, q[i], qd[i]);", (ARM_PHYS, CONTACT),
-           "friction taken out before the motor's clamp"),
+           "tau[i] = e->tau_applied[i] - e->viscous[i] - e->coulomb[i] + e->stop[i];",
+           "tau[i] = saturate(V(tau)[i] - e->viscous[i] - e->coulomb[i], V(joint_tau_max)[i]) + e->stop[i];",
+           (ARM_PHYS, CONTACT), "friction taken out before the motor's clamp"),
+    Mutant("glue_restored_state_keeps_scratch", GLUE_C, "memcpy(&c->core, &snap->core, sizeof c->core);\n"
+           "    c->generation++;", "memcpy(&c->core, &snap->core, sizeof c->core);", (STATE,),
+           "a restored state's first RK4 stage takes the passive part of the state left behind"),
     Mutant("arm_sensor_lag_skipped", ARM_C, "(V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e.f_cuff[k])", "(e.f_cuff[k])",
            (CONTACT,), "the declared sensor lag not applied"),
     Mutant("arm_sensor_lag_rate", ARM_C, "(e.f_cuff[k] - x[IX_FLAG + k]) / V(sensor_lag)",
@@ -187,22 +189,22 @@ MUTANTS = [
            "Jdot qd's angular acceleration term (5-DOF)"),
     # ---------------------------------------------------------------- the master
     Mutant("stepper_step_before_set", STEPPER_C,
-           "                CHECK(push(&slots[j], signals), CALL_SET);\n"
-           "                CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
-           "                CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
-           "                CHECK(push(&slots[j], signals), CALL_SET);\n", (MONO, MASTER),
+           "            CHECK(push(&slots[j], signals), CALL_SET);\n"
+           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
+           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "            CHECK(push(&slots[j], signals), CALL_SET);\n", (MONO, MASTER),
            "Gauss-Seidel steps each FMU before setting its inputs: a one-step input delay"),
     Mutant("stepper_get_before_step", STEPPER_C,
-           "                CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
-           "                CHECK(pull(&slots[j]), CALL_GET);\n",
-           "                CHECK(pull(&slots[j]), CALL_GET);\n"
-           "                CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n", (MONO, MASTER),
+           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "            CHECK(pull(&slots[j]), CALL_GET);\n",
+           "            CHECK(pull(&slots[j]), CALL_GET);\n"
+           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n", (MONO, MASTER),
            "Gauss-Seidel reads outputs before the step"),
     Mutant("stepper_jacobi_get_first", STEPPER_C,
-           "            for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
-           "            for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n",
-           "            for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n"
-           "            for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
+           "        for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "        for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n",
+           "        for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n"
+           "        for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
            (MASTER,), "Jacobi reads outputs before stepping"),
     Mutant("master_py_step_before_push", MASTER_PY,
            "        for b in bindings:\n            b.push()\n            b.step(t, h)\n            b.pull()\n",
@@ -213,8 +215,8 @@ MUTANTS = [
            "        for b in bindings:\n            b.step(t, h)\n        for b in bindings:\n            b.pull()\n",
            "        for b in bindings:\n            b.pull()\n        for b in bindings:\n            b.step(t, h)\n",
            (MASTER,), "the Python loop's Jacobi reads outputs before stepping"),
-    Mutant("master_init_one_pass", MASTER_PY, "for _ in range(2):  # inside initialization mode",
-           "for _ in range(1):  # inside initialization mode", (MASTER,),
+    Mutant("master_init_one_pass", MASTER_PY, "for sweep in range(max(2, len(bindings) + 1)):",
+           "for sweep in range(1):", (MASTER,),
            "initial values propagated once: a feedback loop's inputs stay at their start values"),
     # ---------------------------------------------------------------- metrics
     Mutant("metric_l2_per_sample", METRICS_PY, "np.trapezoid(_norm(signal) ** 2, time) / span",
