@@ -26,7 +26,6 @@
 #define N DIM_n
 #define M DIM_m
 
-
 static double saturate(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
 
 /* end stops: a stiff spring-damper that only pushes out of the stop */
