@@ -236,3 +236,10 @@ def test_runs_per_task_below_one_is_refused_before_any_cluster_starts(tmp_path, 
     path = spec(tmp_path, BAD[5][1].replace("-0.01", "0.01"))
     assert main(["sweep", str(path), "--runs-per-task", "0", "--no-progress"]) == 2
     assert "--runs-per-task must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_a_batch_key_names_every_run_of_the_batch():
+    from orchestrator.sweep.engine import _batch_key
+    one, other = _batch_key(["run-a", "run-b", "run-c"]), _batch_key(["run-a", "run-x", "run-y"])
+    assert one != other  # two sweeps on one scheduler may share a first run, never a task
+    assert one == _batch_key(["run-a", "run-b", "run-c"]) and one.startswith("run-a+2-")

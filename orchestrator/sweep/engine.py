@@ -9,6 +9,7 @@ through it.
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import time
@@ -147,8 +148,8 @@ class Cluster:
             if batch == 1:
                 future = self.client.submit(fn, items[chunk[0]], key=keys[chunk[0]] if keys else None, pure=False)
             else:
-                key = f"{keys[chunk[0]]}+{len(chunk) - 1}" if keys else None
-                future = self.client.submit(_run_batch, fn, [items[i] for i in chunk], key=key, pure=False)
+                future = self.client.submit(_run_batch, fn, [items[i] for i in chunk], pure=False,
+                                            key=_batch_key([keys[i] for i in chunk]) if keys else None)
             members[future.key] = chunk
             done.add(future)
 
@@ -166,6 +167,14 @@ class Cluster:
             future.release()
             submit_next()
             yield from zip(chunk, results)
+
+
+def _batch_key(keys: list[str]) -> str:
+    """A task's key from all its items' keys: two batches that share a first item (two
+    sweeps on one scheduler, or a resumed one beside its first run) never share a key,
+    so Dask cannot hand one batch's results to the other."""
+    digest = hashlib.sha256("\n".join(keys).encode()).hexdigest()[:16]
+    return f"{keys[0]}+{len(keys) - 1}-{digest}"
 
 
 def _run_batch(fn, items: list) -> list:

@@ -163,6 +163,7 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
     if todo:
         own = Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) if cluster is None else None
         with own or nullcontext(cluster) as cluster:
+            cluster.wait_for_workers(1)  # the runs per task count the workers there are
             info = cluster.describe()
             batch = runs_per_task or batch_size(len(todo), info["workers"])
             echo(f"sweep {spec.name}: {len(todo)} runs to do ({len(plan.runs)} in the matrix) on "

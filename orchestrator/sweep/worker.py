@@ -237,7 +237,8 @@ def _library(bundle: Bundle, root: Path) -> Path | None:
     source = built.parent / "stepper.c"
     source.write_bytes(bundle.library_source)
     with atomic_path(built) as tmp:
-        proc = subprocess.run([compiler, "-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-o", str(tmp),
+        proc = subprocess.run([compiler, "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O3", "-fPIC", "-shared",
+                               "-fvisibility=hidden", "-o", str(tmp),
                                str(source)], capture_output=True, text=True, timeout=120)
         if proc.returncode != 0:
             raise RuntimeError(f"native stepper: {reason}; building it with {compiler} failed: "

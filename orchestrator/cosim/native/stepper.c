@@ -3,6 +3,9 @@
  * fmi2GetReal entry points. Python sets it up once and calls it in chunks of steps;
  * per step it costs one C call per FMI call instead of one Python-level ctypes call.
  * Time is t = k * h for an integer step count k. */
+#ifndef _POSIX_C_SOURCE
+#define _POSIX_C_SOURCE 200809L /* clock_gettime under -std=c99, however it is compiled */
+#endif
 #include <stddef.h>
 #include <time.h>
 
