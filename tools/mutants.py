@@ -83,7 +83,7 @@ STATE = "tests/test_instances_and_state.py"
 
 BLF_C, EST_C, HAND_C = "fmus/blf_controller/model.c", "fmus/intention_estimator/model.c", "fmus/human_hand/model.c"
 ARM_C, CHAIN_C = "fmus/exo_arm/model.c", "fmus/exo_arm/chain.c"
-GLUE_C = "fmus/common/fmu_glue.c"
+GLUE_C, JOINTS_H = "fmus/common/fmu_glue.c", "fmus/exo_arm/joints.h"
 STEPPER_C, MASTER_PY = "orchestrator/cosim/native/stepper.c", "orchestrator/cosim/master.py"
 METRICS_PY = "orchestrator/experiments/metrics.py"
 SCALING_PY = ("hw_bridge/protocol/scaling.py", "hw_bridge/scaling.py")
@@ -159,10 +159,10 @@ MUTANTS = [
     Mutant("arm_cuff_on_arm_sign", ARM_C, "for (k = 0; k < M; k++) tau[i] += e->kin.J[k][i] * e->f_cuff[k];",
            "for (k = 0; k < M; k++) tau[i] -= e->kin.J[k][i] * e->f_cuff[k];", (ARM_PHYS, TRAJ),
            "the arm feels -J^T f"),
-    Mutant("arm_stop_damping_sign", ARM_C, "fmax(0.0, k * (V(joint_q_min)[i] - q) - d * qd)",
+    Mutant("arm_stop_damping_sign", JOINTS_H, "fmax(0.0, k * (V(joint_q_min)[i] - q) - d * qd)",
            "fmax(0.0, k * (V(joint_q_min)[i] - q) + d * qd)", (ARM_PHYS, CONTACT),
            "the lower stop's damping pumps energy"),
-    Mutant("arm_stop_pulls_in", ARM_C, "if (q > V(joint_q_max)[i]) return fmin(0.0, -k * (q - V(joint_q_max)[i]) - d * qd);",
+    Mutant("arm_stop_pulls_in", JOINTS_H, "if (q > V(joint_q_max)[i]) return fmin(0.0, -k * (q - V(joint_q_max)[i]) - d * qd);",
            "if (q > V(joint_q_max)[i]) return -k * (q - V(joint_q_max)[i]) - d * qd;", (ARM_PHYS, CONTACT),
            "the upper stop also pulls in"),
     Mutant("arm_friction_inside_saturation", ARM_C,
@@ -172,7 +172,7 @@ MUTANTS = [
     Mutant("glue_restored_state_keeps_scratch", GLUE_C, "memcpy(&c->core, &snap->core, sizeof c->core);\n"
            "    c->generation++;", "memcpy(&c->core, &snap->core, sizeof c->core);", (STATE,),
            "a restored state's first RK4 stage takes the passive part of the state left behind"),
-    Mutant("arm_sensor_lag_skipped", ARM_C, "(V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e.f_cuff[k])", "(e.f_cuff[k])",
+    Mutant("arm_sensor_lag_skipped", ARM_C, "(V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e->f_cuff[k])", "(e->f_cuff[k])",
            (CONTACT,), "the declared sensor lag not applied"),
     Mutant("arm_sensor_lag_rate", ARM_C, "(e.f_cuff[k] - x[IX_FLAG + k]) / V(sensor_lag)",
            "(e.f_cuff[k] - x[IX_FLAG + k]) / (0.5 * V(sensor_lag))", (CONTACT,),

@@ -2,22 +2,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "mat3.h"
 #include "relkin.h"
-
-static void cross(const double a[3], const double b[3], double out[3])
-{
-    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
-
-void relkin_skew(const double t[3], double S[9])
-{
-    S[0] = 0.0;   S[1] = -t[2]; S[2] = t[1];
-    S[3] = t[2];  S[4] = 0.0;   S[5] = -t[0];
-    S[6] = -t[1]; S[7] = t[0];  S[8] = 0.0;
-}
 
 void relkin_RA(const double Ro[9], double RA[36])
 {
@@ -33,7 +19,7 @@ static void shift_matrix(const double Ro[9], const double t[3], double P[36])
     double w[3], S[9];
     int r, k;
     for (r = 0; r < 3; r++) w[r] = Ro[r * 3] * t[0] + Ro[r * 3 + 1] * t[1] + Ro[r * 3 + 2] * t[2];
-    relkin_skew(w, S);
+    skew(w, S);
     memset(P, 0, 36 * sizeof *P);
     for (r = 0; r < 6; r++) P[r * 6 + r] = 1.0;
     for (r = 0; r < 3; r++)

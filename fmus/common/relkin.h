@@ -17,8 +17,6 @@
 #define RELKIN_MAX_N 12 /* joints of both arms together */
 #define RELKIN_MAX_L 6  /* constraints */
 
-/* S(t) x = t x x */
-void relkin_skew(const double t[3], double S[9]);
 /* R_A, P and Q of eqs. (1)-(2), 6 x 6 row-major */
 void relkin_RA(const double Ro[9], double RA[36]);
 void relkin_P(const double Ro[9], const double chi_co[3], double P[36]);

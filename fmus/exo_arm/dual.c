@@ -21,11 +21,13 @@
 
 #include "fmu_glue.h"
 #include "arm_checks.h"
+#include "joints.h"
 #include "rk4.h"
 
 #if NX > RK4_MAX_STATE
 #error "the state is larger than rk4.c's scratch arrays"
 #endif
+#include "mat3.h"
 #include "relkin.h"
 
 #define N DIM_n
@@ -44,42 +46,6 @@ typedef struct {
     double depth;
     int touching;
 } Eval;
-
-static double saturate(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
-
-static double stop_torque(const Instance *c, int i, double q, double qd)
-{
-    double k = V(limit_stiffness), d = V(limit_damping);
-    if (q < V(joint_q_min)[i]) return fmax(0.0, k * (V(joint_q_min)[i] - q) - d * qd);
-    if (q > V(joint_q_max)[i]) return fmin(0.0, -k * (q - V(joint_q_max)[i]) - d * qd);
-    return 0.0;
-}
-
-static void mat_t_vec(const double m[9], const double v[3], double out[3])
-{
-    double x = m[0] * v[0] + m[3] * v[1] + m[6] * v[2], y = m[1] * v[0] + m[4] * v[1] + m[7] * v[2];
-    double z = m[2] * v[0] + m[5] * v[1] + m[8] * v[2];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
-
-static void mat_vec(const double m[9], const double v[3], double out[3])
-{
-    double x = m[0] * v[0] + m[1] * v[1] + m[2] * v[2], y = m[3] * v[0] + m[4] * v[1] + m[5] * v[2];
-    double z = m[6] * v[0] + m[7] * v[1] + m[8] * v[2];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
-
-static void cross(const double a[3], const double b[3], double out[3])
-{
-    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
 
 /* Linear Jacobians (3 x nA, 3 x nB) of the spatial point p taken on the pen's body
  * (left last link) and on the board's (right last link). */

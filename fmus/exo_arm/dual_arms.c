@@ -6,42 +6,8 @@
 #include <string.h>
 
 #include "dual.h"
+#include "mat3.h"
 #include "relkin.h"
-
-static void rpy_matrix(const double rpy[3], double R[9])
-{
-    /* URDF: R = Rz(yaw) Ry(pitch) Rx(roll), as chain.c */
-    double cr = cos(rpy[0]), sr = sin(rpy[0]), cp = cos(rpy[1]), sp = sin(rpy[1]);
-    double cy = cos(rpy[2]), sy = sin(rpy[2]);
-    R[0] = cy * cp; R[1] = cy * sp * sr - sy * cr; R[2] = cy * sp * cr + sy * sr;
-    R[3] = sy * cp; R[4] = sy * sp * sr + cy * cr; R[5] = sy * sp * cr - cy * sr;
-    R[6] = -sp;     R[7] = cp * sr;                R[8] = cp * cr;
-}
-
-static void mat_mul(const double a[9], const double b[9], double out[9])
-{
-    double t[9];
-    int r, k;
-    for (r = 0; r < 3; r++)
-        for (k = 0; k < 3; k++) t[r * 3 + k] = a[r * 3] * b[k] + a[r * 3 + 1] * b[3 + k] + a[r * 3 + 2] * b[6 + k];
-    memcpy(out, t, sizeof t);
-}
-
-static void mat_vec(const double m[9], const double v[3], double out[3])
-{
-    double x = m[0] * v[0] + m[1] * v[1] + m[2] * v[2], y = m[3] * v[0] + m[4] * v[1] + m[5] * v[2];
-    double z = m[6] * v[0] + m[7] * v[1] + m[8] * v[2];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
-
-static void transpose(const double a[9], double out[9])
-{
-    int r, k;
-    for (r = 0; r < 3; r++)
-        for (k = 0; k < 3; k++) out[k * 3 + r] = a[r * 3 + k];
-}
 
 static void sym3(const double v[6], double I[9])
 {

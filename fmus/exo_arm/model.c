@@ -16,6 +16,7 @@
 
 #include "fmu_glue.h"
 #include "arm_checks.h"
+#include "joints.h"
 #include "rk4.h"
 
 #if NX > RK4_MAX_STATE
@@ -25,17 +26,6 @@
 #ifndef DIM_arms /* exo_arm and exo_arm5; exo_dual's hooks are in dual.c */
 #define N DIM_n
 #define M DIM_m
-
-static double saturate(double x, double limit) { return x > limit ? limit : (x < -limit ? -limit : x); }
-
-/* end stops: a stiff spring-damper that only pushes out of the stop */
-static double stop_torque(const Instance *c, int i, double q, double qd)
-{
-    double k = V(limit_stiffness), d = V(limit_damping);
-    if (q < V(joint_q_min)[i]) return fmax(0.0, k * (V(joint_q_min)[i] - q) - d * qd);
-    if (q > V(joint_q_max)[i]) return fmin(0.0, -k * (q - V(joint_q_max)[i]) - d * qd);
-    return 0.0;
-}
 
 /* What the state alone gives: the kinematics, the cuff force and the joints' passive
  * torques (friction, end stops). */
@@ -180,28 +170,27 @@ void model_end_step(Instance *c) { draw_noise(c); }
 
 void model_update_outputs(Instance *c)
 {
-    Eval e;
+    Eval *e = &c->scratch.at_state; /* kept for the next sub-step's first stage */
     double jdqd[3];
     int i, k;
-    evaluate(c, S(x), &e);
-    c->scratch.at_state = e;
+    evaluate(c, S(x), e);
     c->scratch.generation = fmu_generation(c);
     c->scratch.valid = 1;
-    chain_jdot_qdot(&S(chain), &e.kin, S(x) + IX_QD, jdqd);
+    chain_jdot_qdot(&S(chain), &e->kin, S(x) + IX_QD, jdqd);
     for (i = 0; i < N; i++) {
         V(q)[i] = S(x)[IX_Q + i];
         V(qd)[i] = S(x)[IX_QD + i];
-        V(qdd)[i] = e.qdd[i];
-        V(tau_applied)[i] = e.tau_applied[i];
+        V(qdd)[i] = e->qdd[i];
+        V(tau_applied)[i] = e->tau_applied[i];
     }
     for (k = 0; k < M; k++) {
-        V(x)[k] = e.kin.pe[k];
-        V(xd)[k] = e.xd[k];
+        V(x)[k] = e->kin.pe[k];
+        V(xd)[k] = e->xd[k];
         V(xdd)[k] = jdqd[k];
-        for (i = 0; i < N; i++) V(xdd)[k] += e.kin.J[k][i] * e.qdd[i];
+        for (i = 0; i < N; i++) V(xdd)[k] += e->kin.J[k][i] * e->qdd[i];
         V(x_hand)[k] = S(x)[IX_XH + k];
         V(xd_hand)[k] = S(x)[IX_XDH + k];
-        V(f_sensor)[k] = (V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e.f_cuff[k]) + V(sensor_bias)[k] + S(f_noise)[k];
+        V(f_sensor)[k] = (V(sensor_lag) > 0.0 ? S(x)[IX_FLAG + k] : e->f_cuff[k]) + V(sensor_bias)[k] + S(f_noise)[k];
     }
 }
 
