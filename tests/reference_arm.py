@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from scipy.integrate import solve_ivp
 
 from conftest import ROOT, fmugen, urdf_path
 
@@ -25,6 +26,33 @@ from conftest import ROOT, fmugen, urdf_path
 def defaults(variant: str) -> dict[str, np.ndarray]:
     model = fmugen.load_model(ROOT / "fmus" / "exo_arm" / "variables.toml", variant)
     return {v.name: np.array(v.start, dtype=float).reshape(v.dims or ()) for v in model.variables if v.start}
+
+
+def joint_torque(p: dict, q, qd, tau_cmd):
+    """The torque the joints get: the command clamped to tau_max, less viscous and smoothed
+    Coulomb friction, plus the end stops' one-sided spring-dampers (the variable table's
+    joint.* and limit_* values in p)."""
+    tau = np.clip(tau_cmd, -p["joint.tau_max"], p["joint.tau_max"])
+    tau = tau - p["joint.viscous"] * qd - p["joint.coulomb"] * np.tanh(qd / p["friction_velocity"])
+    k, d = p["limit_stiffness"], p["limit_damping"]
+    below, above = q < p["joint.q_min"], q > p["joint.q_max"]
+    tau = tau + np.where(below, np.maximum(0, k * (p["joint.q_min"] - q) - d * qd), 0.0)
+    return tau + np.where(above, np.minimum(0, -k * (q - p["joint.q_max"]) - d * qd), 0.0)
+
+
+def solve_with_events(ref, s, t0, t1, tau, u, events):
+    """DOP853 of ref.rhs over [t0, t1] with tau and u held, restarted just past every event
+    (a switch of a piecewise formula: an end stop, a contact), so that no step straddles one."""
+    t = t0
+    while t < t1 - 1e-15:
+        sol = solve_ivp(lambda _t, z: ref.rhs(z, tau, u), (t, t1), s, method="DOP853", rtol=1e-10, atol=1e-12,
+                        events=events)
+        s, t = sol.y[:, -1], sol.t[-1]
+        if sol.status == 1:  # an event: step just past it, so that it does not fire again at once
+            ts = min(t + 1e-12, t1)
+            s = s + (ts - t) * ref.rhs(s, tau, u)
+            t = ts
+    return s
 
 
 class ReferenceArm:
@@ -92,12 +120,7 @@ class ReferenceArm:
         p, n, m = self.p, self.n, self.m
         q, qd = s[:n], s[n:2 * n]
         f_cuff = self.cuff_force(s)
-        tau = np.clip(tau_cmd, -p["joint.tau_max"], p["joint.tau_max"])
-        tau = tau - p["joint.viscous"] * qd - p["joint.coulomb"] * np.tanh(qd / p["friction_velocity"])
-        k, d = p["limit_stiffness"], p["limit_damping"]
-        below, above = q < p["joint.q_min"], q > p["joint.q_max"]
-        tau = tau + np.where(below, np.maximum(0, k * (p["joint.q_min"] - q) - d * qd), 0.0)
-        tau = tau + np.where(above, np.minimum(0, -k * (q - p["joint.q_max"]) - d * qd), 0.0)
+        tau = joint_torque(p, q, qd, tau_cmd)
         f3 = np.zeros(3)
         f3[:m] = f_cuff
         R = self.data.oMi[n].rotation

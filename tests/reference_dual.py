@@ -21,6 +21,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import BUILD, ROOT, fmugen
+from reference_arm import joint_torque
 
 ARM_DIR = ROOT / "fmus" / "exo_arm"
 LIB = BUILD / "testlib" / "exo_dual_relkin.so"
@@ -195,12 +196,7 @@ class ReferenceDual:
         a, p, n, nA = self.arms, self.p, self.n, self.nA
         q, qd, xh, xdh = s[:n], s[n:2 * n], s[2 * n:2 * n + 6], s[2 * n + 6:2 * n + 12]
         _, _, f_pen, tip, _ = self.contact(q, qd)  # leaves both arms' kinematics at (q, qd) in a.dL, a.dR
-        tau = np.clip(tau_cmd, -p["joint.tau_max"], p["joint.tau_max"])
-        tau = tau - p["joint.viscous"] * qd - p["joint.coulomb"] * np.tanh(qd / p["friction_velocity"])
-        k, d = p["limit_stiffness"], p["limit_damping"]
-        below, above = q < p["joint.q_min"], q > p["joint.q_max"]
-        tau = tau + np.where(below, np.maximum(0, k * (p["joint.q_min"] - q) - d * qd), 0.0)
-        tau = tau + np.where(above, np.minimum(0, -k * (q - p["joint.q_max"]) - d * qd), 0.0)
+        tau = joint_torque(p, q, qd, tau_cmd)
         qdd, f_cuffs = [], []
         for side, (model, data, fid, sl, contact) in enumerate(((a.L, a.dL, a.cuffL, slice(0, nA), f_pen),
                                                                  (a.R, a.dR, a.cuffR, slice(nA, n), -f_pen))):

@@ -16,10 +16,10 @@ step): the comparison is as strict as at 1 kHz, and the reference restarts 10x l
 import numpy as np
 import pinocchio as pin
 import pytest
-from scipy.integrate import solve_ivp
 
 from conftest import fmu_path
 from orchestrator.cosim import FmuComponent
+from reference_arm import solve_with_events
 from reference_dual import ReferenceDual
 
 STEP = 0.01
@@ -58,19 +58,6 @@ def pen_height_q0(ref, height):
         qp[2] += dq
         q[2] -= z / ((ref.arms.relative(qp)[0][2] - height - z) / dq)
     raise RuntimeError("no elbow angle puts the pen there")
-
-
-def solve_with_events(ref, s, t0, t1, tau, u, events):
-    t = t0
-    while t < t1 - 1e-15:
-        sol = solve_ivp(lambda _t, z: ref.rhs(z, tau, u), (t, t1), s, method="DOP853", rtol=1e-10, atol=1e-12,
-                        events=events)
-        s, t = sol.y[:, -1], sol.t[-1]
-        if sol.status == 1:  # an event: step just past it, so that it does not fire again at once
-            ts = min(t + 1e-12, t1)
-            s = s + (ts - t) * ref.rhs(s, tau, u)
-            t = ts
-    return s
 
 
 def contact_events(ref):

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from conftest import fmu_path
 from orchestrator.cosim import FmuComponent
-from reference_arm import ReferenceArm
+from reference_arm import ReferenceArm, solve_with_events
 
 STEP = 1e-3
 T_END = 10.0
@@ -90,21 +90,6 @@ def contact_torque(ref, t):
     return sign * 1.5 * ref.p["joint.tau_max"]
 
 
-def solve_with_events(ref, s, t0, t1, tau, u):
-    """DOP853 over [t0, t1], restarted at every switch of the stop torque's formula."""
-    t = t0
-    events = ref.stop_events()
-    while t < t1 - 1e-15:
-        sol = solve_ivp(lambda _t, z: ref.rhs(z, tau, u), (t, t1), s, method="DOP853", rtol=1e-10, atol=1e-12,
-                        events=events)
-        s, t = sol.y[:, -1], sol.t[-1]
-        if sol.status == 1:  # an event: step just past it, so that it does not fire again at once
-            ts = min(t + 1e-12, t1)
-            s = s + (ts - t) * ref.rhs(s, tau, u)
-            t = ts
-    return s
-
-
 @pytest.mark.parametrize("variant", ["exo_arm"])
 def test_fmu_matches_dop853_through_end_stops_saturation_and_sensor_lag(variant):
     """The same comparison where the smooth one stays away: saturated commands with the
@@ -122,6 +107,7 @@ def test_fmu_matches_dop853_through_end_stops_saturation_and_sensor_lag(variant)
     out_h = fmu.resolve([f"q[{i + 1}]" for i in range(n)] + [f"f_sensor[{k + 1}]" for k in range(m)] +
                         [f"tau_applied[{i + 1}]" for i in range(n)])
     s = ref.initial_state()
+    events = ref.stop_events()  # DOP853 restarts at every switch of the stop torque's formula
     worst_q = worst_f = 0.0
     deepest = np.zeros(n)  # deepest penetration of each joint's stops, rad
     lagged = 0.0  # how far the lagged reading is from the raw cuff force
@@ -134,7 +120,7 @@ def test_fmu_matches_dop853_through_end_stops_saturation_and_sensor_lag(variant)
         np.testing.assert_array_equal(fmu.get_outputs(out_h)[n + m:], np.clip(tau, -ref.p["joint.tau_max"],
                                                                                ref.p["joint.tau_max"]))
         fmu.step(t, STEP)
-        s = solve_with_events(ref, s, t, t + STEP, tau, u)
+        s = solve_with_events(ref, s, t, t + STEP, tau, u, events)
         y = fmu.get_outputs(out_h)
         worst_q = max(worst_q, np.max(np.abs(y[:n] - s[:n])))
         worst_f = max(worst_f, np.max(np.abs(y[n:n + m] - ref.sensor(s))))
