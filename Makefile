@@ -10,7 +10,6 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
 FMI_INC := $(VENV)/fmi-headers
 BUILD := build
 CC := cc
@@ -34,25 +33,81 @@ folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test fmus bench venv sysdeps ctests testlibs lint clean print-variants
+.PHONY: run test test-latest lock fmus bench venv sysdeps ctests testlibs lint clean print-variants
 
 # ---------------------------------------------------------------- environment
-sysdeps:
-	@command -v $(CC) >/dev/null && command -v git >/dev/null || \
-	  { echo "installing the C toolchain (build-essential, git)"; apt-get update -q && apt-get install -y -q build-essential git; }
-	@$(PYTHON) -c 'import venv, ensurepip' 2>/dev/null || \
-	  { echo "installing python3-venv"; apt-get update -q && apt-get install -y -q python3-venv; }
-	@ldconfig -p | grep -q 'libtbb.so.12 ' || \
-	  { echo "installing libtbb12 (ecospy's native library needs it)"; apt-get update -q && apt-get install -y -q libtbb12; }
+# Two Python environments from one lock (uv.lock, made by uv from pyproject.toml):
+#   run   (.venv with [project.dependencies])      what `make run` needs
+#   test  (the same .venv plus the `test` group)   pinocchio, libcosim, ecos, pytest, ...
+# Every package, direct and transitive, is pinned with its hash; uv itself is pinned with its
+# hashes in requirements/uv.txt and installed into build/uv by pip. `make lock` refreshes
+# uv.lock; `make test-latest` runs the suite on the newest versions instead (.venv-latest).
+DEPS ?= locked
+UV_VENV := $(BUILD)/uv
+UV := $(UV_VENV)/bin/uv
+export UV_PYTHON_DOWNLOADS := never
+export UV_PROJECT_ENVIRONMENT := $(abspath $(VENV))
+UV_SYNC := $(UV) sync --python $(PYTHON)
+RUN_STAMP := $(VENV)/.installed-run
+TEST_STAMP := $(VENV)/.installed-test
+STAMP := $(RUN_STAMP)
 
-$(STAMP): pyproject.toml | sysdeps
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
-	ln -sfn "$$($(PY) -c 'import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), "c-code"))')" $(FMI_INC)
+# Each check is a command that succeeds when the package is there; the packages missing are
+# installed with one apt-get, or, without root, named with the command to run.
+sysdeps:
+	@missing=; \
+	{ command -v $(CC) && command -v git; } >/dev/null || missing="$$missing build-essential git"; \
+	$(PYTHON) -c 'import venv, ensurepip' 2>/dev/null || missing="$$missing python3-venv"; \
+	ldconfig -p | grep -q 'libtbb.so.12 ' || missing="$$missing libtbb12"; \
+	test -z "$$missing" && exit 0; \
+	if [ "$$(id -u)" != 0 ]; then \
+	  echo "make: these system packages are missing:$$missing"; \
+	  echo "make: install them as root, then run make again:  sudo apt-get install -y$$missing"; \
+	  exit 1; \
+	fi; \
+	echo "installing system packages:$$missing"; \
+	apt-get update -q && apt-get install -y -q $$missing
+
+$(UV): requirements/uv.txt | sysdeps
+	@echo "installing uv, the lock tool (requirements/uv.txt)"
+	test -x $(UV_VENV)/bin/python || $(PYTHON) -m venv $(UV_VENV)
+	$(UV_VENV)/bin/python -m pip install -q --disable-pip-version-check --require-hashes -r requirements/uv.txt
 	touch $@
 
-venv: $(STAMP)
+# fmpy ships the FMI headers the C builds include
+define LINK_FMI_HEADERS
+	ln -sfn "$$($(PY) -c 'import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), "c-code"))')" $(FMI_INC)
+endef
+
+ifeq ($(DEPS),locked)
+# exact to the lock; the run set leaves the test group in place (--inexact), so that
+# `make run` after `make test` does not uninstall it
+$(RUN_STAMP): pyproject.toml uv.lock | $(UV)
+	@echo "installing the run environment into $(VENV) from uv.lock"
+	$(UV_SYNC) --locked --inexact
+	$(LINK_FMI_HEADERS)
+	touch $@
+
+$(TEST_STAMP): pyproject.toml uv.lock | $(UV)
+	@echo "installing the test environment into $(VENV) from uv.lock"
+	$(UV_SYNC) --locked --group test
+	$(LINK_FMI_HEADERS)
+	touch $@ $(RUN_STAMP)
+else
+# DEPS=latest: the newest versions the ranges in pyproject.toml allow, ignoring the lock
+$(RUN_STAMP) $(TEST_STAMP): pyproject.toml | $(UV)
+	@echo "installing the newest versions into $(VENV), ignoring uv.lock"
+	test -x $(PY) || $(UV) venv --python $(PYTHON) $(VENV)
+	$(UV) pip install --python $(PY) --upgrade -e . --group test
+	$(LINK_FMI_HEADERS)
+	touch $(RUN_STAMP) $(TEST_STAMP)
+endif
+
+venv: $(RUN_STAMP)
+
+# refresh uv.lock to the newest versions the ranges allow (then run make test, and commit)
+lock: | $(UV)
+	$(UV) lock --upgrade --python $(PYTHON)
 
 # ---------------------------------------------------------------- FMUs
 # For each variant: generate header, XML and docs from the variable table,
@@ -115,7 +170,7 @@ print-variants:
 lint: | $(STAMP)
 	$(PY) tools/lint.py
 
-test: lint fmus ctests testlibs fuzz-smoke
+test: $(TEST_STAMP) lint fmus ctests testlibs fuzz-smoke
 	$(PY) -m pytest -q -rs tests
 
 run: fmus
@@ -128,6 +183,11 @@ bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 	$(PY) bench/bench_cosim.py
 	$(PY) bench/bench_hil.py
 	$(PY) bench/bench_sweep.py
+
+# the suite on the newest versions of every dependency, in its own environment and build
+# folder (not part of CI's default path): drift shows here before a user meets it
+test-latest:
+	$(MAKE) test DEPS=latest VENV=.venv-latest BUILD=build-latest
 
 clean:
 	rm -rf $(BUILD)
