@@ -52,21 +52,25 @@ RUN_STAMP := $(VENV)/.installed-run
 TEST_STAMP := $(VENV)/.installed-test
 STAMP := $(RUN_STAMP)
 
-# Each check is a command that succeeds when the package is there; the packages missing are
-# installed with one apt-get, or, without root, named with the command to run.
+# apt_install PACKAGES: install the missing system packages with one apt-get as root; as any
+# other user, name them and the command to run, and stop
+define APT_INSTALL
+	if [ "$$(id -u)" != 0 ]; then \
+	  echo "make: these system packages are missing: $(1)"; \
+	  echo "make: install them as root, then run make again:  sudo apt-get install -y $(1)"; \
+	  exit 1; \
+	fi; \
+	echo "installing system packages: $(1)"; \
+	apt-get update -q && apt-get install -y -q $(1)
+endef
+
 sysdeps:
 	@missing=; \
 	{ command -v $(CC) && command -v git; } >/dev/null || missing="$$missing build-essential git"; \
 	$(PYTHON) -c 'import venv, ensurepip' 2>/dev/null || missing="$$missing python3-venv"; \
 	ldconfig -p | grep -q 'libtbb.so.12 ' || missing="$$missing libtbb12"; \
-	test -z "$$missing" && exit 0; \
-	if [ "$$(id -u)" != 0 ]; then \
-	  echo "make: these system packages are missing:$$missing"; \
-	  echo "make: install them as root, then run make again:  sudo apt-get install -y$$missing"; \
-	  exit 1; \
-	fi; \
-	echo "installing system packages:$$missing"; \
-	apt-get update -q && apt-get install -y -q $$missing
+	test -z "$$missing" && exit 0; missing="$${missing# }"; \
+	$(call APT_INSTALL,$$missing)
 
 $(UV): requirements/uv.txt | sysdeps
 	@echo "installing uv, the lock tool (requirements/uv.txt)"
@@ -219,8 +223,7 @@ fuzzdeps:
 	@printf 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }\n' \
 	  > $(BUILD)/fuzz/probe.c
 	@$(FUZZ_CC) -fsanitize=fuzzer,address,undefined -o $(BUILD)/fuzz/probe $(BUILD)/fuzz/probe.c 2>/dev/null || \
-	  { echo "installing clang and libFuzzer (clang, libclang-rt-dev)"; apt-get update -q && \
-	    apt-get install -y -q clang libclang-rt-dev; }
+	  { $(call APT_INSTALL,clang libclang-rt-dev); }
 
 define FUZZ_RULES
 $(BUILD)/fuzz/$(1)_fuzz: tests/c/fuzz_fmi.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) | fuzzdeps
