@@ -60,7 +60,8 @@ def flat(params: dict) -> dict:
 def test_the_tool_wrote_the_urdfs_the_subjects_and_the_default_q0():
     plant = tool()
     assert plant.write(check=True) == 0, "run tools/paperB_plant.py"
-    np.testing.assert_allclose(defaults()["joint.q0"], plant.reference_q0(), rtol=0, atol=1e-14)
+    # the default is the tool's q0 rounded to its grid (tools/paperB_plant.py: DECIMALS)
+    np.testing.assert_allclose(defaults()["joint.q0"], plant.reference_q0(), rtol=0, atol=plant.CHECK_ATOL)
 
 
 @pytest.mark.parametrize("name", [None, "subject1", "subject2", "subject3", "subject4", "subject5"])

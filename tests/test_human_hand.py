@@ -60,6 +60,27 @@ def test_prediction_extrapolates_over_the_delay():
     fmu.terminate()
 
 
+# The spread of the Riccati solve, measured on this machine kind over four library sets
+# (numpy 1.26-2.4, scipy 1.11-1.17, python-control 0.10.0-0.10.2) and five OpenBLAS kernels
+# (OPENBLAS_CORETYPE; docs/setup.md): at most 4.7e-15 relative from the analytic Butterworth
+# gains. The bound keeps a factor of 10 on it; the table's 12-digit rounding is exact while
+# the solve is within 5e-13.
+LQR_SPREAD_RTOL = 5e-14
+
+
+@pytest.mark.parametrize("subject", [{}, {"mass": 3.1, "strength": 0.55, "delay": 0.17},
+                                     {"mass": 5.7, "strength": 0.8, "delay": 0.10}])
+def test_the_lqr_solve_is_the_analytic_butterworth_design_within_the_libraries_spread(subject):
+    """A triple integrator under Q = diag(w^6, 0, 0), R = 1 has the unit-input gains
+    [w^3, 2 w^2, 2 w] (Butterworth, radius w); the FMU's K_p, K_v are those over the strength."""
+    from orchestrator.sweep import gains
+    w = gains.pole_radius(**subject)
+    s = subject.get("strength", 1.0)
+    analytic = np.array([w**3 / s, 2 * w**2 / s, 2 * w])
+    np.testing.assert_allclose(gains.unrounded_design(**subject)[0], analytic, rtol=LQR_SPREAD_RTOL, atol=0)
+    np.testing.assert_allclose(gains.design(**subject)[0], analytic, rtol=10.0 ** -(gains.DESIGN_DIGITS - 1), atol=0)
+
+
 def test_gain_table_is_the_lqr_design():
     """The table's K comes from the script (reproducible), and the design's poles
     are the Butterworth pattern of radius omega, all stable."""

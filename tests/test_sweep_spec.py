@@ -172,6 +172,8 @@ def test_a_drawn_subject_gets_the_lqr_gains_of_its_mass_weakness_and_delay(tmp_p
 
 
 def test_the_reference_subject_gets_the_fmus_table_gains_to_the_bit():
+    """Bit-exact because both sides are the design rounded to 12 significant digits (our own
+    code): the Riccati solve's last bits, which move with LAPACK, are rounded away."""
     K, _ = gains.design()
     import tomllib
     from conftest import ROOT

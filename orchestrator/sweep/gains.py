@@ -36,6 +36,13 @@ OMEGA = 12.0                                                          # rad/s, t
 REFERENCE = {"design_mass": 4.0, "strength": 1.0, "visual_delay": 0.12}  # the FMU's defaults
 DEPENDS_ON = tuple(REFERENCE)                                         # the human_hand parameters the design reads
 GAINS = ("K_p", "K_v", "K_a")
+# The design's gains are kept to 12 significant digits. LAPACK's rounding (through
+# python-control's Riccati solve) moves them in the last bits from one version of scipy,
+# numpy or OpenBLAS kernel to another (up to 2.2e-15 relative between the sets measured in
+# docs/setup.md; the reference's K_p is 1727.9999999999984 or ...945 or ...968 against the
+# analytic OMEGA^3 = 1728), while nothing the design means is past the 12th digit. Rounded, the table and every drawn subject get the same
+# gains on every machine, and the reference's are exactly [1728, 288, 24].
+DESIGN_DIGITS = 12
 
 
 def error_dynamics() -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +79,14 @@ def design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"], stre
     K : [K_p, K_v, K_a], the FMU's parameters
     poles : the closed-loop poles of the subject's loop, 1/s
     """
+    K, poles = unrounded_design(omega, mass=mass, strength=strength, delay=delay)
+    return np.array([significant(x, DESIGN_DIGITS) for x in K]), poles
+
+
+def unrounded_design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"],
+                     strength: float = REFERENCE["strength"],
+                     delay: float = REFERENCE["visual_delay"]) -> tuple[np.ndarray, np.ndarray]:
+    """``design``'s gains as the Riccati solve gives them, before rounding, and the poles."""
     import control
 
     radius = pole_radius(omega, mass=mass, strength=strength, delay=delay)
@@ -79,6 +94,11 @@ def design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"], stre
     k, _, poles = control.lqr(A, B, np.diag([radius**6, 0.0, 0.0]), np.array([[1.0]]))
     k = np.asarray(k).ravel()
     return np.array([k[0] / strength, k[1] / strength, k[2]]), np.asarray(poles)
+
+
+def significant(x: float, digits: int) -> float:
+    """x rounded to `digits` significant decimal digits (0 stays 0)."""
+    return float(f"{float(x):.{digits}g}")
 
 
 def subject_gains(parameters: dict) -> dict[str, float]:
