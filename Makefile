@@ -174,8 +174,14 @@ print-variants:
 lint: | $(STAMP)
 	$(PY) tools/lint.py
 
+# a build folder other than build/ (make test-latest) is handed to the tests and the engine
+ifneq ($(BUILD),build)
+TEST_ENV := EXO_COSIM_BUILD_DIR=$(abspath $(BUILD)) EXO_COSIM_FMU_DIR=$(abspath $(BUILD))/fmus \
+  EXO_COSIM_LIB_DIR=$(abspath $(BUILD))/lib
+endif
+
 test: $(TEST_STAMP) lint fmus ctests testlibs fuzz-smoke
-	$(PY) -m pytest -q -rs tests
+	$(TEST_ENV) $(PY) -m pytest -q -rs tests
 
 run: fmus
 	$(PY) -m orchestrator reproduce --out results/reproduce

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-BUILD = ROOT / "build"
+# the Makefile's build folder (`make test-latest` builds into another one and says so)
+BUILD = Path(os.environ.get("EXO_COSIM_BUILD_DIR", ROOT / "build")).resolve()
 
 sys.path.insert(0, str(ROOT / "fmus" / "common"))
 import fmugen  # noqa: E402,F401  (re-exported to the tests)
