@@ -170,6 +170,12 @@ testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
 print-variants:
 	@printf '%s\n' $(FMU_VARIANTS)
 
+# docs/ports.md's port tables, rendered from every variant's variables.toml between their
+# markers (fmugen/ports_doc.py); tests/test_docs.py fails while they are stale
+.PHONY: ports-doc
+ports-doc: | $(STAMP)
+	$(FMUGEN) ports-doc docs/ports.md
+
 # ---------------------------------------------------------------- jobs
 lint: | $(STAMP)
 	$(PY) tools/lint.py

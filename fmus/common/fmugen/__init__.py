@@ -8,6 +8,7 @@ of values and the start values all come from it, so they cannot drift apart.
     table.py    load and validate a table: Model, Variable, TableError
     render.py   modelDescription.xml, model_vars.h, documentation/index.html
     package.py  write the generated files; zip them with the binary into an .fmu
+    ports_doc.py the port tables of docs/ports.md (``python -m fmugen ports-doc``)
     __main__.py the command line (``python -m fmugen``, with fmus/common on PYTHONPATH)
 """
 from .package import generate, package, write_atomic

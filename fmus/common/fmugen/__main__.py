@@ -3,11 +3,13 @@
     python -m fmugen variants TABLE                      # print the variant names
     python -m fmugen generate TABLE VARIANT OUTDIR       # model_vars.h, modelDescription.xml, index.html
     python -m fmugen package TABLE VARIANT GENDIR SO OUT # zip everything into OUT.fmu
+    python -m fmugen ports-doc [--check] DOC            # DOC's port tables (ports_doc.py)
 """
 from __future__ import annotations
 
 import sys
 
+from . import ports_doc
 from .package import generate, package
 from .table import TableError, variant_names
 
@@ -20,6 +22,8 @@ def main(argv: list[str]) -> int:
             generate(*argv[1:])
         elif len(argv) == 6 and argv[0] == "package":
             package(*argv[1:])
+        elif argv and argv[0] == "ports-doc":
+            return ports_doc.main(argv[1:])
         else:
             print(__doc__, file=sys.stderr)
             return 2
