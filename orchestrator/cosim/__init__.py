@@ -1,23 +1,15 @@
 """The co-simulation engine. It knows nothing of exoskeletons: components with ports,
 graphs of them, and a master that steps them. Plug-ins (the papers' experiments, the
-CAN bridge to hardware) extend it by name through its registries, and it never
-imports them.
+sweep, the CAN bridge to hardware) extend it by name through its registries, and it
+never imports them.
 
-Layers, bottom up:
+Its modules and their layers, bottom up, with what each imports, are the engine's table
+in docs/architecture.md; tests/test_architecture.py checks that table against the code.
 
-- ``errors``, ``schema`` (the one validation helper for files), ``paths`` (where FMUs,
-  scenarios and the native library are found), ``registry``;
-- ``component`` (the interface every backend satisfies), ``fmu`` (FMUs through fmpy),
-  ``backends`` (the backend registry: ``fmu`` built in, others by entry point);
-- ``scenario`` (files, overrides, graph edits), ``extensions`` (plug-ins' scenario
-  tables), ``graph`` (wiring, checks, Gauss-Seidel order);
-- ``master`` + ``native`` (stepping, integer time), ``observers`` (recorder,
-  progress; plug-ins add pacing, arming, stopping);
-- ``execution`` (the one run pipeline), ``recorder`` (atomic files), ``ssp`` (SSP 1.0
-  export), ``simulate`` (one FMU on input profiles);
-- ``commands`` (the engine's subcommands; the CLI composes them with the plug-ins').
-
-The names below are the engine's public interface; plug-ins use only these.
+The names below are the engine's public interface, with the ``commands`` module for a
+plug-in's subcommands. ``hw_bridge`` uses only these. The experiments and the sweep also
+import some of the engine's internals today; docs/architecture.md lists them per module
+(and the same test checks the list), until a later change gives them public names.
 """
 from .backends import Backend, get_backend, register_backend
 from .component import Binding, Component, PortInfo
