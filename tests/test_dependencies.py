@@ -29,17 +29,21 @@ POINTS = {
     "exo_dual": [{"tau[1]": 0.6, "tau[4]": -0.3, "u[1]": 2.0, "u[5]": -1.5},
                  {"tau[2]": -0.2, "tau[5]": 0.1, "u[3]": 3.0, "u[6]": -1.0, "sensor_lag": 0.002}],
     "human_hand": [{"t[1]": 0.1, "td[2]": 0.05, "tdd[1]": 0.2, "x_hand[1]": 0.12, "xd_hand[2]": 0.01},
-                   {"t[2]": 0.4, "td[1]": -0.05, "x_hand[2]": 0.38, "prediction": False, "visual_delay": 0.0}],
-    "target": [{}, {"kind": 1}],
+                   {"t[2]": 0.4, "td[1]": -0.05, "x_hand[2]": 0.38, "prediction": False, "visual_delay": 0.0},
+                   {"mode": 1, "t[1]": 0.1, "td[2]": 0.05, "tdd[1]": 0.2, "x_hand[1]": 0.42, "x_hand[2]": 0.07,
+                    "xd_hand[2]": 0.01}],
+    "target": [{}, {"kind": 1}, {"kind": 2}],
     "intention_estimator": [{"x[1]": 0.15, "x[2]": 0.4, "xd[1]": 0.02, "f_sensor[1]": 1.5, "f_sensor[2]": -0.7},
                             {"mode": 1, "x[1]": 0.2, "xd[2]": 0.1, "f_sensor[1]": 2.0, "gamma_K": 5.0}],
-    "blf_dual": [blf_dual_point(12), blf_dual_point(13)],
+    "blf_dual": [blf_dual_point(12), blf_dual_point(13), {**blf_dual_point(14), "mode": 1}],
     "blf_controller": [{"q[1]": 0.5, "q[2]": 1.2, "qd[1]": 0.2, "x_ref[1]": 0.3, "x_ref[2]": 0.4,
                         "xd_ref[2]": 0.02, "f_sensor[1]": 1.0, "xdd_ref[1]": 0.1},
                        {"q[1]": 0.4, "q[2]": 1.3, "qd[2]": -0.1, "x_ref[1]": 0.1, "x_ref[2]": 0.5,
                         "f_sensor[2]": -2.0, "xdd_ref[2]": 0.3, "mode": 3},
                        {"q[1]": 0.5, "q[2]": 1.2, "x_ref[1]": 0.15, "x_ref[2]": 0.52, "mode": 1,
-                        "f_sensor[1]": 0.5}],
+                        "f_sensor[1]": 0.5},
+                       {"q[1]": 0.45, "q[2]": 1.25, "qd[1]": 0.1, "x_ref[1]": 0.2, "x_ref[2]": 0.45, "mode": 2,
+                        "xd_ref[1]": 0.03, "xdd_ref[2]": 0.2, "f_sensor[2]": 1.0}],
 }
 BLF = POINTS["blf_controller"][0]
 
@@ -150,6 +154,40 @@ def measured(name: str) -> tuple[dict, dict]:
         n = after[0] if after else 0  # steps before the edge is found and probed
         run({**point, **edge(lambda extra: run({**point, **extra}, n, pilot=True))}, n)
     return steps, initial
+
+
+# The parameters that switch a model's equations: every value a variant accepts must be
+# probed above (a dependency of one mode only shows in that mode).
+SWITCHES = ("mode", "kind")
+
+
+def accepted_switch_values(name: str) -> dict[str, set[int]]:
+    """{switch: the values within its declared range that this variant initializes with}."""
+    md = read_model_description(str(fmu_path(name)))
+    found = {}
+    for v in md.modelVariables:
+        if v.name in SWITCHES and v.causality == "parameter" and v.type == "Integer":
+            found[v.name] = set()
+            for value in range(int(v.min), int(v.max) + 1):
+                fmu = FmuComponent(fmu_path(name), "switch")
+                try:
+                    fmu.set_parameters({v.name: value})
+                    fmu.initialize(0.0)
+                    found[v.name].add(value)
+                except Exception:  # noqa: BLE001 - refused: not a mode of this variant
+                    pass
+                finally:
+                    fmu.terminate()
+    return found
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_the_probed_points_cover_every_mode_of_every_variant(name):
+    md = read_model_description(str(fmu_path(name)))
+    starts = {v.name: int(v.start) for v in md.modelVariables if v.name in SWITCHES}
+    probed = [{**starts, **point} for point in POINTS[name]] + [{**starts, **point} for point, *_ in EDGES.get(name, [])]
+    for switch, values in accepted_switch_values(name).items():
+        assert values and values <= {p[switch] for p in probed}, (switch, sorted(values))
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)

@@ -144,5 +144,7 @@ def test_per_element_dependencies_are_named_per_run_of_elements():
     assert ports_doc.dependencies_cell(dual, by_name["qdd"]) == "`qdd[1..3]`: `tau[1..3]`; `qdd[4..5]`: `tau[4..5]`"
     assert ports_doc.dependencies_cell(dual, by_name["board_force"]) == "`tau[4..5]`"
     assert ports_doc.dependencies_cell(dual, by_name["tau_applied"]) == "`tau[i]`"
+    perceived = next(v for v in hand.variables if v.name == "t_perceived")
+    assert ports_doc.dependencies_cell(hand, perceived) == "none; at initialization: `t[i]`"
     intention = next(v for v in hand.variables if v.name == "intention")
-    assert ports_doc.dependencies_cell(hand, intention) == "none; at initialization: `t[i]`, `td[i]`, `tdd[i]`"
+    assert ports_doc.dependencies_cell(hand, intention) == "`t[i]`; at initialization: `t[i]`, `td[i]`, `tdd[i]`"
