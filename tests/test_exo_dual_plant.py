@@ -2,7 +2,6 @@
 contact force is the documented penalty law, a contact too stiff for the step is refused
 naming the parameter, the board's force sensor reads the contact at rest, and instances,
 states, resets and the sensor noise behave as exo_arm's (test_instances_and_state.py)."""
-import importlib.util
 import math
 import sys
 import tomllib
@@ -21,11 +20,10 @@ SUBJECTS = ROOT / "scenarios" / "subjects_paperB.toml"
 
 
 def tool():
-    spec = importlib.util.spec_from_file_location("paperB_plant", ROOT / "tools" / "paperB_plant.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look themselves up here
-    spec.loader.exec_module(module)
-    return module
+    """The package behind tools/paperB_plant.py."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import paperb_plant
+    return paperb_plant
 
 
 def subjects():

@@ -11,6 +11,7 @@ from orchestrator.cosim import ScenarioError, build, load, prepare, run_scenario
 from orchestrator.cosim.master import Trace
 from orchestrator.cosim.recorder import write_csv
 from orchestrator.experiments.paper_b import metrics, runs
+from orchestrator.experiments.paper_b.intention import lap_duration
 from orchestrator.experiments.paper_b.subjects import load_subjects
 from paper_reference.bimanual_law import partition_A
 
@@ -98,10 +99,10 @@ def test_an_unknown_subject_is_refused_naming_the_field():
 def test_the_lap_time_is_the_human_models():
     human = load_subjects()["subject1"]["human_left"]
     # constant F_d: X_e's phase rate is 2 pi |fd_a| / path_lap_time
-    assert runs.lap_time(human, varying=False) == pytest.approx(human["path_lap_time"] / np.hypot(*human["fd_a"]),
+    assert lap_duration(human, varying=False) == pytest.approx(human["path_lap_time"] / np.hypot(*human["fd_a"]),
                                                               abs=2e-3)
     # time-varying: the subjects file made it paper B's completion time (Fig. 10)
-    assert runs.lap_time(human, varying=True) == pytest.approx(load_subjects()["subject1"]["completion_time"],
+    assert lap_duration(human, varying=True) == pytest.approx(load_subjects()["subject1"]["completion_time"],
                                                              abs=2e-3)
 
 

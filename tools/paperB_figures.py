@@ -10,7 +10,6 @@
 """
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 from pathlib import Path
@@ -18,17 +17,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # the orchestrator, also from a checkout that is not installed
+from orchestrator.experiments.paper_b.metrics import LAMBDA_D  # noqa: E402  (paper B Sec. VI)
 SCENARIO = ROOT / "scenarios" / "paperB" / "plant_check.toml"
-LAMBDA_D = -2.0  # paper B Sec. VI
 STEP = 1e-3
-
-
-def _load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 class Arms:
@@ -171,7 +163,8 @@ def geometry_figure(path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import pinocchio as pin
-    plant = _load("paperB_plant", ROOT / "tools" / "paperB_plant.py")
+    sys.path.insert(0, str(ROOT / "tools"))
+    import paperb_plant as plant
     ref = plant.build(plant.REFERENCE)
     task = plant.Task(ref)
     q0 = plant.reference_q0()

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..experiment import paper_data
 from ..metrics import final_error, l2, peak
 
 JOINTS = {"shoulder": 0, "elbow": 1}  # q_1 = (q[2], q[3]): the drawing arm's shoulder flexion and elbow
 IDX1, IDX2 = [1, 2], [0, 3, 4]
 SETTLE = 1.0        # s: the force loop's start-up is left out of its statistics
-LAMBDA_D = -2.0     # N, paper B Sec. VI (blf_dual's default lambda_d)
+LAMBDA_D = paper_data("paper_b")["task"]["lambda_d"]  # N, paper B Sec. VI (blf_dual's default too)
 # q_1 and q_2 of the partition, as fmus/blf_controller/bimanual.c has them (IDX1, IDX2)
 
 RECORD = ["plant.q", "plant.x_hand", "plant.x_co", "plant.lambda_n", "plant.contact", "plant.constraint", "plant.path_error",

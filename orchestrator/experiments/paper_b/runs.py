@@ -20,13 +20,13 @@ import numpy as np
 from tqdm import tqdm
 
 from ...cosim import load, run_scenario
+from .intention import fig10, lap_duration
 from .subjects import load_subjects
 
 TAIL = 5.0            # s after the lap
 PAPER_GAMMA_E = 0.01  # 1/s, paper B Sec. VI
-MAX_LAP = 600.0       # s: a lap longer than this is an intention that hardly moves
 SERIES_EVERY = 10     # samples: the figures' series at 10 ms
-FIG10_SUBJECTS = ("subject1", "subject3", "subject5")
+FIG10_SUBJECTS = tuple(fig10()[0])
 SERIES = ["plant.lambda_n", "plant.x_co[1]", "plant.x_co[2]", "estimator.t_hat[1]", "estimator.t_hat[2]",
           "plant.f_sensor_board[1]", "plant.f_sensor_board[2]", "estimator.f_hat[1]", "estimator.f_hat[2]",
           "estimator.K_hat[1]", "estimator.K_hat[2]", "estimator.B_hat[1]", "estimator.B_hat[2]",
@@ -53,17 +53,6 @@ def jobs(subjects: dict) -> list[Job]:
     return out + [Job("gravity", next(iter(subjects)))]
 
 
-def lap_time(human: dict, varying: bool) -> float:
-    """One lap of X_e: its phase rate is 2 pi |F_d(t)| / path_lap_time (human_hand)."""
-    fd_a, fd_b = np.asarray(human["fd_a"], float), np.asarray(human["fd_b"], float) if varying else np.zeros(2)
-    t, phase, h = 0.0, 0.0, 1e-3
-    while phase < 2 * np.pi:
-        if t > MAX_LAP:
-            raise ValueError(f"the intention F_d = {fd_a.tolist()} + {fd_b.tolist()} t does not go round the "
-                             f"circle in {MAX_LAP:.0f} s")
-        phase += h * 2 * np.pi / human["path_lap_time"] * np.hypot(*(fd_a + fd_b * (t + 0.5 * h)))
-        t += h
-    return t
 
 
 def scenario_of(job: Job, subjects: dict | None = None):
@@ -79,7 +68,7 @@ def scenario_of(job: Job, subjects: dict | None = None):
         values[("instances", "plant", "parameters", "gravity")] = [0.0, 0.0, -9.81]
     if job.kind == "paper_gains":
         values[("instances", "estimator", "parameters", "gamma_e")] = PAPER_GAMMA_E
-    values["scenario.stop_time"] = round(lap_time(human, varying) + TAIL, 3)
+    values["scenario.stop_time"] = round(lap_duration(human, varying) + TAIL, 3)
     return load(job.scenario_name).with_overrides(values)
 
 
