@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from orchestrator.cosim import Backend, CosimError, ScenarioError, summary
-from orchestrator.cosim.commands import Command, add_scenario_arguments, load_scenario, parse_override
+from orchestrator.cosim.commands import Command, add_scenario_arguments, load_scenario, parse_override, results_folder
 
 SAFE_STOP_EXIT = 3
 
@@ -68,7 +68,7 @@ class Hil(Command):
                 print(f"{name}: configured; bus load {load}")
             print("dry run: the drives are configured and disabled; pass --arm to enable them and run")
             return 0
-        out = args.out or Path("results") / scenario.name
+        out = results_folder(args.out, scenario)  # probed before the drives are armed
         try:
             result = hil.run(scenario, out_dir=out, simulate=args.simulate, faults=faults,
                              paced=(not args.simulate) if args.paced is None else args.paced,

@@ -2,7 +2,10 @@
 
 A thin composition: the engine's subcommands (``cosim.commands``) and the ones that
 plug-ins register by entry point (the papers' ``reproduce``, the CAN bridge's ``hil``).
-Errors are one line naming what is wrong, with exit code 2."""
+Errors are one line naming what is wrong, with exit code 2: every ``CosimError``, and
+every refusal of the operating system (an ``OSError`` with an errno: a path too long,
+not a folder, no permission, a full disk) that no command caught first, as the path
+and the reason. Control characters in them are escaped (``errors.escape``)."""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +14,8 @@ import sys
 import threading
 
 from .cosim.commands import COMMANDS
-from .cosim.errors import CosimError
+from .cosim.errors import CosimError, escape
+from .cosim.userpaths import reason
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +30,15 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_arguments(p)
         p.set_defaults(_command=command)
     return parser
+
+
+def _message(e: BaseException) -> str:
+    if isinstance(e, CosimError) or not isinstance(e, OSError):
+        return str(e)
+    if e.errno is None:
+        return str(e).splitlines()[0] if str(e) else type(e).__name__
+    paths = " -> ".join(str(f) for f in (e.filename, e.filename2) if f is not None)
+    return f"{paths}: {reason(e)}" if paths else reason(e)
 
 
 class Terminated(KeyboardInterrupt):
@@ -43,9 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         else None
     try:
         return args._command.run(args)
-    except (CosimError, FileNotFoundError) as e:
-        text = str(e).splitlines()[0] if isinstance(e, FileNotFoundError) else str(e)
-        print(f"exo-cosim: error: {text}", file=sys.stderr)
+    except (CosimError, OSError) as e:
+        if isinstance(e, OSError) and e.errno is None and not isinstance(e, FileNotFoundError):
+            raise  # raised by the program itself, not the OS: a bug, with its traceback
+        print(f"exo-cosim: error: {escape(_message(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"

@@ -13,7 +13,7 @@ import some of the engine's internals today; docs/architecture.md lists them per
 """
 from .backends import Backend, get_backend, register_backend
 from .component import Binding, Component, PortInfo
-from .errors import ComponentError, CosimError, NotFoundError, ScenarioError, UnknownPortError
+from .errors import ComponentError, CosimError, NotFoundError, PathError, ScenarioError, UnknownPortError, escape
 from .execution import RunResult, prepare, record_list, require_simulation, run_scenario, summary
 from .extensions import Extension, Preparation, register_extension
 from .fmu import FmuComponent
@@ -23,12 +23,13 @@ from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .recorder import atomic_path, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .schema import Table, load_toml
+from .userpaths import input_file, output_file, output_folder
 
 __all__ = [
     "Backend", "Binding", "Component", "ComponentError", "CosimError", "Execution", "Extension", "FmuComponent",
-    "Instance", "NotFoundError", "Observer", "PortInfo", "PortRef", "Preparation", "ProgressBar", "RunResult",
+    "Instance", "NotFoundError", "Observer", "PathError", "PortInfo", "PortRef", "Preparation", "ProgressBar", "RunResult",
     "Scenario", "ScenarioError", "Stepper", "System", "Table", "TimeSeriesRecorder", "Trace", "UnknownPortError",
-    "atomic_path", "build", "expand", "get_backend", "git_revision", "initial_inputs", "load", "load_toml",
-    "parse", "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
+    "atomic_path", "build", "escape", "expand", "get_backend", "git_revision", "initial_inputs", "input_file", "load",
+    "load_toml", "output_file", "output_folder", "parse", "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
     "run", "run_scenario", "save_figure", "summary", "write_csv", "write_json",
 ]

@@ -3,7 +3,11 @@
 entry-point group ``exo_cosim.commands`` (the papers' ``reproduce``, the bridge's
 ``hil``), and the CLI composes them all. Commands that load a scenario share
 ``add_scenario_arguments`` / ``load_scenario``: the file, ``--set FIELD=VALUE`` and the
-options that extensions add (e.g. ``--group``)."""
+options that extensions add (e.g. ``--group``).
+
+Every path a command is given is checked before any work (``userpaths``): an output's
+folder is made and probed up front, so ``--out /dev/null/x`` or a name longer than the
+file system allows is one line at once, not a traceback after the run."""
 from __future__ import annotations
 
 import argparse
@@ -11,10 +15,11 @@ import tomllib
 from pathlib import Path
 
 from . import execution, extensions, paths, scenario as scenarios
-from .errors import CosimError, NotFoundError
+from .errors import CosimError, NotFoundError, ScenarioError, escape
 from .fmu import FmuComponent
 from .registry import Registry
 from .simulate import InputProfile, simulate
+from .userpaths import input_file, output_file, output_folder
 
 
 class Command:
@@ -74,6 +79,18 @@ def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
     return scenario.with_overrides(overrides) if overrides else scenario
 
 
+def results_folder(out: Path | None, scenario: scenarios.Scenario) -> Path:
+    """The results folder of a run (`out`, or ``results/<scenario name>``), checked and
+    probed before the run (``userpaths.output_folder``: it is replaced whole)."""
+    if out is not None:
+        return output_folder(out, "--out")
+    name = scenario.name
+    if name in ("", ".", "..") or any(c in name for c in "/\\\0"):
+        raise ScenarioError(scenario.source, "scenario.name", f"{name!r} cannot name the results folder "
+                            "results/<name> (one name: no /, not . or ..); give --out")
+    return output_folder(Path("results") / name, "results folder")
+
+
 def _positive(text: str) -> float:
     try:
         value = float(text)
@@ -106,11 +123,12 @@ class Run(Command):
     def run(self, args):
         scenario = load_scenario(args)
         execution.require_simulation(scenario)
-        out = args.out or Path("results") / scenario.name
+        out = results_folder(args.out, scenario)
         result = execution.run_scenario(scenario, out_dir=out, progress=not args.no_progress)
         for line in execution.summary(result):
             print(line)
-        print(f"results written to {out}/ (results.csv, metadata.json, metrics.json and the extensions' files)")
+        print(f"results written to {escape(out)}/ (results.csv, metadata.json, metrics.json and the extensions' "
+              "files)")
         return 0
 
 
@@ -123,8 +141,9 @@ class ExportSsp(Command):
 
     def run(self, args):
         from .ssp import export
-        export(load_scenario(args), args.out)
-        print(f"SSP written to {args.out}")
+        scenario = load_scenario(args)
+        export(scenario, output_file(args.out, "SSP archive"))
+        print(f"SSP written to {escape(args.out)}")
         return 0
 
 
@@ -135,7 +154,8 @@ class Describe(Command):
         parser.add_argument("fmu", type=Path)
 
     def run(self, args):
-        fmu = FmuComponent(args.fmu, args.fmu.stem)
+        input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
+        fmu = FmuComponent(args.fmu, escape(args.fmu.stem))
         try:
             md = fmu.model_description
             print(f"{md.modelName}: {md.description}\nGUID {md.guid}")
@@ -153,22 +173,22 @@ class List(Command):
     name, help, order = "list", "the scenario files and the built FMUs", 45
 
     def run(self, args):
-        print(f"scenarios ({paths.scenario_dir()}):")
+        print(f"scenarios ({escape(paths.scenario_dir())}):")
         for path in scenarios.list_scenarios():
             try:
                 sc = scenarios.load(path)
-                print(f"  {path.stem:10s} {sc.description}")
+                print(f"  {escape(path.stem):10s} {escape(sc.description)}")
             except CosimError as e:
-                print(f"  {path.stem:10s} INVALID: {e}")
+                print(f"  {escape(path.stem):10s} INVALID: {e}")
         try:
             folder = paths.fmu_dir()
         except NotFoundError as e:
             print(f"FMUs: {e}")
             return 0
-        print(f"FMUs ({folder}):")
+        print(f"FMUs ({escape(folder)}):")
         built = sorted(folder.glob("*.fmu"))
         for path in built:
-            print(f"  {path.stem}")
+            print(f"  {escape(path.stem)}")
         if not built:
             print("  none built yet: run `make fmus`")
         return 0
@@ -189,9 +209,11 @@ class Simulate(Command):
 
     def run(self, args):
         inputs = [InputProfile.parse(text) for text in args.input]
+        input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
+        output_folder(args.out, "--out", replaced=False)
         simulate(args.fmu, stop_time=args.stop_time, step_size=args.step_size, inputs=inputs,
                  parameters=dict(args.param), out_dir=args.out, progress=not args.no_progress)
-        print(f"results written to {args.out}/ (results.csv, metadata.json, outputs.png)")
+        print(f"results written to {escape(args.out)}/ (results.csv, metadata.json, outputs.png)")
         return 0
 
 
@@ -208,8 +230,9 @@ class ExportFmu(Command):
 
     def run(self, args):
         from .fmu_export import export
-        export(load_scenario(args), args.out, outputs=args.output, parameters=args.parameter)
-        print(f"FMU written to {args.out}")
+        scenario = load_scenario(args)
+        export(scenario, output_file(args.out, "FMU"), outputs=args.output, parameters=args.parameter)
+        print(f"FMU written to {escape(args.out)}")
         return 0
 
 

@@ -5,8 +5,43 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def escape(text) -> str:
+    """`text` with every character that is not printable escaped, as Python writes it in
+    a string literal (``\\n``, ``\\x1b``, ``\\u202e``); a byte that was not UTF-8 in a
+    file name (a lone surrogate, ``os.fsdecode``) as ``\\xNN``. The one helper for
+    user text in a message: a name with a newline or a terminal escape stays on the
+    error's one line and cannot rewrite the terminal. Plain text is returned as is."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    out = []
+    for c in text:
+        if c.isprintable():
+            out.append(c)
+            continue
+        code = ord(c)
+        if 0xDC80 <= code <= 0xDCFF:  # surrogateescape: the byte itself
+            out.append(f"\\x{code - 0xDC00:02x}")
+        elif c in "\n\r\t":
+            out.append({"\n": "\\n", "\r": "\\r", "\t": "\\t"}[c])
+        elif code < 0x100:
+            out.append(f"\\x{code:02x}")
+        elif code < 0x10000:
+            out.append(f"\\u{code:04x}")
+        else:
+            out.append(f"\\U{code:08x}")
+    return "".join(out)
+
+
 class CosimError(Exception):
-    """Base of every error of the engine and of its plug-ins."""
+    """Base of every error of the engine and of its plug-ins. Its message is one line:
+    whatever it quotes (a file name, an instance name, a key, a value, a component's
+    log) is escaped (``escape``) when the error is made."""
+
+    def __init__(self, *args):
+        if len(args) == 1 and isinstance(args[0], str):
+            args = (escape(args[0]),)
+        super().__init__(*args)
 
 
 class ComponentError(CosimError):
@@ -34,9 +69,20 @@ class ScenarioError(CosimError):
 
     def __init__(self, source: str | Path, field_name: str, reason: str):
         self.source, self.field, self.reason = str(source), field_name, reason
-        super().__init__(f"{source}: {field_name}: {reason}")
+        super().__init__(f"{source}: {field_name}: {reason}")  # the attributes keep the names as written
 
 
 class NotFoundError(CosimError):
     """A file the engine needs (an FMU, the native library, a scenario) is in none of
     the places it looks; the message lists them."""
+
+
+class PathError(CosimError):
+    """A path the user named cannot be used: the operating system refused it (its
+    errno's text and name: ``File name too long (ENAMETOOLONG)``), or it is not what it
+    should be (a folder where a file belongs). Names what the path was for, the path and
+    the reason (``userpaths``)."""
+
+    def __init__(self, path, reason: str, what: str = ""):
+        self.path, self.reason, self.what = path, reason, what
+        super().__init__(f"{what} {path}: {reason}" if what else f"{path}: {reason}")

@@ -17,6 +17,7 @@ from fmpy import calloc, free
 from .archive import EXTRACTIONS, model_description
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
+from .userpaths import input_file
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
@@ -32,9 +33,7 @@ class FmuComponent(Component):
     """
 
     def __init__(self, fmu_path: str | Path, name: str, *, logging: bool = False):
-        fmu_path = Path(fmu_path)
-        if not fmu_path.is_file():
-            raise FileNotFoundError(f"{name}: FMU {fmu_path} does not exist (build the FMUs with `make fmus`)")
+        fmu_path = input_file(Path(fmu_path), f"{name}: FMU", " (build the FMUs with `make fmus`)")
         self.name = name
         self.path = fmu_path
         self._fmu = None

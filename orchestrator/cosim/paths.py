@@ -38,10 +38,19 @@ def _places(env_value: str | None, cwd: str, relative: str) -> tuple[Path, ...]:
     return tuple(dict.fromkeys(p.resolve() for p in found))
 
 
+def _is(place: Path, kind: str) -> bool:
+    """``place.is_dir()`` / ``is_file()``, False for a path the OS refuses to look up
+    (a name too long in the environment variable, a loop): the error lists it."""
+    try:
+        return getattr(place, kind)()
+    except (OSError, ValueError):
+        return False
+
+
 def _first_dir(env: str, relative: str, what: str, hint: str) -> Path:
     places = _candidates(env, relative)
     for place in places:
-        if place.is_dir():
+        if _is(place, "is_dir"):
             return place
     raise NotFoundError(f"no {what} folder: looked in {', '.join(map(str, places))} "
                         f"(set {env}, or {hint})")
@@ -60,7 +69,7 @@ def fmu_search_note() -> str:
 def native_library() -> Path | None:
     """The C stepping loop, or None when it is not built (the Python loop is used)."""
     for place in _candidates(LIB_DIR_ENV, "build/lib"):
-        if (place / NATIVE_LIBRARY).is_file():
+        if _is(place / NATIVE_LIBRARY, "is_file"):
             return place / NATIVE_LIBRARY
     return None
 

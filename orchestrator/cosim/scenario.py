@@ -34,6 +34,7 @@ from . import extensions, paths
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
 from .schema import Table, load_toml
+from .userpaths import exists, file_problem, reason
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 ENGINE_TABLES = ("scenario", "instances", "wiring", "record")
@@ -188,13 +189,16 @@ def load(path: str | Path) -> Scenario:
 
 
 def resolve_path(path: str | Path) -> Path:
+    """`path`, or the file of that name in the scenario folder. A path the OS refuses to
+    look up (too long, a loop) stays as it is: opening it says why, in one line."""
     path = Path(path)
-    if not path.exists() and not path.is_absolute():  # a name in the scenario folder: EX4, paperB/proposed
+    if not exists(path) and not path.is_absolute() and path.name not in ("", ".", ".."):
+        # a name in the scenario folder: EX4, paperB/proposed
         try:
             candidate = paths.scenario_dir() / (path if path.suffix else path.with_name(path.name + ".toml"))
         except NotFoundError:
             return path
-        if candidate.exists():
+        if exists(candidate):
             return candidate
     return path
 
@@ -214,20 +218,28 @@ def list_scenarios() -> list[Path]:
 
 # ---------------------------------------------------------------------- validation
 def _fmu_path(src: Path, text: str, where: str) -> Path:
+    """The FMU file an instance names; any path that is no readable regular file (the
+    OS's reason included: a name too long, a loop) is a ScenarioError of its field."""
     path = Path(text)
-    if path.suffix != ".fmu":
+    by_name = path.suffix != ".fmu"
+    if by_name:
         try:
             folder = paths.fmu_dir()
         except NotFoundError as e:
             raise ScenarioError(src, where, f"FMU {text!r}: {e}") from None
         path = folder / f"{text}.fmu"
-        if not path.is_file():
-            raise ScenarioError(src, where, f"FMU {path} does not exist (build them with `make fmus`; "
-                                f"FMUs are looked for in {paths.fmu_search_note()})")
     elif not path.is_absolute():
-        path = (src.parent / path).resolve()
-    if not path.is_file():
-        raise ScenarioError(src, where, f"FMU {path} does not exist (check the path)")
+        try:
+            path = (src.parent / path).resolve()
+        except (OSError, RuntimeError, ValueError) as e:  # a symlink loop, a name too long
+            raise ScenarioError(src, where, f"FMU {path}: {reason(e)}") from None
+    problem = file_problem(path)
+    if problem == "does not exist":
+        hint = (f"build them with `make fmus`; FMUs are looked for in {paths.fmu_search_note()}" if by_name
+                else "check the path")
+        raise ScenarioError(src, where, f"FMU {path} does not exist ({hint})")
+    if problem is not None:
+        raise ScenarioError(src, where, f"FMU {path}: {problem}")
     return path
 
 

@@ -13,21 +13,26 @@ import tomllib
 from pathlib import Path
 
 from .errors import ScenarioError
+from .userpaths import file_problem, reason
 
 _MISSING = object()
 
 
 def load_toml(path: str | Path, what: str = "file") -> dict:
-    """Read a TOML file: the one file-loading helper. A missing file or bad TOML is a
-    ``ScenarioError`` naming the file (`what` says what it should have been)."""
+    """Read a TOML file: the one file-loading helper. A path that is no readable regular
+    file (missing, a folder, a FIFO, or refused by the OS: a name too long, a loop, no
+    permission) or bad TOML is a ``ScenarioError`` naming the file (`what` says what it
+    should have been)."""
     path = Path(path)
+    problem = file_problem(path)
+    if problem is not None:
+        problem = "is a folder, not a TOML file" if problem.startswith("is a folder") else problem
+        raise ScenarioError(path, "file", f"{problem} ({what})")
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
-    except FileNotFoundError:
-        raise ScenarioError(path, "file", f"does not exist ({what})") from None
-    except IsADirectoryError:
-        raise ScenarioError(path, "file", f"is a folder, not a TOML file ({what})") from None
+    except OSError as e:
+        raise ScenarioError(path, "file", f"cannot be read: {reason(e)} ({what})") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(path, "TOML", str(e)) from None
     except UnicodeDecodeError as e:
@@ -147,7 +152,11 @@ class Table:
         else:
             raise self.error(key, f"must be a path, got {value!r}")
         if not path.is_absolute():
-            path = (Path(self.source).parent / path).resolve()
-        if must_exist and not path.is_file():
-            raise self.error(key, f"{path} does not exist")
+            try:
+                path = (Path(self.source).parent / path).resolve()
+            except (OSError, RuntimeError, ValueError) as e:
+                raise self.error(key, f"{path}: {reason(e)}") from None
+        problem = file_problem(path) if must_exist else None
+        if problem is not None:
+            raise self.error(key, f"{path} {problem}")
         return path

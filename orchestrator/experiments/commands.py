@@ -19,7 +19,8 @@ class Reproduce(Command):
         parser.add_argument("--no-progress", action="store_true")
 
     def run(self, args):
-        from ..cosim import atomic_path
+        from ..cosim import atomic_path, escape, output_folder
+        output_folder(args.out, "--out", replaced=False)  # before the first run: the report goes there
         from .report import format_console
         from .reproduce import VARIANTS, reproduce
         report = args.out / "report.md"
@@ -45,5 +46,5 @@ class Reproduce(Command):
         else:
             with atomic_path(report) as tmp:
                 tmp.write_text("\n".join(sections))
-        print(f"report: {report} (metrics.json, figures and per-run results beside it)")
+        print(f"report: {escape(report)} (metrics.json, figures and per-run results beside it)")
         return 0

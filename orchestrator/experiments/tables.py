@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 from ..cosim import PortRef, Scenario, ScenarioError, Table, expand
 from ..cosim.scenario import resolve_path
+from ..cosim.userpaths import file_problem
 from .subjects import ROLE_MODES, Subjects
 
 ARM_KEYS = ("arm", "controller", "human", "estimator")
@@ -64,8 +65,9 @@ def parse(tables: dict[str, Table], scenario: Scenario) -> ExperimentTables:
         calibration = None
         if roles == "auto":
             calibration = resolve_path(scenario.source.parent / sub.string("calibration"))
-            if not calibration.is_file():
-                raise sub.error("calibration", f"{calibration} does not exist")
+            problem = file_problem(calibration)
+            if problem is not None:
+                raise sub.error("calibration", f"{calibration} {problem}")
         ctime = sub.number("calibration_time", positive=True) if "calibration_time" in sub else None
         subjects = Subjects(group, roles, tuple(humans), calibration, ctime)
     return ExperimentTables(subjects, arms, target)

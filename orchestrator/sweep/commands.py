@@ -31,17 +31,19 @@ class Sweep(Command):
         parser.add_argument("--no-progress", action="store_true")
 
     def run(self, args):
+        from ..cosim import escape
         from .run import run_sweep
         from .spec import expand, load_spec
         spec = load_spec(args.spec)
         if args.check:
             plan = expand(spec)
-            print(f"{args.spec}: {len(plan.runs)} runs, all valid ({', '.join(spec.label_names) or 'no axes'})")
+            print(f"{escape(args.spec)}: {len(plan.runs)} runs, all valid "
+                  f"({escape(', '.join(spec.label_names) or 'no axes')})")
             return 0
         outcome = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                             progress=not args.no_progress, ship=True if args.ship else None,
                             runs_per_task=args.runs_per_task)
-        print(f"{outcome.ran} runs done ({outcome.failed} failed), {outcome.skipped} kept from before; "
-              f"table {outcome.folder / 'runs.parquet'}, metadata {outcome.folder / 'sweep.json'}"
-              + (f", figures {', '.join(p.name for p in outcome.figures)}" if outcome.figures else ""))
+        print(escape(f"{outcome.ran} runs done ({outcome.failed} failed), {outcome.skipped} kept from before; "
+                     f"table {outcome.folder / 'runs.parquet'}, metadata {outcome.folder / 'sweep.json'}"
+                     + (f", figures {', '.join(p.name for p in outcome.figures)}" if outcome.figures else "")))
         return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..cosim import CosimError, parse, require_simulation, run_scenario
+from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder, parse, require_simulation, run_scenario
 from ..cosim.execution import save
 from . import figures, table
 from .engine import Cluster, batch_size
@@ -60,7 +60,7 @@ def _regime(name: str):
 
 
 def one_line(e: BaseException) -> str:
-    text = " ".join(str(e).split())
+    text = escape(" ".join(str(e).split()))
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
@@ -89,6 +89,24 @@ def run_task(task: Task):
     out.update(duration=time.perf_counter() - t0, worker=worker_name(),
                finished=datetime.now(timezone.utc).isoformat(timespec="milliseconds"))
     return out, (result if task.record else None)
+
+
+def results_folder(out: Path | None, spec: Spec) -> Path:
+    """The sweep's folder (`out`, or ``results/sweeps/<name>``), made and probed before
+    anything else: a table, its metadata or the traces' folder that could not be
+    written is refused now, not after the runs."""
+    what = "--out" if out is not None else "results folder"
+    if out is None and (spec.name in (".", "..") or any(c in spec.name for c in "/\\\0")):
+        raise ScenarioError(spec.source, "sweep.name", f"{spec.name!r} cannot name the results folder "
+                            "results/sweeps/<name> (one name: no /, not . or ..); give --out")
+    folder = output_folder(Path(out) if out is not None else RESULTS / spec.name, what, replaced=False)
+    for name, writes in ((table.TABLE, "its table"), (table.METADATA, "its metadata")):
+        if (folder / name).is_dir():
+            raise PathError(folder / name, f"is a folder; the sweep writes {writes} there", what)
+    traces = folder / "runs"
+    if traces.exists() and not traces.is_dir():
+        raise PathError(traces, "is not a folder; the sweep writes its traces there", what)
+    return folder
 
 
 def row_of(run: RunSpec, outcome: dict, spec: Spec) -> dict:
@@ -146,8 +164,8 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
     if runs_per_task is not None and runs_per_task < 1:
         raise CosimError(f"--runs-per-task must be at least 1, got {runs_per_task}")
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
+    folder = results_folder(out, spec)
     plan = expand(spec)
-    folder = Path(out) if out is not None else RESULTS / spec.name
     results = table.ResultsTable(folder, spec.label_names, label_types(spec))
     if resume:
         kept, dropped = results.load({r.key for r in plan.runs})
@@ -166,12 +184,12 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
             cluster.wait_for_workers(1)  # the runs per task count the workers there are
             info = cluster.describe()
             batch = runs_per_task or batch_size(len(todo), info["workers"])
-            echo(f"sweep {spec.name}: {len(todo)} runs to do ({len(plan.runs)} in the matrix) on "
+            echo(f"sweep {escape(spec.name)}: {len(todo)} runs to do ({len(plan.runs)} in the matrix) on "
                  f"{'a local cluster' if info['local'] else info['scheduler']} with {info['workers']} workers; "
                  f"dashboard {info['dashboard'] or 'not available'}")
             meta["cluster"] = {**info, "runs_per_task": batch}
             results.write_metadata(meta)
-            bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="run", disable=not progress,
+            bar = tqdm(total=len(todo), desc=f"sweep {escape(spec.name)}", unit="run", disable=not progress,
                        dynamic_ncols=True)
             try:
                 for i, result in cluster.map(run_task, [task_of(r) for r in todo],
@@ -196,7 +214,7 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
                 bar.close()
                 results.write()
     else:
-        echo(f"sweep {spec.name}: all {len(plan.runs)} runs are done already")
+        echo(f"sweep {escape(spec.name)}: all {len(plan.runs)} runs are done already")
         results.write()
     meta["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
     meta["status"] = {"ok": sum(1 for r in results.rows.values() if r.get("status") == "ok"), "error": failed}
