@@ -2,12 +2,14 @@
 an --out under a file, a loop, a folder where a file belongs, a FIFO, a NUL. The CLI's
 contract: exit 2 with one line that names what the path is for, the path and the
 reason, before any work (a run that would take minutes is refused at once), never a
-traceback. Also: control characters in echoed names are escaped."""
+traceback. Also: a killed run's partial folder is removed by the next, and control
+characters in echoed names are escaped."""
 from __future__ import annotations
 
 import errno
 import os
 import re
+import signal
 import subprocess
 import sys
 import textwrap
@@ -19,6 +21,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from conftest import ROOT, fmu_path
 from orchestrator.cli import main
+from orchestrator.cosim import userpaths
 
 LONG = "n" * 300                      # above NAME_MAX (255) on every Linux file system
 QUICK = ["--set", "scenario.stop_time=0.05"]
@@ -232,6 +235,48 @@ def test_through_the_real_process_no_traceback_reaches_the_user(tmp_path):
         lines = [line for line in proc.stderr.strip().splitlines() if "Warning" not in line
                  and "commands = sorted" not in line]
         assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+
+
+# ---------------------------------------------------------------------- minor: stale partial folders
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_partial_folders_of_dead_processes_are_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "r"
+    dead = tmp_path / f".r.partial-{_dead_pid()}@{userpaths.HOST}-abcd1234"
+    alive = tmp_path / f".r.partial-{os.getppid()}@{userpaths.HOST}-abcd1234"   # pytest's parent lives
+    elsewhere = tmp_path / f".r.partial-{_dead_pid()}@000000-abcd1234"          # another machine's
+    unknown = tmp_path / ".r.partial-k3j4h5g6"                                     # the old naming: no PID
+    other = tmp_path / f".s.partial-{_dead_pid()}@{userpaths.HOST}-abcd1234"     # another folder's
+    for folder in (dead, alive, elsewhere, unknown, other):
+        folder.mkdir()
+        (folder / "results.csv").write_text("half")
+    assert main(["run", "EX1", *QUICK, "--no-progress", "--out", str(out)]) == 0
+    assert not dead.exists() and alive.exists() and elsewhere.exists() and unknown.exists() and other.exists()
+    assert (out / "results.csv").is_file()
+
+
+def test_a_run_killed_while_it_publishes_leaves_a_partial_folder_the_next_run_removes(tmp_path):
+    """SIGKILL runs no cleanup: the folder the run was filling stays, named with its PID."""
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", "EX1", "--no-progress", "--out", str(out),
+                             "--set", "scenario.stop_time=120"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while not any(any(p.iterdir()) for p in tmp_path.glob(".r.partial-*")):  # its results being written
+            assert proc.poll() is None and time.monotonic() < deadline, "the run ended before it was caught"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    left = list(tmp_path.glob(".r.partial-*"))
+    assert [p.name.startswith(f".r.partial-{proc.pid}@{userpaths.HOST}-") for p in left] == [True]
+    assert main(["run", "EX1", *QUICK, "--no-progress", "--out", str(out)]) == 0
+    assert not list(tmp_path.glob(".r.partial-*")) and (out / "results.csv").is_file()
 
 
 # ---------------------------------------------------------------------- minor: control characters escaped

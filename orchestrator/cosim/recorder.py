@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .paths import SOURCE_TREE
+from .userpaths import partial_prefix, remove_stale_partials
 
 
 @contextmanager
@@ -38,10 +39,13 @@ def atomic_path(path: Path):
 def fresh_folder(path: Path):
     """Yield a new empty folder beside `path`; on success it replaces `path` whole (a
     directory rename), so a reader never sees one run's results beside another's files;
-    on failure or interruption it is removed and `path` is left as it was."""
+    on failure or interruption it is removed and `path` is left as it was. The folder is
+    named ``.NAME.partial-PID@HOST-XXXXXXXX``: those that a killed process (SIGKILL runs
+    no cleanup) left beside `path` are removed here, by the next run."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.partial-"))
+    remove_stale_partials(path)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=partial_prefix(path)))
     try:
         yield tmp
     except BaseException:
