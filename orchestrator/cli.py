@@ -5,7 +5,8 @@ plug-ins register by entry point (the papers' ``reproduce``, the CAN bridge's ``
 Errors are one line naming what is wrong, with exit code 2: every ``CosimError``, and
 every refusal of the operating system (an ``OSError`` with an errno: a path too long,
 not a folder, no permission, a full disk) that no command caught first, as the path
-and the reason. Control characters in them are escaped (``errors.escape``)."""
+and the reason. Once a command's scenario has loaded, its errors name the scenario
+file. Control characters in them are escaped (``errors.escape``)."""
 from __future__ import annotations
 
 import argparse
@@ -59,7 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     except (CosimError, OSError) as e:
         if isinstance(e, OSError) and e.errno is None and not isinstance(e, FileNotFoundError):
             raise  # raised by the program itself, not the OS: a bug, with its traceback
-        print(f"exo-cosim: error: {escape(_message(e))}", file=sys.stderr)
+        text = escape(_message(e))
+        source = getattr(args, "_scenario_source", None)  # set once the command's scenario loaded
+        if source is not None and escape(source) not in text:
+            text = f"{escape(source)}: {text}"  # e.g. a component's error: it names its instance, not the file
+        print(f"exo-cosim: error: {text}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"

@@ -106,7 +106,7 @@ def test_each_instance_hears_its_own_fmus_messages(capsys, tmp_path):
     """fmpy's native logger proxy is global: the messages went to the last instance made."""
     msg = one_line_error(capsys, ["run", "EX2", "--no-progress", "--out", str(tmp_path / "r"),
                                   "--set", "instances.arm_a.parameters.hand_mass=0"])
-    assert msg.startswith("exo-cosim: error: arm_a:")
+    assert msg.startswith(f"exo-cosim: error: {ROOT / 'scenarios' / 'EX2.toml'}: arm_a:")  # the file, then who
     err = capsys.readouterr().err
     system_error = None
     try:

@@ -2,8 +2,9 @@
 an --out under a file, a loop, a folder where a file belongs, a FIFO, a NUL. The CLI's
 contract: exit 2 with one line that names what the path is for, the path and the
 reason, before any work (a run that would take minutes is refused at once), never a
-traceback. Also: a killed run's partial folder is removed by the next, and control
-characters in echoed names are escaped."""
+traceback. Also: a killed run's partial folder is removed by the next, an error after
+the scenario loaded names the scenario file, and control characters in echoed names
+are escaped."""
 from __future__ import annotations
 
 import errno
@@ -277,6 +278,23 @@ def test_a_run_killed_while_it_publishes_leaves_a_partial_folder_the_next_run_re
     assert [p.name.startswith(f".r.partial-{proc.pid}@{userpaths.HOST}-") for p in left] == [True]
     assert main(["run", "EX1", *QUICK, "--no-progress", "--out", str(out)]) == 0
     assert not list(tmp_path.glob(".r.partial-*")) and (out / "results.csv").is_file()
+
+
+# ---------------------------------------------------------------------- minor: the scenario file is named
+@pytest.mark.parametrize("override, says", [
+    ("instances.arm_a.parameters.hand_mass=0", "arm_a: fmi2GetReal at t = 0 s"),
+    ("instances.human_a.parameters.visual_delay=1.5", "human_a:"),
+], ids=["component", "component-bound"])
+def test_an_error_after_the_scenario_loaded_names_the_scenario_file(capsys, tmp_path, override, says):
+    line = error_line(capsys, ["run", "EX1", "--no-progress", *QUICK, "--out", str(tmp_path / "r"), "--set", override])
+    assert line.startswith(f"exo-cosim: error: {ROOT / 'scenarios' / 'EX1.toml'}: ") and says in line, line
+
+
+def test_an_archive_error_names_the_scenario_file_and_the_fmu(capsys, tmp_path):
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("not a zip")
+    line = error_line(capsys, ["export-ssp", "EX1", str(tmp_path / "x.ssp"), "--set", f"instances.arm_a.fmu={bad}"])
+    assert line.startswith(f"exo-cosim: error: {ROOT / 'scenarios' / 'EX1.toml'}: ") and f"{bad}: not an FMU" in line
 
 
 # ---------------------------------------------------------------------- minor: control characters escaped

@@ -7,7 +7,8 @@ options that extensions add (e.g. ``--group``).
 
 Every path a command is given is checked before any work (``userpaths``): an output's
 folder is made and probed up front, so ``--out /dev/null/x`` or a name longer than the
-file system allows is one line at once, not a traceback after the run."""
+file system allows is one line at once, not a traceback after the run. An error after
+the scenario loaded names the scenario file (the CLI prefixes it, ``load_scenario``)."""
 from __future__ import annotations
 
 import argparse
@@ -71,6 +72,7 @@ def parse_override(text: str, flag: str = "--set") -> tuple[str, object]:
 def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
     """The scenario of `args` with its overrides (``--set`` and the extensions' options)."""
     scenario = scenarios.load(args.scenario)
+    args._scenario_source = scenario.source  # the CLI names it in any later error
     overrides = dict(parse_override(t) for t in getattr(args, "overrides", []))
     for ext in extensions.EXTENSIONS.all().values():
         ext_overrides = getattr(ext, "overrides", None)
