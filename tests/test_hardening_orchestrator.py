@@ -77,6 +77,97 @@ def test_an_archive_that_expands_past_the_limit_is_refused_from_its_headers(monk
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*"))) == before
 
 
+@pytest.mark.parametrize("rename, has", [
+    (lambda n: None if n.startswith("binaries/") else n, "it has no binaries/ folder"),
+    (lambda n: n.replace("linux64", "win64"), "it has binaries for win64 only"),
+    (lambda n: n.replace("target.so", "other.so"), "binaries/linux64/ holds other.so"),
+], ids=["none", "other-platform", "other-name"])
+def test_an_fmu_without_this_platforms_binary_is_one_line_naming_the_folders(capsys, monkeypatch, tmp_path, rename,
+                                                                            has):
+    """fmpy's "Cannot find shared library" was a traceback, after the extraction."""
+    extractions = own_tmp(monkeypatch, tmp_path)
+    bad = tmp_path / "nobin.fmu"
+    with zipfile.ZipFile(fmu_path("target")) as zin, zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            if rename(info.filename) is not None:
+                zout.writestr(rename(info.filename), zin.read(info))
+    msg = one_line_error(capsys, ["describe", str(bad)])
+    assert f"{bad}: no binary for this platform (linux64): expected binaries/linux64/target.so; {has}" in msg
+    assert "`fmpy compile` builds one" in msg  # our FMUs carry their sources
+    msg = one_line_error(capsys, ["run", "EX1", "--no-progress", "--out", str(tmp_path / "r"),
+                                  "--set", f"instances.target.fmu={bad}"])
+    assert "EX1.toml: " in msg and "no binary for this platform" in msg
+    assert not list(extractions.iterdir())  # nothing extracted, or all of it removed
+
+
+def own_tmp(monkeypatch, tmp_path) -> Path:
+    """A temporary folder of this test's own for the extractions (the machine's /tmp is
+    shared with other processes that extract FMUs)."""
+    folder = tmp_path / "tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    return folder
+
+
+def _understated(src: Path, dst: Path, member: str, size: int) -> Path:
+    """A copy of `src` whose `member`'s headers (local and central) say it is `size`
+    bytes uncompressed, fewer than it is."""
+    data = bytearray(src.read_bytes())
+    with zipfile.ZipFile(src) as z:
+        info = z.getinfo(member)
+    data[info.header_offset + 22:info.header_offset + 26] = size.to_bytes(4, "little")     # local header
+    name, at = member.encode(), 0
+    while True:  # its central directory entry
+        at = data.index(b"PK\x01\x02", at)
+        n = int.from_bytes(data[at + 28:at + 30], "little")
+        if data[at + 46:at + 46 + n] == name:
+            break
+        at += 4
+    data[at + 24:at + 28] = size.to_bytes(4, "little")
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_a_member_whose_header_understates_its_size_is_an_archive_error_and_stays_bounded(capsys, monkeypatch,
+                                                                                          tmp_path):
+    """"Bad CRC-32" was a zipfile.BadZipFile traceback. The member is read to the size its
+    header gives and no further (4 MiB of zeros whose header says 1 kB: 1 kB written)."""
+    big = rebuilt(fmu_path("target"), tmp_path / "big.fmu", add={"resources/zeros": bytes(4 << 20)})
+    bad = _understated(big, tmp_path / "crc.fmu", "resources/zeros", 1000)
+    written = []
+    real_rmtree = archive.shutil.rmtree
+
+    def measured(folder, *a, **kw):  # the extraction folder's size, as it is removed
+        written.append(sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file()))
+        return real_rmtree(folder, *a, **kw)
+    monkeypatch.setattr(archive.shutil, "rmtree", measured)
+    extractions = own_tmp(monkeypatch, tmp_path)
+    msg = one_line_error(capsys, ["describe", str(bad)])
+    assert f"{bad}: member 'resources/zeros' is corrupt: Bad CRC-32 for file 'resources/zeros'" in msg
+    assert written and written[0] < 1 << 20  # the target FMU's files and 1000 of the 4 MiB
+    assert not list(extractions.iterdir())
+
+
+def test_corrupt_deflate_data_is_an_archive_error(capsys, tmp_path):
+    bad = rebuilt(fmu_path("target"), tmp_path / "zlib.fmu", add={"resources/noise": os.urandom(1 << 16)})
+    data = bytearray(bad.read_bytes())
+    with zipfile.ZipFile(bad) as z:
+        info = z.getinfo("binaries/linux64/target.so")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    data[start:start + 64] = bytes(range(64))  # the deflate stream's first bytes, garbage
+    bad.write_bytes(bytes(data))
+    msg = one_line_error(capsys, ["describe", str(bad)])
+    assert f"{bad}: member 'binaries/linux64/target.so' is corrupt:" in msg
+
+
+def test_a_model_identifier_that_is_not_a_c_identifier_is_refused(capsys, tmp_path):
+    """It names the binary's file: '../../x' would load a library from outside the FMU."""
+    bad = rebuilt(fmu_path("target"), tmp_path / "mid.fmu", replace={
+        "modelDescription.xml": lambda d: d.replace(b'modelIdentifier="target"', b'modelIdentifier="../../x"')})
+    msg = one_line_error(capsys, ["describe", str(bad)])
+    assert "the model identifier '../../x' is not a C identifier" in msg
+
+
 def test_instances_of_one_fmu_share_one_extraction_removed_with_the_last(tmp_path):
     own = tmp_path / "exo_arm.fmu"  # a copy no other test holds open
     shutil.copyfile(fmu_path("exo_arm"), own)

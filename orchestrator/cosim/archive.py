@@ -6,7 +6,14 @@ Checks, each a one-line ``ArchiveError`` naming the file:
 - it is a zip archive, with a ``modelDescription.xml`` that parses;
 - no member has an absolute path, a ``..`` part or is a symbolic link (zip slip);
 - the uncompressed total, from the archive's headers, stays under ``MAX_UNCOMPRESSED``
-  (a 2 MB archive that expands to 2 GiB is refused before one byte is written).
+  (a 2 MB archive that expands to 2 GiB is refused before one byte is written);
+- before an instance is made, it has the binary for this platform
+  (``binaries/linux64/<modelIdentifier>.so``; the message names the platform folders it
+  has), and its model identifier is a C identifier (it names that file);
+- extraction reads each member to the size its header gives, no further, so a member
+  whose header understates its size stays bounded; its data then fails the CRC check,
+  and that, or any other corrupt member (zlib's errors, a truncated archive, an
+  unknown compression method, an encrypted member), is an ``ArchiveError`` naming it.
 """
 from __future__ import annotations
 
@@ -15,15 +22,24 @@ import os
 import shutil
 import stat
 import tempfile
+import re
 import threading
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 
+import fmpy
 from fmpy import read_model_description
 
 from .errors import CosimError
+from .userpaths import reason
 
 MAX_UNCOMPRESSED = 512 * 2**20  # bytes: our FMUs are under 1 MB; a model with large tables fits
+# what a corrupt member raises while it is read: a bad CRC or a truncated archive (BadZipFile,
+# EOFError), bad deflate data (zlib.error), an unknown method (NotImplementedError), a
+# password (RuntimeError), a bad header (ValueError)
+CORRUPT = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError)
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 class ArchiveError(CosimError):
@@ -38,7 +54,9 @@ def check(path: Path) -> int:
     except zipfile.BadZipFile:
         raise ArchiveError(f"{path}: not an FMU (not a zip archive)") from None
     except OSError as e:
-        raise ArchiveError(f"{path}: cannot read: {e.strerror or e}") from None
+        raise ArchiveError(f"{path}: cannot read: {reason(e)}") from None
+    except CORRUPT as e:
+        raise ArchiveError(f"{path}: not a readable zip archive: {reason(e)}") from None
     total = 0
     names = set()
     for info in infos:
@@ -67,6 +85,48 @@ def model_description(path: Path):
             from None
 
 
+def require_binary(path: Path, model_identifier: str) -> str:
+    """The member of this platform's binary, or an ArchiveError that says which platform
+    folder is expected and which the archive has."""
+    if not isinstance(model_identifier, str) or not _IDENTIFIER.fullmatch(model_identifier):
+        raise ArchiveError(f"{path}: modelDescription.xml: the model identifier {model_identifier!r} is not a C "
+                           "identifier (it names the binary's file)")
+    folder = f"binaries/{fmpy.platform}"
+    member = f"{folder}/{model_identifier}{fmpy.sharedLibraryExtension}"
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [i.filename.replace("\\", "/") for i in z.infolist() if not i.is_dir()]
+    except (OSError, *CORRUPT) as e:
+        raise ArchiveError(f"{path}: cannot read: {reason(e)}") from None
+    if member in names:
+        return member
+    in_folder = [n[len(folder) + 1:] for n in names if n.startswith(folder + "/")]
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+    if in_folder:
+        has = f"{folder}/ holds {', '.join(in_folder)}"
+    elif platforms:
+        has = f"it has binaries for {', '.join(platforms)} only"
+    else:
+        has = "it has no binaries/ folder"
+    sources = any(n.startswith("sources/") for n in names)
+    raise ArchiveError(f"{path}: no binary for this platform ({fmpy.platform}): expected {member}; {has}"
+                       + ("; it carries its sources: `fmpy compile` builds one" if sources else ""))
+
+
+def _extract(path: Path, folder: str) -> None:
+    """Every member of the checked archive at `path` into `folder`, one at a time, so
+    that a corrupt one is named."""
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            try:
+                z.extract(info, folder)
+            except CORRUPT as e:
+                raise ArchiveError(f"{path}: member {info.filename!r} is corrupt: {reason(e)}") from None
+            except OSError as e:
+                raise ArchiveError(f"{path}: member {info.filename!r} cannot be extracted to {folder}: "
+                                   f"{reason(e)}") from None
+
+
 class _Extractions:
     """Extracted archives by (path, size, mtime), with a count of their users."""
 
@@ -83,8 +143,7 @@ class _Extractions:
                 check(path)
                 folder = tempfile.mkdtemp(prefix="exo_cosim_fmu_")
                 try:
-                    with zipfile.ZipFile(path) as z:
-                        z.extractall(folder)
+                    _extract(path, folder)
                 except BaseException:
                     shutil.rmtree(folder, ignore_errors=True)
                     raise

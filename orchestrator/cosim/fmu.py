@@ -14,7 +14,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
-from .archive import EXTRACTIONS, model_description
+from .archive import EXTRACTIONS, model_description, require_binary
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
 from .userpaths import input_file
@@ -41,6 +41,7 @@ class FmuComponent(Component):
         self.model_description = model_description(fmu_path)
         if self.model_description.coSimulation is None:
             raise ComponentError(name, "load", None, f"{fmu_path} has no co-simulation interface")
+        require_binary(fmu_path, self.model_description.coSimulation.modelIdentifier)
         self.guid = self.model_description.guid
         self._vars = {v.name: v for v in self.model_description.modelVariables}
         self.messages: list[str] = []
