@@ -9,6 +9,7 @@ that raise ``ScenarioError`` naming the file and the dotted field.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -16,13 +17,17 @@ from .errors import ScenarioError
 from .userpaths import file_problem, reason
 
 _MISSING = object()
+# The largest TOML file read: our files are under 10 kB, and tomllib parses ~1.7 MB/s here, so a
+# file at the limit is read in about half a second (a 200,000-value sweep axis is 1.8 MB)
+MAX_TOML_BYTES = 2**20
 
 
 def load_toml(path: str | Path, what: str = "file") -> dict:
     """Read a TOML file: the one file-loading helper. A path that is no readable regular
     file (missing, a folder, a FIFO, or refused by the OS: a name too long, a loop, no
     permission) or bad TOML is a ``ScenarioError`` naming the file (`what` says what it
-    should have been)."""
+    should have been), and so is a file above ``MAX_TOML_BYTES``, refused before it is
+    parsed."""
     path = Path(path)
     problem = file_problem(path)
     if problem is not None:
@@ -30,6 +35,11 @@ def load_toml(path: str | Path, what: str = "file") -> dict:
         raise ScenarioError(path, "file", f"{problem} ({what})")
     try:
         with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size > MAX_TOML_BYTES:
+                raise ScenarioError(path, "file", f"{size / 2**20:.1f} MiB, above the limit of "
+                                    f"{MAX_TOML_BYTES / 2**20:.0f} MiB for a TOML file "
+                                    "(orchestrator.cosim.schema.MAX_TOML_BYTES)")
             return tomllib.load(f)
     except OSError as e:
         raise ScenarioError(path, "file", f"cannot be read: {reason(e)} ({what})") from None

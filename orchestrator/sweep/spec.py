@@ -32,7 +32,10 @@ A PATH is a dotted path into the scenario table (``scenario.stop_time``,
 ``instances.NAME.parameters.PARAMETER`` the parameter name may itself hold dots
 (``joint.viscous``), and NAME may be a glob (``ctrl_*``: every matching instance).
 
-The matrix is scenario x axes x Monte Carlo samples x replicates. Every run is
+The matrix is scenario x axes x Monte Carlo samples x replicates. Its size is the
+product of those counts, computed from the file before anything is expanded, and a
+matrix above ``MAX_RUNS`` runs, or an axis of more than ``MAX_AXIS_VALUES`` values, is
+refused at once (docs/sweeps.md says why these numbers). Every run is
 resolved (regime, then [set], axes, draws, seeds, then the designed gains) and checked
 by the engine as ``exo-cosim run`` would check it, on the FMUs' declared ports, without
 instantiating or stepping anything. Any error is a ``ScenarioError`` naming this file
@@ -66,6 +69,14 @@ COLUMNS = ("run", "key", "scenario", "sample", "replicate", "seed", "status", "e
 METRIC_ROOTS = ("mean", "arms")
 HUMAN_FMU = "human_hand"
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# The largest matrix, and the most values of one axis (docs/sweeps.md, "Limits"). On this
+# machine the matrix takes ~2 ms and ~9 kB a run to expand and check (20,000 runs: ~45 s
+# and ~200 MB before the first run), a table row ~3 kB in memory, and a rewrite of the
+# table (once a second while runs finish) ~10 us a row: 0.2 s at 20,000 rows, 2 s at
+# 10^5, when it would take the client all the time. The figures visit every row once
+# per value of an axis: 1,000 values x 20,000 rows stays a few seconds.
+MAX_RUNS = 20_000
+MAX_AXIS_VALUES = 1_000
 
 
 # ---------------------------------------------------------------------- the parsed file
@@ -232,7 +243,7 @@ def load_spec(path: str | Path) -> Spec:
     if "monte_carlo" in top:
         mc = top.table("monte_carlo")
         mc.only("samples", "seed", "sorted", "draws", "seeds")
-        samples = mc.integer("samples", lo=1, hi=10_000_000)
+        samples = mc.integer("samples", lo=1, hi=MAX_RUNS)
         mc_seed = mc.integer("seed", lo=0, hi=2**63 - 1)
         table = mc.table("draws", required=True)
         if not table.value:
@@ -246,11 +257,12 @@ def load_spec(path: str | Path) -> Spec:
     if "replicates" in top:
         rep = top.table("replicates")
         rep.only("count", "seeds")
-        replicates = rep.integer("count", lo=1, hi=1_000_000)
+        replicates = rep.integer("count", lo=1, hi=MAX_RUNS)
         replicate_seeds = _seeds(rep.table("seeds", required=True))
         if not replicate_seeds:
             raise rep.error("seeds", "no seed paths: replicates differ only by their seeds")
 
+    _check_size(path, head, scenarios, axes, samples, replicates)
     spec = Spec(path, name, description, scenarios, regime, design_gains, record, fixed, tuple(axes), samples,
                 mc_seed, tuple(draws), sorted_draws, sample_seeds, replicates, replicate_seeds, (), copy.deepcopy(raw))
     figures_raw = raw.get("figures", [])
@@ -259,6 +271,28 @@ def load_spec(path: str | Path) -> Spec:
     figures = tuple(_figure(Table(item, path, f"figures[{i}]"), spec) for i, item in enumerate(figures_raw))
     _check_conflicts(spec)
     return replace(spec, figures=figures)
+
+
+def matrix_size(scenarios, axes, samples: int, replicates: int) -> int:
+    """The number of runs: scenarios x the axes' values x samples x replicates."""
+    return math.prod([len(scenarios), *(len(a.values) for a in axes), max(samples, 1), max(replicates, 1)])
+
+
+def _check_size(path: Path, head: Table, scenarios, axes, samples: int, replicates: int) -> None:
+    """Refuse a matrix above MAX_RUNS from its factors, before anything is expanded; the
+    field named is the largest factor's."""
+    total = matrix_size(scenarios, axes, samples, replicates)
+    if total <= MAX_RUNS:
+        return
+    factors = [(len(scenarios), head.field("scenario"), "scenarios")]
+    factors += [(len(a.values), f"{a.field}.values", f"values of {a.name}") for a in axes]
+    factors += [(samples, "monte_carlo.samples", "samples")] if samples else []
+    factors += [(replicates, "replicates.count", "replicates")] if replicates else []
+    shown = " x ".join(f"{n:,} {what}" for n, _, what in factors if n > 1) or "1"
+    largest = max(factors, key=lambda f: f[0])[1]
+    raise ScenarioError(path, largest, f"the matrix would have {total:,} runs ({shown}), above the limit of "
+                        f"{MAX_RUNS:,} (orchestrator.sweep.spec.MAX_RUNS, docs/sweeps.md); split it into "
+                        "several sweeps")
 
 
 def _scenario_path(spec_file: Path, text: str, where: str) -> Path:
@@ -297,6 +331,9 @@ def _axis(t: Table, seen: set) -> Axis:
     t.only("name", "values", "path", "zip", "linear")
     name = _name(t, "name", t.string("name"), seen)
     values = t.value.get("values")
+    if isinstance(values, list) and len(values) > MAX_AXIS_VALUES:  # before any check that visits them
+        raise t.error("values", f"{len(values):,} values, above the limit of {MAX_AXIS_VALUES:,} for one axis "
+                      "(orchestrator.sweep.spec.MAX_AXIS_VALUES, docs/sweeps.md)")
     if not (isinstance(values, list) and values and all(isinstance(v, (bool, int, float, str)) for v in values)):
         raise t.error("values", f"must be a non-empty list of numbers, strings or booleans, got {values!r}")
     kinds = {type(v) if not isinstance(v, (int, float)) or isinstance(v, bool) else float for v in values}
