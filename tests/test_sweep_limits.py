@@ -1,5 +1,6 @@
 """Sweeps within bounds, without a cluster: a matrix above the limit, or an axis above
-its own, is refused from the file's counts before anything is expanded, and fast. Each
+its own, is refused from the file's counts before anything is expanded, and fast; and a
+figure's metric is checked by --check against the metrics the runs will record. Each
 refusal: exit 2, one line naming the file, the field and the reason, no traceback."""
 from __future__ import annotations
 
@@ -9,11 +10,26 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator import experiments
 from orchestrator.cli import main
-from orchestrator.sweep import spec as sweep_spec
-from orchestrator.sweep.spec import MAX_AXIS_VALUES, MAX_RUNS, load_spec
+from orchestrator.cosim import load
+from orchestrator.sweep import spec as sweep_spec, table
+from orchestrator.sweep.spec import MAX_AXIS_VALUES, MAX_RUNS, expand, load_spec
 
 FAST = 2.0  # s: every refusal below is measured at a few to a few hundred ms here, 10x under this
+SMALL = """
+[sweep]
+name = "small"
+scenario = "EX1"
+[set]
+"scenario.stop_time" = 0.05
+[[axes]]
+name = "r"
+path = "instances.ctrl_a.parameters.r"
+values = [0.02, 0.03]
+"""
+
+
 @pytest.fixture(scope="module", autouse=True)
 def warm():
     """The first command of a process loads the plug-ins and the modules they import
@@ -113,3 +129,27 @@ def test_a_200000_value_axis_is_refused_fast(capsys, tmp_path):
                            f"values = [{values(200_000, step=1e-7)}]\n")
     line, took = timed(capsys, ["sweep", str(path), "--check"])
     assert took < FAST and f"{path}: file: " in line and "above the limit of 1 MiB for a TOML file" in line
+
+
+# ---------------------------------------------------------------------- figures against the metrics
+def test_check_refuses_a_figure_metric_no_run_records(capsys, tmp_path):
+    """On main, --check passed it and the sweep failed after all its runs."""
+    path = write(tmp_path, SMALL + "[[figures]]\nmetric = 'mean.L2_ee'\nx = 'r'\n")
+    line = error_line(capsys, ["sweep", str(path), "--check"])
+    assert f"{path}: figures[0].metric: 'mean.L2_ee' is not a metric the runs record (did you mean mean.L2_e" in line
+
+
+def test_check_passes_a_figure_metric_the_runs_record(capsys, tmp_path):
+    path = write(tmp_path, SMALL + "[[figures]]\nmetric = 'arms.b.barrier_violations'\nx = 'r'\n")
+    assert main(["sweep", str(path), "--check"]) == 0
+    assert "2 runs, all valid (r; figure metrics checked)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("scenario", ["EX2", "paperB/proposed"])
+def test_the_metrics_known_before_the_runs_are_those_a_run_records(tmp_path, scenario):
+    """The stand-in evaluation gives the same columns as a real run (here 0.2 s)."""
+    path = write(tmp_path, f"[sweep]\nscenario = '{scenario}'\n[set]\n'scenario.stop_time' = 0.2\n")
+    plan = expand(load_spec(path))
+    run = plan.runs[0]
+    real = experiments.run(load(run.source).with_overrides({"scenario.stop_time": 0.2}), progress=False)
+    assert plan.metrics is not None and set(plan.metrics) == set(table.flatten(real.metrics))

@@ -37,8 +37,9 @@ class Sweep(Command):
         spec = load_spec(args.spec)
         if args.check:
             plan = expand(spec)
+            metrics = "figure metrics checked" if plan.metrics is not None else "figure metrics known after the runs"
             print(f"{escape(args.spec)}: {len(plan.runs)} runs, all valid "
-                  f"({escape(', '.join(spec.label_names) or 'no axes')})")
+                  f"({escape(', '.join(spec.label_names) or 'no axes')}; {metrics})")
             return 0
         outcome = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                             progress=not args.no_progress, ship=True if args.ship else None,

@@ -38,30 +38,37 @@ matrix above ``MAX_RUNS`` runs, or an axis of more than ``MAX_AXIS_VALUES`` valu
 refused at once (docs/sweeps.md says why these numbers). Every run is
 resolved (regime, then [set], axes, draws, seeds, then the designed gains) and checked
 by the engine as ``exo-cosim run`` would check it, on the FMUs' declared ports, without
-instantiating or stepping anything. Any error is a ``ScenarioError`` naming this file
-and the field that caused it.
+instantiating or stepping anything. A figure's metric must be one the runs will record:
+each active extension evaluates a stand-in trace of zeros shaped as the run's recorded
+signals, and the names it returns are the table's metric columns. Any error is a
+``ScenarioError`` naming this file and the field that caused it.
 """
 from __future__ import annotations
 
 import copy
+import difflib
 import fnmatch
 import hashlib
 import itertools
 import json
 import math
 import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import experiments
-from ..cosim import Component, FmuComponent, Scenario, ScenarioError, Table, build, git_revision, load, load_toml
+from ..cosim import (Component, FmuComponent, Scenario, ScenarioError, Table, Trace, build, git_revision, load,
+                     load_toml, record_list)
+from ..cosim import expand as port_names
 from ..cosim.extensions import active
 from ..cosim.fmu import start_values
 from ..cosim.scenario import resolve_path
 from ..experiments.regimes import NOMINAL, paper_regime
 from . import gains
+from .table import flatten
 
 REGIMES = ("nominal", "paper")
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "sd"), "lognormal": ("median", "sigma")}
@@ -192,6 +199,7 @@ class Plan:
     runs: list[RunSpec]
     revision: str
     fmus: dict                          # FMU name -> {"path", "guid", "sha256"}
+    metrics: tuple[str, ...] | None = None  # the metric columns the runs will have; None: unknown until they ran
 
 
 # ---------------------------------------------------------------------- loading
@@ -597,7 +605,7 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
         bases.append(regime.apply(base))
     _check_bounds(spec, bases[0], fmus)
     record = spec.record
-    runs, seen, profiles = [], {}, _Profiles()
+    runs, seen, profiles, metrics = [], {}, _Profiles(), _Metrics(fmus)
     grid = [range(len(a.values)) for a in spec.axes]
     samples = range(spec.samples) if spec.samples else [None]
     reps = range(spec.replicates) if spec.replicates else [None]
@@ -612,6 +620,7 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
                     guids = {n: fmus.info(i.fmu)[1] for n, i in scenario.instances.items() if i.backend == "fmu"}
                     prepared = profiles.get(scenario, regime)
                     _validate(spec, scenario, fmus, overrides, labels, index, prepared)
+                    metrics.add(scenario)
                     key = run_key(scenario.raw, regime.name, guids, revision,
                                   None if prepared is None else prepared.parameters)
                     if key in seen:
@@ -624,7 +633,65 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
                     index += 1
     if isinstance(record, tuple) and record and max(record) >= len(runs):
         raise ScenarioError(spec.source, "sweep.record", f"run {max(record)} does not exist (runs 0-{len(runs) - 1})")
-    return Plan(spec, runs, revision, fmus.catalogue())
+    plan = Plan(spec, runs, revision, fmus.catalogue(), metrics.names())
+    _check_figures(spec, plan.metrics)
+    return plan
+
+
+class _Metrics:
+    """The metric columns the runs will have: what each active extension's ``evaluate``
+    returns for a stand-in trace of zeros, shaped as the run's recorded signals (on the
+    FMUs' declared ports), once per scenario file, extension tables and FMUs. Unknown
+    (None) if an extension cannot evaluate the stand-in: then only the runs tell."""
+
+    ROWS = 3001  # a few seconds at 1 kHz: the indices' windows (the last 2 s, after the first second) are not empty
+
+    def __init__(self, fmus: "_Fmus"):
+        self.fmus = fmus
+        self._seen: set[str] = set()
+        self._names: dict[str, None] = {}
+        self.unknown = False
+
+    def add(self, scenario: Scenario) -> None:
+        if self.unknown:
+            return
+        key = canonical([str(scenario.source), scenario.step_size,
+                         {n: str(i.fmu) for n, i in scenario.instances.items()},
+                         {k: v for k, v in scenario.raw.items() if k not in ("scenario", "instances")}])
+        if key in self._seen:
+            return
+        self._seen.add(key)
+        try:
+            columns = []
+            for ref in record_list(scenario):
+                name, _, port = ref.partition(".")
+                columns += [f"{name}.{p}" for p in port_names(self.fmus.info(scenario.instances[name].fmu)[0], port)]
+            rows = min(scenario.steps + 1, self.ROWS)
+            trace = Trace(columns, np.zeros((rows, len(columns))), scenario.step_size, [], "")
+            values: dict = {}
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                for ext in active(scenario):
+                    values.update(ext.evaluate(scenario, trace))
+        except Exception:  # an extension that needs a real trace: its figures are checked after the runs
+            self.unknown = True
+            return
+        self._names.update(dict.fromkeys(flatten(values)))
+
+    def names(self) -> tuple[str, ...] | None:
+        return None if self.unknown else tuple(self._names)
+
+
+def _check_figures(spec: Spec, metrics: tuple[str, ...] | None) -> None:
+    if metrics is None:
+        return
+    for fig in spec.figures:
+        if fig.metric not in metrics:
+            near = difflib.get_close_matches(fig.metric, metrics, n=3)
+            hint = f"did you mean {', '.join(near)}? " if near else ""
+            shown = ", ".join(metrics[:6]) + (", ..." if len(metrics) > 6 else "")
+            raise ScenarioError(spec.source, f"{fig.field}.metric", f"{fig.metric!r} is not a metric the runs record "
+                                f"({hint}they record {len(metrics)}: {shown})")
 
 
 def _draw_table(spec: Spec) -> dict[str, np.ndarray]:
