@@ -1,19 +1,27 @@
 """Sweeps within bounds, without a cluster: a matrix above the limit, or an axis above
-its own, is refused from the file's counts before anything is expanded, and fast; and a
-figure's metric is checked by --check against the metrics the runs will record. Each
+its own, is refused from the file's counts before anything is expanded, and fast; a
+figure's metric is checked by --check against the metrics the runs will record; and
+--resume trusts a table only after checking it whole, before any cluster starts. Each
 refusal: exit 2, one line naming the file, the field and the reason, no traceback."""
 from __future__ import annotations
 
+import json
+import math
+import os
 import textwrap
 import time
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from orchestrator import experiments
 from orchestrator.cli import main
 from orchestrator.cosim import load
-from orchestrator.sweep import spec as sweep_spec, table
+from orchestrator.sweep import run as sweep_run, spec as sweep_spec, table
+from orchestrator.sweep.run import label_types, row_of
 from orchestrator.sweep.spec import MAX_AXIS_VALUES, MAX_RUNS, expand, load_spec
 
 FAST = 2.0  # s: every refusal below is measured at a few to a few hundred ms here, 10x under this
@@ -153,3 +161,168 @@ def test_the_metrics_known_before_the_runs_are_those_a_run_records(tmp_path, sce
     run = plan.runs[0]
     real = experiments.run(load(run.source).with_overrides({"scenario.stop_time": 0.2}), progress=False)
     assert plan.metrics is not None and set(plan.metrics) == set(table.flatten(real.metrics))
+
+
+# ---------------------------------------------------------------------- --resume
+@pytest.fixture
+def done(tmp_path, monkeypatch):
+    """A sweep of two runs whose table says both are done (no cluster may start)."""
+    def no_cluster(*a, **kw):
+        raise AssertionError("a cluster was started")
+    monkeypatch.setattr(sweep_run, "Cluster", no_cluster)
+    path = write(tmp_path, SMALL)
+    spec = load_spec(path)
+    plan = expand(spec)
+    out = tmp_path / "out"
+    results = table.ResultsTable(out, spec.label_names, label_types(spec))
+    for i, r in enumerate(plan.runs):
+        results.add(row_of(r, {"status": "ok", "error": None, "seed": "{}", "duration": 0.1, "worker": "w",
+                               "finished": "2025-01-01T00:00:00.000+00:00",
+                               "metrics": {"mean": {"L2_e": 0.001 * (i + 1)}, "arms": {"a": {"L2_e": 0.002}}}}, spec))
+    out.mkdir()
+    results.write()
+    results.write_metadata({"sweep": spec.name, "labels": spec.label_names})
+    return path, out, plan
+
+
+def resume(path: Path, out: Path) -> list[str]:
+    return ["sweep", str(path), "--resume", "--out", str(out), "--no-progress"]
+
+
+def test_a_whole_table_is_resumed(capsys, done):
+    path, out, _ = done
+    assert main(resume(path, out)) == 0
+    assert "resume: 2 of 2 runs already done" in capsys.readouterr().out
+
+
+def _truncate(p: Path):
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+
+
+def _flip(p: Path):
+    data = bytearray(p.read_bytes())
+    for i in range(8, len(data) // 2, 97):  # through the data pages (their CRCs), not the footer
+        data[i] ^= 0x10
+    p.write_bytes(bytes(data))
+
+
+def _symlink(p: Path):
+    real = p.with_name("real.parquet")
+    os.replace(p, real)
+    os.symlink(real.name, p)
+
+
+def _folder(p: Path):
+    p.unlink()
+    p.mkdir()
+
+
+@pytest.mark.parametrize("damage, reason", [
+    (_truncate, "not a readable Parquet table"),
+    (lambda p: p.write_bytes(b""), "is empty (0 bytes)"),
+    (lambda p: p.write_bytes(os.urandom(4096)), "not a readable Parquet table"),
+    (_flip, "not a readable Parquet table"),
+    (_symlink, "is a symbolic link"),
+], ids=["truncated", "empty", "random", "bit-flipped", "symlink"])
+def test_a_damaged_table_is_one_line_before_any_cluster(capsys, done, damage, reason):
+    path, out, _ = done
+    damage(out / table.TABLE)
+    line = error_line(capsys, resume(path, out))
+    assert f"{out / table.TABLE}: file: {reason}" in line and "run without --resume" in line, line
+
+
+def test_a_folder_in_place_of_the_table_is_refused_before_any_run_even_without_resume(capsys, done):
+    """On main it failed only when the table was first written, after all the runs."""
+    path, out, _ = done
+    _folder(out / table.TABLE)
+    line = error_line(capsys, ["sweep", str(path), "--out", str(out), "--no-progress"])
+    assert f"{out / table.TABLE}: is a folder; the sweep writes its table there" in line
+    assert f"{out / table.TABLE}: is a folder" in error_line(capsys, resume(path, out))
+
+
+def _rewrite(out: Path, change):
+    """The table read back, `change`d row by row (or whole), and written again."""
+    data = pq.read_table(out / table.TABLE)
+    rows = data.to_pylist()
+    change(rows)
+    pq.write_table(pa.Table.from_pylist(rows, schema=data.schema), out / table.TABLE)
+
+
+@pytest.mark.parametrize("change, field, reason", [
+    (lambda rows: rows[1].update({"mean.L2_e": math.nan}), "mean.L2_e", "run 1 is marked ok, but its value is nan"),
+    (lambda rows: rows[0].update({"arms.a.L2_e": math.inf}), "arms.a.L2_e", "run 0 is marked ok, but its value is inf"),
+    (lambda rows: rows[0].update({"duration": math.nan}), "duration", "run 0 is marked ok, but its duration is nan"),
+    (lambda rows: rows[0].update({"status": "fine"}), "status", "'fine' is not one of ok, error"),
+    (lambda rows: rows[1].update({"key": rows[0]["key"]}), "key", "is there twice"),
+    (lambda rows: rows[0].update({"key": "x" * 24}), "key", "is not a run key"),
+    (lambda rows: rows[0].update({"run": 1}), "run", "that run of the matrix has 0: the table was changed"),
+    (lambda rows: rows[0].update({"r": 0.5}), "r", "has 0.5, but that run of the matrix has 0.02"),
+], ids=["nan", "inf", "duration", "status", "duplicate-key", "bad-key", "run-index", "label"])
+def test_a_forged_row_is_refused_naming_the_column(capsys, done, change, field, reason):
+    path, out, _ = done
+    _rewrite(out, change)
+    line = error_line(capsys, resume(path, out))
+    assert f"{out / table.TABLE}: {field}: " in line and reason in line, line
+
+
+def test_a_row_of_another_revision_is_dropped_and_counted(capsys, done):
+    path, out, _ = done
+    _rewrite(out, lambda rows: rows[1].update({"key": "0" * 24}))
+    with pytest.raises(AssertionError, match="a cluster was started"):  # run 1 is to do again
+        main(resume(path, out))
+    assert "resume: 1 of 2 runs already done; 1 rows of another matrix or revision dropped" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("meta, reason", [
+    (None, "has no sweep.json beside it"),
+    ("{not json", "its sweep.json cannot be read"),
+    ({"sweep": "another", "labels": ["r"]}, "belongs to the sweep 'another' (sweep.json), not to 'small'"),
+    ({"sweep": "small", "labels": ["q"]}, "was written for the axes and draws ['q']"),
+], ids=["missing", "unreadable", "other-sweep", "other-axes"])
+def test_a_table_of_another_sweep_is_refused(capsys, done, meta, reason):
+    path, out, _ = done
+    if meta is None:
+        (out / table.METADATA).unlink()
+    else:
+        (out / table.METADATA).write_text(meta if isinstance(meta, str) else json.dumps(meta))
+    line = error_line(capsys, resume(path, out))
+    assert f"{out / table.TABLE}: file: {reason}" in line, line
+
+
+def test_a_column_of_the_wrong_type_is_refused(capsys, done):
+    path, out, _ = done
+    data = pq.read_table(out / table.TABLE)
+    i = data.schema.get_field_index("run")
+    pq.write_table(data.set_column(i, "run", pa.array([str(x) for x in data["run"].to_pylist()])), out / table.TABLE)
+    line = error_line(capsys, resume(path, out))
+    assert f"{out / table.TABLE}: run: is string, this sweep writes int64" in line
+
+
+def test_a_non_finite_metric_is_written_as_an_empty_cell():
+    assert table.flatten({"mean": {"a": math.nan, "b": math.inf, "c": 1.5, "d": None}}) == {
+        "mean.a": None, "mean.b": None, "mean.c": 1.5, "mean.d": None}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cut=st.one_of(st.none(), st.integers(0, 4000)), flips=st.lists(st.tuples(st.integers(0, 4000),
+                                                                                st.integers(1, 255)), max_size=4))
+def test_any_damage_to_the_table_is_exit_0_or_one_line(capsys, done, cut, flips):
+    """Truncated or bit-flipped anywhere: resumed (the damage missed what is read, and
+    every row is as written) or refused in one line, and never a cluster."""
+    path, out, _ = done
+    table_path = out / table.TABLE
+    original = table_path.read_bytes()
+    data = bytearray(original)
+    for at, bits in flips:
+        if at < len(data):
+            data[at] ^= bits
+    if cut is not None:
+        data = data[:cut]
+    table_path.write_bytes(bytes(data))
+    try:
+        code = main(resume(path, out))
+        err = [line for line in capsys.readouterr().err.strip().splitlines()
+               if "UserWarning" not in line and "commands = sorted" not in line]
+        assert (code == 0 and not err) or (code == 2 and len(err) == 1 and err[0].startswith("exo-cosim: error:")), err
+    finally:
+        table_path.write_bytes(original)

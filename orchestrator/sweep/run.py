@@ -25,7 +25,7 @@ from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder,
 from ..cosim.execution import save
 from . import figures, table
 from .engine import Cluster, batch_size
-from .spec import Plan, RunSpec, Spec, canonical, expand, load_spec
+from .spec import MAX_RUNS, Plan, RunSpec, Spec, canonical, expand, load_spec
 from .worker import POOL, check_setup, local_folder, worker_name
 
 RESULTS = Path("results") / "sweeps"
@@ -109,6 +109,14 @@ def results_folder(out: Path | None, spec: Spec) -> Path:
     return folder
 
 
+def expected_row(run: RunSpec, spec: Spec) -> dict:
+    """What a table's row of `run` must hold besides its key (``table.load``)."""
+    row = {"run": run.index, "scenario": run.scenario}
+    row.update({name: run.labels.get(name) for name in spec.label_names if name != "scenario"})
+    row.update({name: run.labels.get(name) for name in ("sample", "replicate")})
+    return row
+
+
 def row_of(run: RunSpec, outcome: dict, spec: Spec) -> dict:
     row = {"run": run.index, "key": run.key, "scenario": run.scenario}
     for name in spec.label_names:
@@ -165,10 +173,11 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
         raise CosimError(f"--runs-per-task must be at least 1, got {runs_per_task}")
     spec = spec if isinstance(spec, Spec) else load_spec(spec)
     folder = results_folder(out, spec)
-    plan = expand(spec)
     results = table.ResultsTable(folder, spec.label_names, label_types(spec))
+    previous = results.read_previous(spec.name, max_rows=MAX_RUNS) if resume else []  # before the matrix
+    plan = expand(spec)
     if resume:
-        kept, dropped = results.load({r.key for r in plan.runs})
+        kept, dropped = results.load(previous, {r.key: expected_row(r, spec) for r in plan.runs})
         echo(f"resume: {kept} of {len(plan.runs)} runs already done" +
              (f"; {dropped} rows of another matrix or revision dropped" if dropped else ""))
     todo = [r for r in plan.runs if r.key not in results.rows]
