@@ -25,9 +25,11 @@ COMMON_DEPS := $(wildcard $(COMMON_DIR)/*.c $(COMMON_DIR)/*.h $(COMMON_DIR)/fmug
 # the generator: a package in fmus/common (python -m fmugen)
 FMUGEN := PYTHONPATH=$(COMMON_DIR) $(PY) -m fmugen
 
-# Every FMU as variant:folder. One folder may build several variants. The one list:
-# tests/conftest.py reads it through `make -s print-variants`.
-FMU_VARIANTS := exo_arm:exo_arm exo_arm5:exo_arm exo_dual:exo_arm human_hand:human_hand target:target intention_estimator:intention_estimator blf_controller:blf_controller blf_dual:blf_controller
+# Every FMU as variant:folder: each folder with a variables.toml, and the variants its
+# [variants] table names (one folder may build several), read by the generator so that the
+# tables are the one list; tests/conftest.py reads it through `make -s print-variants`.
+FMU_FOLDERS := $(patsubst fmus/%/variables.toml,%,$(sort $(wildcard fmus/*/variables.toml)))
+FMU_VARIANTS := $(foreach f,$(FMU_FOLDERS),$(addsuffix :$(f),$(shell PYTHONPATH=$(COMMON_DIR) $(PYTHON) -m fmugen variants fmus/$(f)/variables.toml)))
 variant = $(word 1,$(subst :, ,$(1)))
 folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))

@@ -20,7 +20,7 @@ import fmugen  # noqa: E402,F401  (re-exported to the tests)
 
 
 def _fmu_variants() -> dict[str, str]:
-    """variant -> folder, in build order, from the Makefile's FMU_VARIANTS (the one list)."""
+    """variant -> folder, from the Makefile's FMU_VARIANTS (made from the variable tables)."""
     # a make running this conftest (make test) must not hand its jobserver or flags down
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     proc = subprocess.run(["make", "-s", "--no-print-directory", "print-variants"], cwd=ROOT, env=env,
