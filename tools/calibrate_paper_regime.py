@@ -31,8 +31,9 @@ from orchestrator.cosim import atomic_path, load, load_toml  # noqa: E402
 from orchestrator.cosim.fmu import start_values  # noqa: E402
 from orchestrator.experiments.regimes import Regime, paper_regime  # noqa: E402
 from orchestrator.experiments.report import PAPER_TABLE_IV  # noqa: E402
+from orchestrator.experiments.subjects import subject_groups  # noqa: E402
 
-GROUPS = (1, 2, 3)
+GROUPS = subject_groups()
 TOLERANCE = 0.10  # the issue's bound on each group's EX1 against Table IV
 
 
@@ -116,7 +117,7 @@ def render(regime: Regime, value: float, errors: dict, history: list, default: t
         f"# Calibrated: {knob['fmu']}.{knob['parameter']} (both axes alike), bisection on its logarithm in "
         f"[{cal['lo']}, {cal['hi']}],",
         f"# {cal['iterations']} steps, to the paper's EX1 average over groups "
-        f"({sum(PAPER_TABLE_IV[f'group{g}']['EX1'] for g in GROUPS) / 3 * 1e3:.2f} mm).",
+        f"({sum(PAPER_TABLE_IV[f'group{g}']['EX1'] for g in GROUPS) / len(GROUPS) * 1e3:.2f} mm).",
         "# Steps: " + ", ".join(f"{v:.3g} -> {e * 1e3:.1f} mm" for v, e in history),
         f"# Result: {knob['parameter']} = {value:g}; EX1 L2[e] per group, ours / paper A Table IV (mm):",
         "#   " + ", ".join(f"{g} {errors[g] * 1e3:.2f} / {PAPER_TABLE_IV[g]['EX1'] * 1e3:.2f}" for g in errors),

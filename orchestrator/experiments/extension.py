@@ -12,6 +12,7 @@ from pathlib import Path
 from ..cosim import CosimError, Extension, Preparation, RunResult, Scenario, Trace
 from . import experiment, tables
 from .figures import run_figure
+from .subjects import subject_groups, subjects_file
 
 
 class PaperExperiments(Extension):
@@ -46,11 +47,14 @@ class PaperExperiments(Extension):
 
     # options of every command that loads a scenario
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--group", type=int, choices=(1, 2, 3), help="the subject group (overrides the file)")
+        parser.add_argument("--group", type=int, help="the subject group of subjects.toml (overrides the file)")
 
     def overrides(self, args: argparse.Namespace, scenario: Scenario) -> dict:
         if getattr(args, "group", None) is None:
             return {}
         if experiment.tables_of(scenario).subjects is None:
             raise CosimError(f"{scenario.source}: --group needs a [subjects] table in the scenario")
+        if args.group not in subject_groups():  # read when asked: the profiles live in the scenario folder
+            raise CosimError(f"--group {args.group}: {subjects_file()} has the groups "
+                             f"{', '.join(map(str, subject_groups()))}")
         return {"subjects.group": args.group}

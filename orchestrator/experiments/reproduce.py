@@ -22,8 +22,8 @@ from .experiment import Variant, paper_data, subjects_of
 from .figures import bar_figure
 from .regimes import NOMINAL, Regime, all_regimes
 from .report import EXPERIMENTS, PAPER_TABLE_III, report
+from .subjects import subject_groups
 
-GROUPS = (1, 2, 3)
 VARIANTS = Variant.all(paper_data("paper_a"))
 
 
@@ -58,7 +58,7 @@ def run_tables(tables: list, *, progress: bool, cluster=None, workers: int | Non
     jobs, places = [], []
     for t, (variant, regime, out_dir) in enumerate(tables):
         for ex in EXPERIMENTS:
-            for g in GROUPS:
+            for g in subject_groups():
                 keep = out_dir is not None and g == 1
                 jobs.append(Job(ex, g, variant, regime, keep))
                 places.append((t, ex, g, Path(out_dir) / "runs" / ex if keep else None))

@@ -41,6 +41,12 @@ def load_subjects(path: Path | None = None) -> dict[str, dict]:
     return table["subjects"]
 
 
+def subject_groups(subjects: dict | None = None) -> tuple[int, ...]:
+    """The groups of the subject profiles (paper A's three pairs: 1, 2, 3), in order."""
+    subjects = subjects or load_subjects()
+    return tuple(sorted({s["group"] for s in subjects.values()}))
+
+
 def group_pair(group: int, subjects: dict | None = None) -> list[str]:
     """The two subjects of a group, in file order."""
     subjects = subjects or load_subjects()
