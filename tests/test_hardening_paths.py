@@ -40,6 +40,19 @@ values = [0.02, 0.03]
 """
 
 
+# every command that writes, each with a long job if anything ran (OUT: the output path)
+WRITING_COMMANDS = [
+    ["run", "EX1", *SLOW, "--no-progress", "--out", "OUT"],
+    ["simulate", "FMU", "--stop-time", "2000", "--no-progress", "--out", "OUT"],
+    ["reproduce", "--no-progress", "--out", "OUT"],
+    ["sweep", "SWEEP", "--no-progress", "--out", "OUT"],
+    ["hil", "EX2_hil", "--arm", "--simulate", *SLOW, "--no-progress", "--out", "OUT"],
+    ["export-ssp", "EX1", "OUT.ssp"],
+    ["export-fmu", "EX1", "OUT.fmu"],
+]
+WRITING_IDS = ["run", "simulate", "reproduce", "sweep", "hil", "export-ssp", "export-fmu"]
+
+
 def error_line(capsys, args, exit_code=2) -> str:
     """main(args) exits with `exit_code` and writes exactly one line, the error."""
     assert main(args) == exit_code
@@ -73,15 +86,7 @@ def test_an_input_name_too_long_is_one_line_naming_it_and_the_reason(capsys, tmp
     assert "File name too long (ENAMETOOLONG)" in line and LONG in line, line
 
 
-@pytest.mark.parametrize("args", [
-    ["run", "EX1", *SLOW, "--no-progress", "--out", "OUT"],
-    ["simulate", "FMU", "--stop-time", "2000", "--no-progress", "--out", "OUT"],
-    ["reproduce", "--no-progress", "--out", "OUT"],
-    ["sweep", "SWEEP", "--no-progress", "--out", "OUT"],
-    ["hil", "EX2_hil", "--arm", "--simulate", *SLOW, "--no-progress", "--out", "OUT"],
-    ["export-ssp", "EX1", "OUT.ssp"],
-    ["export-fmu", "EX1", "OUT.fmu"],
-], ids=["run", "simulate", "reproduce", "sweep", "hil", "export-ssp", "export-fmu"])
+@pytest.mark.parametrize("args", WRITING_COMMANDS, ids=WRITING_IDS)
 def test_an_output_name_too_long_is_refused_before_any_work(capsys, tmp_path, args):
     out = tmp_path / LONG
     args = [str(out) + a[3:] if a.startswith("OUT") else str(fmu_path("exo_arm")) if a == "FMU" else
@@ -100,15 +105,7 @@ def test_an_out_name_that_fits_but_whose_partial_folder_does_not_is_refused(caps
 
 
 # ---------------------------------------------------------------------- item 5: outputs the OS refuses
-@pytest.mark.parametrize("args", [
-    ["run", "EX1", *SLOW, "--no-progress", "--out", "OUT"],
-    ["simulate", "FMU", "--stop-time", "2000", "--no-progress", "--out", "OUT"],
-    ["reproduce", "--no-progress", "--out", "OUT"],
-    ["sweep", "SWEEP", "--no-progress", "--out", "OUT"],
-    ["hil", "EX2_hil", "--arm", "--simulate", *SLOW, "--no-progress", "--out", "OUT"],
-    ["export-ssp", "EX1", "OUT.ssp"],
-    ["export-fmu", "EX1", "OUT.fmu"],
-], ids=["run", "simulate", "reproduce", "sweep", "hil", "export-ssp", "export-fmu"])
+@pytest.mark.parametrize("args", WRITING_COMMANDS, ids=WRITING_IDS)
 def test_an_out_under_a_file_is_refused_before_any_work(capsys, tmp_path, args):
     """``--out /dev/null/x`` ran the whole simulation, then failed with FileExistsError."""
     blocker = tmp_path / "a_file"
