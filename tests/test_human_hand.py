@@ -75,7 +75,7 @@ def test_the_lqr_solve_is_the_analytic_butterworth_design_within_the_libraries_s
     [w^3, 2 w^2, 2 w] (Butterworth, radius w); the FMU's K_p, K_v are those over the strength."""
     from orchestrator.sweep import gains
     w = gains.pole_radius(**subject)
-    s = subject.get("strength", 1.0)
+    s = subject.get("strength", gains.reference()["strength"])
     analytic = np.array([w**3 / s, 2 * w**2 / s, 2 * w])
     np.testing.assert_allclose(gains.unrounded_design(**subject)[0], analytic, rtol=LQR_SPREAD_RTOL, atol=0)
     np.testing.assert_allclose(gains.design(**subject)[0], analytic, rtol=10.0 ** -(gains.DESIGN_DIGITS - 1), atol=0)

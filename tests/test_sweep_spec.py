@@ -158,8 +158,8 @@ def test_a_drawn_subject_gets_the_lqr_gains_of_its_mass_weakness_and_delay(tmp_p
     # solved by python-control directly, has the designed closed loop
     A, _ = gains.error_dynamics()
     B = np.array([[0.0], [0.0], [s / m]])
-    omega = gains.OMEGA * min(1.0, gains.REFERENCE["visual_delay"] / delay)  # the delay's bandwidth limit
-    effort = np.array([[1.0 / gains.REFERENCE["design_mass"] ** 2]])
+    omega = gains.OMEGA * min(1.0, gains.reference()["visual_delay"] / delay)  # the delay's bandwidth limit
+    effort = np.array([[1.0 / gains.reference()["design_mass"] ** 2]])
     _, _, direct = control.lqr(A, B, np.diag([omega**6, 0.0, 0.0]), effort)
     _, designed = gains.design(mass=m, strength=s, delay=delay)
     np.testing.assert_allclose(np.sort_complex(direct), np.sort_complex(designed), rtol=1e-6)

@@ -33,8 +33,7 @@ from functools import lru_cache
 import numpy as np
 
 OMEGA = 12.0                                                          # rad/s, the reference's pole radius
-REFERENCE = {"design_mass": 4.0, "strength": 1.0, "visual_delay": 0.12}  # the FMU's defaults
-DEPENDS_ON = tuple(REFERENCE)                                         # the human_hand parameters the design reads
+DEPENDS_ON = ("design_mass", "strength", "visual_delay")             # the human_hand parameters the design reads
 GAINS = ("K_p", "K_v", "K_a")
 # The design's gains are kept to 12 significant digits. LAPACK's rounding (through
 # python-control's Riccati solve) moves them in the last bits from one version of scipy,
@@ -52,19 +51,38 @@ def error_dynamics() -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def pole_radius(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"],
-                strength: float = REFERENCE["strength"], delay: float = REFERENCE["visual_delay"]) -> float:
+@lru_cache(maxsize=1)
+def reference() -> dict[str, float]:
+    """The reference subject: the human_hand FMU's own defaults of DEPENDS_ON, read from the
+    built FMU's model description (4 kg, strength 1, 0.12 s), never copied here."""
+    from ..cosim.fmu import start_values
+    from ..cosim.paths import fmu_dir
+
+    fmu = fmu_dir() / "human_hand.fmu"
+    return {name: float(start_values(fmu, name)) for name in DEPENDS_ON}
+
+
+def _subject(mass, strength, delay) -> tuple[float, float, float]:
+    """A subject's (mass, strength, delay), the reference's where not given."""
+    ref = reference()
+    return (ref["design_mass"] if mass is None else mass, ref["strength"] if strength is None else strength,
+            ref["visual_delay"] if delay is None else delay)
+
+
+def pole_radius(omega: float = OMEGA, *, mass: float | None = None, strength: float | None = None,
+                delay: float | None = None) -> float:
     """The closed-loop pole radius of a subject, rad/s (module docstring)."""
+    mass, strength, delay = _subject(mass, strength, delay)
     if not (mass > 0 and strength > 0 and delay >= 0):
         raise ValueError(f"a designed subject needs mass > 0, strength > 0 and delay >= 0; got mass = {mass}, "
                          f"strength = {strength}, delay = {delay}")
-    m0, d0 = REFERENCE["design_mass"], REFERENCE["visual_delay"]
+    m0, d0 = reference()["design_mass"], reference()["visual_delay"]
     delay_factor = 1.0 if delay <= d0 else d0 / delay
     return omega * (m0 * strength / mass) ** (1.0 / 3.0) * delay_factor
 
 
-def design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"], strength: float = REFERENCE["strength"],
-           delay: float = REFERENCE["visual_delay"]) -> tuple[np.ndarray, np.ndarray]:
+def design(omega: float = OMEGA, *, mass: float | None = None, strength: float | None = None,
+           delay: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """LQR gains of the ``human_hand`` FMU for one subject.
 
     Parameters
@@ -83,12 +101,12 @@ def design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"], stre
     return np.array([significant(x, DESIGN_DIGITS) for x in K]), poles
 
 
-def unrounded_design(omega: float = OMEGA, *, mass: float = REFERENCE["design_mass"],
-                     strength: float = REFERENCE["strength"],
-                     delay: float = REFERENCE["visual_delay"]) -> tuple[np.ndarray, np.ndarray]:
+def unrounded_design(omega: float = OMEGA, *, mass: float | None = None, strength: float | None = None,
+                     delay: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``design``'s gains as the Riccati solve gives them, before rounding, and the poles."""
     import control
 
+    mass, strength, delay = _subject(mass, strength, delay)
     radius = pole_radius(omega, mass=mass, strength=strength, delay=delay)
     A, B = error_dynamics()
     k, _, poles = control.lqr(A, B, np.diag([radius**6, 0.0, 0.0]), np.array([[1.0]]))
@@ -104,7 +122,7 @@ def significant(x: float, digits: int) -> float:
 def subject_gains(parameters: dict) -> dict[str, float]:
     """{K_p, K_v, K_a} for a subject given by its human_hand parameters (missing ones at
     the FMU's defaults)."""
-    values = tuple(float(parameters.get(name, REFERENCE[name])) for name in DEPENDS_ON)
+    values = tuple(float(parameters.get(name, reference()[name])) for name in DEPENDS_ON)
     return dict(_designed(values))
 
 
