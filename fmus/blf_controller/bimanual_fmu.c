@@ -63,27 +63,23 @@ static void inputs(const Instance *c, double t, BimanualInputs *in)
  * Returns the BIM_* reason (the state's latched one first). */
 static int evaluate(Instance *c, double t, double h, BimanualState *next, BimanualOut *out)
 {
-    BimanualParams p;
     BimanualInputs in;
     BimanualState trial = S(law);
     int why;
     memset(out, 0, sizeof *out);
-    params(c, &p);
     inputs(c, t, &in);
-    why = V(mode) == MODE_IMPEDANCE ? bimanual_impedance(&p, V(B_d), V(K_d), &in, out)
-                                    : bimanual_law(&p, &trial, &in, h, out); /* in safe mode too: e1, e2 are reported */
+    why = V(mode) == MODE_IMPEDANCE ? bimanual_impedance(&S(p), V(B_d), V(K_d), &in, out)
+                                    : bimanual_law(&S(p), &trial, &in, h, out); /* in safe mode too: e1, e2 are reported */
     if (next) *next = trial;
     return S(safe) ? S(safe) : why;
 }
 
 static void enter_safe_mode(Instance *c, int why, double t, const BimanualOut *o, int at_start)
 {
-    BimanualParams p;
     char e2[96] = "|e2| not computed";
-    params(c, &p);
     if (why == BIM_E2_OUTSIDE)
         snprintf(e2, sizeof e2, "|e2| = %g rad/s against its bound %g", hypot(o->e2[0], o->e2[1]),
-                 bimanual_e2_bound(&p));
+                 bimanual_e2_bound(&S(p)));
     S(safe) = why;
     LOG_WARNING(c, "bimanual law stopped at t = %g: %s (|e1| = %g m against epsilon = %g; %s)%s; safe mode from "
                 "now on: joint damping only", t, REASON[why], hypot(o->e1[0], o->e1[1]), V(epsilon), e2,
@@ -111,6 +107,7 @@ fmi2Status model_initialize(Instance *c)
 {
     BimanualOut o;
     int why;
+    params(c, &S(p));
     bimanual_reset(&S(law));
     S(safe) = 0;
     why = evaluate(c, fmu_time(c), V(solver_step), NULL, &o);
@@ -184,5 +181,20 @@ fmi2Status model_validate_state(Instance *c, int initialized)
                                          "must be 0 or 1"));
     return fmu_worst(st, fmu_state_require(c, S(safe) >= BIM_OK && S(safe) <= BIM_SINGULAR_J1, "safe",
                                            "is not a BIM_* reason"));
+}
+
+/* The law's constants: gains, bounds and rates of the parameters (of order one in SI). */
+static const FmuDerivedField DERIVED[] = {
+    FMU_DERIVED_REAL(p.K1, 1.0), FMU_DERIVED_REAL(p.K2, 1.0), FMU_DERIVED_REAL(p.eps, 1.0),
+    FMU_DERIVED_REAL(p.rho, 1.0), FMU_DERIVED_REAL(p.lambda_max, 1.0), FMU_DERIVED_REAL(p.lambda_min, 1.0),
+    FMU_DERIVED_REAL(p.Gamma, 1.0), FMU_DERIVED_REAL(p.omega0, 1.0), FMU_DERIVED_REAL(p.sigma0, 1.0),
+    FMU_DERIVED_REAL(p.Kf, 1.0), FMU_DERIVED_REAL(p.lambda_d, 1.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    params(c, &S(p));
+    return fmi2OK;
 }
 #endif

@@ -292,6 +292,9 @@ static void compute(const Instance *c, Control *o, double t)
     command(c, o);
 }
 
+/* The barrier constant k_d = K_i (r_safe^2 - r^2)^N, derived at initialization. */
+static double barrier(const Instance *c) { return V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N)); }
+
 fmi2Status model_validate(Instance *c)
 {
     fmi2Status st = fmi2OK;
@@ -313,7 +316,7 @@ fmi2Status model_validate(Instance *c)
     st = fmu_worst(st, fmu_require(c, V(rho) > 0.0, VR_rho, "must be > 0"));
     st = fmu_worst(st, fmu_require(c, V(omega_a) > 0.0, VR_omega_a, "must be > 0 (eq. (29) divides by it)"));
     if (st <= fmi2Warning) {
-        double kd = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
+        double kd = barrier(c);
         /* V1 takes the logarithm of k_d^2 over max(k_d^2 - P^2, 1e-30 k_d^2): both must be normal */
         st = fmu_worst(st, fmu_require(c, kd > 0.0 && isfinite(kd * kd) && 1e-30 * (kd * kd) >= DBL_MIN, VR_K_i,
                                        "gives a barrier k_d = K_i (r_safe^2 - r^2)^N outside [1.5e-139, 1.3e154], "
@@ -327,7 +330,7 @@ fmi2Status model_initialize(Instance *c)
     memcpy(S(theta), V(theta0), sizeof S(theta));
     memcpy(S(theta_f), V(theta_friction0), sizeof S(theta_f));
     memset(S(c_hat), 0, sizeof S(c_hat)); /* zero after fmi2Reset too: a restored state cannot leave others */
-    S(k_d) = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
+    S(k_d) = barrier(c);
     return fmi2OK;
 }
 
@@ -400,18 +403,25 @@ void model_update_outputs(Instance *c)
     memcpy(V(theta_friction_hat), S(theta_f), sizeof S(theta_f));
 }
 
-/* A restored state: finite estimates and, past initialization, the barrier k_d that
- * the parameters give. */
+/* A restored state: finite estimates (that k_d is the parameters' barrier is
+ * model_derive_state's). */
 fmi2Status model_validate_state(Instance *c, int initialized)
 {
-    double kd;
     fmi2Status st = fmu_state_finite(c, S(theta), K, "theta");
+    (void)initialized;
     st = fmu_worst(st, fmu_state_finite(c, S(c_hat), 4, "c_hat"));
     st = fmu_worst(st, fmu_state_finite(c, S(theta_f), 2, "theta_f"));
-    st = fmu_worst(st, fmu_state_finite(c, &S(k_d), 1, "k_d"));
-    if (!initialized || st > fmi2Warning) return st;
-    kd = V(K_i) * pow(V(r_safe) * V(r_safe) - V(r) * V(r), V(N));
-    return fmu_state_require(c, fabs(S(k_d) - kd) <= 1e-12 * kd, "k_d",
-                             "is not the barrier K_i (r_safe^2 - r^2)^N of the parameters");
+    return fmu_worst(st, fmu_state_finite(c, &S(k_d), 1, "k_d"));
+}
+
+/* The barrier K_i (r_safe^2 - r^2)^N: relative only, it may be as small as 1.5e-139. */
+static const FmuDerivedField DERIVED[] = {FMU_DERIVED_REAL(k_d, 0.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = 1;
+    S(k_d) = barrier(c);
+    return fmi2OK;
 }
 #endif

@@ -9,6 +9,7 @@
 #include "bimanual.h"
 
 typedef struct {
+    BimanualParams p;    /* the law's constants, taken from the parameters at initialization */
     BimanualState law;   /* c_hat and the previous sample's vartheta_1 */
     int safe;            /* 0 while the law runs, else the latched BIM_* reason */
 } ModelState;

@@ -610,7 +610,8 @@ fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[],
 /* ------------------------------------------------------------------ FMU state */
 /* A restored state is checked whole before any of it is taken: the glue's own fields
  * against each other, every variable against its declared bounds, the parameters by
- * model_validate (past initialization) and the ModelState by model_validate_state. */
+ * model_validate (past initialization), the ModelState by model_validate_state and,
+ * past initialization, its derived fields by model_derive_state (check_derived). */
 static fmi2Status check_variables(Instance *t)
 {
     fmi2ValueReference vr;
@@ -646,6 +647,47 @@ static fmi2Status check_variables(Instance *t)
     }
     return fmi2OK;
 }
+
+#if MODEL_FMU_STATE
+/* Past initialization, the derived fields of t's ModelState against what
+ * model_derive_state computes again from t's parameters (fmu_glue.h). */
+static fmi2Status check_derived(Instance *t)
+{
+    Instance *d = (Instance *)t->cb.allocateMemory(1, sizeof *d);
+    const FmuDerivedField *fields = NULL;
+    size_t n = 0, f, k;
+    fmi2Status st;
+    if (!d) return fmu_state_require(t, 0, "model state", "cannot be checked: out of memory");
+    memcpy(d, t, sizeof *d);
+    st = model_derive_state(d, &fields, &n);
+    for (f = 0; f < n && st <= fmi2Warning; f++) {
+        const FmuDerivedField *fd = &fields[f];
+        const char *have = (const char *)&t->core.s + fd->offset, *want = (const char *)&d->core.s + fd->offset;
+        for (k = 0; k < fd->count && st <= fmi2Warning; k++) {
+            char name[96], why[200];
+            int same;
+            if (fd->is_int) {
+                int a, b;
+                memcpy(&a, have + k * sizeof a, sizeof a);
+                memcpy(&b, want + k * sizeof b, sizeof b);
+                same = a == b;
+                snprintf(why, sizeof why, "= %d, but initialization derives %d from the parameters", a, b);
+            } else {
+                double a, b;
+                memcpy(&a, have + k * sizeof a, sizeof a);
+                memcpy(&b, want + k * sizeof b, sizeof b);
+                same = fabs(a - b) <= 1e-12 * fmax(fmax(fabs(a), fabs(b)), fd->scale);
+                snprintf(why, sizeof why, "= %.17g, but initialization derives %.17g from the parameters", a, b);
+            }
+            if (fd->count > 1) snprintf(name, sizeof name, "%s (element %lu)", fd->name, (unsigned long)k);
+            else snprintf(name, sizeof name, "%s", fd->name);
+            st = fmu_state_require(t, same, name, why);
+        }
+    }
+    t->cb.freeMemory(d);
+    return st;
+}
+#endif
 
 static fmi2Status check_core(Instance *t)
 {
@@ -711,6 +753,7 @@ static fmi2Status check_core(Instance *t)
     }
 #if MODEL_FMU_STATE
     st = fmu_worst(st, model_validate_state(t, past_init));
+    if (st <= fmi2Warning && past_init) st = fmu_worst(st, check_derived(t));
 #endif
     return st;
 }

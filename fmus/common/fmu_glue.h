@@ -13,8 +13,10 @@
  *   - an FMU state restored by fmi2SetFMUstate or fmi2DeSerializeFMUstate is checked
  *     field by field first (the machine state and time against each other, every
  *     variable against its declared bounds, the parameters against model_validate,
- *     the ModelState by model_validate_state); a bad one is refused with fmi2Error
- *     naming the field, and none of it is taken;
+ *     the ModelState by model_validate_state and, past initialization, what
+ *     initialization derives from the parameters against model_derive_state's
+ *     recomputation); a bad one is refused with fmi2Error naming the field, and none
+ *     of it is taken;
  *   - bounded work: the internal step is at least FMU_MIN_INTERNAL_STEP, one
  *     fmi2DoStep takes at most FMU_MAX_SUBSTEPS internal steps, and time always moves:
  *     a start time at which t + h rounds back to t is refused at initialization, a
@@ -112,6 +114,23 @@ fmi2Status fmu_discard_nonfinite(Instance *c, const char *what, double value);
 fmi2Status fmu_state_rng(Instance *c, const uint64_t s[4], double spare, int has_spare, const char *field);
 #define FMU_STATE_RNG(c, rng, field) fmu_state_rng((c), (rng).s, (rng).spare, (rng).has_spare, (field))
 
+/* One field of the ModelState that initialization derives from the parameters and no
+ * step changes (a chain, a seeded table of frequencies, a barrier constant): ints are
+ * compared exactly; doubles to rounding, |a - b| <= 1e-12 max(|a|, |b|, scale), since a
+ * state may come from another build of the same interface (the GUID hashes the
+ * interface, not the binary) whose libm rounds sin, exp or pow otherwise in the last
+ * bit. scale: the size below which a difference is rounding (0: relative only). */
+typedef struct {
+    const char *name;
+    size_t offset, count; /* in ModelState; elements */
+    int is_int;
+    double scale;
+} FmuDerivedField;
+#define FMU_DERIVED_REAL(field, scale) \
+    {#field, offsetof(ModelState, field), sizeof(((ModelState *)0)->field) / sizeof(double), 0, (scale)}
+#define FMU_DERIVED_INT(field) \
+    {#field, offsetof(ModelState, field), sizeof(((ModelState *)0)->field) / sizeof(int), 1, 0.0}
+
 /* ---- hooks each FMU implements ---- */
 /* Cross-variable checks of the parameters (bounds are checked by the glue). */
 fmi2Status model_validate(Instance *c);
@@ -148,6 +167,16 @@ uint64_t fmu_generation(const Instance *c);
  * initialization mode, error) it need only be safe: counts within their arrays, numbers
  * finite. Use fmu_state_require & co. */
 fmi2Status model_validate_state(Instance *c, int initialized);
+
+/* Derived state, past initialization: c is a copy of a restored instance whose glue
+ * fields, variables, parameters (model_validate) and ModelState (model_validate_state)
+ * passed. Write into c->core.s what initialization derives from the parameters and set
+ * *fields, *n to the fields that hold it; the glue compares them with the restored
+ * state's and refuses the state, naming the first element that differs. A field this
+ * configuration does not derive (a table's rows read from a file, the estimates a mode
+ * adapts) is left as it is; fields not listed may be overwritten. Return fmi2Error (with
+ * fmu_state_require) if the parameters give no such state. */
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n);
 #endif
 
 #endif

@@ -372,48 +372,35 @@ void model_update_outputs(Instance *c)
 }
 
 #if MODEL_FMU_STATE
-static int same_values(const double *a, const double *b, size_t n)
-{
-    size_t k;
-    for (k = 0; k < n; k++)
-        if (!(fabs(a[k] - b[k]) <= 1e-12 * fmax(1.0, fabs(b[k])))) return 0;
-    return 1;
-}
-
-/* one chain against its recomputation, field by field (as model.c does for exo_arm) */
-#define SAME_CHAIN(name, ChainT, n)                                                                           \
-    static int name(const ChainT *a, const ChainT *b)                                                        \
-    {                                                                                                         \
-        int i, same = a->planar == b->planar && same_values(a->ee, b->ee, 3) && same_values(a->gravity, b->gravity, 3); \
-        for (i = 0; i < n && same; i++)                                                                       \
-            same = a->tree_identity[i] == b->tree_identity[i] && same_values(a->I6[i], b->I6[i], 36) &&       \
-                   same_values(&a->phi[i], &b->phi[i], 1) && same_values(a->R_tree[i], b->R_tree[i], 9) &&    \
-                   same_values(a->p_tree[i], b->p_tree[i], 3) && same_values(&a->mass[i], &b->mass[i], 1) &&  \
-                   same_values(a->mc[i], b->mc[i], 3) && same_values(a->Io[i], b->Io[i], 9);                  \
-        return same;                                                                                          \
-    }
-SAME_CHAIN(same_left, ChainL, NA)
-SAME_CHAIN(same_right, ChainR, NB)
-
-/* A restored state: finite, and past initialization the arms are the ones the
- * parameters give (derived from them at initialization). */
+/* A restored state: finite, and past initialization a generator that can go on. */
 fmi2Status model_validate_state(Instance *c, int initialized)
 {
-    DualArms ref;
-    const DualArms *d = &S(arms);
     fmi2Status st = fmu_state_finite(c, S(x), NX, "x");
-    int same;
     st = fmu_worst(st, fmu_state_finite(c, S(f_noise), M, "f_noise"));
     st = fmu_worst(st, fmu_state_finite(c, S(board_noise), 6, "board_noise"));
     if (!initialized || st > fmi2Warning) return st;
-    st = FMU_STATE_RNG(c, S(rng), "rng");
-    if (setup_arms(c, &ref)) return fmu_state_require(c, 0, "arms", "cannot be built from the joint axes");
-    same = same_left(&d->left, &ref.left) && same_right(&d->right, &ref.right) &&
-           same_values(d->pen_p, ref.pen_p, 3) && same_values(d->pen_R, ref.pen_R, 9) &&
-           same_values(d->board_p, ref.board_p, 3) && same_values(d->board_R, ref.board_R, 9) &&
-           same_values(d->board_c, ref.board_c, 3) && same_values(d->board_I, ref.board_I, 9) &&
-           same_values(&d->board_m, &ref.board_m, 1);
-    return fmu_worst(st, fmu_state_require(c, same, "arms", "do not match the parameters they are derived from"));
+    return FMU_STATE_RNG(c, S(rng), "rng");
+}
+
+/* Both chains, the pen and the board (SI quantities of order one: differences below
+ * 1e-12 are rounding). */
+#define DERIVED_CHAIN(arm)                                                                                      \
+    FMU_DERIVED_INT(arms.arm.planar), FMU_DERIVED_REAL(arms.arm.I6, 1.0), FMU_DERIVED_REAL(arms.arm.phi, 1.0),  \
+        FMU_DERIVED_REAL(arms.arm.R_tree, 1.0), FMU_DERIVED_REAL(arms.arm.p_tree, 1.0),                         \
+        FMU_DERIVED_INT(arms.arm.tree_identity), FMU_DERIVED_REAL(arms.arm.mass, 1.0),                          \
+        FMU_DERIVED_REAL(arms.arm.mc, 1.0), FMU_DERIVED_REAL(arms.arm.Io, 1.0), FMU_DERIVED_REAL(arms.arm.ee, 1.0), \
+        FMU_DERIVED_REAL(arms.arm.gravity, 1.0)
+static const FmuDerivedField DERIVED[] = {
+    DERIVED_CHAIN(left), DERIVED_CHAIN(right),
+    FMU_DERIVED_REAL(arms.pen_p, 1.0), FMU_DERIVED_REAL(arms.pen_R, 1.0), FMU_DERIVED_REAL(arms.board_p, 1.0),
+    FMU_DERIVED_REAL(arms.board_R, 1.0), FMU_DERIVED_REAL(arms.board_c, 1.0), FMU_DERIVED_REAL(arms.board_I, 1.0),
+    FMU_DERIVED_REAL(arms.board_m, 1.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    return fmu_state_require(c, setup_arms(c, &S(arms)) == 0, "arms", "cannot be built from the joint axes");
 }
 #endif
 #endif

@@ -128,13 +128,19 @@ static void draw_noise(Instance *c)
     for (k = 0; k < M; k++) S(f_noise)[k] = V(sensor_noise) > 0.0 ? V(sensor_noise) * rng_gauss(&S(rng)) : 0.0;
 }
 
+/* The chain, from the parameters: 0, or 1 + the index of a joint whose axis has zero length. */
+static int setup_chain(Instance *c)
+{
+    return chain_setup(&S(chain), (const double(*)[3])V(joint_origin_xyz), (const double(*)[3])V(joint_origin_rpy),
+                       (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
+                       (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity));
+}
+
 fmi2Status model_initialize(Instance *c)
 {
     Eval e;
     int bad, k;
-    bad = chain_setup(&S(chain), (const double(*)[3])V(joint_origin_xyz), (const double(*)[3])V(joint_origin_rpy),
-                      (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
-                      (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity));
+    bad = setup_chain(c);
     if (bad) return fmu_require(c, 0, VR_joint_axis + 3 * (bad - 1), "the joint axis has zero length");
     if (check_friction_stiffness(c) > fmi2Warning) return fmi2Error;
     memset(S(x), 0, sizeof S(x));
@@ -194,36 +200,26 @@ void model_update_outputs(Instance *c)
     }
 }
 
-/* n doubles of a restored state against their recomputation: equal to rounding. */
-static int same_values(const double *a, const double *b, size_t n)
-{
-    size_t k;
-    for (k = 0; k < n; k++)
-        if (!(fabs(a[k] - b[k]) <= 1e-12 * fmax(1.0, fabs(b[k])))) return 0;
-    return 1;
-}
-
-/* A restored state: finite, and past initialization the chain is the one the
- * parameters give (it is derived from them at initialization). */
+/* A restored state: finite, and past initialization a generator that can go on. */
 fmi2Status model_validate_state(Instance *c, int initialized)
 {
-    Chain ref;
-    const Chain *ch = &S(chain);
     fmi2Status st = fmu_state_finite(c, S(x), NX, "x");
-    int i, same;
     st = fmu_worst(st, fmu_state_finite(c, S(f_noise), M, "f_noise"));
     if (!initialized || st > fmi2Warning) return st;
-    st = FMU_STATE_RNG(c, S(rng), "rng");
-    if (chain_setup(&ref, (const double(*)[3])V(joint_origin_xyz), (const double(*)[3])V(joint_origin_rpy),
-                    (const double(*)[3])V(joint_axis), V(link_mass), (const double(*)[3])V(link_com),
-                    (const double(*)[6])V(link_inertia), V(ee_offset), V(gravity)))
-        return fmu_state_require(c, 0, "chain", "cannot be built from the joint axes");
-    same = ch->planar == ref.planar && same_values(ch->ee, ref.ee, 3) && same_values(ch->gravity, ref.gravity, 3);
-    for (i = 0; i < N && same; i++)
-        same = ch->tree_identity[i] == ref.tree_identity[i] && same_values(ch->I6[i], ref.I6[i], 36) &&
-               same_values(&ch->phi[i], &ref.phi[i], 1) && same_values(ch->R_tree[i], ref.R_tree[i], 9) &&
-               same_values(ch->p_tree[i], ref.p_tree[i], 3) && same_values(&ch->mass[i], &ref.mass[i], 1) &&
-               same_values(ch->mc[i], ref.mc[i], 3) && same_values(ch->Io[i], ref.Io[i], 9);
-    return fmu_worst(st, fmu_state_require(c, same, "chain", "does not match the parameters it is derived from"));
+    return FMU_STATE_RNG(c, S(rng), "rng");
+}
+
+/* The chain (SI quantities of order one: differences below 1e-12 are rounding). */
+static const FmuDerivedField DERIVED[] = {
+    FMU_DERIVED_INT(chain.planar), FMU_DERIVED_REAL(chain.I6, 1.0), FMU_DERIVED_REAL(chain.phi, 1.0),
+    FMU_DERIVED_REAL(chain.R_tree, 1.0), FMU_DERIVED_REAL(chain.p_tree, 1.0), FMU_DERIVED_INT(chain.tree_identity),
+    FMU_DERIVED_REAL(chain.mass, 1.0), FMU_DERIVED_REAL(chain.mc, 1.0), FMU_DERIVED_REAL(chain.Io, 1.0),
+    FMU_DERIVED_REAL(chain.ee, 1.0), FMU_DERIVED_REAL(chain.gravity, 1.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    return fmu_state_require(c, setup_chain(c) == 0, "chain", "cannot be built from the joint axes");
 }
 #endif /* !DIM_arms: hooks added to exo_arm's model go above this line */

@@ -218,8 +218,9 @@ void model_update_outputs(Instance *c)
     }
 }
 
-/* A restored state: the delay is the parameters' and fits the ring buffer, the next
- * sample follows the glue's step count, and every number is finite. */
+/* A restored state: the delay fits the ring buffer, the next sample follows the glue's
+ * step count, every number is finite and, past initialization, the generator can go on
+ * (that the delay is the parameters' is model_derive_state's). */
 fmi2Status model_validate_state(Instance *c, int initialized)
 {
     fmi2Status st;
@@ -243,11 +244,24 @@ fmi2Status model_validate_state(Instance *c, int initialized)
     st = fmu_worst(st, fmu_state_finite(c, &S(dk_freq)[0][0], 3 * M, "dk_freq"));
     st = fmu_worst(st, fmu_state_finite(c, &S(dk_phase)[0][0], 3 * M, "dk_phase"));
     if (!initialized) return st;
-    st = fmu_worst(st, FMU_STATE_RNG(c, S(rng), "rng"));
-    snprintf(why, sizeof why, "= %d samples is not visual_delay / solver_step = %g", S(delay_samples),
-             V(visual_delay) / V(solver_step));
-    return fmu_worst(st, fmu_state_require(c, S(delay_samples) == (int)floor(V(visual_delay) / V(solver_step) + 0.5),
-                                           "delay_samples", why));
+    return fmu_worst(st, FMU_STATE_RNG(c, S(rng), "rng"));
+}
+
+/* What the parameters and the seed give at initialization and no step changes: the delay
+ * in samples, the activation's step response, the tremor phases and Delta K's sinusoids
+ * (rad, Hz, of order one; decay relative only, it may be tiny). */
+static const FmuDerivedField DERIVED[] = {
+    FMU_DERIVED_INT(delay_samples), FMU_DERIVED_REAL(decay, 0.0), FMU_DERIVED_REAL(tremor_phase, 1.0),
+    FMU_DERIVED_REAL(dk_freq, 1.0), FMU_DERIVED_REAL(dk_phase, 1.0)};
+
+/* Initialization itself, on the copy: it draws the tremor phases and Delta K's sinusoids
+ * from the seed after the noise of the samples seen before the start, so the draws are
+ * those of model_initialize only if everything is drawn again in its order. */
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    return model_initialize(c);
 }
 
 /* One sample (substep above); a command that is not finite (huge inputs) discards the

@@ -170,3 +170,20 @@ fmi2Status model_validate_state(Instance *c, int initialized)
     }
     return st;
 }
+
+/* Goal integration does not adapt: K^ and B^ stay the K_e and B_e initialization starts
+ * them at (N/m, N.s/m) and Xi^ stays 0. adaptive_impedance adapts all three from there,
+ * and derives nothing (its estimates are checked against their bounds above). */
+static const FmuDerivedField DERIVED[] = {FMU_DERIVED_REAL(K, 1.0), FMU_DERIVED_REAL(B, 1.0), FMU_DERIVED_REAL(Xi, 1.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    if (V(mode) == MODE_GOAL_INTEGRATION) {
+        memcpy(S(K), V(K_e), sizeof S(K));
+        memcpy(S(B), V(B_e), sizeof S(B));
+        memset(S(Xi), 0, sizeof S(Xi));
+    }
+    return fmi2OK;
+}

@@ -208,17 +208,25 @@ static fmi2Status load_table(Instance *c)
     return fmi2OK;
 }
 
-fmi2Status model_initialize(Instance *c)
+/* The multi-sine's frequencies and phases, from the seed (every kind draws them). */
+static void draw_sines(Instance *c)
 {
     Rng rng;
     int k, i;
-    memset(&c->core.s, 0, sizeof c->core.s);
+    memset(S(freq), 0, sizeof S(freq));
+    memset(S(phase), 0, sizeof S(phase));
     rng_seed(&rng, (uint64_t)(int64_t)V(seed));
     for (k = 0; k < M; k++)
         for (i = 0; i < V(components); i++) {
             S(freq)[k][i] = TWO_PI * (V(f_min) + (V(f_max) - V(f_min)) * rng_uniform(&rng));
             S(phase)[k][i] = TWO_PI * rng_uniform(&rng);
         }
+}
+
+fmi2Status model_initialize(Instance *c)
+{
+    memset(&c->core.s, 0, sizeof c->core.s);
+    draw_sines(c);
     return V(kind) == KIND_TABLE ? load_table(c) : fmi2OK;
 }
 
@@ -328,4 +336,28 @@ fmi2Status model_validate_state(Instance *c, int initialized)
     for (i = 1; i < n && st <= fmi2Warning; i++)
         st = fmu_state_require(c, S(time)[i] > S(time)[i - 1], "time", "does not increase from row to row");
     return st;
+}
+
+/* What initialization derives: the multi-sine's frequencies (rad/s) and phases (rad) from
+ * the seed, whatever the kind; a table's spline from its rows (the rows themselves come
+ * from the file, which is not read again); no table at all for the other kinds. */
+static const FmuDerivedField DERIVED[] = {
+    FMU_DERIVED_REAL(freq, 1.0), FMU_DERIVED_REAL(phase, 1.0), FMU_DERIVED_INT(rows),
+    FMU_DERIVED_REAL(time, 1.0), FMU_DERIVED_REAL(pos, 1.0), FMU_DERIVED_REAL(second, 1.0)};
+
+fmi2Status model_derive_state(Instance *c, const FmuDerivedField **fields, size_t *n)
+{
+    int k;
+    *fields = DERIVED;
+    *n = sizeof DERIVED / sizeof DERIVED[0];
+    draw_sines(c);
+    if (V(kind) == KIND_TABLE) {
+        for (k = 0; k < M; k++) spline_second_derivatives(c, k);
+    } else {
+        S(rows) = 0;
+        memset(S(time), 0, sizeof S(time));
+        memset(S(pos), 0, sizeof S(pos));
+        memset(S(second), 0, sizeof S(second));
+    }
+    return fmi2OK;
 }
