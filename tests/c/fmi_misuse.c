@@ -509,6 +509,101 @@ static void test_tampered_states(void)
     }
 }
 
+/* ---- a forged 'initialized' state (issue 24, item 8) */
+/* A state taken while instantiated, relabelled as initialized as a forger would: machine
+ * state `label` and the run's internal step (without one check_core refuses it for its
+ * h_internal); live_rng(), if given, also makes its generators ones that can go on (from
+ * the run's), so that only what initialization derives from the parameters is wrong. */
+typedef struct {
+    unsigned label;
+    const InstanceCore *run;
+    void (*live_rng)(InstanceCore *, const InstanceCore *);
+} Forgery;
+
+static void forge(InstanceCore *k, const void *arg)
+{
+    const Forgery *f = (const Forgery *)arg;
+    memcpy(&k->state, &f->label, sizeof k->state);
+    k->h_internal = f->run->h_internal;
+    if (f->live_rng) f->live_rng(k, f->run);
+}
+
+static Blob forged(Blob run, unsigned label, void (*live_rng)(InstanceCore *, const InstanceCore *))
+{
+    fmi2Component fresh = instantiate();
+    Blob pre = blob_of(fresh), bad;
+    InstanceCore *at_run = (InstanceCore *)malloc(sizeof *at_run);
+    Forgery f;
+    if (!at_run) exit(2);
+    memcpy(at_run, core_of(run), sizeof *at_run);
+    f.label = label;
+    f.run = at_run;
+    f.live_rng = live_rng;
+    fmi2FreeInstance(fresh);
+    bad = tampered(pre, forge, &f);
+    free(at_run);
+    free(pre.bytes);
+    return bad;
+}
+
+/* Refused on an instance three steps into a run, which keeps everything but its machine
+ * state (fmi2Error puts it into the error state, as FMI 2.0 says): the same core, the same
+ * outputs, and the state taken before goes on bit for bit. */
+static void expect_forgery_refused(Blob run, Blob bad, const char *what, const char *needle)
+{
+    fmi2Component c = initialized(), twin = initialized();
+    Blob before = running_blob(c, 3), after;
+    fmi2FMUstate st = NULL, good = NULL;
+    fmi2ValueReference vr;
+    int same = 1;
+    free(running_blob(twin, 3).bytes);
+    check(fmi2DeSerializeFMUstate(c, bad.bytes, bad.size, &st) == fmi2Error && st == NULL && logged(needle) &&
+              logged("restored state"),
+          "deserializing a state with %s is refused, naming %s", what, needle);
+    after = blob_of(c);
+    core_of(after)->state = core_of(before)->state;
+    check(after.size == before.size && memcmp(after.bytes, before.bytes, after.size) == 0 && outputs_finite(c),
+          "after the refused state with %s the instance keeps its core", what);
+    check(fmi2DeSerializeFMUstate(c, before.bytes, before.size, &good) == fmi2OK && fmi2SetFMUstate(c, good) == fmi2OK &&
+              fmi2DoStep(c, 3e-3, 1e-3, fmi2True) == fmi2OK && fmi2DoStep(twin, 3e-3, 1e-3, fmi2True) == fmi2OK,
+          "after the refused state with %s the state taken before is restored and steps", what);
+    for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) {
+        fmi2Real x, y;
+        if (MODEL_VARIABLES[vr].type != VT_REAL) continue;
+        same = same && fmi2GetReal(c, &vr, 1, &x) == fmi2OK && fmi2GetReal(twin, &vr, 1, &y) == fmi2OK &&
+               memcmp(&x, &y, sizeof x) == 0;
+    }
+    check(same, "after the refused state with %s the run goes on bit for bit", what);
+    /* in memory (fmi2SetFMUstate), with the forged bytes written over a good state */
+    log_text[0] = '\0';
+    memcpy(good, bad.bytes, bad.size);
+    check(fmi2SetFMUstate(c, good) == fmi2Error && logged(needle) && logged("restored state"),
+          "setting a state with %s is refused, naming %s", what, needle);
+    fmi2FreeFMUstate(c, &good);
+    fmi2FreeInstance(c);
+    fmi2FreeInstance(twin);
+    free(before.bytes);
+    free(after.bytes);
+    free(bad.bytes);
+    (void)run;
+}
+
+static void test_forged_initialized_state(void)
+{
+    static const unsigned labels[] = {ST_STEP_COMPLETE, ST_STEP_FAILED, ST_TERMINATED};
+    static const char *const names[] = {"step complete", "step failed", "terminated"};
+    fmi2Component c = initialized();
+    Blob run = running_blob(c, 3);
+    size_t k;
+    char what[160];
+    fmi2FreeInstance(c);
+    for (k = 0; k < 3; k++) {
+        snprintf(what, sizeof what, "a state taken while instantiated and relabelled '%s'", names[k]);
+        expect_forgery_refused(run, forged(run, labels[k], NULL), what, "the state is refused");
+    }
+    free(run.bytes);
+}
+
 /* ---- each FMU's own state (ModelState), by the examples of issue 18 */
 #if defined(MODEL_FOLDER_target)
 static char table_csv[64];
@@ -527,6 +622,9 @@ static void write_table(void)
 static void set_rows(InstanceCore *k, const void *arg) { k->s.rows = *(const int *)arg; }
 static void flat_time(InstanceCore *k, const void *arg) { (void)arg; k->s.time[2] = k->s.time[1]; }
 static void nan_freq(InstanceCore *k, const void *arg) { (void)arg; k->s.freq[1][0] = NAN; }
+static void other_phase(InstanceCore *k, const void *arg) { (void)arg; k->s.phase[0][2] += 0.5; }
+static void other_second(InstanceCore *k, const void *arg) { (void)arg; k->s.second[1][1] += 0.01; }
+static void stray_rows(InstanceCore *k, const void *arg) { (void)arg; k->s.rows = 3; k->s.time[1] = 1.0; k->s.time[2] = 2.0; }
 
 static void test_model_state(void)
 {
@@ -549,11 +647,15 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, set_rows, &huge), "rows = 5000", "rows");
     expect_refused(b, tampered(b, set_rows, &negative), "rows = -1", "rows");
     expect_refused(b, tampered(b, flat_time, NULL), "a table whose time does not increase", "time");
+    expect_refused(b, tampered(b, other_second, NULL), "a spline unlike the table's rows", "restored state: second (");
     free(b.bytes);
     c = initialized();
     b = running_blob(c, 3);
     fmi2FreeInstance(c);
     expect_refused(b, tampered(b, nan_freq, NULL), "a NaN frequency", "freq");
+    expect_refused(b, tampered(b, stray_rows, NULL), "table rows in a multi-sine", "restored state: rows =");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state (no sines)", "restored state: freq (");
+    expect_refused(b, tampered(b, other_phase, NULL), "a phase unlike the seed's", "restored state: phase (");
     free(b.bytes);
     remove(table_csv);
 }
@@ -563,6 +665,9 @@ static void set_delay(InstanceCore *k, const void *arg) { k->s.delay_samples = *
 static void nan_seen(InstanceCore *k, const void *arg) { (void)arg; k->s.seen[77].td[1] = NAN; }
 static void bad_decay(InstanceCore *k, const void *arg) { (void)arg; k->s.decay = 2.0; }
 static void zero_rng(InstanceCore *k, const void *arg) { (void)arg; memset(k->s.rng.s, 0, sizeof k->s.rng.s); }
+static void other_decay(InstanceCore *k, const void *arg) { (void)arg; k->s.decay *= 0.5; }
+static void other_tremor(InstanceCore *k, const void *arg) { (void)arg; k->s.tremor_phase[1] += 0.1; }
+static void live_rng(InstanceCore *k, const InstanceCore *run) { k->s.rng = run->s.rng; }
 
 static void test_model_state(void)
 {
@@ -578,6 +683,11 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, nan_seen, NULL), "a NaN seen sample", "seen.td");
     expect_refused(b, tampered(b, bad_decay, NULL), "decay = 2", "decay");
     expect_refused(b, tampered(b, zero_rng, NULL), "an all-zero generator", "rng");
+    expect_refused(b, tampered(b, other_decay, NULL), "decay unlike exp(-K_a solver_step)", "restored state: decay =");
+    expect_refused(b, tampered(b, other_tremor, NULL), "a tremor phase unlike the seed's", "restored state: tremor_phase (");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: rng is all zero");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, live_rng), "a forged initialized state with a live generator",
+                           "restored state: delay_samples =");
     free(b.bytes);
 }
 #elif defined(MODEL_FOLDER_exo_arm) && defined(DIM_arms) /* exo_dual: two chains, pen and board */
@@ -586,6 +696,7 @@ static void negative_inertia(InstanceCore *k, const void *arg) { (void)arg; k->s
 static void moved_board(InstanceCore *k, const void *arg) { (void)arg; k->s.arms.board_p[2] += 0.01; }
 static void nan_x(InstanceCore *k, const void *arg) { (void)arg; k->s.x[IX_QD] = NAN; }
 static void nan_board_noise(InstanceCore *k, const void *arg) { (void)arg; k->s.board_noise[2] = NAN; }
+static void live_rng(InstanceCore *k, const InstanceCore *run) { k->s.rng = run->s.rng; }
 
 static void test_model_state(void)
 {
@@ -597,12 +708,16 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, moved_board, NULL), "a board frame unlike the parameters", "arms");
     expect_refused(b, tampered(b, nan_x, NULL), "a NaN joint velocity", "x");
     expect_refused(b, tampered(b, nan_board_noise, NULL), "a NaN board-sensor noise sample", "board_noise");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: rng is all zero");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, live_rng), "a forged initialized state with a live generator",
+                           "restored state: arms.left.");
     free(b.bytes);
 }
 #elif defined(MODEL_FOLDER_exo_arm)
 static void heavy_link(InstanceCore *k, const void *arg) { (void)arg; k->s.chain.mass[0] *= 2.0; }
 static void negative_inertia(InstanceCore *k, const void *arg) { (void)arg; k->s.chain.Io[1][0] = -1.0; }
 static void nan_x(InstanceCore *k, const void *arg) { (void)arg; k->s.x[IX_QD] = NAN; }
+static void live_rng(InstanceCore *k, const InstanceCore *run) { k->s.rng = run->s.rng; }
 
 static void test_model_state(void)
 {
@@ -612,12 +727,16 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, heavy_link, NULL), "a chain mass unlike the link's", "chain");
     expect_refused(b, tampered(b, negative_inertia, NULL), "a negative chain inertia", "chain");
     expect_refused(b, tampered(b, nan_x, NULL), "a NaN joint velocity", "x");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: rng is all zero");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, live_rng), "a forged initialized state with a live generator",
+                           "restored state: chain.");
     free(b.bytes);
 }
 #elif defined(MODEL_FOLDER_blf_controller) && defined(DIM_l) /* blf_dual */
 static void bad_reason(InstanceCore *k, const void *arg) { (void)arg; k->s.safe = 7; }
 static void nan_c_hat(InstanceCore *k, const void *arg) { (void)arg; k->s.law.c_hat[2] = NAN; }
 static void inf_theta_prev(InstanceCore *k, const void *arg) { (void)arg; k->s.law.theta_prev[1] = INFINITY; }
+static void other_eps(InstanceCore *k, const void *arg) { (void)arg; k->s.p.eps *= 2.0; }
 
 static void test_model_state(void)
 {
@@ -627,6 +746,8 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, bad_reason, NULL), "a safe-mode reason that is none", "safe");
     expect_refused(b, tampered(b, nan_c_hat, NULL), "a NaN c_hat", "law.c_hat");
     expect_refused(b, tampered(b, inf_theta_prev, NULL), "an infinite vartheta_1", "law.theta_prev");
+    expect_refused(b, tampered(b, other_eps, NULL), "the law's epsilon unlike the parameter's", "restored state: p.eps =");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: p.K1 (");
     free(b.bytes);
 }
 #elif defined(MODEL_FOLDER_blf_controller)
@@ -642,11 +763,14 @@ static void test_model_state(void)
     expect_refused(b, tampered(b, zero_kd, NULL), "k_d = 0", "k_d");
     expect_refused(b, tampered(b, nan_theta, NULL), "a NaN estimate", "theta");
     expect_refused(b, tampered(b, inf_c_hat, NULL), "an infinite c_hat", "c_hat");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: k_d =");
     free(b.bytes);
 }
 #elif defined(MODEL_FOLDER_intention_estimator)
 static void zero_K(InstanceCore *k, const void *arg) { (void)arg; k->s.K[0] = 0.0; }
 static void nan_Xi(InstanceCore *k, const void *arg) { (void)arg; k->s.Xi[1] = NAN; }
+static void other_B(InstanceCore *k, const void *arg) { (void)arg; k->s.B[1] += 1.0; }
+static void some_Xi(InstanceCore *k, const void *arg) { (void)arg; k->s.Xi[0] = 0.5; }
 
 static void test_model_state(void)
 {
@@ -661,6 +785,13 @@ static void test_model_state(void)
     fmi2FreeInstance(c);
     expect_refused(b, tampered(b, zero_K, NULL), "K^ = 0 in adaptive_impedance", "K");
     expect_refused(b, tampered(b, nan_Xi, NULL), "a NaN Xi^", "Xi");
+    free(b.bytes);
+    c = initialized(); /* goal integration: K^, B^ and Xi^ stay what initialization set */
+    b = running_blob(c, 3);
+    fmi2FreeInstance(c);
+    expect_refused(b, tampered(b, other_B, NULL), "B^ unlike B_e in goal integration", "restored state: B (");
+    expect_refused(b, tampered(b, some_Xi, NULL), "Xi^ other than 0 in goal integration", "restored state: Xi (");
+    expect_forgery_refused(b, forged(b, ST_STEP_COMPLETE, NULL), "a forged initialized state", "restored state: K (");
     free(b.bytes);
 }
 #else
@@ -932,6 +1063,7 @@ int main(int argc, char **argv)
     test_states();
 #if MODEL_FMU_STATE
     test_tampered_states();
+    test_forged_initialized_state();
     test_model_state();
 #endif
     test_limits();
