@@ -5,6 +5,7 @@ Two layers. The misuse driver (tests/c/fmi_misuse.c, ASan and UBSan) holds the C
 regression tests of every example of the issue and is run here with the hardening
 parameter sets; this file checks that each of those tests ran and passed. The rest goes
 through the FMU binaries as a master sees them (fmpy, FmuComponent)."""
+import ctypes
 import math
 import os
 import re
@@ -81,27 +82,57 @@ EXPECTED = {
            "a step that does not advance the time in double precision is refused",
            "a step past 2^53 internal steps is refused",
            "solver_step = 1e-12 is refused at initialization, naming it and the limit",
-           "bad parameter solver_step=1e-12@at least 1e-06 is refused"],
+           "bad parameter solver_step=1e-12@at least 1e-06 is refused",
+           # issue 24, item 8: a state taken while instantiated, relabelled as initialized
+           *(f"{check} a state taken while instantiated and relabelled '{label}'{tail}"
+             for label in ("step complete", "step failed", "terminated")
+             for check, tail in (("deserializing a state with", " is refused"),
+                                 ("setting a state with", " is refused"),
+                                 ("after the refused state with", " the instance keeps its core"),
+                                 ("after the refused state with", " the run goes on bit for bit")))],
     "target": ["deserializing a state with components = 17 in initialization mode is refused",
                "deserializing a state with components = 2^30 in initialization mode is refused",
                "deserializing a state with rows = 0 in a table is refused, naming rows",
                "setting a state with rows = 5000 is refused, naming rows",
+               "deserializing a state with a spline unlike the table's rows is refused, naming restored state: second",
+               "deserializing a state with table rows in a multi-sine is refused, naming restored state: rows",
+               "deserializing a state with a forged initialized state (no sines) is refused, naming restored state: freq",
+               "deserializing a state with a phase unlike the seed's is refused, naming restored state: phase",
                "target from t = -5 with fade_in = 0: OK and finite",
                "bad parameter kind=2,table_file=/dev/zero@/dev/zero is not a regular file is refused"],
     "human_hand": ["human_hand from t = 1e307: refused at initialization, naming the start time",
                    "human_hand from t = 1e12 without tremor: OK and u finite",
                    "deserializing a state with next = 2^63 is refused, naming next",
+                   "deserializing a state with decay unlike exp(-K_a solver_step) is refused, naming restored state: decay",
+                   "deserializing a state with a tremor phase unlike the seed's is refused, naming restored state: tremor",
+                   "deserializing a state with a forged initialized state with a live generator is refused, naming "
+                   "restored state: delay_samples",
                    "input x_hand[2] = 1e+308: the FMU takes its own state back after the step"],
     "blf_controller": ["blf_controller with x_ref[1] = 1e300: the step is discarded",
                        "bad parameter K_i=1e-200@K_i is refused, naming K_i",
-                       "deserializing a state with k_d = 0 is refused, naming k_d"],
+                       "deserializing a state with k_d = 0 is refused, naming k_d",
+                       "deserializing a state with a forged initialized state is refused, naming restored state: k_d"],
     "blf_dual": ["deserializing a state with a safe-mode reason that is none is refused, naming safe",
+                 "deserializing a state with the law's epsilon unlike the parameter's is refused, naming restored "
+                 "state: p.eps",
+                 "deserializing a state with a forged initialized state is refused, naming restored state: p.K1",
                  "blf_dual with x_ref[1] = 1e300: the law stops in its safe mode, outputs finite"],
-    "exo_arm": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
-    "exo_arm5": ["deserializing a state with a chain mass unlike the link's is refused, naming chain"],
+    "exo_arm": ["deserializing a state with a chain mass unlike the link's is refused, naming chain",
+                "deserializing a state with a forged initialized state with a live generator is refused, naming "
+                "restored state: chain."],
+    "exo_arm5": ["deserializing a state with a chain mass unlike the link's is refused, naming chain",
+                 "deserializing a state with a forged initialized state with a live generator is refused, naming "
+                 "restored state: chain."],
     "exo_dual": ["deserializing a state with a left chain mass unlike the link's is refused, naming arms",
-                 "deserializing a state with a board frame unlike the parameters is refused, naming arms"],
-    "intention_estimator": ["deserializing a state with K^ = 0 in adaptive_impedance is refused, naming K"],
+                 "deserializing a state with a board frame unlike the parameters is refused, naming arms",
+                 "deserializing a state with a forged initialized state with a live generator is refused, naming "
+                 "restored state: arms.left."],
+    "intention_estimator": ["deserializing a state with K^ = 0 in adaptive_impedance is refused, naming K",
+                            "deserializing a state with B^ unlike B_e in goal integration is refused, naming "
+                            "restored state: B (",
+                            "deserializing a state with Xi^ other than 0 in goal integration is refused, naming "
+                            "restored state: Xi (",
+                            "deserializing a state with a forged initialized state is refused, naming restored state: K ("],
 }
 
 
@@ -165,6 +196,57 @@ def test_a_tampered_serialized_state_is_refused_naming_the_field(fmu, field, off
     with pytest.raises(ComponentError, match=rf"fmi2DeSerializeFMUstate: restored state: {field} .*refused"):
         c.deserialize_state(patched(blob, offset, fmt, value))
     c.terminate()
+
+
+def internal_step_start(fmu):
+    table = ROOT / "fmus" / FOLDER[fmu] / "variables.toml"
+    model = fmugen.load_model(table, fmu)
+    return next(v.start[0] for v in model.variables if v.name == model.internal_step)
+
+
+def forged_initialized(fmu, label):
+    """A state taken while instantiated, relabelled as initialized (issue 24, item 8): the
+    machine state `label` and the internal step, without which h_internal = 0 refuses it."""
+    pre = FmuComponent(fmu_path(fmu), "pre")
+    state = pre.get_state()
+    blob = pre.serialize_state(state)
+    pre.free_state(state)
+    pre.terminate()
+    return patched(patched(blob, STATE, "<I", label), H_INTERNAL, "<d", internal_step_start(fmu))
+
+
+def without_machine_state(blob):
+    return blob[:STATE] + blob[STATE + 4:]
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+@pytest.mark.parametrize("label", [4, 8, 16], ids=["step_complete", "step_failed", "terminated"])
+@pytest.mark.parametrize("restore", ["deserialize", "set_state"])
+def test_a_state_taken_before_initialization_and_relabelled_initialized_is_refused(fmu, label, restore):
+    """target, intention_estimator and blf_dual took it, and target stepped without
+    model_initialize ever having run; every model now checks, on restore, the state its
+    initialization derives from the parameters. The instance keeps its core (its machine
+    state goes to error, as FMI 2.0 says of fmi2Error), and the state taken before it goes
+    on bit for bit."""
+    forged = forged_initialized(fmu, label)
+    c, twin = running(fmu), running(fmu)
+    good = c.get_state()
+    before, expected = c.serialize_state(good), outputs(c)
+    with pytest.raises(ComponentError, match=r"restored state: .* the state is refused"):
+        if restore == "deserialize":
+            c.deserialize_state(forged)
+        else:
+            target = c.deserialize_state(before)  # an FMU state in memory holding the forged bytes
+            ctypes.memmove(target, forged, len(forged))
+            c.set_state(target)
+    np.testing.assert_array_equal(outputs(c), expected)
+    after = c.get_state()
+    assert without_machine_state(c.serialize_state(after)) == without_machine_state(before)
+    c.set_state(good)
+    c.step(3e-3, 1e-3)
+    twin.step(3e-3, 1e-3)
+    np.testing.assert_array_equal(outputs(c), outputs(twin))
+    c.terminate(), twin.terminate()
 
 
 def test_a_state_refused_on_one_instance_is_taken_by_another_unchanged():
