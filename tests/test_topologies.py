@@ -165,8 +165,10 @@ def test_jacobi_is_an_option_and_differs_from_gauss_seidel_by_little():
 
 
 def test_a_failing_component_names_instance_call_and_time():
-    # an arm with a cuff too stiff for its step is refused at initialization
-    sc = short("EX2", 1.0, {("instances", "arm_b", "parameters", "cuff_stiffness"): 5e9})
+    # an arm with a cuff too stiff for its step is refused at initialization (5e6 N/m on the
+    # 1.5 kg hand: 1826 rad/s against RK4's 500 at 1 ms; within the parameter's bounds, so that
+    # the FMU, not the scenario's check of the declared bounds, refuses it)
+    sc = short("EX2", 1.0, {("instances", "arm_b", "parameters", "cuff_stiffness"): 5e6})
     with pytest.raises(Exception) as err:
         experiments.run(sc, progress=False)
     assert "arm_b" in str(err.value) and "fmi2" in str(err.value)
