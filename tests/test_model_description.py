@@ -12,6 +12,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from conftest import ALL_FMUS, FOLDER, ROOT, blf_dual_point, fmu_path, fmugen
+from orchestrator.cosim.errors import ComponentError
 from orchestrator.cosim.fmu import FmuComponent
 
 # per FMU: start values that make it move, and outputs to compare
@@ -75,6 +76,68 @@ def test_documentation_names_every_variable_and_the_equations(name):
               "blf_controller": ["eq. (28)", "k_d", "regressor"],
               "blf_dual": ["(23)", "(33)", "Safe mode", "Sign convention"]}.get(name, ["eq. (3)", "Sign convention"])
     assert all(n in doc for n in needle)
+
+
+# Parameters that need no bound: every integer is a seed of the noise generators.
+UNBOUNDED_PARAMETERS = {"seed", "sensor_seed"}
+
+
+def bounded_parameters(name):
+    """(FMI name, type, min, max) of every Real and Integer parameter with bounds, from
+    the shipped modelDescription.xml."""
+    md = read_model_description(str(fmu_path(name)))
+    return [(v.name, v.type, float(v.min), float(v.max)) for v in md.modelVariables
+            if v.causality == "parameter" and v.type in ("Real", "Integer") and v.min is not None and v.max is not None]
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_every_parameter_has_both_bounds(name):
+    """Every Real or Integer parameter feeds an output, and an unbounded one let the fuzzer
+    drive f_sensor to 4e175 (exo_arm's sensor_bias, issue 24): each has a min and a max
+    (the variable tables say why), but the seeds."""
+    md = read_model_description(str(fmu_path(name)))
+    missing = [v.name for v in md.modelVariables if v.causality == "parameter" and v.type in ("Real", "Integer")
+               and (v.min is None or v.max is None) and v.name not in UNBOUNDED_PARAMETERS]
+    assert missing == []
+    assert all(float(v.min) <= float(v.start) <= float(v.max) for v in md.modelVariables
+               if v.causality == "parameter" and v.min is not None and v.max is not None)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_parameter_bounds_are_enforced_on_set(name):
+    """Each bound of each parameter, from the model description: the bound itself is taken,
+    the next value beyond it (the next double, or the next integer) is refused by the
+    setter with fmi2Error, naming the parameter and its bounds."""
+    fmu = FmuComponent(fmu_path(name), "bounds")
+    wrong = []
+
+    def refused(var, value):
+        try:
+            fmu.set_parameters({var: value})
+        except ComponentError as e:
+            fmu.reset()
+            return f"{var} = " in str(e) and "is outside its bounds" in str(e)
+        return False
+
+    checked = 0
+    for var, vtype, lo, hi in bounded_parameters(name):
+        if vtype == "Real":
+            below, above = np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)
+        else:
+            lo, hi = int(lo), int(hi)
+            below, above = lo - 1, hi + 1
+        for value in (lo, hi):
+            try:
+                fmu.set_parameters({var: value})
+            except ComponentError as e:
+                wrong.append(f"{var} = {value!r}, its bound, is refused: {e}")
+                fmu.reset()
+        for value, side in ((below, "below min"), (above, "above max")):
+            if not refused(var, value):
+                wrong.append(f"{var} = {value!r} ({side}) is not refused naming it")
+        checked += 1
+    fmu.terminate()
+    assert checked > 0 and wrong == [], "\n".join(wrong)
 
 
 def test_table_errors_name_the_field(tmp_path):
