@@ -43,7 +43,8 @@ BAD_PARAMETERS["exo_dual"] = [c for c in BAD_PARAMETERS["exo_arm"] if not c.star
 ]
 BAD_PARAMETERS["human_hand"] = [
     "visual_delay=-0.1",                     # a negative delay
-    "visual_delay=2.0",                      # longer than the buffer holds
+    "visual_delay=2.0",                      # beyond its bound, 1 s
+    "solver_step=0.0001,visual_delay=0.5@delay buffer holds",  # 5000 samples: longer than the buffer holds
     "visual_delay=0.1234",                   # not a whole number of samples
     "strength=1.5",                          # strength outside 0..1
     "strength=-0.1",

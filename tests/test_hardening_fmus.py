@@ -83,6 +83,9 @@ EXPECTED = {
            "a step past 2^53 internal steps is refused",
            "solver_step = 1e-12 is refused at initialization, naming it and the limit",
            "bad parameter solver_step=1e-12@at least 1e-06 is refused",
+           # issue 24, item 8: every bounded parameter, both sides of each bound
+           "the bounded parameters take the values of their bounds",
+           "the bounded parameters refuse the next value beyond each bound, naming it, and keep the value they had",
            # issue 24, item 8: a state taken while instantiated, relabelled as initialized
            *(f"{check} a state taken while instantiated and relabelled '{label}'{tail}"
              for label in ("step complete", "step failed", "terminated")

@@ -222,6 +222,60 @@ static void test_fixed_parameter_after_init(void)
     }
 }
 
+/* Every bounded parameter (issue 24: an unbounded sensor_bias let the fuzzer drive
+ * f_sensor to 4e175): its bounds are taken by the setter, the next value beyond each is
+ * refused with fmi2Error naming it and its bounds, and the instance keeps its value. */
+static int set_one(fmi2Component c, fmi2ValueReference vr, double x)
+{
+    fmi2Integer i = (fmi2Integer)x;
+    return MODEL_VARIABLES[vr].type == VT_REAL ? fmi2SetReal(c, &vr, 1, &x) : fmi2SetInteger(c, &vr, 1, &i);
+}
+
+static double get_one(fmi2Component c, fmi2ValueReference vr)
+{
+    fmi2Real x = NAN;
+    fmi2Integer i = 0;
+    if (MODEL_VARIABLES[vr].type == VT_REAL) return fmi2GetReal(c, &vr, 1, &x) == fmi2OK ? x : NAN;
+    return fmi2GetInteger(c, &vr, 1, &i) == fmi2OK ? (double)i : NAN;
+}
+
+static void test_parameter_bounds(void)
+{
+    fmi2ValueReference vr;
+    int taken = 1, refused = 1, count = 0;
+    for (vr = 0; vr < MODEL_NUM_SCALARS; vr++) {
+        const VariableInfo *vi = &MODEL_VARIABLES[vr];
+        int k;
+        if (vi->causality != CAUS_PARAMETER || (vi->type != VT_REAL && vi->type != VT_INTEGER) ||
+            !isfinite(vi->min) || !isfinite(vi->max))
+            continue;
+        count++;
+        for (k = 0; k < 2; k++) {
+            fmi2Component c = instantiate();
+            double bound = k ? vi->max : vi->min;
+            double beyond = vi->type == VT_REAL ? nextafter(bound, k ? INFINITY : -INFINITY) : bound + (k ? 1.0 : -1.0);
+            char expect[200];
+            if (set_one(c, vr, bound) != fmi2OK) {
+                taken = 0;
+                printf("# %s = %.17g, its bound, is refused:\n%s", vi->name, bound, log_text);
+            }
+            snprintf(expect, sizeof expect, "%s = ", vi->name);
+            log_text[0] = '\0';
+            /* refused, and the value set before kept (readable in the error state) */
+            if (!(set_one(c, vr, beyond) == fmi2Error && logged(expect) && logged("is outside its bounds") &&
+                  get_one(c, vr) == bound)) {
+                refused = 0;
+                printf("# %s = %.17g, %s its bounds, is not refused naming it, or not kept out\n", vi->name,
+                       beyond, k ? "above" : "below");
+            }
+            fmi2FreeInstance(c);
+        }
+    }
+    check(count > 0 && taken, "the bounded parameters take the values of their bounds (%d parameters)", count);
+    check(count > 0 && refused, "the bounded parameters refuse the next value beyond each bound, naming it, and keep "
+          "the value they had (%d parameters)", count);
+}
+
 static void test_non_finite_inputs(void)
 {
     const double bad[] = {NAN, INFINITY, -INFINITY};
@@ -1058,6 +1112,7 @@ int main(int argc, char **argv)
     test_value_references();
     test_causality();
     test_fixed_parameter_after_init();
+    test_parameter_bounds();
     test_non_finite_inputs();
     test_step_sizes();
     test_states();
