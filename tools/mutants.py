@@ -80,6 +80,7 @@ MASTER = "tests/test_paper_reference_master.py"
 SCALING = "tests/test_paper_reference_scaling.py"
 BRIDGE_PROTOCOL = "tests/test_hw_bridge_protocol.py"
 STATE = "tests/test_instances_and_state.py"
+FORGED = "tests/test_hardening_fmus.py::test_a_state_taken_before_initialization_and_relabelled_initialized_is_refused"
 
 BLF_C, EST_C, HAND_C = "fmus/blf_controller/model.c", "fmus/intention_estimator/model.c", "fmus/human_hand/model.c"
 ARM_C, CHAIN_C = "fmus/exo_arm/model.c", "fmus/exo_arm/chain.c"
@@ -169,6 +170,13 @@ MUTANTS = [
            "tau[i] = e->tau_applied[i] - e->viscous[i] - e->coulomb[i] + e->stop[i];",
            "tau[i] = saturate(V(tau)[i] - e->viscous[i] - e->coulomb[i], V(joint_tau_max)[i]) + e->stop[i];",
            (ARM_PHYS, CONTACT), "friction taken out before the motor's clamp"),
+    Mutant("glue_derived_state_unchecked", GLUE_C,
+           "if (st <= fmi2Warning && past_init) st = fmu_worst(st, check_derived(t));",
+           "if (0 && past_init) st = fmu_worst(st, check_derived(t));", (FORGED,),
+           "a state taken before initialization and relabelled initialized is taken (issue 24)"),
+    Mutant("target_sines_not_derived", "fmus/target/model.c", "    draw_sines(c);\n    if (V(kind) == KIND_TABLE) {",
+           "    if (V(kind) == KIND_TABLE) {", (FORGED,),
+           "target's restored state is not checked against the seed's sines: the forgery of issue 24 steps"),
     Mutant("glue_restored_state_keeps_scratch", GLUE_C, "memcpy(&c->core, &snap->core, sizeof c->core);\n"
            "    c->generation++;", "memcpy(&c->core, &snap->core, sizeof c->core);", (STATE,),
            "a restored state's first RK4 stage takes the passive part of the state left behind"),
