@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from orchestrator import experiments
-from orchestrator.cosim import (Backend, Component, CosimError, Observer, PortInfo, ScenarioError, build, load,
-                                parse, register_backend, run, run_scenario)
+from orchestrator.cosim import (Backend, Component, CosimError, Extension, Observer, PortInfo, ScenarioError, build,
+                                load, parse, register_backend, register_extension, run, run_scenario)
 from orchestrator.cosim import paths
 from orchestrator.cosim.registry import Registry
 
@@ -271,3 +271,27 @@ def test_a_feedthrough_cycle_is_broken_on_the_cycle_not_before_it():
     assert order == [] and stuck == "b"
     after["b"] = set()
     assert _kahn(["first", "b", "c"], after) == (["b", "first", "c"], None)
+
+
+# ---------------------------------------------------------------------- extensions
+def test_every_extension_hook_has_a_no_op_default_the_engine_calls_directly():
+    import argparse
+
+    from orchestrator.cosim.commands import add_scenario_arguments
+
+    class Bare(Extension):
+        tables = ()
+    ext = Bare()
+    parser = argparse.ArgumentParser()
+    ext.add_arguments(parser)
+    assert parser.parse_args([]) == argparse.Namespace()
+    assert ext.overrides(argparse.Namespace(), None) == {}
+    for hook in ("add_arguments", "overrides", "parse", "without", "prepare", "check", "record", "evaluate",
+                 "save", "summary"):
+        assert callable(getattr(Extension, hook)), hook
+    register_extension("bare-for-test", ext)
+    try:
+        add_scenario_arguments(argparse.ArgumentParser())
+    finally:
+        from orchestrator.cosim.extensions import EXTENSIONS
+        EXTENSIONS._items.pop("bare-for-test", None)

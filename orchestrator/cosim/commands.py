@@ -52,9 +52,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, overrides: bool =
         parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
                             help="override a scenario field, e.g. instances.ctrl_m.parameters.r=0.01")
     for ext in extensions.EXTENSIONS.all().values():
-        ext_args = getattr(ext, "add_arguments", None)
-        if ext_args:
-            ext_args(parser)
+        ext.add_arguments(parser)
 
 
 def parse_override(text: str, flag: str = "--set") -> tuple[str, object]:
@@ -75,9 +73,7 @@ def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
     args._scenario_source = scenario.source  # the CLI names it in any later error
     overrides = dict(parse_override(t) for t in getattr(args, "overrides", []))
     for ext in extensions.EXTENSIONS.all().values():
-        ext_overrides = getattr(ext, "overrides", None)
-        if ext_overrides:
-            overrides.update(ext_overrides(args, scenario))
+        overrides.update(ext.overrides(args, scenario))
     return scenario.with_overrides(overrides) if overrides else scenario
 
 

@@ -10,6 +10,7 @@ files.
 """
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -33,9 +34,22 @@ class Preparation:
 
 
 class Extension:
-    """Base of an extension; every hook has a neutral default."""
+    """Base of an extension. Every hook has a no-op default, and the engine calls every
+    hook of every extension directly (a plug-in's extension subclasses this): a plug-in
+    overrides only the hooks it needs."""
 
     tables: tuple[str, ...] = ()
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        """Options the extension adds to every command that loads a scenario
+        (``commands.add_scenario_arguments``), e.g. the experiments' ``--group``. None by
+        default."""
+
+    def overrides(self, args: argparse.Namespace, scenario: "Scenario") -> dict:
+        """Scenario overrides (dotted path -> value, as ``--set``) from the extension's
+        options in `args`, applied with ``--set``'s when the scenario loads
+        (``commands.load_scenario``). None by default."""
+        return {}
 
     def parse(self, tables: dict[str, "Table"], scenario: "Scenario") -> object:
         """Validate the extension's tables present in the file (name -> Table). The

@@ -839,9 +839,7 @@ def _validate(spec: Spec, scenario: Scenario, fmus: _Fmus, overrides: dict, labe
     try:
         system = build(scenario, {} if prepared is None else prepared.parameters, fmus.stand_ins(scenario))
         for ext in active(scenario):
-            check = getattr(ext, "check", None)
-            if check is not None:
-                check(scenario, system)
+            ext.check(scenario, system)
     except ScenarioError as e:
         raise _engine_error(spec, e, overrides, labels, index, "axes") from None
 
