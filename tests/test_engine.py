@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from orchestrator import experiments
-from orchestrator.cosim import (Backend, Component, CosimError, Extension, Observer, PortInfo, ScenarioError, build,
-                                load, parse, register_backend, register_extension, run, run_scenario)
+from orchestrator.cosim import (Backend, Component, CosimError, Extension, Observer, PortInfo, PortName, PortRef,
+                                ScenarioError, base_name, build, element_index, expand, load, parse, port_name,
+                                register_backend, register_extension, run, run_scenario, split_port_ref)
 from orchestrator.cosim import paths
 from orchestrator.cosim.registry import Registry
 
@@ -271,6 +272,65 @@ def test_a_feedthrough_cycle_is_broken_on_the_cycle_not_before_it():
     assert order == [] and stuck == "b"
     after["b"] = set()
     assert _kahn(["first", "b", "c"], after) == (["b", "first", "c"], None)
+
+
+# ---------------------------------------------------------------------- port names, one parser
+@pytest.mark.parametrize("name, base, index", [
+    ("tau[1]", "tau", (1,)),
+    ("joint[2].q0", "joint.q0", (2,)),          # element 2 of the FMU table's joint.q0 vector
+    ("joint.q0", "joint.q0", ()),
+    ("x", "x", ()),
+    ("J[2,5]", "J", (2, 5)),
+    ("joint[1].origin_xyz[3]", "joint.origin_xyz", (1, 3)),
+    ("der(x)", "der(x)", ()),
+])
+def test_a_port_name_is_its_base_and_its_element_index(name, base, index):
+    assert port_name(name) == PortName(base, index)
+    assert (base_name(name), element_index(name)) == (base, index)
+
+
+@pytest.mark.parametrize("name", ["q[", "q]", "q[a]", "q[]", "q[1", "a..b", ".q", "q.", "q[1]x", "q[1][2]", "",
+                                  "q[-1]", "q[1, 2]"])
+def test_a_malformed_port_name_is_refused_and_is_its_own_base_in_a_table(name):
+    with pytest.raises(ValueError, match="is not a port name"):
+        port_name(name)
+    assert (base_name(name), element_index(name)) == (name, ())
+    assert expand({name: None}, name) == [name]
+
+
+@pytest.mark.parametrize("text, parts", [("arm.x", ("arm", "x")), ("arm.tau[1]", ("arm", "tau[1]")),
+                                         ("arm.joint[2].q0", ("arm", "joint[2].q0")),
+                                         ("arm.joint.q0", ("arm", "joint.q0"))])
+def test_a_port_reference_is_split_once_at_its_first_dot(text, parts):
+    assert split_port_ref(text) == parts
+    assert PortRef.parse(text, "s.toml", "record.signals[0]") == PortRef(*parts)
+
+
+@pytest.mark.parametrize("text", ["arm", ".x", "arm.", "arm.q[", "arm.a..b", "a[1].x", 3])
+def test_a_malformed_port_reference_names_its_field(text):
+    with pytest.raises(ValueError, match="is not 'instance.port'"):
+        split_port_ref(text)
+    with pytest.raises(ScenarioError, match=r"s\.toml: record\.signals\[0\]: .* is not 'instance\.port'"):
+        PortRef.parse(text, "s.toml", "record.signals[0]")
+
+
+def test_a_shipped_scenarios_vector_parameter_keeps_its_meaning_and_an_element_sets_one():
+    """EX2's ``"joint.q0" = [a, b]`` sets joint[1].q0 = a and joint[2].q0 = b; an
+    element's own key (``"joint[2].q0"``) sets that element alone."""
+    scenario = load("EX2")
+    a, b = scenario.instances["arm_a"].parameters["joint.q0"]
+    system = build(scenario)
+    try:
+        assert {k: v for k, v in system.parameters["arm_a"].items() if "q0" in k} == {
+            "joint[1].q0": a, "joint[2].q0": b}
+    finally:
+        system.terminate()
+    one = scenario.with_overrides({("instances", "arm_a", "parameters"): {"joint[2].q0": 0.25}})
+    system = build(one)
+    try:
+        assert {k: v for k, v in system.parameters["arm_a"].items() if "q0" in k} == {"joint[2].q0": 0.25}
+    finally:
+        system.terminate()
 
 
 # ---------------------------------------------------------------------- extensions

@@ -17,9 +17,10 @@ from .errors import ComponentError, CosimError, NotFoundError, PathError, Scenar
 from .execution import RunResult, prepare, record_list, require_simulation, run_scenario, summary
 from .extensions import Extension, Preparation, register_extension
 from .fmu import FmuComponent
-from .graph import System, build, expand
+from .graph import System, build
 from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
+from .portnames import PortName, base_name, element_index, expand, port_name, split_port_ref
 from .recorder import atomic_path, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .schema import Table, load_toml
@@ -27,9 +28,10 @@ from .userpaths import input_file, output_file, output_folder
 
 __all__ = [
     "Backend", "Binding", "Component", "ComponentError", "CosimError", "Execution", "Extension", "FmuComponent",
-    "Instance", "NotFoundError", "Observer", "PathError", "PortInfo", "PortRef", "Preparation", "ProgressBar", "RunResult",
+    "Instance", "NotFoundError", "Observer", "PathError", "PortInfo", "PortName", "PortRef", "Preparation", "ProgressBar", "RunResult",
     "Scenario", "ScenarioError", "Stepper", "System", "Table", "TimeSeriesRecorder", "Trace", "UnknownPortError",
-    "atomic_path", "build", "escape", "expand", "get_backend", "git_revision", "initial_inputs", "input_file", "load",
-    "load_toml", "output_file", "output_folder", "parse", "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
-    "run", "run_scenario", "save_figure", "summary", "write_csv", "write_json",
+    "atomic_path", "base_name", "build", "element_index", "escape", "expand", "get_backend", "git_revision",
+    "initial_inputs", "input_file", "load", "load_toml", "output_file", "output_folder", "parse", "port_name",
+    "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
+    "run", "run_scenario", "save_figure", "split_port_ref", "summary", "write_csv", "write_json",
 ]

@@ -17,6 +17,7 @@ from fmpy import calloc, free
 from .archive import EXTRACTIONS, model_description, require_binary
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
+from .portnames import base_name
 from .userpaths import input_file
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
@@ -253,14 +254,14 @@ def _float_or_none(x):
 def _model_starts(path: str, mtime: float) -> dict[str, tuple]:
     starts: dict[str, list] = {}
     for v in read_model_description(path).modelVariables:
-        base = v.name.split("[")[0]
+        base = base_name(v.name)
         starts.setdefault(base, []).append(v.start)
     return {k: tuple(vals) for k, vals in starts.items()}
 
 
 def start_values(fmu_path: str | Path, name: str):
-    """The start value of a variable of an FMU (a list for a vector, by its base name),
-    from the model description, without instantiating it."""
+    """The start value of a variable of an FMU (a list for a vector, by its base name:
+    ``tau``, ``joint.q0``), from the model description, without instantiating it."""
     path = Path(fmu_path)
     starts = _model_starts(str(path), path.stat().st_mtime)
     if name not in starts:

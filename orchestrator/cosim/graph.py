@@ -5,55 +5,15 @@ Everything is checked before the first step, and each error names the scenario f
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 from .backends import get_backend
 from .component import Component, PortInfo
 from .errors import ScenarioError
+from .portnames import expand
 from .scenario import PortRef, Scenario
 
-_INDEX = re.compile(r"\[(\d+(?:,\d+)*)\]")  # [3] and, for a matrix, [2,5]
 INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
-
-
-def expand(ports: dict[str, PortInfo], name: str) -> list[str]:
-    """The scalar port names behind `name`: ``q`` -> ``q[1], q[2]``; ``joint.q0`` ->
-    ``joint[1].q0, joint[2].q0``; a matrix ``J`` -> ``J[1,1], J[1,2], ...`` row by row; a
-    scalar or an indexed name -> itself. Empty if unknown."""
-    if name in ports:
-        return [name]
-    return list(_by_base_name(ports).get(name, ()))
-
-
-_BASE_INDEX: dict[int, tuple[dict, dict[str, tuple[str, ...]], int]] = {}
-
-
-def _by_base_name(ports: dict[str, PortInfo]) -> dict[str, tuple[str, ...]]:
-    """base name -> its scalar ports in index order, once per ports table: a run expands
-    ~150 names, and a scan of every port per name was ~1 ms of a 6 ms run. Keyed by the
-    table's identity (the entry keeps it alive, so the id is not reused while cached);
-    a table is not changed once a component has given it out (an FMU's is read-only)."""
-    hit = _BASE_INDEX.get(id(ports))
-    if hit is not None and hit[0] is ports and len(ports) == hit[2]:
-        return hit[1]
-    groups: dict[str, list[str]] = {}
-    for p in ports:
-        groups.setdefault(_base_name(p), []).append(p)
-    index = {b: tuple(sorted(v, key=lambda p: tuple(int(i) for g in _INDEX.findall(p) for i in g.split(","))))
-             for b, v in groups.items()}
-    if len(_BASE_INDEX) >= 256:
-        _BASE_INDEX.clear()
-    _BASE_INDEX[id(ports)] = (ports, index, len(ports))
-    return index
-
-
-@lru_cache(maxsize=None)
-def _base_name(port: str) -> str:
-    """``joint[2].q0`` -> ``joint.q0``, once per name: a run expands ~150 names against
-    every port of a component (a regex per port and call was ~3 ms a run)."""
-    return _INDEX.sub("", port)
 
 
 def _flatten(value) -> list:

@@ -33,6 +33,7 @@ from pathlib import Path
 from . import extensions, paths
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
+from .portnames import split_port_ref
 from .schema import Table, load_toml
 from .userpaths import exists, file_problem, reason
 
@@ -43,16 +44,18 @@ INSTANCE_KEYS = ("fmu", "backend", "parameters", "open_inputs")
 
 @dataclass(frozen=True)
 class PortRef:
-    """``instance.port``, parsed once. `port` may be a vector's base name (``x``) or a
-    scalar (``x[1]``)."""
+    """``instance.port``, parsed once (``portnames.split_port_ref``: split at the first
+    dot). `port` may be a vector's base name (``x``, ``joint.q0``) or a scalar (``x[1]``,
+    ``joint[2].q0``)."""
     instance: str
     port: str
 
     @classmethod
     def parse(cls, text, source, where: str) -> "PortRef":
-        if not isinstance(text, str) or text.count(".") != 1 or not all(text.split(".")):
-            raise ScenarioError(source, where, f"{text!r} is not 'instance.port'")
-        return cls(*text.split("."))
+        try:
+            return cls(*split_port_ref(text))
+        except ValueError as e:
+            raise ScenarioError(source, where, str(e)) from None
 
     def __str__(self) -> str:
         return f"{self.instance}.{self.port}"

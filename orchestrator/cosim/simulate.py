@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from .errors import CosimError
 from .fmu import FmuComponent
+from .portnames import base_name
 from .recorder import git_revision, pyplot, save_figure, write_csv, write_json
 
 _SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
@@ -125,7 +126,7 @@ def plot_outputs(path: Path, columns: list[str], data: np.ndarray, *, most: int 
     plt = pyplot()
     groups: dict[str, list[int]] = {}
     for i, c in enumerate(columns[1:], 1):
-        groups.setdefault(c.split("[")[0], []).append(i)
+        groups.setdefault(base_name(c), []).append(i)
     names = list(groups)[:most]
     if not names:
         return

@@ -61,7 +61,7 @@ import numpy as np
 
 from .. import experiments
 from ..cosim import (Component, FmuComponent, Scenario, ScenarioError, Table, Trace, build, git_revision, load,
-                     load_toml, record_list)
+                     load_toml, record_list, split_port_ref)
 from ..cosim import expand as port_names
 from ..cosim.extensions import active
 from ..cosim.fmu import start_values
@@ -664,7 +664,7 @@ class _Metrics:
         try:
             columns = []
             for ref in record_list(scenario):
-                name, _, port = ref.partition(".")
+                name, port = split_port_ref(ref)
                 columns += [f"{name}.{p}" for p in port_names(self.fmus.info(scenario.instances[name].fmu)[0], port)]
             rows = min(scenario.steps + 1, self.ROWS)
             trace = Trace(columns, np.zeros((rows, len(columns))), scenario.step_size, [], "")

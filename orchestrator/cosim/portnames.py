@@ -1,0 +1,118 @@
+"""Port names, parsed in one place.
+
+A port reference is ``instance.port``, split once at its first dot: the instance is a
+scenario's instance name (no dot), the port may itself hold dots (``arm.joint[2].q0``).
+
+A port name follows FMI's structured naming: parts joined by dots, each optionally
+indexed, ``x``, ``tau[1]``, ``J[2,5]`` (a matrix, row then column), ``joint[2].q0`` (an
+element of a record array). Its **base name** is the name without its indices and its
+**index** the indices in order: ``tau[1]`` is element (1,) of ``tau``; ``joint[2].q0`` is
+element (2,) of ``joint.q0``, the FMU table's ``q0`` vector of the joints (not of
+``joint``, which is no port); ``joint[1].origin_xyz[3]`` is element (1, 3) of
+``joint.origin_xyz``; ``x`` is its own base, with no index. The scalar ports of a base
+name, in index order, are what a vector name expands to (``expand``, below), and what a
+list of values is spread over (parameters, start values).
+
+A malformed name (an empty part, an index that is not an unsigned integer, a bracket
+without its pair, text after an index) is a ``ValueError``; a caller that reads names it
+did not write (an FMU's variables) treats such a name as a base of its own.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from collections.abc import Mapping
+from functools import lru_cache
+
+# one part: a name without dots or brackets, then at most one index, [3] or [2,5]
+_PART = re.compile(r"([^.\[\]]+)(?:\[(\d+(?:,\d+)*)\])?")
+
+
+@dataclass(frozen=True)
+class PortName:
+    """A parsed port name: ``joint[2].q0`` is ``PortName("joint.q0", (2,))``."""
+    base: str
+    index: tuple[int, ...] = ()
+
+    @property
+    def indexed(self) -> bool:
+        return bool(self.index)
+
+
+@lru_cache(maxsize=None)
+def port_name(name: str) -> PortName:
+    """The base name and index of a port name (module docstring); a ValueError for a
+    malformed one. Cached: a run parses ~150 names against every port of a component."""
+    if not isinstance(name, str):
+        raise ValueError(f"{name!r} is not a port name")
+    bases, index = [], []
+    for part in name.split("."):
+        m = _PART.fullmatch(part)
+        if m is None:
+            raise ValueError(f"{name!r} is not a port name (parts like x, x[1] or x[1,2], joined by dots)")
+        bases.append(m.group(1))
+        if m.group(2):
+            index += [int(i) for i in m.group(2).split(",")]
+    return PortName(".".join(bases), tuple(index))
+
+
+def base_name(name: str) -> str:
+    """``joint[2].q0`` -> ``joint.q0``; ``tau[1]`` -> ``tau``; a malformed name is itself
+    (a name an FMU declares but that does not follow the structured convention)."""
+    try:
+        return port_name(name).base
+    except ValueError:
+        return name
+
+
+def element_index(name: str) -> tuple[int, ...]:
+    """``joint[1].origin_xyz[3]`` -> (1, 3); () for a scalar or a malformed name."""
+    try:
+        return port_name(name).index
+    except ValueError:
+        return ()
+
+
+def split_port_ref(text: str) -> tuple[str, str]:
+    """``arm.joint[2].q0`` -> ("arm", "joint[2].q0"): split once at the first dot; a
+    ValueError if either side is empty or the port is not a port name."""
+    if not isinstance(text, str):
+        raise ValueError(f"{text!r} is not 'instance.port'")
+    instance, dot, port = text.partition(".")
+    if not dot or not instance or not port or "[" in instance or "]" in instance:
+        raise ValueError(f"{text!r} is not 'instance.port'")
+    try:
+        port_name(port)
+    except ValueError:
+        raise ValueError(f"{text!r} is not 'instance.port': {port!r} is not a port name") from None
+    return instance, port
+
+
+def expand(ports: Mapping, name: str) -> list[str]:
+    """The scalar port names behind `name`: ``q`` -> ``q[1], q[2]``; ``joint.q0`` ->
+    ``joint[1].q0, joint[2].q0``; a matrix ``J`` -> ``J[1,1], J[1,2], ...`` row by row; a
+    scalar or an indexed name -> itself. Empty if unknown."""
+    if name in ports:
+        return [name]
+    return list(_by_base_name(ports).get(name, ()))
+
+
+_BASE_INDEX: dict[int, tuple[dict, dict[str, tuple[str, ...]], int]] = {}
+
+
+def _by_base_name(ports: Mapping) -> dict[str, tuple[str, ...]]:
+    """base name -> its scalar ports in index order, once per ports table: a run expands
+    ~150 names, and a scan of every port per name was ~1 ms of a 6 ms run. Keyed by the
+    table's identity (the entry keeps it alive, so the id is not reused while cached);
+    a table is not changed once a component has given it out (an FMU's is read-only)."""
+    hit = _BASE_INDEX.get(id(ports))
+    if hit is not None and hit[0] is ports and len(ports) == hit[2]:
+        return hit[1]
+    groups: dict[str, list[str]] = {}
+    for p in ports:
+        groups.setdefault(base_name(p), []).append(p)
+    index = {b: tuple(sorted(v, key=element_index)) for b, v in groups.items()}
+    if len(_BASE_INDEX) >= 256:
+        _BASE_INDEX.clear()
+    _BASE_INDEX[id(ports)] = (ports, index, len(ports))
+    return index
