@@ -1,7 +1,7 @@
 """Every file hw_bridge reads, loaded in one place: the drives' EDS (canopen), the
-force sensor's DBC (cantools), an arm FMU's model description (fmpy), and the JSON a
-simulated exoskeleton in a child process exchanges with its parent. Descriptions that
-cannot change during a run are read once. Writing goes through the engine's
+force sensor's DBC (cantools), an arm FMU's declared ports (the engine's
+``declared_ports``), and the JSON a simulated exoskeleton in a child process exchanges
+with its parent. Descriptions that cannot change during a run are read once. Writing goes through the engine's
 ``write_json`` (atomic)."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import canopen
 
-from orchestrator.cosim import PortInfo
+from orchestrator.cosim import PortInfo, declared_ports
 
 DATA = Path(__file__).resolve().parent / "data"
 DRIVE_EDS = DATA / "exo_drive.eds"
@@ -39,26 +39,14 @@ def sensor_frame(dbc: Path, frame: str):
     return cantools.database.load_file(str(dbc)).get_message_by_name(frame)
 
 
-@functools.lru_cache(maxsize=None)
-def _fmu_ports(fmu: Path) -> tuple[PortInfo, ...]:
-    from fmpy import read_model_description
-    return tuple(PortInfo(v.name, v.causality, getattr(v, "unit", None) or None, _number(v.min), _number(v.max),
-                          _number(v.start), v.type) for v in read_model_description(str(fmu)).modelVariables)
-
-
 def fmu_ports(fmu: Path) -> dict[str, PortInfo]:
     """Every variable of the FMU `fmu` as a port (name -> PortInfo), from its model
-    description alone: nothing is instantiated."""
-    return {p.name: p for p in _fmu_ports(Path(fmu))}
+    description alone: nothing is instantiated (the engine's ``declared_ports``, read
+    once per file)."""
+    return dict(declared_ports(fmu))
 
 
 def read_json(path: Path):
     """A JSON file (a child's spec or report)."""
     return json.loads(Path(path).read_text())
 
-
-def _number(value) -> float | None:
-    try:
-        return None if value is None else float(value)
-    except (TypeError, ValueError):
-        return None  # a String variable's start value

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from orchestrator import experiments
-from orchestrator.cosim import (Backend, Component, CosimError, Extension, Observer, PortInfo, PortName, PortRef,
-                                ScenarioError, base_name, build, element_index, expand, load, parse, port_name,
-                                register_backend, register_extension, run, run_scenario, split_port_ref)
+from orchestrator.cosim import (Backend, Component, CosimError, Extension, FmuComponent, Observer, PortInfo, PortName,
+                                PortRef, ScenarioError, UnknownPortError, base_name, build, check_scenario,
+                                declared_ports, element_index, expand, fmu_guid, load, parse, port_name,
+                                register_backend, register_extension, run, run_scenario, split_port_ref, start_values)
 from orchestrator.cosim import paths
 from orchestrator.cosim.registry import Registry
 
@@ -314,6 +315,21 @@ def test_a_malformed_port_reference_names_its_field(text):
         PortRef.parse(text, "s.toml", "record.signals[0]")
 
 
+def test_record_arrays_expand_by_their_base_name_in_index_order(fmu_dir):
+    ports = declared_ports(fmu_dir / "exo_arm.fmu")
+    assert expand(ports, "joint.q0") == ["joint[1].q0", "joint[2].q0"]
+    assert expand(ports, "joint[2].q0") == ["joint[2].q0"]
+    assert expand(ports, "joint") == []  # the record is no port
+    xyz = expand(ports, "joint.origin_xyz")
+    assert xyz[:4] == ["joint[1].origin_xyz[1]", "joint[1].origin_xyz[2]", "joint[1].origin_xyz[3]",
+                       "joint[2].origin_xyz[1]"]
+    assert start_values(fmu_dir / "exo_arm.fmu", "joint.q0") == [ports["joint[1].q0"].start,
+                                                                  ports["joint[2].q0"].start]
+    assert start_values(fmu_dir / "exo_arm.fmu", "joint[2].q0") == ports["joint[2].q0"].start
+    with pytest.raises(UnknownPortError, match="exo_arm.fmu has no variable 'joint'"):
+        start_values(fmu_dir / "exo_arm.fmu", "joint")
+
+
 def test_a_shipped_scenarios_vector_parameter_keeps_its_meaning_and_an_element_sets_one():
     """EX2's ``"joint.q0" = [a, b]`` sets joint[1].q0 = a and joint[2].q0 = b; an
     element's own key (``"joint[2].q0"``) sets that element alone."""
@@ -331,6 +347,27 @@ def test_a_shipped_scenarios_vector_parameter_keeps_its_meaning_and_an_element_s
         assert {k: v for k, v in system.parameters["arm_a"].items() if "q0" in k} == {"joint[2].q0": 0.25}
     finally:
         system.terminate()
+
+
+# ---------------------------------------------------------------------- the public face
+def test_declared_ports_are_an_instances_ports_without_the_instance(fmu_dir):
+    for path in sorted(fmu_dir.glob("*.fmu")):
+        with FmuComponent(path, "x") as fmu:
+            assert dict(declared_ports(path)) == dict(fmu.ports()), path.name
+            assert fmu_guid(path) == fmu.guid
+
+
+def test_check_scenario_checks_a_run_without_instantiating_anything(monkeypatch):
+    import orchestrator.cosim.fmu as fmu_module
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("check_scenario instantiated an FMU")
+    monkeypatch.setattr(fmu_module.FmuComponent, "__init__", refuse)
+    scenario = load("EX2")
+    check_scenario(scenario)
+    bad = scenario.with_overrides({("instances", "arm_a", "parameters", "joint.q0"): [0.1, 0.2, 0.3]})
+    with pytest.raises(ScenarioError, match=r"instances\.arm_a\.parameters\.joint\.q0: joint\.q0 has 2 elements"):
+        check_scenario(bad)
 
 
 # ---------------------------------------------------------------------- extensions

@@ -27,8 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from orchestrator import experiments  # noqa: E402
-from orchestrator.cosim import atomic_path, load, load_toml  # noqa: E402
-from orchestrator.cosim.fmu import start_values  # noqa: E402
+from orchestrator.cosim import atomic_path, load, load_toml, start_values  # noqa: E402
 from orchestrator.experiments.regimes import Regime, paper_regime  # noqa: E402
 from orchestrator.experiments.report import PAPER_TABLE_IV  # noqa: E402
 from orchestrator.experiments.subjects import subject_groups  # noqa: E402

@@ -16,8 +16,8 @@ from .component import Binding, Component, PortInfo
 from .errors import ComponentError, CosimError, NotFoundError, PathError, ScenarioError, UnknownPortError, escape
 from .execution import RunResult, prepare, record_list, require_simulation, run_scenario, summary
 from .extensions import Extension, Preparation, register_extension
-from .fmu import FmuComponent
-from .graph import System, build
+from .fmu import FmuComponent, declared_ports, fmu_guid, start_values
+from .graph import System, build, check_scenario
 from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .portnames import PortName, base_name, element_index, expand, port_name, split_port_ref
@@ -30,8 +30,8 @@ __all__ = [
     "Backend", "Binding", "Component", "ComponentError", "CosimError", "Execution", "Extension", "FmuComponent",
     "Instance", "NotFoundError", "Observer", "PathError", "PortInfo", "PortName", "PortRef", "Preparation", "ProgressBar", "RunResult",
     "Scenario", "ScenarioError", "Stepper", "System", "Table", "TimeSeriesRecorder", "Trace", "UnknownPortError",
-    "atomic_path", "base_name", "build", "element_index", "escape", "expand", "get_backend", "git_revision",
+    "atomic_path", "base_name", "build", "check_scenario", "declared_ports", "element_index", "escape", "expand", "fmu_guid", "get_backend", "git_revision",
     "initial_inputs", "input_file", "load", "load_toml", "output_file", "output_folder", "parse", "port_name",
     "prepare", "pyplot", "record_list", "register_backend", "register_extension", "require_simulation",
-    "run", "run_scenario", "save_figure", "split_port_ref", "summary", "write_csv", "write_json",
+    "run", "run_scenario", "save_figure", "split_port_ref", "start_values", "summary", "write_csv", "write_json",
 ]

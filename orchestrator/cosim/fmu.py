@@ -8,7 +8,6 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
-from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
@@ -17,7 +16,7 @@ from fmpy import calloc, free
 from .archive import EXTRACTIONS, model_description, require_binary
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, UnknownPortError
-from .portnames import base_name
+from .portnames import expand
 from .userpaths import input_file
 
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
@@ -67,15 +66,8 @@ class FmuComponent(Component):
                 self._fmu = None
             self._release()
             raise
-        depends = {o.variable.name: tuple(d.name for d in (o.dependencies or []))
-                   for o in self.model_description.outputs}
         self._ports_view = None
-        self._ports = {
-            v.name: PortInfo(v.name, v.causality, getattr(v, "unit", None) or None,
-                             _float_or_none(v.min), _float_or_none(v.max), _float_or_none(v.start),
-                             v.type, depends.get(v.name, ()))
-            for v in self.model_description.modelVariables
-        }
+        self._ports = _port_table(self.model_description)
 
     # -------------------------------------------------------------- internals
     def _log(self, env, instance_name, status, category, message):
@@ -250,21 +242,62 @@ def _float_or_none(x):
         return None
 
 
+def _port_table(md) -> dict[str, PortInfo]:
+    """Every variable of a model description as a port (name -> PortInfo): what an
+    instance declares and what ``declared_ports`` reads without one."""
+    depends = {o.variable.name: tuple(d.name for d in (o.dependencies or [])) for o in md.outputs}
+    return {v.name: PortInfo(v.name, v.causality, getattr(v, "unit", None) or None, _float_or_none(v.min),
+                             _float_or_none(v.max), _float_or_none(v.start), v.type, depends.get(v.name, ()))
+            for v in md.modelVariables}
+
+
 @lru_cache(maxsize=64)
-def _model_starts(path: str, mtime: float) -> dict[str, tuple]:
-    starts: dict[str, list] = {}
-    for v in read_model_description(path).modelVariables:
-        base = base_name(v.name)
-        starts.setdefault(base, []).append(v.start)
-    return {k: tuple(vals) for k, vals in starts.items()}
+def _declaration(path: str, mtime_ns: int, size: int) -> tuple[str, Mapping[str, PortInfo]]:
+    md = model_description(Path(path))
+    return md.guid, MappingProxyType(_port_table(md))
+
+
+def _declared(fmu_path: str | Path) -> tuple[str, Mapping[str, PortInfo]]:
+    path = input_file(Path(fmu_path), "FMU", " (build the FMUs with `make fmus`)")
+    st = path.stat()
+    return _declaration(str(path), st.st_mtime_ns, st.st_size)
+
+
+def declared_ports(fmu_path: str | Path) -> Mapping[str, PortInfo]:
+    """The ports an FMU declares (name -> PortInfo, read-only), the same table an
+    instance's ``ports()`` gives, from the checked archive's model description alone:
+    nothing is extracted or instantiated. Read once per file version (path, mtime, size).
+
+    Raises
+    ------
+    PathError
+        The file is missing or not a readable regular file.
+    ArchiveError
+        The archive or its model description is malformed.
+    """
+    return _declared(fmu_path)[1]
+
+
+def fmu_guid(fmu_path: str | Path) -> str:
+    """The GUID of an FMU's model description (``declared_ports``: nothing instantiated)."""
+    return _declared(fmu_path)[0]
 
 
 def start_values(fmu_path: str | Path, name: str):
-    """The start value of a variable of an FMU (a list for a vector, by its base name:
-    ``tau``, ``joint.q0``), from the model description, without instantiating it."""
-    path = Path(fmu_path)
-    starts = _model_starts(str(path), path.stat().st_mtime)
-    if name not in starts:
-        raise UnknownPortError(f"{path.name} has no variable {name!r}")
-    values = [_float_or_none(v) for v in starts[name]]
-    return values if len(values) > 1 else values[0]
+    """The start value of a port of an FMU, from its declared ports (``declared_ports``):
+    a scalar for a scalar name (``x``, ``tau[1]``, ``joint[2].q0``), a list in index order
+    for a vector's base name (``tau``, ``joint.q0``, as ``portnames.expand`` spreads it).
+
+    Raises
+    ------
+    UnknownPortError
+        The FMU has no port of that name.
+    """
+    ports = declared_ports(fmu_path)
+    if name in ports:
+        return ports[name].start
+    names = expand(ports, name)
+    if not names:
+        raise UnknownPortError(f"{Path(fmu_path).name} has no variable {name!r}")
+    return [ports[n].start for n in names]
+

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from .backends import get_backend
 from .component import Component, PortInfo
 from .errors import ScenarioError
+from .extensions import active
+from .fmu import declared_ports
 from .portnames import expand
 from .scenario import PortRef, Scenario
 
@@ -89,6 +91,51 @@ def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None,
         for c in components.values():
             c.terminate()
         raise
+
+
+def check_scenario(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -> None:
+    """The checks a run makes before its first step, without running: the wiring and
+    the parameters (with `extra_parameters` as ``build`` applies them, e.g. an
+    extension's preparation) against the components' declared ports, then each active
+    extension's ``check`` on the wired system. An FMU instance is checked on its
+    model description's ports (``fmu.declared_ports``): nothing is extracted,
+    instantiated or stepped; an instance of another backend is made by its backend, as a
+    run makes it. Raises the ``ScenarioError`` that the run would raise."""
+    stand_ins = {name: _Declared(name, declared_ports(inst.fmu), inst.fmu.name)
+                 for name, inst in scenario.instances.items() if inst.backend == "fmu"}
+    system = build(scenario, extra_parameters, stand_ins)
+    try:
+        for ext in active(scenario):
+            ext.check(scenario, system)
+    finally:
+        system.terminate()
+
+
+class _Declared(Component):
+    """An FMU's declared ports, without an instance: what ``check_scenario`` wires."""
+
+    def __init__(self, name: str, ports, what: str):
+        self.name, self._ports, self._what = name, ports, what
+
+    def ports(self):
+        return self._ports
+
+    def describe(self):
+        return self._what
+
+    def resolve(self, names):
+        return list(names)
+
+    def set_parameters(self, values):
+        pass
+
+    def initialize(self, start_time=0.0, stop_time=None):
+        raise RuntimeError("a declared-ports stand-in does not run")
+
+    set_inputs = get_outputs = step = initialize
+
+    def terminate(self):
+        pass
 
 
 def _component(scenario: Scenario, name: str, inst) -> Component:

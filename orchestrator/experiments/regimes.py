@@ -23,8 +23,7 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import Scenario, Table, load_toml
-from ..cosim.fmu import start_values
+from ..cosim import Scenario, Table, load_toml, start_values
 from ..cosim.paths import scenario_dir
 
 SEEDINGS, THETA0 = ("shared", "per_group"), ("model", "zero")

@@ -60,11 +60,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import experiments
-from ..cosim import (Component, FmuComponent, Scenario, ScenarioError, Table, Trace, build, git_revision, load,
-                     load_toml, record_list, split_port_ref)
+from ..cosim import (Scenario, ScenarioError, Table, Trace, check_scenario, declared_ports, fmu_guid, git_revision, load,
+                     load_toml, record_list, split_port_ref, start_values)
 from ..cosim import expand as port_names
 from ..cosim.extensions import active
-from ..cosim.fmu import start_values
 from ..cosim.scenario import resolve_path
 from ..experiments.regimes import NOMINAL, paper_regime
 from . import gains
@@ -526,53 +525,17 @@ def _rounded(x: float, step: float | None) -> float:
 
 
 # ---------------------------------------------------------------------- expansion
-class _Declared(Component):
-    """An FMU's declared ports, without an instance: what the engine checks a run
-    against before anything is instantiated."""
-
-    def __init__(self, name: str, ports: dict, what: str):
-        self.name, self._ports, self._what = name, ports, what
-
-    def ports(self):
-        return self._ports
-
-    def describe(self):
-        return self._what
-
-    def resolve(self, names):
-        return list(names)
-
-    def set_parameters(self, values):
-        pass
-
-    def initialize(self, start_time=0.0, stop_time=None):
-        raise RuntimeError("a declared-ports stand-in does not run")
-
-    set_inputs = get_outputs = step = initialize
-
-    def terminate(self):
-        pass
-
-
 class _Fmus:
-    """Per FMU file: its declared ports, GUID and hash, read once."""
+    """Per FMU file: its declared ports and GUID (``declared_ports``, nothing
+    instantiated) and hash, read once."""
 
     def __init__(self):
         self._info: dict[Path, tuple[dict, str, str]] = {}
 
     def info(self, path: Path) -> tuple[dict, str, str]:
         if path not in self._info:
-            fmu = FmuComponent(path, "declared")
-            try:
-                ports, guid = fmu.ports(), fmu.guid
-            finally:
-                fmu.terminate()
-            self._info[path] = (ports, guid, hashlib.sha256(path.read_bytes()).hexdigest())
+            self._info[path] = (declared_ports(path), fmu_guid(path), hashlib.sha256(path.read_bytes()).hexdigest())
         return self._info[path]
-
-    def stand_ins(self, scenario: Scenario) -> dict:
-        return {n: _Declared(n, self.info(i.fmu)[0], i.fmu.name) for n, i in scenario.instances.items()
-                if i.backend == "fmu"}
 
     def catalogue(self) -> dict:
         return {p.stem: {"path": str(p), "guid": g, "sha256": h} for p, (_, g, h) in sorted(self._info.items())}
@@ -603,7 +566,7 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
         except ScenarioError as e:
             raise ScenarioError(spec.source, "sweep.scenario", str(e)) from None
         bases.append(regime.apply(base))
-    _check_bounds(spec, bases[0], fmus)
+    _check_bounds(spec, bases[0])
     record = spec.record
     runs, seen, profiles, metrics = [], {}, _Profiles(), _Metrics(fmus)
     grid = [range(len(a.values)) for a in spec.axes]
@@ -619,7 +582,7 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
                     scenario = _designed(spec, scenario, overrides, labels, index, profiles)
                     guids = {n: fmus.info(i.fmu)[1] for n, i in scenario.instances.items() if i.backend == "fmu"}
                     prepared = profiles.get(scenario, regime)
-                    _validate(spec, scenario, fmus, overrides, labels, index, prepared)
+                    _validate(spec, scenario, overrides, labels, index, prepared)
                     metrics.add(scenario)
                     key = run_key(scenario.raw, regime.name, guids, revision,
                                   None if prepared is None else prepared.parameters)
@@ -833,18 +796,15 @@ def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, ind
     return scenario.with_overrides(designed) if designed else scenario
 
 
-def _validate(spec: Spec, scenario: Scenario, fmus: _Fmus, overrides: dict, labels: dict, index: int,
-              prepared) -> None:
+def _validate(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int, prepared) -> None:
     """The engine's checks of a run, on the declared ports (no instance, no step)."""
     try:
-        system = build(scenario, {} if prepared is None else prepared.parameters, fmus.stand_ins(scenario))
-        for ext in active(scenario):
-            ext.check(scenario, system)
+        check_scenario(scenario, None if prepared is None else prepared.parameters)
     except ScenarioError as e:
         raise _engine_error(spec, e, overrides, labels, index, "axes") from None
 
 
-def _check_bounds(spec: Spec, base: Scenario, fmus: _Fmus) -> None:
+def _check_bounds(spec: Spec, base: Scenario) -> None:
     """Each draw's bounds must be valid values themselves (the realized draws are
     checked with their runs; a bound outside a parameter's range is an error even if no
     draw reached it)."""
@@ -857,7 +817,6 @@ def _check_bounds(spec: Spec, base: Scenario, fmus: _Fmus) -> None:
                     overrides[keys] = (s.value(_rounded(x, d.round)), f"{d.field}.{bound}")
             try:
                 scenario = base.with_overrides({k: v for k, (v, _) in overrides.items()})
-                system = build(scenario, {}, fmus.stand_ins(scenario))
-                system.terminate()
+                check_scenario(scenario)
             except ScenarioError as e:
                 raise ScenarioError(spec.source, f"{d.field}.{bound}", f"{x:g} gives {e.field}: {e.reason}") from None

@@ -35,7 +35,7 @@ from pathlib import Path
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from ..cosim import Backend, ComponentError, FmuComponent, atomic_path, register_backend
+from ..cosim import Backend, ComponentError, FmuComponent, atomic_path, fmu_guid, register_backend
 from ..cosim.paths import FMU_DIR_ENV, LIB_DIR_ENV, NATIVE_LIBRARY, SCENARIO_DIR_ENV
 
 CACHE_ENV = "EXO_COSIM_WORKER_CACHE"
@@ -142,8 +142,7 @@ class Bundle:
     @classmethod
     def collect(cls, fmu_dir: Path, folders: list[Path], scenario_folder: Path, library: Path | None,
                 library_source: Path | None) -> "Bundle":
-        from ..cosim.archive import model_description
-        fmus = {p.stem: (model_description(p).guid, p.read_bytes()) for p in sorted(fmu_dir.glob("*.fmu"))}
+        fmus = {p.stem: (fmu_guid(p), p.read_bytes()) for p in sorted(fmu_dir.glob("*.fmu"))}
         files = {}
         for folder in dict.fromkeys([scenario_folder, *folders]):
             files[str(folder)] = {p.name: p.read_bytes() for p in sorted(folder.glob("*.toml"))}

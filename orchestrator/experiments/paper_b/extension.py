@@ -13,8 +13,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ...cosim import Extension, Preparation, Scenario, Trace
-from ...cosim.fmu import start_values
+from ...cosim import Extension, Preparation, Scenario, Trace, start_values
 from . import metrics
 from .subjects import load_subjects, parameters_of, subjects_file
 
