@@ -2,12 +2,13 @@
 
 - the engine (``orchestrator/cosim``) imports neither the papers' experiments, nor the
   CLI, nor ``hw_bridge``: plug-ins reach it only through its registries;
-- ``hw_bridge`` uses only the engine's public names (``orchestrator.cosim`` and its
-  ``commands`` module), never the experiments or the engine's internals;
+- every plug-in (the experiments, the sweep, ``hw_bridge``) uses only the engine's
+  public names: those in ``orchestrator.cosim.__all__`` and the ``commands`` module,
+  never another module of the engine or a name outside ``__all__``; ``hw_bridge`` also
+  never imports the experiments;
 - docs/architecture.md's tables are what the code does, both ways: who imports whom
   among the packages, the engine's layers (each module's imports, only from the rows
-  above it), the internals of the engine that plug-ins import today, and the entry
-  points of pyproject.toml;
+  above it), and the entry points of pyproject.toml;
 - a clone stands alone: no tracked file points outside the repository for its design."""
 from __future__ import annotations
 
@@ -269,19 +270,17 @@ def internals(source: str, module: str, known: set[str]) -> set[str]:
     return out
 
 
-def test_the_internals_table_lists_exactly_what_each_plugin_imports():
-    table = {cells[0][0]: set(cells[1])
-             for cells in markdown_table(ARCHITECTURE.read_text(), "| plug-in module | engine internals it imports |")}
-    known, actual = known_modules(), {}
+def test_no_plugin_imports_an_engine_internal():
+    """The engine's public face is whole: a plug-in that needs something of the engine
+    gets it from ``__all__`` (or ``commands``), so the engine may reorganize its modules."""
+    known, bad = known_modules(), []
     for folder, root in PACKAGE_SOURCES:
         for path, mod in modules(folder, root):
             mod = mod.removesuffix(".__init__")
             if mod.startswith(PLUGINS):
-                found = internals(path.read_text(), mod, known)
-                if found:
-                    actual[mod] = found
-    bad = [f"{m}: the code imports {sorted(actual.get(m, ()))}, the table lists {sorted(table.get(m, ()))}"
-           for m in sorted(set(table) | set(actual)) if table.get(m) != actual.get(m)]
+                bad += [f"{mod} imports orchestrator.cosim's {name}, not a public name (add what it needs to "
+                        "orchestrator/cosim/__init__.py's __all__)"
+                        for name in sorted(internals(path.read_text(), mod, known))]
     assert not bad, "\n".join(bad)
 
 

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from orchestrator import experiments
-from orchestrator.cosim import (Backend, Component, CosimError, Extension, FmuComponent, Observer, PortInfo, PortName,
-                                PortRef, ScenarioError, UnknownPortError, base_name, build, check_scenario,
-                                declared_ports, element_index, expand, fmu_guid, load, parse, port_name,
-                                register_backend, register_extension, run, run_scenario, split_port_ref, start_values)
+from orchestrator.cosim import (NATIVE_LIBRARY, Backend, Component, CosimError, Extension, FmuComponent, Observer,
+                                PortInfo, PortName, PortRef, ScenarioError, UnknownPortError, base_name, build,
+                                check_scenario, declared_ports, element_index, expand, fmu_guid, load, native_source,
+                                parse, port_name, register_backend, register_extension, run, run_scenario,
+                                search_environment, split_port_ref, start_values)
 from orchestrator.cosim import paths
 from orchestrator.cosim.registry import Registry
 
@@ -244,6 +245,15 @@ def test_no_fmu_folder_anywhere_is_one_error_naming_every_place(monkeypatch, tmp
     assert paths.FMU_DIR_ENV in text
     monkeypatch.setenv(paths.LIB_DIR_ENV, str(tmp_path))
     assert paths.native_library() is None  # optional: the master then steps in Python
+
+
+def test_a_workers_search_environment_names_only_the_places_given(tmp_path):
+    lib = tmp_path / "lib" / NATIVE_LIBRARY
+    assert search_environment(fmus=tmp_path / "f", scenarios=tmp_path / "s", library=lib) == {
+        paths.FMU_DIR_ENV: str(tmp_path / "f"), paths.SCENARIO_DIR_ENV: str(tmp_path / "s"),
+        paths.LIB_DIR_ENV: str(tmp_path / "lib")}
+    assert search_environment(library=None) == {}
+    assert native_source().name == "stepper.c" and native_source().is_file()
 
 
 def test_a_plugin_that_fails_to_load_is_skipped_with_a_warning(monkeypatch):

@@ -34,7 +34,7 @@ def prepare(scenario: Scenario, *, progress: bool = False) -> Preparation:
     """Every active extension's parameters and metadata, merged (later extensions win
     on the same instance parameter)."""
     merged = Preparation()
-    for ext in extensions.active(scenario):
+    for ext in extensions.active_extensions(scenario):
         p = ext.prepare(scenario, progress=progress)
         for inst, params in p.parameters.items():
             merged.parameters.setdefault(inst, {}).update(params)
@@ -44,13 +44,13 @@ def prepare(scenario: Scenario, *, progress: bool = False) -> Preparation:
 
 def record_list(scenario: Scenario) -> list[str]:
     """What the extensions read, then the scenario's own ``[record]`` signals."""
-    refs = [ref for ext in extensions.active(scenario) for ref in ext.record(scenario)]
+    refs = [ref for ext in extensions.active_extensions(scenario) for ref in ext.record(scenario)]
     return list(dict.fromkeys(refs + [str(r) for r in scenario.record]))
 
 
 def summary(result: "RunResult") -> list[str]:
     """The lines the active extensions print for a run (e.g. per-arm metrics)."""
-    return [line for ext in extensions.active(result.scenario) for line in ext.summary(result)]
+    return [line for ext in extensions.active_extensions(result.scenario) for line in ext.summary(result)]
 
 
 def require_simulation(scenario: Scenario) -> None:
@@ -88,7 +88,7 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
             system.terminate()
             raise
     try:
-        for ext in extensions.active(scenario):
+        for ext in extensions.active_extensions(scenario):
             ext.check(scenario, system)
         trace = master.run(system, record_list(scenario), observers=observers, progress=progress,
                            label=label or scenario.name, engine=engine)
@@ -96,7 +96,7 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     finally:
         system.terminate()
     metrics = {}
-    for ext in extensions.active(scenario):
+    for ext in extensions.active_extensions(scenario):
         metrics.update(ext.evaluate(scenario, trace))
     files = {name: payload for o in observers for name, payload in o.files().items()}
     result = RunResult(scenario, trace, metrics, metadata, files)
@@ -154,5 +154,5 @@ def _write(result: RunResult, out_dir: Path) -> None:
     write_json(out_dir / "metrics.json", result.metrics)
     for name, payload in result.files.items():
         write_json(out_dir / name, payload)
-    for ext in extensions.active(result.scenario):
+    for ext in extensions.active_extensions(result.scenario):
         ext.save(result, out_dir)

@@ -99,7 +99,7 @@ def owners() -> dict[str, tuple[str, Extension]]:
     return out
 
 
-def active(scenario: "Scenario") -> list[Extension]:
+def active_extensions(scenario: "Scenario") -> list[Extension]:
     """The extensions whose tables the scenario uses, in registry order."""
     all_ = EXTENSIONS.all()
     return [all_[name] for name in all_ if name in scenario.extensions]

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from .backends import get_backend
 from .component import Component, PortInfo
 from .errors import ScenarioError
-from .extensions import active
+from .extensions import active_extensions
 from .fmu import declared_ports
 from .portnames import expand
 from .scenario import PortRef, Scenario
@@ -105,7 +105,7 @@ def check_scenario(scenario: Scenario, extra_parameters: dict[str, dict] | None 
                  for name, inst in scenario.instances.items() if inst.backend == "fmu"}
     system = build(scenario, extra_parameters, stand_ins)
     try:
-        for ext in active(scenario):
+        for ext in active_extensions(scenario):
             ext.check(scenario, system)
     finally:
         system.terminate()

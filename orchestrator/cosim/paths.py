@@ -77,3 +77,25 @@ def native_library() -> Path | None:
 def scenario_dir() -> Path:
     """The folder of the scenario files (``<name>.toml``)."""
     return _first_dir(SCENARIO_DIR_ENV, "scenarios", "scenario", "pass a scenario file's path")
+
+
+def native_source() -> Path:
+    """The C source of the native stepping library (``native/stepper.c``), for a worker
+    that has to build the library for its own platform."""
+    return Path(__file__).resolve().parent / "native" / "stepper.c"
+
+
+def search_environment(*, fmus: str | Path | None = None, scenarios: str | Path | None = None,
+                       library: str | Path | None = None) -> dict[str, str]:
+    """The environment variables that make the engine look only in these places (1.
+    above): the folder of the built FMUs, of the scenario files, and the native library
+    itself (``<folder>/libstepper.so``; its folder is what is set). A place not given
+    is not set."""
+    env = {}
+    if fmus is not None:
+        env[FMU_DIR_ENV] = str(fmus)
+    if scenarios is not None:
+        env[SCENARIO_DIR_ENV] = str(scenarios)
+    if library is not None:
+        env[LIB_DIR_ENV] = str(Path(library).parent)
+    return env

@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import Preparation, RunResult, Scenario, ScenarioError, Trace, require_simulation, run_scenario
-from ..cosim.schema import load_toml
+from ..cosim import (Preparation, RunResult, Scenario, ScenarioError, Trace, load_toml, require_simulation,
+                     run_scenario)
 from . import metrics
 from .regimes import NOMINAL, Regime
 from .subjects import assign_roles, group_pair, load_subjects

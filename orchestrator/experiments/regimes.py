@@ -23,8 +23,7 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import Scenario, Table, load_toml, start_values
-from ..cosim.paths import scenario_dir
+from ..cosim import Scenario, Table, load_toml, scenario_dir, start_values
 
 SEEDINGS, THETA0 = ("shared", "per_group"), ("model", "zero")
 PAPER_REGIME_FILE = "paper_regime.toml"

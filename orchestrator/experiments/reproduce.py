@@ -16,7 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..cosim import atomic_path, load, write_json
-from ..cosim.execution import save
+from ..cosim import save
 from . import experiment
 from .experiment import Variant, paper_data, subjects_of
 from .figures import bar_figure

@@ -11,9 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..cosim import ScenarioError
-from ..cosim.paths import scenario_dir
-from ..cosim.schema import load_toml
+from ..cosim import ScenarioError, load_toml, scenario_dir
 
 ROLE_MODES = ("none", "fixed", "auto")
 SUBJECTS_FILE_NAME = "subjects.toml"

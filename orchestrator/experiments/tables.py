@@ -13,9 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..cosim import PortRef, Scenario, ScenarioError, Table, expand
-from ..cosim.scenario import resolve_path
-from ..cosim.userpaths import file_problem
+from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, scenario_path
 from .subjects import ROLE_MODES, Subjects
 
 ARM_KEYS = ("arm", "controller", "human", "estimator")
@@ -64,7 +62,7 @@ def parse(tables: dict[str, Table], scenario: Scenario) -> ExperimentTables:
             raise sub.error("humans", f"must name two human_hand instances, got {humans!r}")
         calibration = None
         if roles == "auto":
-            calibration = resolve_path(scenario.source.parent / sub.string("calibration"))
+            calibration = scenario_path(scenario.source.parent / sub.string("calibration"))
             problem = file_problem(calibration)
             if problem is not None:
                 raise sub.error("calibration", f"{calibration} {problem}")

@@ -15,8 +15,7 @@ import os
 import time
 from pathlib import Path
 
-from ..cosim import CosimError
-from ..cosim import paths
+from ..cosim import CosimError, fmu_dir, native_library, native_source, scenario_dir, search_environment
 from .worker import PLUGIN_NAME, Bundle, WorkerSetup
 
 WINDOW_PER_WORKER = 64   # tasks in flight per worker: enough to keep it busy, few enough for 10^5 runs
@@ -89,9 +88,7 @@ class Cluster:
             self.cluster = None
 
     def _bundle(self) -> Bundle:
-        from ..cosim import native
-        source = Path(native.__file__).with_name("stepper.c")
-        bundle = Bundle.collect(paths.fmu_dir(), self.folders, paths.scenario_dir(), paths.native_library(), source)
+        bundle = Bundle.collect(fmu_dir(), self.folders, scenario_dir(), native_library(), native_source())
         self.bundle_bytes = bundle.size()
         return bundle
 
@@ -194,14 +191,12 @@ def _local_env() -> dict[str, str]:
     """The client's folders as it resolved them, for workers that share its filesystem
     (the same files; a lookup costs no path resolution)."""
     env = {}
-    for var, find in ((paths.FMU_DIR_ENV, paths.fmu_dir), (paths.SCENARIO_DIR_ENV, paths.scenario_dir)):
+    for place, find in (("fmus", fmu_dir), ("scenarios", scenario_dir)):
         try:
-            env[var] = str(find())
+            env.update(search_environment(**{place: find()}))
         except CosimError:  # not there: the workers look (and fail) as the client would
             pass
-    lib = paths.native_library()
-    if lib is not None:
-        env[paths.LIB_DIR_ENV] = str(lib.parent)
+    env.update(search_environment(library=native_library()))
     return env
 
 

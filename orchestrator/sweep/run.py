@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder, parse, require_simulation, run_scenario
-from ..cosim.execution import save
+from ..cosim import save
 from . import figures, table
 from .engine import Cluster, batch_size
 from .spec import MAX_RUNS, Plan, RunSpec, Spec, canonical, expand, load_spec

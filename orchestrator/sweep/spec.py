@@ -60,11 +60,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import experiments
-from ..cosim import (Scenario, ScenarioError, Table, Trace, check_scenario, declared_ports, fmu_guid, git_revision, load,
-                     load_toml, record_list, split_port_ref, start_values)
+from ..cosim import (Scenario, ScenarioError, Table, Trace, active_extensions, check_scenario, declared_ports, fmu_guid,
+                     git_revision, load, load_toml, record_list, scenario_path, split_port_ref, start_values)
 from ..cosim import expand as port_names
-from ..cosim.extensions import active
-from ..cosim.scenario import resolve_path
 from ..experiments.regimes import NOMINAL, paper_regime
 from . import gains
 from .table import flatten
@@ -306,7 +304,7 @@ def _scenario_path(spec_file: Path, text: str, where: str) -> Path:
     candidate = Path(text)
     if not candidate.is_absolute() and (spec_file.parent / candidate).is_file():
         return (spec_file.parent / candidate).resolve()
-    found = resolve_path(text)
+    found = scenario_path(text)
     if not found.is_file():
         raise ScenarioError(spec_file, where, f"scenario {text!r} not found (a file relative to the sweep file, "
                             "or a name in the scenario folder; see `exo-cosim list`)")
@@ -634,7 +632,7 @@ class _Metrics:
             values: dict = {}
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                for ext in active(scenario):
+                for ext in active_extensions(scenario):
                     values.update(ext.evaluate(scenario, trace))
         except Exception:  # an extension that needs a real trace: its figures are checked after the runs
             self.unknown = True

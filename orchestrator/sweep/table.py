@@ -36,8 +36,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..cosim import ScenarioError, atomic_path, write_json
-from ..cosim.userpaths import reason
+from ..cosim import ScenarioError, atomic_path, os_error_reason, write_json
 
 TABLE, METADATA = "runs.parquet", "sweep.json"
 HEAD = ("run", "key", "scenario")
@@ -146,7 +145,7 @@ class ResultsTable:
         except FileNotFoundError:
             return []
         except (OSError, ValueError) as e:
-            raise self._error("file", reason(e))
+            raise self._error("file", os_error_reason(e))
         if stat.S_ISLNK(st.st_mode):
             raise self._error("file", "is a symbolic link; --resume reads only a table the sweep wrote there")
         if stat.S_ISDIR(st.st_mode):

@@ -35,8 +35,8 @@ from pathlib import Path
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from ..cosim import Backend, ComponentError, FmuComponent, atomic_path, fmu_guid, register_backend
-from ..cosim.paths import FMU_DIR_ENV, LIB_DIR_ENV, NATIVE_LIBRARY, SCENARIO_DIR_ENV
+from ..cosim import (NATIVE_LIBRARY, Backend, ComponentError, FmuComponent, atomic_path, fmu_guid, register_backend,
+                     search_environment)
 
 CACHE_ENV = "EXO_COSIM_WORKER_CACHE"
 PLUGIN_NAME = "exo-cosim-worker"
@@ -200,10 +200,7 @@ def install(bundle: Bundle, root: Path) -> dict[str, str]:
         for name, data in files.items():
             _store(local / name, data)
         folders[client_folder] = str(local)
-    env = {FMU_DIR_ENV: str(fmu_dir), SCENARIO_DIR_ENV: folders[bundle.scenario_folder]}
-    lib = _library(bundle, root)
-    if lib is not None:
-        env[LIB_DIR_ENV] = str(lib.parent)
+    env = search_environment(fmus=fmu_dir, scenarios=folders[bundle.scenario_folder], library=_library(bundle, root))
     return {"env": env, "folders": folders}
 
 

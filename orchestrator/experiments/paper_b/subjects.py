@@ -5,9 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ...cosim import Scenario, ScenarioError
-from ...cosim.paths import scenario_dir
-from ...cosim.schema import load_toml
+from ...cosim import Scenario, ScenarioError, load_toml, scenario_dir
 
 SUBJECTS_FILE_NAME = "subjects_paperB.toml"
 HUMANS = ("human_left", "human_right")
