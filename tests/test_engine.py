@@ -137,6 +137,15 @@ def test_without_drops_an_instance_its_wiring_and_the_extensions_references():
     assert reduced.raw != ex2.raw and "human_a" in ex2.instances  # the original is untouched
 
 
+def test_the_metrics_target_is_parsed_as_every_port_reference_and_goes_with_its_instance():
+    ex2 = load("EX2")
+    assert experiments.tables_of(ex2.without("ctrl_a")).target == "target.t"
+    assert experiments.tables_of(ex2.without("target")).target is None
+    dotted = ex2.with_overrides({"metrics.target": "arm_a.joint.q0"})  # a port with a dot: split at the first
+    assert experiments.tables_of(dotted).target == "arm_a.joint.q0"
+    assert experiments.tables_of(dotted.without("arm_b")).target == "arm_a.joint.q0"
+
+
 def test_subsystem_keeps_the_connections_among_its_instances_and_needs_its_open_inputs_declared():
     ex2 = load("EX2")
     sub = ex2.subsystem(["target", "human_a", "arm_a"], name="worn arm")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, scenario_path
+from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, scenario_path, split_port_ref
 from .subjects import ROLE_MODES, Subjects
 
 ARM_KEYS = ("arm", "controller", "human", "estimator")
@@ -83,11 +83,19 @@ def without(tables: dict[str, dict], instance: str) -> dict[str, dict]:
                 continue
             arms[role] = {k: v for k, v in spec.items() if v != instance}
         out["arms"] = arms
-    if "metrics" in out and str(out["metrics"].get("target", "")).split(".")[0] == instance:
+    if "metrics" in out and _instance_of(out["metrics"].get("target")) == instance:
         out["metrics"] = {k: v for k, v in out["metrics"].items() if k != "target"}
     if "subjects" in out and instance in out["subjects"].get("humans", []):
         del out["subjects"]
     return out
+
+
+def _instance_of(ref) -> str | None:
+    """The instance of an ``instance.port`` reference, None if it is not one."""
+    try:
+        return split_port_ref(ref)[0]
+    except ValueError:
+        return None
 
 
 def check(t: ExperimentTables, scenario: Scenario, system) -> None:
@@ -95,7 +103,7 @@ def check(t: ExperimentTables, scenario: Scenario, system) -> None:
     every arm's end effector, so they must have as many elements."""
     if t.target is None:
         return
-    inst, port = t.target.split(".")
+    inst, port = split_port_ref(t.target)
     size = len(expand(system.ports[inst], port))
     if size == 0:
         raise ScenarioError(scenario.source, "metrics.target", f"{inst} has no port {port!r}")
