@@ -376,6 +376,15 @@ def test_declared_ports_are_an_instances_ports_without_the_instance(fmu_dir):
             assert fmu_guid(path) == fmu.guid
 
 
+def test_declared_ports_of_a_file_that_is_no_fmu_is_one_error_naming_why(tmp_path):
+    from orchestrator.cosim import PathError
+    with pytest.raises(PathError, match=r"missing\.fmu.*does not exist"):
+        declared_ports(tmp_path / "missing.fmu")
+    (tmp_path / "folder.fmu").mkdir()
+    with pytest.raises(PathError, match=r"folder\.fmu.*is a folder"):
+        declared_ports(tmp_path / "folder.fmu")
+
+
 def test_check_scenario_checks_a_run_without_instantiating_anything(monkeypatch):
     import orchestrator.cosim.fmu as fmu_module
 

@@ -1,6 +1,8 @@
 """The FMU backend of the component interface, on fmpy's FMI 2.0 co-simulation API."""
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Mapping
 from ctypes import POINTER, c_double, c_uint, cast
 from functools import lru_cache
@@ -33,7 +35,7 @@ class FmuComponent(Component):
     """
 
     def __init__(self, fmu_path: str | Path, name: str, *, logging: bool = False):
-        fmu_path = input_file(Path(fmu_path), f"{name}: FMU", " (build the FMUs with `make fmus`)")
+        fmu_path = input_file(Path(fmu_path), f"{name}: FMU", _FMU_HINT)
         self.name = name
         self.path = fmu_path
         self._fmu = None
@@ -251,16 +253,26 @@ def _port_table(md) -> dict[str, PortInfo]:
             for v in md.modelVariables}
 
 
+_FMU_HINT = " (build the FMUs with `make fmus`)"
+
+
 @lru_cache(maxsize=64)
 def _declaration(path: str, mtime_ns: int, size: int) -> tuple[str, Mapping[str, PortInfo]]:
-    md = model_description(Path(path))
+    md = model_description(input_file(Path(path), "FMU", _FMU_HINT))
     return md.guid, MappingProxyType(_port_table(md))
 
 
 def _declared(fmu_path: str | Path) -> tuple[str, Mapping[str, PortInfo]]:
-    path = input_file(Path(fmu_path), "FMU", " (build the FMUs with `make fmus`)")
-    st = path.stat()
-    return _declaration(str(path), st.st_mtime_ns, st.st_size)
+    """One stat a call once the file is read (a sweep asks per instance and run); the
+    user-path checks run on a new file version, or name why the file cannot be read."""
+    try:
+        st = os.stat(fmu_path)
+    except (OSError, ValueError):
+        input_file(Path(fmu_path), "FMU", _FMU_HINT)  # raises the PathError naming why
+        raise
+    if not stat.S_ISREG(st.st_mode):
+        input_file(Path(fmu_path), "FMU", _FMU_HINT)
+    return _declaration(str(fmu_path), st.st_mtime_ns, st.st_size)
 
 
 def declared_ports(fmu_path: str | Path) -> Mapping[str, PortInfo]:
