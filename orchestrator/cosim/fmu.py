@@ -312,4 +312,3 @@ def start_values(fmu_path: str | Path, name: str):
     if not names:
         raise UnknownPortError(f"{Path(fmu_path).name} has no variable {name!r}")
     return [ports[n].start for n in names]
-
