@@ -55,8 +55,7 @@ def error_dynamics() -> tuple[np.ndarray, np.ndarray]:
 def reference() -> dict[str, float]:
     """The reference subject: the human_hand FMU's own defaults of DEPENDS_ON, read from the
     built FMU's model description (4 kg, strength 1, 0.12 s), never copied here."""
-    from ..cosim.fmu import start_values
-    from ..cosim.paths import fmu_dir
+    from ..cosim import fmu_dir, start_values
 
     fmu = fmu_dir() / "human_hand.fmu"
     return {name: float(start_values(fmu, name)) for name in DEPENDS_ON}
