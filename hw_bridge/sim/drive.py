@@ -2,7 +2,13 @@
 the bridge's EDS, the device side of the CiA 402 state machine (canopen's transition
 table and statusword patterns, with the command decoding of a device), the heartbeat
 consumer (0x1016) on the drive's own clock, EMCY on faults, and its own PDO engine,
-which reads the mapping the bridge wrote by SDO from its object dictionary."""
+which reads the mapping the bridge wrote by SDO from its object dictionary.
+
+What a test needs to see of the arming is kept: each drive's states and its consumer's
+watching, with their times (``history``), and the SDO requests it received from the
+bridge's first heartbeat on (``sdo_requests``). Two faults act there: an SDO server that
+goes silent from a given request (``sdo_silent_from``) and an interlock that keeps the
+drive out of OPERATION ENABLED (``refuse_enable``)."""
 from __future__ import annotations
 
 import math
@@ -54,8 +60,9 @@ class HeartbeatConsumer:
     received, and fires once per loss: `expired(now, last_seen)` is called in the timer's
     thread, with perf_counter times. ``start`` and ``stop`` run the thread."""
 
-    def __init__(self, name: str, expired: Callable[[float, float], None]):
-        self.name, self._expired = name, expired
+    def __init__(self, name: str, expired: Callable[[float, float], None],
+                 note: Callable[[str], None] = lambda what: None):
+        self.name, self._expired, self._note = name, expired, note
         self.value = 0          # 0x1016 sub 1
         self.seen: float | None = None  # perf_counter time of the last heartbeat from the producer
         self._fired = False
@@ -73,12 +80,19 @@ class HeartbeatConsumer:
         return (self.value & 0xFFFF) * 1e-3
 
     def configure(self, value: int) -> None:
+        """A write of 0x1016 sub 1: monitoring starts again at the next heartbeat (a
+        heartbeat seen before it does not count: it would expire at once)."""
         with self._cv:
-            self.value = value
+            was = self.timeout
+            self.value, self.seen, self._fired = value, None, False
+            if was and not self.timeout:
+                self._note("heartbeat consumer off")
             self._cv.notify()
 
     def heartbeat(self, now: float) -> None:
         with self._cv:
+            if self.seen is None and self.timeout:
+                self._note("heartbeat consumer watching")
             self.seen, self._fired = now, False
             self._cv.notify()
 
@@ -134,13 +148,22 @@ class SimDrive:
         self._counts_per_rad = 4 * config.encoder_lines * self.gear / (2 * math.pi)
         self.node = canopen.LocalNode(self.id, drive_dictionary(self.id))
         network.add_node(self.node)
+        network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        network.subscribe(self.node.sdo.rx_cobid, self._on_sdo_request)  # counted, and silenced by the fault
         self.node.add_write_callback(self._on_write)
+        self.history: list[dict] = []  # {"t", "state"} on each change; {"t", "event"} of the heartbeat consumer
+        self.heard_bridge: float | None = None  # perf_counter time of the bridge's first heartbeat: arming begins
+        self.sdo_requests: list[str] = []  # from the bridge's first heartbeat on, e.g. "upload 0x6041:0"
+        self.sdo_silent_from: int | None = None  # fault: from this request on (1: the first) none is answered
+        self.refuse_enable = False  # fault: an interlock (e.g. safe torque off) keeps it out of OPERATION ENABLED
+        self.on_fault: Callable[[dict], None] = lambda what: None  # told when a fault of the arming acts
         self.state = "NOT READY TO SWITCH ON"
         self._cw = 0
         self.target = 0       # 0x6071 as received, per-mille; applied at the next SYNC
         self.applied = 0      # per-mille acting during the current step
         lost = on_heartbeat_lost or (lambda drive, now, seen: drive.fault(EMCY_HEARTBEAT))
-        self.consumer = HeartbeatConsumer(f"drive {node_id} heartbeat consumer", lambda now, seen: lost(self, now, seen))
+        self.consumer = HeartbeatConsumer(f"drive {node_id} heartbeat consumer", lambda now, seen: lost(self, now, seen),
+                                          self._note)
         self.tpdos: list = []
         self.rpdo: list = []
         self.rpdo_subscriptions: list = []
@@ -172,8 +195,31 @@ class SimDrive:
         elif index == pdo.CONSUMER_HEARTBEAT and subindex == 1:
             self.consumer.configure(value)
 
+    def _note(self, event: str) -> None:
+        self.history.append({"t": time.perf_counter(), "event": event})
+
+    def hear_bridge(self, now: float) -> None:
+        """The bridge's heartbeat was received (whatever the consumer's setting)."""
+        if self.heard_bridge is None:
+            self.heard_bridge = now
+
+    def _on_sdo_request(self, can_id, data, timestamp):
+        if self.heard_bridge is not None:
+            command, index, sub = data[0] & 0xE0, int.from_bytes(data[1:3], "little"), data[3]
+            kind = {0x40: "upload", 0x20: "download", 0x80: "abort"}.get(command, f"command 0x{command:02X}")
+            self.sdo_requests.append(f"{kind} 0x{index:04X}:{sub}")
+            n = len(self.sdo_requests)
+            if self.sdo_silent_from is not None and n >= self.sdo_silent_from:
+                if n == self.sdo_silent_from:
+                    self.on_fault({"fault": "sdo_timeout", "node": self.id, "request": n,
+                                   "sdo": self.sdo_requests[-1]})
+                return  # neither acted on nor answered
+        self.node.sdo.on_request(can_id, data, timestamp)
+
     # -- CiA 402 state machine
     def _set_state(self, state: str):
+        if state != self.state:
+            self.history.append({"t": time.perf_counter(), "state": state})
         self.state = state
         self.store(pdo.STATUSWORD, statusword(state), 2)
 
@@ -191,6 +237,9 @@ class SimDrive:
             return
         for start, target, command in TRANSITIONS:
             if start == self.state and cw & COMMAND_MASK[command] == command:
+                if target == "OPERATION ENABLED" and self.refuse_enable:
+                    self.on_fault({"fault": "refuse_enable", "node": self.id, "state": self.state})
+                    return  # held where it is
                 self._set_state(target)
                 return
 

@@ -16,12 +16,14 @@ On each SYNC:
 
 Faults are injected on the way out (``faults.FaultPlan``): frames dropped, lost in a
 burst, delayed, sent with a wrong length, a drive fault with EMCY, an EMCY alone, a
-stalled, silent or implausible sensor, a lost heartbeat.
+stalled, silent or implausible sensor, a lost heartbeat; and at arming, before cycle 0,
+a drive's SDO server that goes silent and a drive that refuses OPERATION ENABLED.
 
 Each drive consumes the bridge's heartbeat on its own clock (``drive.HeartbeatConsumer``,
 a timer thread, not a check at SYNC): when the bus dies, no SYNC comes, and the drive
 still faults and drops its torque within the consumer time. Such events are in the
-report (``drive_events``), with their perf_counter times.
+report (``drive_events``), with their perf_counter times, and so is each drive's
+history of states and consumer events and the SDO requests of its arming (``drives``).
 """
 from __future__ import annotations
 
@@ -81,6 +83,11 @@ class SimExoskeleton:
         self.network = canopen.Network(bus)
         self.drives = [SimDrive(self.network, nid, i, config, self._heartbeat_lost)
                        for i, nid in enumerate(config.node_ids)]
+        for d in self.drives:  # the faults of the arming
+            d.refuse_enable = self.faults.refuse_enable == d.id
+            if self.faults.sdo_timeout and self.faults.sdo_timeout[0] == d.id:
+                d.sdo_silent_from = self.faults.sdo_timeout[1]
+            d.on_fault = self._arming_fault
         self.network.subscribe(HEARTBEAT_BASE + config.master_id, self._on_master_heartbeat)
         for d in self.drives:
             self.network.subscribe(NMT_BASE, lambda *_a, d=d: self._on_nmt(d))
@@ -154,8 +161,16 @@ class SimExoskeleton:
     def _on_master_heartbeat(self, can_id, data, timestamp):
         now = time.perf_counter()
         for d in self.drives:
+            d.hear_bridge(now)
             if d.consumer.producer == can_id - HEARTBEAT_BASE:
                 d.consumer.heartbeat(now)
+
+    def _arming_fault(self, what: dict) -> None:
+        """A fault of the arming acted (once per drive and fault is recorded): before
+        run cycle 0, so its cycle is None."""
+        entry = {"cycle": None, **what}
+        if not any(i["fault"] == what["fault"] and i.get("node") == what["node"] for i in self.injected):
+            self.injected.append(entry)
 
     def _heartbeat_lost(self, drive: SimDrive, now: float, seen: float):
         """A drive's heartbeat consumer expired (its timer thread): the fault reaction
@@ -295,4 +310,6 @@ class SimExoskeleton:
     def report(self) -> dict:
         """SYNCs seen, run cycles, every fault injected, and the plan."""
         return {"syncs": self.syncs, "cycles": self.cycle, "injected": self.injected,
-                "drive_events": self.drive_events, "faults": asdict(self.faults)}
+                "drive_events": self.drive_events, "faults": asdict(self.faults),
+                "drives": {str(d.id): {"state": d.state, "history": list(d.history), "heard_bridge": d.heard_bridge,
+                                       "sdo_requests": list(d.sdo_requests)} for d in self.drives}}

@@ -1,7 +1,10 @@
 """Faults to inject, in run cycles (cycle 0 is the first SYNC after the drives were
 enabled, the bridge's first run cycle): on the simulated bus by the simulated exoskeleton (``FaultPlan``), and on
 the bridge's side of it, send errors (``FaultyBus``) and loop overruns (``LoopStall``,
-an observer of the engine's runner)."""
+an observer of the engine's runner). Two faults of the drives act at arming, before
+cycle 0: ``sdo_timeout`` (a drive's SDO server goes silent) and ``refuse_enable`` (a
+drive that does not enter OPERATION ENABLED). For a drive, arming begins with the first
+heartbeat of the bridge it receives: the bridge sends none before it arms."""
 from __future__ import annotations
 
 import json
@@ -31,6 +34,8 @@ class FaultPlan:
     sensor_spike: int | None = None           # cycle at which the sensor reads beyond full scale
     wrong_length: int | None = None           # cycle from which position TPDOs are one byte short
     heartbeat_loss: int | None = None         # cycle at which the drives stop their heartbeat
+    sdo_timeout: tuple[int, int] | None = None  # (node id, n): silent from its n-th SDO request of the arming
+    refuse_enable: int | None = None          # node id: the drive stays SWITCHED ON when told to enable operation
     send_errors: tuple[int, int] | None = None   # bridge side: (first cycle, cycles) every send fails
     loop_stall: tuple[int, int, float] | None = None  # loop side: (first cycle, cycles, seconds) of extra work
     seed: int = 1
@@ -75,6 +80,7 @@ SHAPES = {"drop": ("probability",), "burst": ("first cycle", "cycles"),
           "delay": ("first cycle", "cycles", "seconds"), "drive_fault": ("cycle", "node id"),
           "emcy": ("cycle", "node id"), "sensor_stall": ("cycle",), "sensor_silent": ("cycle",),
           "sensor_spike": ("cycle",), "wrong_length": ("cycle",), "heartbeat_loss": ("cycle",),
+          "sdo_timeout": ("node id", "request"), "refuse_enable": ("node id",),
           "send_errors": ("first cycle", "cycles"), "loop_stall": ("first cycle", "cycles", "seconds"),
           "seed": ("seed",)}
 assert list(SHAPES) == [f.name for f in fields(FaultPlan)]
@@ -132,6 +138,8 @@ def _element(kind: str, value, node_ids, cycles):
             raise ValueError(f"{kind} {value} is not in the run (cycles 0 to {cycles - 1})")
     elif kind == "cycles" and value < 1:
         raise ValueError(f"{value} cycles: at least 1")
+    elif kind == "request" and value < 1:
+        raise ValueError(f"request {value}: the arming's first SDO request is 1")
     elif kind == "node id" and node_ids is not None and value not in node_ids:
         raise ValueError(f"node id {value} is not one of the arm's drives (node_ids {list(node_ids)})")
     elif kind == "seed" and value < 0:
