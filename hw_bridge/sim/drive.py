@@ -65,7 +65,8 @@ class HeartbeatConsumer:
         self.name, self._expired, self._note = name, expired, note
         self.value = 0          # 0x1016 sub 1
         self.seen: float | None = None  # perf_counter time of the last heartbeat from the producer
-        self._fired = False
+        self._fired = False     # expired since the last heartbeat
+        self._handled = False   # and its expiry handled (the drive's fault reaction)
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
         self._stopping = False
@@ -84,17 +85,27 @@ class HeartbeatConsumer:
         heartbeat seen before it does not count: it would expire at once)."""
         with self._cv:
             was = self.timeout
-            self.value, self.seen, self._fired = value, None, False
+            self.value, self.seen, self._fired, self._handled = value, None, False, False
             if was and not self.timeout:
                 self._note("heartbeat consumer off")
-            self._cv.notify()
+            self._cv.notify_all()
 
     def heartbeat(self, now: float) -> None:
         with self._cv:
             if self.seen is None and self.timeout:
                 self._note("heartbeat consumer watching")
-            self.seen, self._fired = now, False
-            self._cv.notify()
+            self.seen, self._fired, self._handled = now, False, False
+            self._cv.notify_all()
+
+    def settle(self, margin: float = 0.05) -> None:
+        """Wait until a consumer that is watching has fired, or until `margin` s past
+        its deadline: a real drive outlives the bridge's process, and its consumer
+        still fires after the bridge has stopped waiting for it."""
+        with self._cv:
+            if not self.timeout or self.seen is None or self._handled or self._stopping:
+                return
+            end = self.seen + self.timeout + margin
+            self._cv.wait_for(lambda: self._handled or time.perf_counter() > end, max(0.0, end - time.perf_counter()))
 
     def start(self) -> None:
         if self._thread is None:
@@ -104,7 +115,7 @@ class HeartbeatConsumer:
     def stop(self) -> None:
         with self._cv:
             self._stopping = True
-            self._cv.notify()
+            self._cv.notify_all()
         if self._thread is not None:
             self._thread.join(1.0)
 
@@ -122,6 +133,9 @@ class HeartbeatConsumer:
                     continue
                 self._fired, seen = True, self.seen
             self._expired(time.perf_counter(), seen)
+            with self._cv:
+                self._handled = self.seen == seen  # (unless a heartbeat came meanwhile)
+                self._cv.notify_all()  # settle() waits for it
 
 
 class SimDrive:

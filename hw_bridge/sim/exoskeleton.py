@@ -136,6 +136,8 @@ class SimExoskeleton:
         (one row per SYNC). Idempotent."""
         if self._final is None:
             try:
+                for d in self.drives:  # a consumer still watching fires as on a real drive, which outlives the run
+                    d.consumer.settle()
                 for d in self.drives:
                     d.consumer.stop()
                     d.node.nmt.stop_heartbeat()
