@@ -162,8 +162,13 @@ class BusCycle:
                 self.heartbeat_sent = t_sync
 
     def collect(self, k: int) -> Received:
-        """The cycle's frames, up to its deadline."""
-        deadline = self.pacer.cycle_deadline(k, self._offset) if k >= 0 else self._t_sync + UNARMED_WAIT
+        """The cycle's frames, up to its deadline; at once for a run cycle whose SYNC
+        did not go out, since nothing answers it (unpaced, each such cycle would idle
+        the whole wait, and a dead bus would pass 20 times slower than in real time)."""
+        if k >= 0 and self._sync is None:
+            deadline = time.perf_counter()
+        else:
+            deadline = self.pacer.cycle_deadline(k, self._offset) if k >= 0 else self._t_sync + UNARMED_WAIT
         if self._pumping:
             self._pump(deadline)
         else:
