@@ -16,7 +16,8 @@ Nothing else in the scenario changes. The run's observers arm the drives, stop t
 after a trip, stop every arm safely at the end, pace it in real time, inject the loop
 faults, and keep the report (``metadata["hil"]``, ``events.json``) and the simulated
 devices' logs (``device_log.json``). SIGINT and SIGTERM take the same safe stop
-(``runtime.observers.Interrupts``); ``run`` then raises ``Interrupted``.
+(``runtime.observers.Interrupts``), or the arming's roll-back; ``run`` then raises
+``Interrupted``.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from .protocol.transport import open_bus
 from .runtime.bridge import CanArm
 from .runtime.observers import Arming, Interrupts, SafeStop
 from .runtime.rt import Pacer, RealTime, switch_interval
+from .runtime.safety import ArmingError
 from .sim.devices import SimulatedArms
 from .sim.faults import BRIDGE_SIDE, FaultPlan, FaultyBus, LoopStall
 
@@ -181,8 +183,12 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     Raises
     ------
     Interrupted
-        SIGINT or SIGTERM once the drives were being armed: after the safe stop, with
-        the HIL files written (a KeyboardInterrupt; before arming, the signal's own).
+        SIGINT or SIGTERM once the drives were being armed: after the safe stop (or the
+        arming's roll-back), with the HIL files written (a KeyboardInterrupt; before
+        arming, the signal's own).
+    ArmingError
+        The arming failed and was rolled back (``CanArm.arm``): one line, naming the
+        cause and what became of every arm's drives.
     CosimError
         A fault that does not fit the arm or the run (``check_faults``).
     """
@@ -201,7 +207,7 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
         # follows their enabling at once; the safe stop finishes before real time is left
         # and before the simulated devices stop.
         observers = [interrupts, record, SafeStop(bridges.values(), interrupts), realtime,
-                     Arming(bridges.values(), on_armed), devices, *stalls]
+                     Arming(bridges.values(), on_armed, interrupts), devices, *stalls]
         try:
             result = run_scenario(hil.scenario, out_dir=out_dir, progress=progress, prepared=prepared,
                                   components=bridges, observers=observers, engine="python",
@@ -211,8 +217,10 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
                 for o in observers:
                     for name, payload in o.files().items():
                         write_json(Path(out_dir) / name, payload)
-            if isinstance(e, KeyboardInterrupt) and record.ran:
+            if record.ran and (isinstance(e, KeyboardInterrupt) or interrupts.received):
                 raise _interrupted(interrupts.received or "SIGINT", bridges, out_dir) from e
+            if isinstance(e, ArmingError):
+                raise ArmingError(f"{_outcomes(bridges)}{_where(out_dir)}") from e
             raise
         finally:
             realtime.finished(None)  # the runner skips finished() when arming fails; a no-op otherwise
@@ -222,20 +230,16 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
 
 
 def _interrupted(signal_name: str, bridges: dict[str, CanArm], out_dir) -> Interrupted:
-    stops = []
-    for name, b in bridges.items():
-        kinds = {e.kind for e in b.supervisor.events}
-        if kinds & {"stop_unconfirmed", "stop_failed"}:
-            stops.append(f"{name}: safe stop NOT confirmed (its drives' heartbeat consumers stop it)")
-        elif b.supervisor.stop_from is None:
-            stops.append(f"{name}: not armed")
-        elif "disable_failed" in kinds:
-            stops.append(f"{name}: quick stop sent from cycle {b.supervisor.stop_from}, but disabling the drives "
-                         "failed (see events)")
-        else:
-            stops.append(f"{name}: stopped safely from cycle {b.supervisor.stop_from}")
-    where = f"; events in {Path(out_dir) / 'events.json'}" if out_dir is not None else ""
-    return Interrupted(signal_name, f"interrupted by {signal_name}: {'; '.join(stops)}{where}")
+    return Interrupted(signal_name, f"interrupted by {signal_name}: {_outcomes(bridges)}{_where(out_dir)}")
+
+
+def _outcomes(bridges: dict[str, CanArm]) -> str:
+    """What became of each arm (``CanArm.outcome``), on one line."""
+    return "; ".join(f"{name}: {b.outcome()}" for name, b in bridges.items())
+
+
+def _where(out_dir) -> str:
+    return f"; events in {Path(out_dir) / 'events.json'}" if out_dir is not None else ""
 
 
 def dry_run(scenario: Scenario, *, simulate: bool = False, progress: bool = True) -> dict:

@@ -4,6 +4,7 @@ never imports hw_bridge; the heavy imports (canopen, cantools, the bridge) wait 
 scenario uses the backend or the command runs."""
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 
@@ -58,6 +59,10 @@ class Hil(Command):
 
     def run(self, args) -> int:
         from . import hil
+        # the report is one line (and events.json): canopen logs an SDO transfer it aborts at
+        # error level, which would reach stderr through logging's last resort
+        for library in ("canopen", "can"):
+            logging.getLogger(library).addHandler(logging.NullHandler())
         scenario = load_scenario(args)
         faults = _faults(args.fault, scenario, simulate=args.simulate)
         if not args.arm:

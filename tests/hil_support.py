@@ -1,5 +1,6 @@
 """Shared set-up for the hw_bridge tests: the EX2_hil scenario shortened, its hardware
-plan, and a bridge + simulated exoskeleton pair on one python-can virtual channel."""
+plan, a bridge + simulated exoskeleton pair on one python-can virtual channel, and what
+the simulated drives' histories say about an arming (``enabling``)."""
 from __future__ import annotations
 
 import itertools
@@ -63,3 +64,39 @@ class Sniffer(can.Listener):
         time.sleep(0.2)  # let the notifier thread take what is still queued
         self.notifier.stop()
         self.bus.shutdown()
+
+
+def histories(drives) -> dict[int, list[dict]]:
+    """node id -> the simulated drive's history, from `drives`: the ``SimDrive``s, or a
+    device report's ``drives`` (node id as a string -> {"history": ...})."""
+    if isinstance(drives, dict):
+        return {int(n): d["history"] for n, d in drives.items()}
+    return {d.id: list(d.history) for d in drives}
+
+
+def enabling(drives) -> tuple[list[int], list[int]]:
+    """(the drives in the order they entered OPERATION ENABLED, in the order they left
+    it), from their histories (``histories``); a drive still enabled has not left."""
+    entered, left = [], []
+    for node, history in histories(drives).items():
+        times = [h["t"] for h in history if h.get("state") == "OPERATION ENABLED"]
+        if times:
+            entered.append((times[0], node))
+            after = [h["t"] for h in history if "state" in h and h["t"] > times[-1]]
+            if after:
+                left.append((after[0], node))
+    return [n for _, n in sorted(entered)], [n for _, n in sorted(left)]
+
+
+def watched_before_enabled(history: list[dict]) -> bool:
+    """The drive's heartbeat consumer was watching (and not switched off since) when it
+    entered OPERATION ENABLED; True for a drive never enabled."""
+    watching = False
+    for h in history:
+        if h.get("event") == "heartbeat consumer watching":
+            watching = True
+        elif h.get("event") == "heartbeat consumer off":
+            watching = False
+        elif h.get("state") == "OPERATION ENABLED" and not watching:
+            return False
+    return True

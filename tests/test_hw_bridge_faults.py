@@ -227,6 +227,38 @@ def test_a_dead_bus_stops_the_drives_by_their_heartbeat_consumers(tmp_path):
     assert {e["kind"] for e in json.loads((out / "events.json").read_text())["events"]} >= {"stop_unconfirmed"}
 
 
+@pytest.mark.parametrize("dead", range(6))
+def test_a_dead_bus_from_the_first_cycles_is_caught_by_the_consumers(tmp_path, dead):
+    # issue 24: with every send failing from cycle 0 no consumer ever expired and the drives stayed
+    # enabled: the bridge sent its first heartbeat in cycle 0, and a consumer starts watching at the
+    # first heartbeat it receives. The heartbeat now goes out from the arming's start, every
+    # consumer is confirmed watching before its drive is enabled, and the run's cycle takes it over.
+    # The bound is the consumer time plus one heartbeat period (120 ms) from the last heartbeat, as
+    # the drive received it (its consumer counts from there). Measured, dead at cycles 0-5, 82 drive
+    # stops: 100.1-108.2 ms from the receipt, 100.2-116.5 ms from the bridge's send (the simulated
+    # drives share this process's CPUs: under load a heartbeat reached them up to 12 ms late).
+    result, out = run_with(tmp_path, FaultPlan(send_errors=(dead, 10_000)), stop_time=0.1)
+    bridge = bridge_report(result)
+    assert (bridge["tripped"]["kind"], bridge["tripped"]["cycle"]) == (safety.SEND_ERROR, dead + 2)
+    sc = result.scenario.instances["arm_a"].options.safety
+    timeout, period = sc.heartbeat_timeout_ms * 1e-3, sc.heartbeat_ms * 1e-3
+    device = result.metadata["hil"]["simulated_exoskeletons"]["arm_a"]
+    expired = device["drive_events"]
+    assert sorted(e["node"] for e in expired) == [1, 2]
+    for e in expired:  # the drive left OPERATION ENABLED, torque off, within the bound of the last heartbeat
+        assert (e["event"], e["state_before"], e["state"], e["permille"]) == \
+            ("heartbeat_consumer_expired", "OPERATION ENABLED", "FAULT", 0)
+        assert timeout <= e["t"] - e["last_heartbeat"] <= timeout + period, e
+        assert e["last_heartbeat"] >= bridge["last_heartbeat"]  # the bridge's last one, received
+    assert [d["state"] for d in device["drives"].values()] == ["FAULT"] * 2
+    synced = [row for row in device_log(result) if row["cycle"] is not None]
+    assert [row["cycle"] for row in synced] == list(range(dead))  # no SYNC from the dead cycle on
+    events = json.loads((out / "events.json").read_text())["events"]
+    unconfirmed = [e["detail"] for e in events if e["kind"] == "stop_unconfirmed"]
+    assert len(unconfirmed) == 1 and "the heartbeat consumers of drives 1, 2, confirmed watching at the arming, " \
+        "stop them 100 ms after it" in unconfirmed[0] and "inf ms" not in unconfirmed[0], unconfirmed
+
+
 @pytest.mark.parametrize("faults, kind, bound", [
     # drive 1's status TPDO is due in cycle 0 too: its fault bit is read before the EMCY
     (FaultPlan(drive_fault=(0, 1)), safety.DRIVE_FAULT, 0), (FaultPlan(emcy=(0, 2)), safety.EMCY, 1),

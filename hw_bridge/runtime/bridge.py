@@ -22,6 +22,7 @@ one cycle of latency more than the FMU arm, which answers within its step.
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import can
@@ -101,6 +102,9 @@ class CanArm(Component):
         self._out = np.zeros(len(self._out_names))
         self._q, self._qd, self._tau_applied, self._f = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(self.nf)
         self.connected = self.armed = self.stopped = False
+        self.arming: str | None = None  # why the last arming failed and what became of each drive
+        self._touched: list[Drive] = []   # the drives the arming touched, in that order
+        self._undisabled: list[Drive] = []  # drives the bridge tried to disable and could not
         self.cycles = 0  # the last run cycle collected
         self._k = -1     # the cycle begun last
         self._missing: list[int] = []  # drives whose position TPDO the last cycle lacked
@@ -227,16 +231,127 @@ class CanArm(Component):
             self._disconnect()
             raise
 
-    def arm(self) -> None:
-        """Walk every drive's CiA 402 state machine to OPERATION ENABLED in cyclic
-        synchronous torque: the explicit step before any torque can reach the arm."""
+    def arm(self, hold=None) -> None:
+        """The explicit step before any torque can reach the arm, one transaction:
+
+        1. the bridge's heartbeat starts (``BusCycle.start_heartbeat``: from its own
+           thread until the run's first cycle takes it over), and every drive's heartbeat
+           consumer is set to it and read back (``Drive.watch_bridge``);
+        2. one more heartbeat, then every drive is checked (``Drive.check``: its own
+           heartbeat and NMT state, its mode, its state): its answers come after that
+           heartbeat, so its consumer is watching, before any drive is enabled;
+        3. each drive in turn is walked to OPERATION ENABLED in cyclic synchronous
+           torque (``Drive.enable``), and the run's cycle gets the bus.
+
+        Any failure on the way in (an SDO timeout or abort, a wrong state, a drive that
+        does not answer, an exception, a signal) rolls the arming back (``_roll_back``)
+        before it is raised: ``ArmingError``, naming the cause and what became of each
+        drive (``arming``), or the signal's KeyboardInterrupt.
+
+        `hold` (``observers.Interrupts.holding``): a context under which a signal is
+        recorded instead of raised; the transaction stops at the next step with it, and
+        nothing interrupts the roll-back.
+        """
         if not self.connected:
             raise safety.SafetyError(f"{self.name}: arm before initialize")
-        for drive in self.drives:
-            drive.arm()
+        self.arming, self._touched, self._undisabled = None, [], []
+        with (hold or _NoHold)() as held:
+            step = "starting the bridge's heartbeat"
+            try:
+                self.cycle.start_heartbeat()
+                for drive in self.drives:
+                    step = f"drive {drive.id}: setting its heartbeat consumer (0x1016:1)"
+                    _check(held)
+                    drive.watch_bridge()
+                step = "sending the bridge's heartbeat"
+                _check(held)
+                if not self.cycle.beat():
+                    raise safety.ArmingError(self.cycle.heartbeat_error or "the bridge's heartbeat is not running")
+                for drive in self.drives:
+                    step = f"drive {drive.id}: checking it before any drive is enabled"
+                    _check(held)
+                    drive.check()
+                    if drive.touched:  # found with torque
+                        self._touched.append(drive)
+                for drive in self.drives:
+                    step = f"drive {drive.id}: walking it to OPERATION ENABLED"
+                    _check(held)
+                    if drive not in self._touched:
+                        self._touched.append(drive)
+                    drive.enable()
+                step = "handing the bus to the run's cycle"
+                _check(held)
+                self.cycle.start_pumping()
+            except BaseException as e:
+                if isinstance(e, safety.ArmingError):
+                    cause = str(e)
+                elif isinstance(e, KeyboardInterrupt):
+                    cause = f"interrupted by {held.received or str(e) or 'KeyboardInterrupt'} ({step})"
+                else:
+                    cause = f"{step}: {type(e).__name__}: {' '.join(str(e).split())}"
+                self._roll_back(cause)
+                if isinstance(e, Exception):
+                    raise safety.ArmingError(f"{self.name}: arming failed: {self.arming}") from e
+                raise
         self.armed = True
-        self.cycle.start_pumping()
         log.info("%s: armed: %d drives in OPERATION ENABLED, cyclic synchronous torque", self.name, self.n)
+        if held.received:  # came after the last step: the run's safe stop takes it
+            raise KeyboardInterrupt(held.received)
+
+    def _roll_back(self, cause: str) -> None:
+        """The arming failed (`cause`): every drive it touched is disabled by SDO, the
+        last first, and every drive's heartbeat consumer switched off (a disabled drive
+        must not fault when the bridge's heartbeat stops); then the heartbeat stops. A
+        drive whose SDO does not answer gets disable voltage by PDO at once (so that
+        the order holds if it acts on it), and keeps its consumer: if the consumer was
+        confirmed watching, the bridge waits until it has expired (its time plus one
+        heartbeat period after the last heartbeat); if not, the drive was never
+        monitored, and the record says so. Each step is an event, and ``arming`` the
+        summary."""
+        sup, sc, k = self.supervisor, self.config.safety, self._k
+        sup.note(k, safety.ARMING_FAILED, cause)
+        log.error("%s: arming failed: %s", self.name, cause)
+        self.cycle.stop_pumping()
+        parts, left = [], []
+        for drive in reversed(self._touched):
+            monitored = drive.monitored is not None
+            failure = drive.disable_voltage()
+            if failure is None:
+                sup.note(k, safety.DISABLED, f"drive {drive.id} disabled")
+                parts.append(f"drive {drive.id} disabled")
+                continue
+            pdo_sent = "sent by PDO" if self.cycle.disable_by_pdo(drive.index) else "by PDO failed too"
+            sup.note(k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}; disable voltage {pdo_sent}")
+            self._undisabled.append(drive)
+            if monitored:
+                left.append(drive)
+                sup.note(k, safety.LEFT_TO_CONSUMER, f"drive {drive.id} not confirmed disabled: its heartbeat consumer, "
+                         f"confirmed watching at the arming, stops it {sc.heartbeat_timeout_ms} ms after the bridge's "
+                         "last heartbeat; the bridge stops its heartbeat and waits that long, plus one heartbeat period")
+                parts.append(f"drive {drive.id} NOT confirmed disabled ({failure}; disable voltage {pdo_sent}), left "
+                             f"to its heartbeat consumer (watching since the arming), which stops it "
+                             f"{sc.heartbeat_timeout_ms} ms after the bridge's last heartbeat")
+            else:
+                sup.note(k, safety.NOT_MONITORED, f"drive {drive.id} not confirmed disabled, and its heartbeat "
+                         "consumer was never confirmed watching: it may still be enabled; remove its power")
+                parts.append(f"drive {drive.id} NOT confirmed disabled ({failure}; disable voltage {pdo_sent}) and "
+                             "never monitored by a heartbeat consumer: it may still be enabled")
+        untouched = [d.id for d in self.drives if d not in self._touched]
+        if untouched:
+            parts.append(f"{_drives(untouched)} never enabled" if self._touched else "no drive had been enabled")
+        for drive in self.drives:
+            if drive not in left and (failure := drive.consumer_off()):
+                sup.note(k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}: it faults once the bridge's "
+                         "heartbeat stops (clear the fault before arming again)")
+                parts.append(f"drive {drive.id}'s heartbeat consumer could not be switched off: it faults once the "
+                             "bridge's heartbeat stops")
+        self.cycle.stop_heartbeat()
+        if left:
+            wait = self.cycle.heartbeat_sent + (sc.heartbeat_timeout_ms + sc.heartbeat_ms) * 1e-3 - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+        self._touched = []
+        self.arming = f"{cause}; rolled back: {'; '.join(parts)}"
 
     def step(self, time_: float, step_size: float) -> None:
         self.begin_step(time_, step_size)
@@ -298,13 +413,30 @@ class CanArm(Component):
     def _end_stop(self) -> None:
         sup, k = self.supervisor, self._k
         if sup.stop_left > 0:
-            silent = (time.perf_counter() - self.cycle.heartbeat_sent) * 1e3
-            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {k - sup.stop_from} cycles; the bridge's heartbeat "
-                     f"has been silent for {silent:.0f} ms, so the drives' heartbeat consumers "
-                     f"({self.config.safety.heartbeat_timeout_ms} ms) stop them")
+            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {k - sup.stop_from} cycles; "
+                     f"{self._left_to_consumers()}")
         self.stopped = True
         self.armed = False
         self._disable()
+
+    def _left_to_consumers(self) -> str:
+        """What stops the drives still enabled when the bridge cannot: their heartbeat
+        consumers, if they were confirmed watching at the arming; else nothing."""
+        timeout = self.config.safety.heartbeat_timeout_ms
+        last = self.cycle.heartbeat_sent
+        sent = "the bridge never sent a heartbeat" if last == -math.inf else \
+            f"the bridge's last heartbeat went out {(time.perf_counter() - last) * 1e3:.0f} ms ago"
+        held = [d for d in self.drives if d.enabled or d.touched]
+        watched = [d.id for d in held if d.monitored is not None]
+        blind = [d.id for d in held if d.monitored is None]
+        text = sent
+        if watched:
+            text += (f"; the heartbeat consumers of {_drives(watched)}, confirmed watching at the arming, stop them "
+                     f"{timeout} ms after it")
+        if blind:
+            text += (f"; {_drives(blind)} never confirmed watched by a heartbeat consumer: nothing stops them but "
+                     "their power")
+        return text
 
     def _consumer_deadline(self) -> float:
         """perf_counter time by which every drive's heartbeat consumer has expired (with
@@ -316,12 +448,18 @@ class CanArm(Component):
         return self.cycle.heartbeat_sent + (sc.heartbeat_timeout_ms + sc.heartbeat_ms) * 1e-3
 
     def _disable(self) -> None:
-        if not any(d.enabled for d in self.drives):
+        """Disable every drive that may be enabled, the last first, and switch its
+        heartbeat consumer off; one that cannot be disabled keeps its consumer on."""
+        drives = [d for d in self.drives if d.enabled or d.touched]
+        if not drives:
             return
         self.cycle.stop_pumping()
-        for drive in self.drives:
-            if drive.enabled and (failure := drive.disable()):
-                self.supervisor.note(self._k, "disable_failed", failure)
+        for drive in reversed(drives):
+            if failure := drive.disable_voltage():
+                self._undisabled.append(drive)
+                self.supervisor.note(self._k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}")
+            elif failure := drive.consumer_off():
+                self.supervisor.note(self._k, safety.DISABLE_FAILED, f"drive {drive.id}: disabled, but {failure}")
 
     def _stop_failed(self, error: Exception) -> None:
         log.error("%s: safe stop failed: %s", self.name, error, exc_info=error)
@@ -391,7 +529,35 @@ class CanArm(Component):
                 "latency_max_ms": float(lat.max()), "bad_length_frames": self.cycle.bad_frames,
                 "missed_cycles": self.cycle.missed_cycles, "failed_sends": self.cycle.failed_sends,
                 "heartbeat_max_gap_ms": {str(d.id): d.heartbeat_gap * 1e3 for d in self.drives if d.heartbeat_gap},
-                "own_echoes_dropped": self.cycle.echo.dropped}
+                "own_echoes_dropped": self.cycle.echo.dropped, "arming": self.arming,
+                # perf_counter s (as the simulated devices' drive_events): what the drives' consumers count from
+                "last_heartbeat": None if self.cycle.heartbeat_sent == -math.inf else self.cycle.heartbeat_sent}
+
+    def outcome(self) -> str:
+        """What became of the arm, in a few words (``hil`` prints it after a failure or
+        a signal)."""
+        sup = self.supervisor
+        kinds = {e.kind for e in sup.events}
+        if self.arming is not None:
+            return f"arming failed: {self.arming}"
+        if kinds & {"stop_unconfirmed", "stop_failed"}:
+            if not self._undisabled and "stop_failed" not in kinds:
+                return "quick stop NOT confirmed, but the drives were disabled"
+            left = self._undisabled or [d for d in self.drives if d.enabled or d.touched]
+            watched = [d.id for d in left if d.monitored is not None]
+            blind = [d.id for d in left if d.monitored is None]
+            text = "safe stop NOT confirmed"
+            if watched:
+                text += f": {_drives(watched)} left to their heartbeat consumers (watching since the arming)"
+            if blind:
+                text += f": {_drives(blind)} never monitored by a heartbeat consumer: they may still be enabled"
+            return text
+        if sup.stop_from is None:
+            return "not armed"
+        start = "before its first cycle" if sup.stop_from < 0 else f"from cycle {sup.stop_from}"
+        if safety.DISABLE_FAILED in kinds:
+            return f"quick stop sent {start}, but disabling the drives failed (see events)"
+        return f"stopped safely {start}"
 
 
 def stop_safely(bridges, kind: str, detail: str, *, fault: bool = True) -> None:
@@ -435,3 +601,26 @@ def stop_safely(bridges, kind: str, detail: str, *, fault: bool = True) -> None:
     wait = max((b._consumer_deadline() for b in armed), default=0.0) - time.perf_counter()
     if wait > 0:
         time.sleep(wait)
+
+
+class _NoHold:
+    """No interrupt handling of its own (a bridge armed outside the HIL runner): a
+    signal raises where it lands, and the arming's transaction rolls back from there."""
+    received = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _drives(ids: list[int]) -> str:
+    """"drive 2", "drives 1, 2"."""
+    return f"drive {ids[0]}" if len(ids) == 1 else f"drives {', '.join(map(str, ids))}"
+
+
+def _check(held) -> None:
+    """A signal recorded while the arming holds them: stop at this step."""
+    if held.received:
+        raise KeyboardInterrupt(held.received)

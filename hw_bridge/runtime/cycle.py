@@ -3,10 +3,13 @@
 heartbeat; then collect the position/velocity TPDOs, the status TPDOs that are due and
 the force frame, until the bus's deadline.
 
-The heartbeat tells the drives that the bridge commands them: it goes out only in a
-cycle whose SYNC and RPDOs went out. A bus on which they fail is left silent, so that
-the drives' heartbeat consumers stop the arm even when the heartbeat frame alone
-would still pass.
+The heartbeat tells the drives that the bridge commands them: during the run it goes
+out only in a cycle whose SYNC and RPDOs went out. A bus on which they fail is left
+silent, so that the drives' heartbeat consumers stop the arm even when the heartbeat
+frame alone would still pass. Before the run, while the bridge arms the drives by SDO
+(no cycle runs then: 20-90 ms here), a thread of its own sends it every heartbeat
+period (``start_heartbeat``), so that every drive's consumer is watching before the
+drive is enabled; the run's first cycle takes it over.
 
 Each bus has its own deadline: the cycle's (``Pacer.cycle_deadline``) shifted by the
 time its SYNC left after the cycle's first SYNC on any bus. With two arms the engine
@@ -30,6 +33,7 @@ import can
 import canopen
 from canopen.network import MessageListener
 from canopen.nmt import NMT_STATES
+from canopen.profiles.p402 import State402
 
 from ..files import drive_dictionary
 from ..protocol import pdo
@@ -76,6 +80,10 @@ class BusCycle:
         self._heartbeat = (bytes([NMT_OPERATIONAL]), HEARTBEAT_BASE + config.master_id)
         self._heartbeat_period = config.safety.heartbeat_ms * 1e-3
         self.heartbeat_sent = -math.inf   # perf_counter time of the bridge's last heartbeat on the bus
+        self.heartbeat_error: str | None = None  # the last heartbeat of the arming's thread that failed
+        self._beat_lock = threading.Lock()
+        self._beat_stop: threading.Event | None = None  # set: the arming's heartbeat thread stops
+        self._beat_next = 0.0
         self._cv = threading.Condition()
         self._pending: set = set()        # frames of the current cycle still awaited
         self._frames: dict = {}           # key -> (data, perf_counter time) of the current cycle
@@ -106,9 +114,11 @@ class BusCycle:
             self.network.subscribe(cob_ids[layout], self._receiver((key, index), layout.bytes))
 
     def start_pumping(self) -> None:
-        """From now on the loop's thread receives; canopen's notifier stops."""
-        self.network.notifier.stop(1.0)
+        """From now on the loop's thread receives; canopen's notifier stops. Marked
+        first: if stopping the notifier is interrupted, ``stop_pumping`` starts a new
+        one (SDO needs it to disable the drives)."""
         self._pumping = True
+        self.network.notifier.stop(1.0)
 
     def stop_pumping(self) -> None:
         """canopen's notifier receives again (SDO needs it)."""
@@ -117,8 +127,55 @@ class BusCycle:
             self.network.notifier = can.Notifier(self.network.bus, self.network.listeners,
                                                  self.network.NOTIFIER_CYCLE)
 
+    # ---------------------------------------------------------------- the heartbeat of the arming
+    def start_heartbeat(self) -> None:
+        """The bridge's heartbeat from now on, every heartbeat period, from a thread of
+        its own, until the run's first cycle (``send`` with a cycle >= 0) takes it over
+        or ``stop_heartbeat``. A send that fails is not counted (``heartbeat_sent``
+        keeps the last that went out); the next period tries again, as the cycle does."""
+        if self._beat_stop is not None:
+            return
+        self._beat_stop = stop = threading.Event()
+        self._beat_next = time.perf_counter()
+        threading.Thread(target=self._beat_loop, args=(stop,), name="bridge heartbeat (arming)", daemon=True).start()
+
+    def beat(self, _thread: threading.Event | None = None) -> bool:
+        """One heartbeat now, while the arming's heartbeat runs (and the next one a
+        period later); True if it went out."""
+        with self._beat_lock:
+            current = self._beat_stop
+            if current is None or current.is_set() or _thread not in (None, current):
+                return False
+            now = time.perf_counter()
+            self._beat_next = now + self._heartbeat_period
+            try:
+                self.network.send_message(self._heartbeat[1], self._heartbeat[0])
+            except can.CanError as e:
+                self.heartbeat_error = f"sending the heartbeat failed: {e}"
+                return False
+            self.heartbeat_sent = now
+            return True
+
+    def stop_heartbeat(self) -> None:
+        """The arming's heartbeat stops: none goes out after this returns (the thread
+        ends on its own). A no-op if it is not running."""
+        with self._beat_lock:
+            if self._beat_stop is not None:
+                self._beat_stop.set()
+                self._beat_stop = None
+
+    @property
+    def beating(self) -> bool:
+        """The arming's heartbeat is running."""
+        return self._beat_stop is not None
+
+    def _beat_loop(self, stop: threading.Event) -> None:
+        while not stop.wait(max(0.0, self._beat_next - time.perf_counter())):
+            self.beat(stop)
+
     def disconnect(self) -> str | None:
         """Release the bus; returns why that failed, if it did."""
+        self.stop_heartbeat()
         try:
             if self.network.bus is not None:
                 self.network.disconnect()
@@ -136,6 +193,8 @@ class BusCycle:
         """SYNC for cycle `k` (counter 1..overflow), then the drives' RPDOs with
         `command` = (controlword, per-mille per drive); None sends SYNC alone
         (initialization, before any drive is enabled)."""
+        if k >= 0 and self._beat_stop is not None:
+            self.stop_heartbeat()  # the run's cycle takes the heartbeat over, from the last one sent
         counter = k % self._counter_max + 1 if k >= 0 else 1
         due_status = {i for i, s in enumerate(self._status_start) if s == 0 or s == counter}
         expect = {("motion", i) for i in range(self.n)} | {("status", i) for i in due_status} | {"sensor"}
@@ -186,6 +245,18 @@ class BusCycle:
         status = [self._status_codec.unpack(got[("status", i)][0]) if ("status", i) in got else None
                   for i in range(self.n)]
         return Received(motion, status, got["sensor"][0] if "sensor" in got else None, self._send_error, self._sync)
+
+    def disable_by_pdo(self, index: int) -> bool:
+        """Drive `index`'s RPDO with disable voltage and zero torque, then a SYNC (a
+        synchronous RPDO acts at the next one): what is left to disable a drive whose
+        SDO does not answer. Only while no cycle runs (a failed arming): the SYNC makes
+        the other drives latch their held target, which the arming set to zero. True if
+        both went out; nothing confirms that the drive acted on them."""
+        rpdo = self._send(self._command_cobs[index], self._command_codec.pack(State402.CW_DISABLE_VOLTAGE, 0), "RPDO")
+        sync = self._send(SYNC_COB_ID, bytes([1]), "SYNC")
+        if sync:
+            self.syncs_sent += 1
+        return rpdo and sync
 
     def _send(self, cob_id: int, data: bytes, what: str) -> bool:
         """Send one frame; False (and the cycle's first send error kept) if it failed."""

@@ -1,7 +1,8 @@
 """One CiA 402 drive on the bridge's bus: its SDO configuration (cyclic synchronous
 torque, torque scaling and limits, quick-stop option, SYNC counter, heartbeat producer
-and consumer, the PDO mapping), arming (canopen's CiA 402 walk to OPERATION ENABLED),
-disabling, and what it reports on its own (heartbeat, EMCY).
+and consumer, the PDO mapping), its steps of the arming (``watch_bridge``, ``check``,
+``enable``: ``CanArm.arm`` runs them as one transaction), disabling, and what it
+reports on its own (heartbeat, EMCY).
 
 canopen's rough edges, and how this avoids them: ``setup_pdos`` asserts on a substring
 of the NMT state, so each PDO map is configured here and saved by SDO; the ``op_mode``
@@ -23,10 +24,16 @@ from orchestrator.cosim import ComponentError
 
 from ..files import drive_dictionary
 from ..protocol import pdo
-from .safety import SafetyError
+from .safety import ArmingError
 
 SDO_TIMEOUT = 0.3  # s per SDO request during configuration
 QUICK_STOP_THEN_DISABLE = 2  # 0x605A option code: quick stop, then SWITCH ON DISABLED
+DISABLED = ("SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON")  # no torque: no need to disable
+
+
+def state_of(statusword: int) -> str:
+    """The CiA 402 state a statusword says (canopen's patterns)."""
+    return next((s for s, (mask, value) in State402.SW_MASK.items() if statusword & mask == value), "UNKNOWN")
 
 
 class Node402(BaseNode402):
@@ -55,6 +62,8 @@ class Drive:
         network.add_node(self.node)
         self.statusword = 0           # the latest, from the status TPDO or by SDO
         self.enabled = False          # walked to OPERATION ENABLED and not disabled since
+        self.touched = False          # the arming sent it a command (or found it enabled): it may be enabled
+        self.monitored: float | None = None  # perf_counter time its heartbeat consumer was confirmed watching
         self.emcy: list = []          # EMCY received and not yet seen by the watchdogs
         self.heartbeat: tuple[float, int] | None = None  # (perf_counter time, NMT state) of the last one
         self.heartbeat_gap = 0.0      # longest interval between two heartbeats, s
@@ -108,41 +117,94 @@ class Drive:
         return cob_ids
 
     # ---------------------------------------------------------------- arming
-    def arm(self) -> None:
-        """Walk the CiA 402 state machine to OPERATION ENABLED in cyclic synchronous
-        torque. Refuses a drive in another mode or in FAULT."""
-        mode = self.read(pdo.MODES_DISPLAY, signed=True)
+    def watch_bridge(self) -> None:
+        """Set the drive's heartbeat consumer to the bridge (0x1016:1: the bridge's node
+        and the consumer time) and read it back: it starts watching at the bridge's next
+        heartbeat. Set again at each arming, since a roll-back or a disable switches it
+        off."""
+        sc = self.config.safety
+        expected = (self.config.master_id << 16) | sc.heartbeat_timeout_ms
+        self.write_sdo(pdo.CONSUMER_HEARTBEAT, 1, expected.to_bytes(4, "little"))
+        value = self.read_sdo(pdo.CONSUMER_HEARTBEAT, 1)
+        if value != expected:
+            raise ArmingError(f"drive {self.id}'s heartbeat consumer reads back 0x{value:08X}, not 0x{expected:08X} "
+                              f"(node {self.config.master_id}, {sc.heartbeat_timeout_ms} ms)")
+
+    def check(self) -> str:
+        """Before any drive is enabled, and after a heartbeat of the bridge that followed
+        ``watch_bridge``: the drive's own heartbeat is recent (or comes within one
+        consumer time: this process may have been stalled) and says NMT operational,
+        it is in cyclic synchronous torque and not in FAULT; then its target torque is
+        set to zero (0x6071), which a drive in cyclic synchronous torque applies as soon
+        as it is enabled, until the run's first RPDO (a value left from an earlier run
+        would act). Its answers by SDO came after that heartbeat, so its consumer is
+        watching (``monitored``). A drive found with torque (not in a disabled state)
+        counts as touched: a roll-back disables it. Returns its state."""
+        timeout = self.config.safety.heartbeat_timeout_ms
+        give_up = time.perf_counter() + timeout * 1e-3  # one consumer time for a late one (a stalled receiver)
+        while (seen := self.heartbeat) is None or time.perf_counter() - seen[0] > timeout * 1e-3:
+            if time.perf_counter() > give_up:
+                age = "never" if seen is None else f"{(time.perf_counter() - seen[0]) * 1e3:.0f} ms ago"
+                raise ArmingError(f"drive {self.id} sends no heartbeat (last {age}, timeout {timeout} ms)")
+            time.sleep(1e-3)
+        if NMT_STATES.get(seen[1]) != "OPERATIONAL":
+            raise ArmingError(f"drive {self.id} reports NMT state {NMT_STATES.get(seen[1], 'unknown')}, not operational")
+        mode = self.read_sdo(pdo.MODES_DISPLAY, signed=True)
         if mode != pdo.CYCLIC_SYNCHRONOUS_TORQUE:
-            raise SafetyError(f"{self.owner}: drive {self.id} is in mode {mode}, not cyclic synchronous torque "
+            raise ArmingError(f"drive {self.id} is in mode {mode}, not cyclic synchronous torque "
                               f"({pdo.CYCLIC_SYNCHRONOUS_TORQUE}); refusing to enable it")
-        state = self.node.state
-        if state == "FAULT":
-            raise SafetyError(f"{self.owner}: drive {self.id} is in FAULT (error code 0x{self.read(pdo.ERROR_CODE):04X}); "
+        self.statusword = self.read_sdo(pdo.STATUSWORD)
+        state = state_of(self.statusword)
+        if state in ("FAULT", "FAULT REACTION ACTIVE"):
+            raise ArmingError(f"drive {self.id} is in FAULT (error code 0x{self.read_sdo(pdo.ERROR_CODE):04X}); "
                               "clear the fault before arming")
+        if state not in DISABLED:
+            self.touched = True
+        self.write_sdo(pdo.TARGET_TORQUE, 0, (0).to_bytes(2, "little", signed=True))
+        self.monitored = time.perf_counter()
+        return state
+
+    def enable(self) -> None:
+        """Walk the CiA 402 state machine to OPERATION ENABLED (canopen's walk, each
+        step by SDO), then read the statusword back. The drive counts as touched from
+        the first command on, whatever the walk then says."""
+        start = state_of(self.statusword)
+        self.touched = True
         try:
             self.node.state = "OPERATION ENABLED"
-        except (RuntimeError, ValueError, SdoError) as e:
-            raise SafetyError(f"{self.owner}: drive {self.id} did not reach OPERATION ENABLED from {state}: "
-                              f"{e}") from None
+        except (RuntimeError, ValueError) as e:  # canopen's walk: a timeout, or a transition it has no path for
+            try:
+                where = f" (it is {state_of(self.read_sdo(pdo.STATUSWORD))})"
+            except ArmingError:
+                where = ""
+            raise ArmingError(f"drive {self.id} did not reach OPERATION ENABLED from {start}: {e}{where}") from None
+        self.statusword = self.read_sdo(pdo.STATUSWORD)
+        if state_of(self.statusword) != "OPERATION ENABLED":
+            raise ArmingError(f"drive {self.id} reports {state_of(self.statusword)} after its walk to OPERATION "
+                              "ENABLED")
         self.enabled = True
-        self.statusword = self.node.statusword
 
-    def disable(self) -> str | None:
-        """Disable voltage by SDO (the end of every safe stop), then switch the drive's
-        heartbeat consumer off (0x1016:1 = 0): a disabled drive has no torque to drop,
-        and it must not fault when the bridge leaves the bus (the next arming would
-        refuse it). ``configure`` sets the consumer again. If disabling fails the
-        consumer stays on: it is what stops the drive then. Returns why it failed, if
-        it did: the bus may be the reason the arm stopped."""
-        self.enabled = False
+    def disable_voltage(self) -> str | None:
+        """Disable voltage by SDO: the end of every safe stop, and of a roll-back (then
+        ``consumer_off``: a disabled drive has no torque to drop, and it must not fault
+        when the bridge leaves the bus, or the next arming would refuse it; if disabling
+        fails the consumer stays on: it is what stops the drive then). Returns why it
+        failed, if it did: the bus may be the reason the arm stopped."""
+        self.enabled = self.touched = False
         try:
             self.node.sdo.download(pdo.CONTROLWORD, 0, State402.CW_DISABLE_VOLTAGE.to_bytes(2, "little"))
         except Exception as e:
-            return f"drive {self.id}: {e}"
+            return _reason(e)
+        return None
+
+    def consumer_off(self) -> str | None:
+        """0x1016:1 = 0: the drive no longer watches the bridge's heartbeat. Returns
+        why that failed, if it did."""
         try:
             self.node.sdo.download(pdo.CONSUMER_HEARTBEAT, 1, (0).to_bytes(4, "little"))
         except Exception as e:
-            return f"drive {self.id}: disabled, but switching its heartbeat consumer off failed: {e}"
+            return f"switching its heartbeat consumer off failed: {_reason(e)}"
+        self.monitored = None
         return None
 
     # ---------------------------------------------------------------- heartbeat
@@ -158,6 +220,21 @@ class Drive:
         return self.heartbeat is not None and NMT_STATES.get(self.heartbeat[1]) == "OPERATIONAL"
 
     # ---------------------------------------------------------------- SDO
+    def read_sdo(self, index: int, sub: int = 0, *, signed: bool = False) -> int:
+        """An object by SDO, as an integer, during the arming; a failure is an
+        ``ArmingError`` naming the drive and the object."""
+        try:
+            return int.from_bytes(self.node.sdo.upload(index, sub), "little", signed=signed)
+        except (SdoError, can.CanError) as e:
+            raise ArmingError(f"drive {self.id}: SDO read 0x{index:04X}:{sub} failed: {_reason(e)}") from None
+
+    def write_sdo(self, index: int, sub: int, data: bytes) -> None:
+        """An object by SDO, during the arming; as ``read_sdo``."""
+        try:
+            self.node.sdo.download(index, sub, data)
+        except (SdoError, can.CanError) as e:
+            raise ArmingError(f"drive {self.id}: SDO write 0x{index:04X}:{sub} failed: {_reason(e)}") from None
+
     def read(self, index: int, sub: int = 0, *, signed: bool = False) -> int:
         """An object by SDO, as an integer; a failure is a ``ComponentError`` naming it."""
         try:
@@ -175,3 +252,9 @@ class Drive:
 
     def _error(self, detail: str) -> ComponentError:
         return ComponentError(self.owner, "initialize", None, detail)
+
+
+def _reason(error: BaseException) -> str:
+    """An exception on one line: its message, or its type when it has none."""
+    text = " ".join(str(error).split())
+    return text or type(error).__name__

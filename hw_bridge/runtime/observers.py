@@ -1,15 +1,17 @@
 """The bridges' part in the engine's runner, as observers (with ``rt.RealTime``):
 ``Interrupts`` turns SIGINT and SIGTERM into the safe-stop path and keeps any later
 signal from interrupting it; ``Arming`` enables the drives once the initial values are
-propagated, before the first step; ``SafeStop`` ends the run when a bridge has finished
-its safe stop after a trip, and at the end of every run (complete, interrupted or an
-exception) stops every armed arm the same safe way: quick stop and zero torque for the
-stop cycles, on every bus at once, then disabled."""
+propagated, before the first step (each bridge's arming is a transaction: a signal
+stops it between its steps, never during its roll-back); ``SafeStop`` ends the run
+when a bridge has finished its safe stop after a trip, and at the end of every run
+(complete, interrupted or an exception) stops every armed arm the same safe way: quick
+stop and zero torque for the stop cycles, on every bus at once, then disabled."""
 from __future__ import annotations
 
 import logging
 import signal
 import threading
+from contextlib import contextmanager
 
 from orchestrator.cosim import Observer
 
@@ -32,7 +34,9 @@ class Interrupts(Observer):
     with the drives enabled), so that the run unwinds through the safe stop. Once a
     signal was received, or once the run is ending (``finished``, before the safe stop),
     any further signal is recorded (``ignored``) and does nothing: nothing interrupts
-    the safe stop, the devices' stop or the writing of the HIL files."""
+    the safe stop, the devices' stop or the writing of the HIL files. While the arming
+    holds signals (``holding``) the first one is recorded and raises nothing: the
+    arming stops at its next step and rolls back uninterrupted."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -40,6 +44,7 @@ class Interrupts(Observer):
         self.received: str | None = None  # the name of the signal that interrupted the run
         self.ignored: list[str] = []      # signals that came while the run was ending
         self._ending = False
+        self._holding = 0
         self._previous: dict = {}
 
     def __enter__(self) -> "Interrupts":
@@ -56,6 +61,17 @@ class Interrupts(Observer):
     def finished(self, error) -> None:
         self._ending = True
 
+    @contextmanager
+    def holding(self):
+        """Within the block the first signal raises nothing: it is recorded
+        (``received``) for the block's owner to act on where it can stop (the arming,
+        between its steps); later ones are ignored as always. Yields this observer."""
+        self._holding += 1
+        try:
+            yield self
+        finally:
+            self._holding -= 1
+
     def detail(self) -> str:
         """The interruption, as the supervisor records it."""
         return INTERRUPT_DETAIL.get(self.received, "KeyboardInterrupt")
@@ -70,21 +86,26 @@ class Interrupts(Observer):
             log.warning("%s while the run is ending: the safe stop goes on", name)
             return
         self.received = name
+        if self._holding:
+            log.warning("%s: the arming stops at its next step", name)
+            return
         if callable(previous):
             previous(signum, frame)  # raises KeyboardInterrupt (or the CLI's Terminated)
         raise KeyboardInterrupt(name)
 
 
 class Arming(Observer):
-    """The explicit arm step of every bridge (``CanArm.arm``); then `on_armed` is told
-    the bridges' names."""
+    """The explicit arm step of every bridge (``CanArm.arm``), each under `interrupts`'
+    hold; then `on_armed` is told the bridges' names. A bridge whose arming fails has
+    rolled it back; the bridges armed before it are armed, and the run's end stops them
+    safely (``SafeStop``)."""
 
-    def __init__(self, bridges, on_armed=None):
-        self.bridges, self.on_armed = list(bridges), on_armed
+    def __init__(self, bridges, on_armed=None, interrupts: Interrupts | None = None):
+        self.bridges, self.on_armed, self.interrupts = list(bridges), on_armed, interrupts
 
     def initialized(self, execution) -> None:
         for bridge in self.bridges:
-            bridge.arm()
+            bridge.arm(hold=self.interrupts.holding if self.interrupts else None)
         if self.on_armed is not None:
             self.on_armed([b.name for b in self.bridges])
 

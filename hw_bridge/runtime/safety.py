@@ -28,6 +28,9 @@ SENSOR_MISSING, SENSOR_IMPLAUSIBLE, SENSOR_STALLED = "sensor_missing", "sensor_i
 BARRIER_VIOLATION, DEADLINE_OVERRUN, TORQUE_REJECTED = "barrier_violation", "deadline_overrun", "torque_rejected"
 SEND_ERROR, EXCEPTION, INTERRUPTED = "send_error", "exception", "interrupted"
 END = "end"  # not a fault: the run is complete, and the arm is stopped the same safe way
+# the arming's roll-back: why it failed, then each drive it touched, last first
+ARMING_FAILED, DISABLED, DISABLE_FAILED = "arming_failed", "disabled", "disable_failed"
+LEFT_TO_CONSUMER, NOT_MONITORED = "left_to_consumer", "not_monitored"
 
 # statusword bit 3, set in FAULT and FAULT REACTION ACTIVE: canopen's pattern of FAULT is that bit alone
 FAULT_BIT = State402.SW_MASK["FAULT"][1]
@@ -35,6 +38,11 @@ FAULT_BIT = State402.SW_MASK["FAULT"][1]
 
 class SafetyError(CosimError):
     """An operation the supervisor does not allow (e.g. stepping before arming)."""
+
+
+class ArmingError(SafetyError):
+    """The arming failed (``CanArm.arm``): raised once every drive it enabled is
+    disabled again; the message says why, and what became of each drive."""
 
 
 @dataclass
