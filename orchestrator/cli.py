@@ -6,20 +6,23 @@ Errors are one line naming what is wrong, with exit code 2: every ``CosimError``
 every refusal of the operating system (an ``OSError`` with an errno: a path too long,
 not a folder, no permission, a full disk) that no command caught first, as the path
 and the reason. Once a command's scenario has loaded, its errors name the scenario
-file. Control characters in them are escaped (``errors.escape``)."""
+file. Control characters in them are escaped (``errors.escape``). This module imports
+only the standard library's light modules: the engine (numpy, fmpy: about half a second)
+is imported inside ``main``, so that a Ctrl-C or SIGTERM while it loads is the same one
+line as any other interrupt, not a traceback."""
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
 
-from .cosim.commands import COMMANDS
-from .cosim.errors import CosimError, escape
-from .cosim.userpaths import reason
+INTERRUPTED = "exo-cosim: interrupted by {}; nothing partial was published"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .cosim.commands import COMMANDS
     commands = sorted(COMMANDS.all().values(), key=lambda c: (c.order, c.name))
     listing = "\n".join(f"  {c.name:12s} {c.help}" for c in commands)
     parser = argparse.ArgumentParser(prog="exo-cosim", description=__doc__.splitlines()[0],
@@ -34,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _message(e: BaseException) -> str:
+    from .cosim.errors import CosimError
+    from .cosim.userpaths import reason
     if isinstance(e, CosimError) or not isinstance(e, OSError):
         return str(e)
     if e.errno is None:
@@ -51,25 +56,46 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() \
-        else None
+def _while_loading(signum, frame):
+    """A signal while the command line loads (imports, parsing): nothing has started,
+    so there is nothing to unwind, and unwinding could not be trusted (an interrupt
+    inside a C extension's import, numpy's, comes out as an ImportError): the one line,
+    and out at once."""
     try:
-        return args._command.run(args)
-    except (CosimError, OSError) as e:
-        if isinstance(e, OSError) and e.errno is None and not isinstance(e, FileNotFoundError):
-            raise  # raised by the program itself, not the OS: a bug, with its traceback
-        text = escape(_message(e))
-        source = getattr(args, "_scenario_source", None)  # set once the command's scenario loaded
-        if source is not None and escape(source) not in text:
-            text = f"{escape(source)}: {text}"  # e.g. a component's error: it names its instance, not the file
-        print(f"exo-cosim: error: {text}", file=sys.stderr)
-        return 2
+        sys.stderr.write(INTERRUPTED.format(signal.Signals(signum).name) + "\n")
+        sys.stderr.flush()
+    finally:
+        os._exit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        handlers[signal.SIGTERM] = signal.signal(signal.SIGTERM, _while_loading)
+        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # ignored from the start (a background job): stays
+            handlers[signal.SIGINT] = signal.signal(signal.SIGINT, _while_loading)
+    try:
+        try:
+            from .cosim.errors import CosimError, escape
+            args = build_parser().parse_args(argv)
+        finally:  # from here on a signal unwinds through the command's clean-up
+            for sig, previous in handlers.items():
+                signal.signal(sig, _on_sigterm if sig == signal.SIGTERM else previous)
+        try:
+            return args._command.run(args)
+        except (CosimError, OSError) as e:
+            if isinstance(e, OSError) and e.errno is None and not isinstance(e, FileNotFoundError):
+                raise  # raised by the program itself, not the OS: a bug, with its traceback
+            text = escape(_message(e))
+            source = getattr(args, "_scenario_source", None)  # set once the command's scenario loaded
+            if source is not None and escape(source) not in text:
+                text = f"{escape(source)}: {text}"  # e.g. a component's error: it names its instance, not the file
+            print(f"exo-cosim: error: {text}", file=sys.stderr)
+            return 2
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
-        print(f"exo-cosim: interrupted by {name}; nothing partial was published", file=sys.stderr)
+        print(INTERRUPTED.format(name), file=sys.stderr)
         return 128 + (signal.SIGTERM if isinstance(e, Terminated) else signal.SIGINT)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        if signal.SIGTERM in handlers:
+            signal.signal(signal.SIGTERM, handlers[signal.SIGTERM])

@@ -430,3 +430,42 @@ def test_a_signal_during_hil_makes_a_safe_stop_and_exits_3(tmp_path, signals):
     after = [row for row in log if row["cycle"] is not None and row["cycle"] >= trips[0]["cycle"] + 2]
     assert after and all(row["tau"] == [0.0, 0.0] and row["permille"] == [0, 0] for row in after)
     assert log[-1]["states"] == ["SWITCH ON DISABLED"] * 2
+
+
+def _hil_command(out, stop_time, *extra):
+    return [sys.executable, "-m", "orchestrator", "hil", "EX2_hil", "--simulate", "--arm", "--unpaced",
+            "--no-progress", "--out", str(out), "--set", f"scenario.stop_time={stop_time}",
+            *(a for w in WIDE for a in ("--set", w)), *extra]
+
+
+@pytest.mark.parametrize("name, delay", [("SIGINT", 0.3), ("SIGINT", 0.45), ("SIGINT", 0.6), ("SIGINT", 0.75),
+                                         ("SIGTERM", 0.3), ("SIGTERM", 0.6)])
+def test_a_signal_in_the_first_moments_of_hil_is_one_line(tmp_path, name, delay):
+    # issue 24: a Ctrl-C in the first 0.7 s printed a KeyboardInterrupt traceback (a SIGTERM killed
+    # the process without a word): the CLI imported the engine (numpy, fmpy: about 0.55 s here)
+    # before it caught interrupts. Now only the interpreter's start and the CLI's light import come
+    # before (0.09-0.15 s here on a loaded machine, most of it the editable install's import hook):
+    # the first delay is twice that. Whatever the moment, one line: before the arming nothing was
+    # enabled or published (130/143); from the arming on, hil's own line and 3.
+    out = tmp_path / "hil"
+    proc = subprocess.Popen(_hil_command(out, 10.0), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=_sigint_default)
+    time.sleep(delay)
+    proc.send_signal(getattr(signal, name))
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "Traceback" not in stdout + stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    if proc.returncode == 3:  # it had got to the arming: nothing is left enabled
+        assert lines[0].startswith(f"exo-cosim: interrupted by {name}: arm_a: "), stderr
+        device = json.loads((out / "events.json").read_text())["simulated_exoskeletons"]["arm_a"]
+        assert all(d["state"] != "OPERATION ENABLED" for d in device["drives"].values())
+    else:
+        assert (proc.returncode, lines[0]) == (128 + getattr(signal, name),
+                                               f"exo-cosim: interrupted by {name}; nothing partial was published")
+        assert not out.exists()
