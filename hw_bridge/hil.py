@@ -17,7 +17,8 @@ after a trip, stop every arm safely at the end, pace it in real time, inject the
 faults, and keep the report (``metadata["hil"]``, ``events.json``) and the simulated
 devices' logs (``device_log.json``). SIGINT and SIGTERM take the same safe stop
 (``runtime.observers.Interrupts``), or the arming's roll-back; ``run`` then raises
-``Interrupted``.
+``Interrupted``. A run that does not complete publishes its HIL files as a set of
+their own, which replaces the results folder whole, as any run's results do.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Callable
 
 from orchestrator.cosim import (CosimError, Observer, PortRef, RunResult, Scenario, ScenarioError, build,
-                                initial_inputs, prepare, run_scenario, write_json)
+                                fresh_folder, initial_inputs, prepare, run_scenario, write_json)
 
 from .files import fmu_ports
 from .protocol.config import BusConfig
@@ -166,8 +167,8 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     ----------
     scenario : a scenario with at least one ``backend = "can"`` arm
     out_dir : where the results go (as for any run, plus events.json and, with
-        `simulate`, device_log.json); after a failure (Ctrl-C included) the HIL files
-        are still written there
+        `simulate`, device_log.json); after a failure from the arming on (Ctrl-C
+        included) the HIL files alone are published there, replacing the folder whole
     simulate : answer each bus with a simulated exoskeleton (FMU physics)
     faults : arm instance -> faults to inject (by its simulated exoskeleton and bus)
     paced : pace at the scenario's step in real time (False: as fast as the bus answers)
@@ -184,8 +185,8 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     ------
     Interrupted
         SIGINT or SIGTERM once the drives were being armed: after the safe stop (or the
-        arming's roll-back), with the HIL files written (a KeyboardInterrupt; before
-        arming, the signal's own).
+        arming's roll-back), with the HIL files published (a KeyboardInterrupt; before
+        arming, the signal's own, and nothing is published).
     ArmingError
         The arming failed and was rolled back (``CanArm.arm``): one line, naming the
         cause and what became of every arm's drives.
@@ -214,9 +215,7 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
                                   label=f"HIL {scenario.name}")
         except BaseException as e:
             if out_dir is not None and record.ran:  # what happened, for a run that did not complete
-                for o in observers:
-                    for name, payload in o.files().items():
-                        write_json(Path(out_dir) / name, payload)
+                _publish(out_dir, observers)
             if record.ran and (isinstance(e, KeyboardInterrupt) or interrupts.received):
                 raise _interrupted(interrupts.received or "SIGINT", bridges, out_dir) from e
             if isinstance(e, ArmingError):
@@ -240,6 +239,16 @@ def _outcomes(bridges: dict[str, CanArm]) -> str:
 
 def _where(out_dir) -> str:
     return f"; events in {Path(out_dir) / 'events.json'}" if out_dir is not None else ""
+
+
+def _publish(out_dir, observers) -> None:
+    """The HIL files of a run that did not complete, published as a set of their own
+    that replaces `out_dir` whole (the engine's ``fresh_folder``, as ``run_scenario``
+    publishes a complete run): never beside an earlier run's results."""
+    with fresh_folder(Path(out_dir)) as folder:
+        for o in observers:
+            for name, payload in o.files().items():
+                write_json(folder / name, payload)
 
 
 def dry_run(scenario: Scenario, *, simulate: bool = False, progress: bool = True) -> dict:

@@ -438,6 +438,45 @@ def _hil_command(out, stop_time, *extra):
             *(a for w in WIDE for a in ("--set", w)), *extra]
 
 
+def test_an_interrupted_hil_run_leaves_the_old_results_or_only_its_own(tmp_path):
+    # issue 24: after a complete run and a later one interrupted in the same --out, the folder held
+    # the old results.csv, metadata.json, metrics.json and figure beside the new events.json and
+    # device_log.json. An interrupted run now publishes its own files as a set that replaces the
+    # folder whole (the engine's fresh_folder, as a complete run); before the arming, nothing.
+    out = tmp_path / "hil"
+    done = subprocess.run(_hil_command(out, 1.0), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    old = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {"results.csv", "metadata.json", "metrics.json", "figure.png", "events.json", "device_log.json"} <= set(old)
+
+    early = subprocess.Popen(_hil_command(out, 10.0), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    time.sleep(0.3)  # still loading: the arming comes at about 1 s here
+    early.send_signal(signal.SIGTERM)
+    stdout, stderr = early.communicate(timeout=120)
+    assert early.returncode == 143 and not stdout and stderr.strip().splitlines() == [
+        "exo-cosim: interrupted by SIGTERM; nothing partial was published"], stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == old  # the old set, whole
+
+    late = subprocess.Popen(_hil_command(out, 10.0), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        armed = late.stdout.readline()
+        assert armed.startswith("armed: arm_a"), armed + (late.communicate(timeout=60)[1] if not armed else "")
+        time.sleep(1.0)
+        late.send_signal(signal.SIGTERM)
+        _, stderr = late.communicate(timeout=120)
+    finally:
+        if late.poll() is None:
+            late.kill()
+            late.wait()
+    assert late.returncode == 3 and stderr.startswith("exo-cosim: interrupted by SIGTERM: arm_a: stopped safely"), stderr
+    assert sorted(p.name for p in out.iterdir()) == ["device_log.json", "events.json"]  # its own set alone
+    trips = [e for e in json.loads((out / "events.json").read_text())["events"] if e["trip"]]
+    assert [t["kind"] for t in trips] == [safety.INTERRUPTED]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hil"]  # no partial or old folder left beside it
+
+
 @pytest.mark.parametrize("name, delay", [("SIGINT", 0.3), ("SIGINT", 0.45), ("SIGINT", 0.6), ("SIGINT", 0.75),
                                          ("SIGTERM", 0.3), ("SIGTERM", 0.6)])
 def test_a_signal_in_the_first_moments_of_hil_is_one_line(tmp_path, name, delay):

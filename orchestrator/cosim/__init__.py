@@ -33,7 +33,7 @@ from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .paths import NATIVE_LIBRARY, fmu_dir, native_library, native_source, scenario_dir, search_environment
 from .portnames import PortName, base_name, element_index, expand, port_name, split_port_ref
-from .recorder import atomic_path, git_revision, pyplot, save_figure, write_csv, write_json
+from .recorder import atomic_path, fresh_folder, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .scenario import resolve_path as scenario_path
 from .schema import Table, load_toml
@@ -46,7 +46,7 @@ __all__ = [
     "Preparation", "ProgressBar", "RunResult", "Scenario", "ScenarioError", "Stepper", "System", "Table",
     "TimeSeriesRecorder", "Trace", "UnknownPortError",
     "active_extensions", "atomic_path", "base_name", "build", "check_scenario", "declared_ports", "element_index",
-    "escape", "expand", "file_problem", "fmu_dir", "fmu_guid", "get_backend", "git_revision", "initial_inputs",
+    "escape", "expand", "file_problem", "fmu_dir", "fresh_folder", "fmu_guid", "get_backend", "git_revision", "initial_inputs",
     "input_file", "load", "load_toml", "native_library", "native_source", "os_error_reason", "output_file",
     "output_folder", "parse", "port_name", "prepare", "pyplot", "record_list", "register_backend",
     "register_extension", "require_simulation", "run", "run_scenario", "save", "save_figure", "scenario_dir",
