@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import ROOT
 from hil_support import hil_scenario
 from hw_bridge import hil
 from hw_bridge.runtime import safety
@@ -353,7 +354,9 @@ def test_bad_fault_values_are_refused_at_parse_time(capsys, args, message):
     assert cli.main(["hil", "EX2_hil", "--simulate", "--arm", "--no-progress", *faults]) == 2
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("exo-cosim: error: --fault ") and message in err[0], captured.err
+    scenario_file = str(ROOT / "scenarios" / "EX2_hil.toml")  # every error of a loaded scenario names its file
+    assert len(err) == 1 and err[0].startswith(f"exo-cosim: error: {scenario_file}: --fault ") and message in err[0], \
+        captured.err
     assert not captured.out  # refused before anything ran
 
 
