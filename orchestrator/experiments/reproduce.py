@@ -9,11 +9,8 @@ the tables and figures, one run folder per experiment of group 1 and regime (res
 metadata, figure), and the summary figures."""
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from ..cosim import atomic_path, load, write_json
 from ..cosim import save
@@ -63,15 +60,11 @@ def run_tables(tables: list, *, progress: bool, cluster=None, workers: int | Non
                 jobs.append(Job(ex, g, variant, regime, keep))
                 places.append((t, ex, g, Path(out_dir) / "runs" / ex if keep else None))
     entries = [None] * len(jobs)
-    with (Cluster(workers=workers, scheduler=scheduler) if cluster is None else nullcontext(cluster)) as cluster, \
-            tqdm(total=len(jobs), desc="reproduce", unit="run", disable=not progress, leave=False) as bar:
-        for i, outcome in cluster.map(run_job, jobs):
-            if isinstance(outcome, BaseException):
-                raise outcome
+    with cluster or Cluster(workers=workers, scheduler=scheduler) as cluster:
+        for i, outcome in cluster.runs(run_job, jobs, desc="reproduce", progress=progress, errors="raise"):
             entries[i], result = outcome
             if result is not None:
                 save(result, places[i][3])
-            bar.update(1)
     out = [{} for _ in tables]
     for (t, ex, g, _), entry in zip(places, entries):  # in job order, as the runs were done one by one before
         out[t].setdefault(ex, {})[f"group{g}"] = entry

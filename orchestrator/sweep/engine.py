@@ -4,8 +4,11 @@ Dask does the scheduling, the retries when a worker dies, and the dashboard; thi
 module only starts or joins the cluster, sets its workers up (``worker.WorkerSetup``:
 the shipped files and the FMU pool) and hands out tasks as they finish.
 
-Knows only the engine (``orchestrator.cosim``): the sweeps and ``reproduce`` both run
-through it.
+Knows only the engine (``orchestrator.cosim``). It is the one driver of a matrix of
+runs: a sweep (``run``), paper A's tables (``experiments.reproduce``) and paper B's runs
+(``experiments.paper_b.runs``) all use a caller's cluster or start their own
+(``cluster or Cluster(...)``) and run their tasks with ``Cluster.runs`` (a progress bar over ``Cluster.map``), and none has
+cluster, progress or mapping code of its own.
 """
 from __future__ import annotations
 
@@ -14,6 +17,8 @@ import logging
 import os
 import time
 from pathlib import Path
+
+from tqdm import tqdm
 
 from ..cosim import CosimError, fmu_dir, native_library, native_source, scenario_dir, search_environment
 from .worker import PLUGIN_NAME, Bundle, WorkerSetup
@@ -53,9 +58,16 @@ class Cluster:
         self.quiet = quiet
         self.client = self.cluster = None
         self.bundle_bytes = 0
+        self._depth = 0   # nested ``with`` blocks (``__enter__``)
 
     # ------------------------------------------------------------------ lifetime
     def __enter__(self) -> "Cluster":
+        """Start or join the cluster; a cluster entered already is entered once more and
+        stays up until its first ``with`` ends. So a driver given a caller's cluster
+        (``cluster or Cluster(...)``) uses it as it is and leaves it to the caller."""
+        if self._depth:
+            self._depth += 1
+            return self
         from distributed import Client, LocalCluster
         level = logging.ERROR if self.quiet else logging.WARNING
         for name in ("distributed", "bokeh", "tornado"):
@@ -75,11 +87,17 @@ class Cluster:
             setup = WorkerSetup(self._bundle()) if self.ship else WorkerSetup(env=_local_env())
             self.client.register_plugin(setup, name=PLUGIN_NAME)
         except BaseException:
-            self.__exit__(None, None, None)
+            self._close()
             raise
+        self._depth = 1
         return self
 
     def __exit__(self, *exc) -> None:
+        self._depth = max(0, self._depth - 1)
+        if not self._depth:
+            self._close()
+
+    def _close(self) -> None:
         if self.client is not None:
             self.client.close()
             self.client = None
@@ -164,6 +182,29 @@ class Cluster:
             future.release()
             submit_next()
             yield from zip(chunk, results)
+
+
+    def runs(self, fn, items: list, *, desc: str, progress: bool = True, keys: list[str] | None = None,
+             timeout: float | None = None, batch: int = 1, errors: str = "yield", status=None, leave: bool = False):
+        """``map`` with a progress bar of one tick per item: yield ``(index, result)`` as
+        each item finishes. An item whose task was lost (``map``) yields its exception
+        with ``errors="yield"`` (the caller records it, e.g. a sweep's row) and raises it
+        with ``errors="raise"`` (a table that needs every run). A run's own failure is
+        what `fn` makes of it: a result that says so, or an exception. `status`, if
+        given, is called after each item and returns the bar's postfix (a dict)."""
+        if errors not in ("yield", "raise"):
+            raise ValueError(f"errors must be 'yield' or 'raise', got {errors!r}")
+        bar = tqdm(total=len(items), desc=desc, unit="run", disable=not progress, leave=leave, dynamic_ncols=True)
+        try:
+            for i, result in self.map(fn, items, keys=keys, timeout=timeout, batch=batch):
+                if errors == "raise" and isinstance(result, BaseException):
+                    raise result
+                yield i, result
+                bar.update(1)
+                if status is not None:
+                    bar.set_postfix(status())
+        finally:
+            bar.close()
 
 
 def _batch_key(keys: list[str]) -> str:

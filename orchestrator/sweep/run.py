@@ -14,12 +14,9 @@ reach the table only from the task that finished, so each is there once.
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-
-from tqdm import tqdm
 
 from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder, parse, require_simulation, run_scenario
 from ..cosim import save
@@ -188,8 +185,7 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
     folders = sorted({str(r.source.parent) for r in plan.runs})
     failed = sum(1 for r in results.rows.values() if r.get("status") != "ok")
     if todo:
-        own = Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) if cluster is None else None
-        with own or nullcontext(cluster) as cluster:
+        with cluster or Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) as cluster:
             cluster.wait_for_workers(1)  # the runs per task count the workers there are
             info = cluster.describe()
             batch = runs_per_task or batch_size(len(todo), info["workers"])
@@ -198,12 +194,13 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
                  f"dashboard {info['dashboard'] or 'not available'}")
             meta["cluster"] = {**info, "runs_per_task": batch}
             results.write_metadata(meta)
-            bar = tqdm(total=len(todo), desc=f"sweep {escape(spec.name)}", unit="run", disable=not progress,
-                       dynamic_ncols=True)
+            def status() -> dict:
+                return {"done": len(results.rows), "failed": failed, "left": len(plan.runs) - len(results.rows)}
             try:
-                for i, result in cluster.map(run_task, [task_of(r) for r in todo],
-                                             keys=[f"exo-cosim-run-{r.key}" for r in todo], timeout=timeout,
-                                             batch=batch):
+                for i, result in cluster.runs(run_task, [task_of(r) for r in todo],
+                                              keys=[f"exo-cosim-run-{r.key}" for r in todo], timeout=timeout,
+                                              batch=batch, desc=f"sweep {escape(spec.name)}", progress=progress,
+                                              status=status, leave=True):
                     run = todo[i]
                     if isinstance(result, BaseException):
                         outcome, recorded = {"status": "error", "error": f"lost: {one_line(result)}",
@@ -217,10 +214,7 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
                     if recorded is not None:
                         save(recorded, folder / "runs" / f"{run.index:05d}")
                     results.write_if_due()
-                    bar.update(1)
-                    bar.set_postfix(done=len(results.rows), failed=failed, left=len(plan.runs) - len(results.rows))
             finally:
-                bar.close()
                 results.write()
     else:
         echo(f"sweep {escape(spec.name)}: all {len(plan.runs)} runs are done already")

@@ -13,11 +13,9 @@ A run lasts the subject's lap plus ``TAIL`` seconds. Each returns its metrics an
 decimated series of the signals the figures draw."""
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from ...cosim import load, run_scenario
 from .intention import fig10, lap_duration
@@ -87,12 +85,9 @@ def run_all(*, progress: bool, cluster=None, workers: int | None = None, schedul
     from ...sweep.engine import Cluster
     todo = jobs(load_subjects())
     results, series = {}, {}
-    with (Cluster(workers=workers, scheduler=scheduler) if cluster is None else nullcontext(cluster)) as cluster, \
-            tqdm(total=len(todo), desc="paper B", unit="run", disable=not progress, leave=False) as bar:
-        for i, outcome in cluster.map(run_job, todo, keys=[f"paperB-{j.kind}-{j.subject}" for j in todo]):
-            if isinstance(outcome, BaseException):
-                raise outcome
+    with cluster or Cluster(workers=workers, scheduler=scheduler) as cluster:
+        for i, outcome in cluster.runs(run_job, todo, keys=[f"paperB-{j.kind}-{j.subject}" for j in todo],
+                                       desc="paper B", progress=progress, errors="raise"):
             results[todo[i].key], series[todo[i].key] = outcome
-            bar.update(1)
     order = [j.key for j in todo]
     return {k: results[k] for k in order}, {k: series[k] for k in order}
