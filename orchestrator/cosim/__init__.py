@@ -29,6 +29,8 @@ from .execution import RunResult, prepare, record_list, require_simulation, run_
 from .extensions import Extension, Preparation, active_extensions, register_extension
 from .fmu import FmuComponent, declared_ports, fmu_guid, start_values
 from .graph import System, build, check_scenario
+from .execution import configure, preview
+from .extensions import RunContext
 from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .paths import NATIVE_LIBRARY, fmu_dir, native_library, native_source, scenario_dir, search_environment
@@ -53,3 +55,4 @@ __all__ = [
     "register_extension", "require_simulation", "run", "run_scenario", "save", "save_figure", "scenario_dir",
     "scenario_path", "search_environment", "split_port_ref", "start_values", "summary", "write_csv", "write_json",
 ]
+__all__ += ["RunContext", "configure", "preview"]  # a run's context for the extensions' hooks

@@ -16,7 +16,7 @@ import numpy as np
 from . import extensions, graph, master
 from .backends import get_backend
 from .errors import CosimError, ScenarioError
-from .extensions import Preparation
+from .extensions import NO_CONTEXT, Preparation, RunContext
 from .recorder import fresh_folder, git_revision, write_csv, write_json
 from .scenario import Scenario
 
@@ -30,15 +30,34 @@ class RunResult:
     files: dict = field(repr=False, default_factory=dict)  # observers' extra JSON files
 
 
-def prepare(scenario: Scenario, *, progress: bool = False) -> Preparation:
+def configure(scenario: Scenario, context: RunContext = NO_CONTEXT) -> Scenario:
+    """The scenario as `context` sets it, through every active extension's ``configure``
+    (e.g. paper A's regime and variant); a run in that context runs this scenario."""
+    for ext in extensions.active_extensions(scenario):
+        scenario = ext.configure(scenario, context)
+    return scenario
+
+
+def prepare(scenario: Scenario, *, progress: bool = False, context: RunContext = NO_CONTEXT) -> Preparation:
     """Every active extension's parameters and metadata, merged (later extensions win
     on the same instance parameter)."""
+    return _merged([ext.prepare(scenario, progress=progress, context=context)
+                    for ext in extensions.active_extensions(scenario)])
+
+
+def preview(scenario: Scenario, context: RunContext = NO_CONTEXT) -> Preparation:
+    """The preparation of a run as far as it is known before the run (every active
+    extension's ``preview``, merged); its `pending` names what only the run makes."""
+    return _merged([ext.preview(scenario, context) for ext in extensions.active_extensions(scenario)])
+
+
+def _merged(parts: list[Preparation]) -> Preparation:
     merged = Preparation()
-    for ext in extensions.active_extensions(scenario):
-        p = ext.prepare(scenario, progress=progress)
+    for p in parts:
         for inst, params in p.parameters.items():
             merged.parameters.setdefault(inst, {}).update(params)
         merged.metadata.update(p.metadata)
+    merged.pending = "; ".join(p.pending for p in parts if p.pending)
     return merged
 
 
@@ -64,7 +83,7 @@ def require_simulation(scenario: Scenario) -> None:
 
 def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
                  prepared: Preparation | None = None, components: dict | None = None, observers=(),
-                 engine: str = "auto", label: str | None = None) -> RunResult:
+                 engine: str = "auto", label: str | None = None, context: RunContext = NO_CONTEXT) -> RunResult:
     """Run one scenario and, with `out_dir`, write its results there.
 
     Parameters
@@ -73,13 +92,15 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     out_dir : where results.csv, metadata.json, metrics.json, the extensions' files and
         the observers' files go (each atomically)
     progress : show progress bars
-    prepared : the extensions' preparation, if done already (``prepare``)
+    prepared : the extensions' preparation, if done already (``prepare``, every hook's)
     components : ready components for some instances (``graph.build``)
     observers : observers of the run besides the recorder and the progress bar
     engine : the master's engine ("auto", "native", "python")
     label : the progress bar's label (default: the scenario's name)
+    context : what the caller says about the run (``RunContext``), for the extensions'
+        ``prepare``; `scenario` is as ``configure`` gave it in that context
     """
-    prepared = prepare(scenario, progress=progress) if prepared is None else prepared
+    prepared = prepare(scenario, progress=progress, context=context) if prepared is None else prepared
     system = graph.build(scenario, prepared.parameters, components)
     if out_dir is not None:
         try:

@@ -28,9 +28,31 @@ if TYPE_CHECKING:
 @dataclass
 class Preparation:
     """What an extension adds before a run: parameters per instance (applied before the
-    scenario's own, which win) and metadata for the results."""
+    scenario's own, which win) and metadata for the results. A preparation planned
+    before the run (``Extension.preview``) says in `pending` what only the run makes
+    (empty: it is the run's whole preparation)."""
     parameters: dict[str, dict] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    pending: str = ""
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What the caller of a run says about it besides its scenario, for the extensions'
+    hooks (``configure``, ``prepare``, ``preview``): named options. The papers' experiments
+    read ``regime`` (a regime, or its name) and ``variant`` (a sensitivity variant). The
+    engine passes the context on and reads none of it; an extension ignores the options
+    it does not know."""
+    options: dict = field(default_factory=dict)
+
+    def get(self, name: str, default=None):
+        return self.options.get(name, default)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.options
+
+
+NO_CONTEXT = RunContext()
 
 
 class Extension:
@@ -60,8 +82,23 @@ class Extension:
         """The raw tables with every reference to `instance` dropped (graph edits)."""
         return tables
 
-    def prepare(self, scenario: "Scenario", *, progress: bool = False) -> Preparation:
+    def configure(self, scenario: "Scenario", context: RunContext) -> "Scenario":
+        """The scenario as the run's `context` sets it (e.g. a regime's parameters), before
+        it is prepared, checked or run (``execution.configure``)."""
+        return scenario
+
+    def prepare(self, scenario: "Scenario", *, progress: bool = False, context: RunContext = NO_CONTEXT) -> Preparation:
+        """Parameters and metadata of a run of the configured scenario in `context`."""
         return Preparation()
+
+    def preview(self, scenario: "Scenario", context: RunContext) -> Preparation:
+        """The preparation as far as it is known without running or instantiating
+        anything: what a sweep checks, keys and designs its runs with before they run.
+        An extension whose ``prepare`` is cheap and needs no run returns it; the default
+        says that only the run knows (``Preparation.pending``). It may read the
+        scenario's tables, its instances' names and FMUs, and the context, but not its
+        parameter values: a sweep asks once for all runs that differ only in those."""
+        return Preparation(pending="its extension prepares it only when it runs")
 
     def check(self, scenario: "Scenario", system: "System") -> None:
         """Check the tables against the wired system (port sizes are known only now),

@@ -9,10 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import (Preparation, RunResult, Scenario, ScenarioError, Trace, load_toml, require_simulation,
-                     run_scenario)
+from ..cosim import (Preparation, RunContext, RunResult, Scenario, ScenarioError, Trace, load_toml,
+                     require_simulation, run_scenario)
 from . import metrics
-from .regimes import NOMINAL, Regime
+from .regimes import NOMINAL, Regime, named
 from .subjects import assign_roles, group_pair, load_subjects
 from .tables import ExperimentTables
 
@@ -160,15 +160,36 @@ def compute_metrics(scenario: Scenario, trace: Trace) -> dict:
     return {"arms": per_arm, "mean": metrics.average(per_arm) if per_arm else {}}
 
 
+# ---------------------------------------------------------------------- a run's context
+def context_of(context: RunContext) -> tuple[Regime, Variant | None]:
+    """The regime (nominal unless the context names one; a name or a ``Regime``) and the
+    sensitivity variant (or None) of a run's context."""
+    regime = context.get("regime", NOMINAL)
+    return (named(regime) if isinstance(regime, str) else regime), context.get("variant")
+
+
+def configure(scenario: Scenario, regime: Regime = NOMINAL, variant: Variant | None = None) -> Scenario:
+    """`scenario` in `regime` under `variant`: the regime's parameters, then the variant's."""
+    scenario = regime.apply(scenario, variant)
+    return variant.apply(scenario) if variant is not None else scenario
+
+
+def prepare_run(scenario: Scenario, *, progress: bool = False, context: RunContext = RunContext()) -> Preparation:
+    """The extension's ``prepare``: the subjects in the context's regime and variant (the
+    regime's name goes to the metadata when the context gives one)."""
+    regime, variant = context_of(context)
+    prepared = prepare_subjects(scenario, progress=progress, variant=variant, regime=regime)
+    if "regime" in context:
+        prepared.metadata["regime"] = regime.name
+    return prepared
+
+
 def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
         variant: Variant | None = None, regime: Regime = NOMINAL) -> RunResult:
     """Run one scenario in a `regime` (``regimes``; nominal: the files as they are) under
     an optional sensitivity `variant`; write results.csv, metadata.json, metrics.json and
-    figure.png to `out_dir` if given."""
+    figure.png to `out_dir` if given. Every extension prepares the run, in the context of
+    the regime and variant."""
     require_simulation(scenario)
-    scenario = regime.apply(scenario, variant)
-    if variant is not None:
-        scenario = variant.apply(scenario)
-    prepared = prepare_subjects(scenario, progress=progress, variant=variant, regime=regime)
-    prepared.metadata["regime"] = regime.name
-    return run_scenario(scenario, out_dir=out_dir, progress=progress, prepared=prepared)
+    context = RunContext({"regime": regime, "variant": variant})
+    return run_scenario(configure(scenario, regime, variant), out_dir=out_dir, progress=progress, context=context)

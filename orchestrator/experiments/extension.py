@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cosim import CosimError, Extension, Preparation, RunResult, Scenario, Trace
+from ..cosim import CosimError, Extension, Preparation, RunContext, RunResult, Scenario, Trace
 from . import experiment, tables
 from .figures import run_figure
 from .subjects import subject_groups, subjects_file
@@ -24,8 +24,18 @@ class PaperExperiments(Extension):
     def without(self, raw_tables, instance: str):
         return tables.without(raw_tables, instance)
 
-    def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
-        return experiment.prepare_subjects(scenario, progress=progress)
+    def configure(self, scenario: Scenario, context: RunContext) -> Scenario:
+        return experiment.configure(scenario, *experiment.context_of(context))
+
+    def prepare(self, scenario: Scenario, *, progress: bool = False, context: RunContext = RunContext()) -> Preparation:
+        return experiment.prepare_run(scenario, progress=progress, context=context)
+
+    def preview(self, scenario: Scenario, context: RunContext) -> Preparation:
+        subjects = experiment.tables_of(scenario).subjects
+        if subjects is not None and subjects.roles == "auto":
+            return Preparation(pending='roles = "auto": a calibration run assigns the group\'s subjects; set '
+                                       'subjects.roles = "fixed" to give them')
+        return self.prepare(scenario, context=context)
 
     def check(self, scenario: Scenario, system) -> None:
         tables.check(experiment.tables_of(scenario), scenario, system)

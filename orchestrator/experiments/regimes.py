@@ -23,7 +23,7 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cosim import Scenario, Table, load_toml, scenario_dir, start_values
+from ..cosim import CosimError, Scenario, Table, load_toml, scenario_dir, start_values
 
 SEEDINGS, THETA0 = ("shared", "per_group"), ("model", "zero")
 PAPER_REGIME_FILE = "paper_regime.toml"
@@ -93,6 +93,23 @@ NOMINAL = Regime("nominal", "the scenario files as they are: the target, gains a
 
 def paper_regime() -> Regime:
     return Regime.load(scenario_dir() / PAPER_REGIME_FILE)
+
+
+REGIME_NAMES = ("nominal", "paper")
+_LOADED: dict[str, Regime] = {}
+
+
+def named(name: str) -> Regime:
+    """The regime of a name (a run context's ``regime`` option: a sweep's ``regime``),
+    the paper's file read once per process and folder."""
+    if name == NOMINAL.name:
+        return NOMINAL
+    if name != "paper":
+        raise CosimError(f"no regime {name!r} (regimes: {', '.join(REGIME_NAMES)})")
+    path = str(scenario_dir() / PAPER_REGIME_FILE)
+    if path not in _LOADED:
+        _LOADED[path] = paper_regime()
+    return _LOADED[path]
 
 
 def all_regimes() -> list[Regime]:

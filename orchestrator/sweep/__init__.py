@@ -6,5 +6,6 @@ instances), ``engine`` (a local or remote Dask cluster and tasks as they finish;
 knows only the co-simulation engine, and ``reproduce`` runs through it too), ``spec``
 (sweep files and their validated run matrix), ``table`` (the Parquet table and its
 metadata), ``figures``, ``run`` (a sweep end to end) and ``commands`` (``exo-cosim
-sweep``). The engine (``orchestrator.cosim``) never imports this package.
+sweep``). It imports only the engine (``orchestrator.cosim``), which never imports it;
+what a sweep needs of the papers comes through the extensions' hooks.
 """

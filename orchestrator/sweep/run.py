@@ -6,8 +6,9 @@ Each run has its own key, row and error. A Dask task carries a few consecutive r
 (``engine.batch_size``: about four tasks per worker, at most 16 runs; ``--runs-per-task``
 sets it), because a task costs the scheduler and the transfer ~1.5 ms, a third of a
 short run. A run on a worker: the resolved scenario table is parsed there (against the
-worker's copies of the files), the run goes through the engine's one pipeline with the
-regime's subject preparation, and it returns its row. A run that fails is a row with its
+worker's copies of the files), the run goes through the engine's one pipeline in the
+sweep's context (``spec.run_context``: the regime, for every extension's ``prepare``), and
+it returns its row. A run that fails is a row with its
 error; the sweep goes on. A task lost with its worker is redone whole by Dask; its runs
 reach the table only from the task that finished, so each is there once.
 """
@@ -22,7 +23,7 @@ from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder,
 from ..cosim import save
 from . import figures, table
 from .engine import Cluster, batch_size
-from .spec import MAX_RUNS, Plan, RunSpec, Spec, canonical, expand, load_spec
+from .spec import MAX_RUNS, Plan, RunSpec, Spec, canonical, expand, load_spec, run_context
 from .worker import POOL, check_setup, local_folder, worker_name
 
 RESULTS = Path("results") / "sweeps"
@@ -38,22 +39,10 @@ class Task:
     filename: str
     regime: str
     record: bool
-    prepared: object = None     # the subjects' Preparation when known before the run
 
 
 def task_of(run: RunSpec) -> Task:
-    return Task(run.index, run.key, run.raw, str(run.source.parent), run.source.name, run.regime, run.record,
-                run.prepared)
-
-
-_REGIMES: dict = {}
-
-
-def _regime(name: str):
-    if name not in _REGIMES:
-        from ..experiments.regimes import NOMINAL, paper_regime
-        _REGIMES[name] = NOMINAL if name == NOMINAL.name else paper_regime()
-    return _REGIMES[name]
+    return Task(run.index, run.key, run.raw, str(run.source.parent), run.source.name, run.regime, run.record)
 
 
 def one_line(e: BaseException) -> str:
@@ -69,13 +58,9 @@ def run_task(task: Task):
         check_setup()
         scenario = parse(task.raw, local_folder(task.folder) / task.filename)
         require_simulation(scenario)
-        prepared = task.prepared
-        if prepared is None and "experiments" in scenario.extensions:
-            from ..experiments import prepare_subjects
-            regime = _regime(task.regime)
-            prepared = prepare_subjects(scenario, regime=regime)
-            prepared.metadata["regime"] = regime.name
-        result = run_scenario(scenario, progress=False, prepared=prepared)
+        # the raw table is the scenario configured in the sweep's context (spec.expand); every
+        # extension prepares the run in that context
+        result = run_scenario(scenario, progress=False, context=run_context(task.regime))
         out["metrics"] = result.metrics
         out["seed"] = canonical({f"{inst}.{k}": v for inst, p in result.metadata.get("seeds", {}).items()
                                  for k, v in p.items()})

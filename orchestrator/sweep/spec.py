@@ -5,7 +5,8 @@ Schema (every key is checked; an unknown key is an error)::
 
     [sweep]         name (default: the file's stem), description, scenario (a scenario
                     file or name, or a list of them: then "scenario" is the first axis),
-                    regime ("nominal" | "paper", orchestrator.experiments.regimes),
+                    regime ("nominal" | "paper": the runs' context, ``run_context``, which
+                    paper A's extension reads; orchestrator.experiments.regimes),
                     design_gains (true: a subject whose mass, strength or visual delay
                     the sweep sets gets its own LQR gains, ``gains``), record (false |
                     true | [run indices]: write those runs' traces)
@@ -36,7 +37,8 @@ The matrix is scenario x axes x Monte Carlo samples x replicates. Its size is th
 product of those counts, computed from the file before anything is expanded, and a
 matrix above ``MAX_RUNS`` runs, or an axis of more than ``MAX_AXIS_VALUES`` values, is
 refused at once (docs/sweeps.md says why these numbers). Every run is
-resolved (regime, then [set], axes, draws, seeds, then the designed gains) and checked
+resolved (the regime, through the extensions' ``configure``, then [set], axes, draws,
+seeds, then the designed gains, from the extensions' ``preview``) and checked
 by the engine as ``exo-cosim run`` would check it, on the FMUs' declared ports, without
 instantiating or stepping anything. A figure's metric must be one the runs will record:
 each active extension evaluates a stand-in trace of zeros shaped as the run's recorded
@@ -59,11 +61,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import experiments
-from ..cosim import (Scenario, ScenarioError, Table, Trace, active_extensions, check_scenario, declared_ports, fmu_guid,
-                     git_revision, load, load_toml, record_list, scenario_path, split_port_ref, start_values)
+from ..cosim import (Preparation, RunContext, Scenario, ScenarioError, Table, Trace, active_extensions, check_scenario,
+                     configure, declared_ports, fmu_guid, git_revision, load, load_toml, preview, record_list,
+                     scenario_path, split_port_ref, start_values)
 from ..cosim import expand as port_names
-from ..experiments.regimes import NOMINAL, paper_regime
 from . import gains
 from .table import flatten
 
@@ -187,7 +188,6 @@ class RunSpec:
     regime: str = "nominal"
     record: bool = False
     guids: dict = field(repr=False, default_factory=dict)
-    prepared: object = field(repr=False, default=None)   # the subjects' Preparation, or None: the worker prepares
 
 
 @dataclass
@@ -544,8 +544,8 @@ def canonical(obj) -> str:
 
 
 def run_key(raw: dict, regime: str, guids: dict, revision: str, profiles: dict | None = None) -> str:
-    """The run's identity: its resolved scenario table (with the subjects' parameters
-    when they are known before the run), regime, FMU GUIDs and revision."""
+    """The run's identity: its resolved scenario table (with the extensions' prepared
+    parameters when they are known before the run), regime, FMU GUIDs and revision."""
     payload = canonical({"scenario": raw, "regime": regime, "fmus": guids, "revision": revision,
                          "subjects": profiles})
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
@@ -555,7 +555,7 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
     """Every run of the matrix, resolved and validated (module docstring)."""
     revision = git_revision() if revision is None else revision
     fmus = _Fmus()
-    regime = NOMINAL if spec.regime == "nominal" else paper_regime()
+    context = run_context(spec.regime)
     draws = _draw_table(spec)
     bases = []
     for path in spec.scenarios:
@@ -563,10 +563,10 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
             base = load(path)
         except ScenarioError as e:
             raise ScenarioError(spec.source, "sweep.scenario", str(e)) from None
-        bases.append(regime.apply(base))
+        bases.append(configure(base, context))
     _check_bounds(spec, bases[0])
     record = spec.record
-    runs, seen, profiles, metrics = [], {}, _Profiles(), _Metrics(fmus)
+    runs, seen, metrics, previews = [], {}, _Metrics(fmus), _Previews(context)
     grid = [range(len(a.values)) for a in spec.axes]
     samples = range(spec.samples) if spec.samples else [None]
     reps = range(spec.replicates) if spec.replicates else [None]
@@ -577,20 +577,20 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
                 for rep in reps:
                     labels, overrides = _run_values(spec, base, point, sample, rep, draws)
                     scenario = _resolve(spec, base, overrides, labels, index)
-                    scenario = _designed(spec, scenario, overrides, labels, index, profiles)
+                    prepared = previews.get(scenario)
+                    scenario = _designed(spec, scenario, overrides, labels, index, prepared)
                     guids = {n: fmus.info(i.fmu)[1] for n, i in scenario.instances.items() if i.backend == "fmu"}
-                    prepared = profiles.get(scenario, regime)
-                    _validate(spec, scenario, overrides, labels, index, prepared)
+                    known = None if prepared.pending else prepared.parameters
+                    _validate(spec, scenario, overrides, labels, index, known)
                     metrics.add(scenario)
-                    key = run_key(scenario.raw, regime.name, guids, revision,
-                                  None if prepared is None else prepared.parameters)
+                    key = run_key(scenario.raw, spec.regime, guids, revision, known)
                     if key in seen:
                         raise ScenarioError(spec.source, "axes", f"runs {seen[key]} and {index} are the same run "
                                             f"({_describe(labels)}): the axes do not change it")
                     seen[key] = index
                     wanted = record is True or (isinstance(record, tuple) and index in record)
-                    runs.append(RunSpec(index, key, scenario.name, labels, scenario.raw, scenario.source, regime.name,
-                                        wanted, guids, prepared))
+                    runs.append(RunSpec(index, key, scenario.name, labels, scenario.raw, scenario.source, spec.regime,
+                                        wanted, guids))
                     index += 1
     if isinstance(record, tuple) and record and max(record) >= len(runs):
         raise ScenarioError(spec.source, "sweep.record", f"run {max(record)} does not exist (runs 0-{len(runs) - 1})")
@@ -725,35 +725,31 @@ def _resolve(spec: Spec, base: Scenario, overrides: dict, labels: dict, index: i
         raise _engine_error(spec, e, overrides, labels, index, "set") from None
 
 
-class _Profiles:
-    """The subjects' preparation of a run, when it needs no run (roles "none" or
-    "fixed"): the same for every run of a scenario and subject table, so made once."""
+class _Previews:
+    """The extensions' preparation of a run as far as it is known before the run
+    (``cosim.preview``), asked once per scenario file, extension tables and instances
+    (names and FMUs): the hook's contract is that it does not read parameter values."""
 
-    def __init__(self):
-        self._made: dict[tuple, object] = {}
+    def __init__(self, context: RunContext):
+        self.context = context
+        self._made: dict[str, Preparation] = {}
 
-    def get(self, scenario: Scenario, regime=NOMINAL):
-        """The ``Preparation``, or None: roles = "auto" (a calibration run decides) or
-        no experiment tables (the worker prepares)."""
-        if "experiments" not in scenario.extensions:
-            return None
-        sub = experiments.tables_of(scenario).subjects
-        if sub is not None and sub.roles == "auto":
-            return None
-        key = (str(scenario.source), canonical(scenario.raw.get("subjects")), regime.name)
+    def get(self, scenario: Scenario) -> Preparation:
+        key = canonical([str(scenario.source), {n: str(i.fmu) for n, i in scenario.instances.items()},
+                         {k: v for k, v in scenario.raw.items() if k not in ("scenario", "instances")}])
         if key not in self._made:
-            prepared = experiments.prepare_subjects(scenario, regime=regime)
-            prepared.metadata["regime"] = regime.name
-            self._made[key] = prepared
+            self._made[key] = preview(scenario, self.context)
         return copy.deepcopy(self._made[key])
 
-    def parameters(self, scenario: Scenario) -> dict:
-        prepared = self.get(scenario)
-        return {} if prepared is None else prepared.parameters
+
+def run_context(regime: str) -> RunContext:
+    """What a sweep says about each of its runs to the extensions' hooks: its regime
+    (``[sweep] regime``), the same when the matrix is planned and on the worker."""
+    return RunContext({"regime": regime})
 
 
 def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int,
-              profiles: _Profiles) -> Scenario:
+              prepared: Preparation) -> Scenario:
     """The run with designed gains for every human whose design the sweep changes."""
     if not spec.design_gains:
         return scenario
@@ -765,13 +761,12 @@ def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, ind
                 touched.setdefault(keys[1], origin)
     if not touched:
         return scenario
-    sub = experiments.tables_of(scenario).subjects
-    if sub is not None and sub.roles == "auto":
+    if prepared.pending:
         inst, origin = next(iter(touched.items()))
-        raise ScenarioError(spec.source, origin, f"run {index}: sets {inst}'s subject, but roles = \"auto\" in "
-                            f"{scenario.name} assigns the group's subjects after a calibration run that does not see "
-                            "it; set subjects.roles = \"fixed\" (and sort exchangeable draws with monte_carlo.sorted)")
-    profiles = profiles.parameters(scenario)
+        raise ScenarioError(spec.source, origin, f"run {index}: sets {inst}'s subject, but {scenario.name}'s "
+                            f"preparation, which the gains are designed from, is made only when it runs ("
+                            f"{prepared.pending}; sort exchangeable draws with monte_carlo.sorted)")
+    profiles = prepared.parameters
     designed = {}
     for name, origin in touched.items():
         inst = scenario.instances[name]
@@ -794,10 +789,12 @@ def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, ind
     return scenario.with_overrides(designed) if designed else scenario
 
 
-def _validate(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int, prepared) -> None:
-    """The engine's checks of a run, on the declared ports (no instance, no step)."""
+def _validate(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int,
+              parameters: dict | None) -> None:
+    """The engine's checks of a run, on the declared ports (no instance, no step), with
+    the prepared `parameters` when they are known before the run."""
     try:
-        check_scenario(scenario, None if prepared is None else prepared.parameters)
+        check_scenario(scenario, parameters)
     except ScenarioError as e:
         raise _engine_error(spec, e, overrides, labels, index, "axes") from None
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ...cosim import Extension, Preparation, Scenario, Trace, start_values
+from ...cosim import Extension, Preparation, RunContext, Scenario, Trace, start_values
 from . import metrics
 from .subjects import load_subjects, parameters_of, subjects_file
 
@@ -38,10 +38,13 @@ class PaperBSubject(Extension):
             raise table.error("subject", f"{name!r} is not in {subjects_file().name} (have {', '.join(subjects)})")
         return Subject(name, subjects[name])
 
-    def prepare(self, scenario: Scenario, *, progress: bool = False) -> Preparation:
+    def prepare(self, scenario: Scenario, *, progress: bool = False, context: RunContext = RunContext()) -> Preparation:
         name, subject = scenario.extensions[NAME]
         return Preparation(parameters=parameters_of(scenario, subject),
                            metadata={"paper_b_subject": subject_summary(name, subject)})
+
+    def preview(self, scenario: Scenario, context: RunContext) -> Preparation:
+        return self.prepare(scenario, context=context)  # the subjects file's tables: no run needed
 
     def record(self, scenario: Scenario) -> list[str]:
         return list(metrics.RECORD)
