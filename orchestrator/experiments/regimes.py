@@ -101,15 +101,20 @@ _LOADED: dict[str, Regime] = {}
 
 def named(name: str) -> Regime:
     """The regime of a name (a run context's ``regime`` option: a sweep's ``regime``),
-    the paper's file read once per process and folder."""
+    the paper's file read once per process and version of the file."""
     if name == NOMINAL.name:
         return NOMINAL
     if name != "paper":
         raise CosimError(f"no regime {name!r} (regimes: {', '.join(REGIME_NAMES)})")
-    path = str(scenario_dir() / PAPER_REGIME_FILE)
-    if path not in _LOADED:
-        _LOADED[path] = paper_regime()
-    return _LOADED[path]
+    path = scenario_dir() / PAPER_REGIME_FILE
+    try:
+        st = path.stat()
+        key = f"{path}:{st.st_mtime_ns}:{st.st_size}"
+    except OSError:  # Regime.load says what is wrong with it
+        return paper_regime()
+    if key not in _LOADED:
+        _LOADED[key] = paper_regime()
+    return _LOADED[key]
 
 
 def all_regimes() -> list[Regime]:
