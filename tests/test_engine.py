@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator import experiments
-from orchestrator.cosim import (NATIVE_LIBRARY, Backend, Component, CosimError, Extension, FmuComponent, Observer,
+from orchestrator.cosim import (NATIVE_LIBRARY, Backend, Binding, Component, CosimError, Extension, FmuComponent, Observer,
                                 PortInfo, PortName, PortRef, ScenarioError, UnknownPortError, base_name, build,
                                 check_scenario, declared_ports, element_index, expand, fmu_guid, load, native_source,
                                 parse, port_name, register_backend, register_extension, run, run_scenario,
@@ -229,6 +229,82 @@ def test_a_run_carries_its_metadata_and_the_observers_files(fmu_dir, tmp_path):
     assert meta["git_revision"] and meta["order"] == ["source", "sink"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["events.json", "metadata.json", "metrics.json",
                                                           "results.csv"]
+
+
+# ---------------------------------------------------------------------- deferred components
+CALLS: list[tuple[str, str]] = []  # every call the master makes to a Logged component, in order
+
+
+class Logged(Integrator):
+    """An integrator that logs the master's calls; deferred (begin, then finish) when its
+    name starts with "bus", like the CAN bridge, which waits for its answer in finish."""
+
+    def set_inputs(self, handle, values):
+        CALLS.append(("set", self.name))
+        super().set_inputs(handle, values)
+
+    def get_outputs(self, handle):
+        CALLS.append(("get", self.name))
+        return super().get_outputs(handle)
+
+    def step(self, time, step_size):
+        CALLS.append(("step", self.name))
+        super().step(time, step_size)
+
+    def bind(self, inputs, in_index, outputs, signals, out_offset):
+        binding = (DeferredBinding if self.name.startswith("bus") else Binding)(self, inputs, in_index, outputs,
+                                                                                signals, out_offset)
+        return binding
+
+
+class DeferredBinding(Binding):
+    deferred = True
+
+    def begin(self, time, step_size):
+        CALLS.append(("begin", self.component.name))
+        self._step = (time, step_size)
+
+    def finish(self):
+        CALLS.append(("finish", self.component.name))
+        Integrator.step(self.component, *self._step)
+        self.pull()
+
+
+class LoggedBackend(IntegratorBackend):
+    def create(self, instance, scenario):
+        return Logged(instance.name)
+
+
+register_backend("logged", LoggedBackend())
+
+
+def deferred_chain(fmu_dir, algorithm="gauss-seidel"):
+    """bus_a (deferred) -> free (reads nothing) ... sink (reads bus_a); bus_b (deferred)
+    is read by nobody after it: finished at the end of the step."""
+    fmu = str(fmu_dir / "target.fmu")
+    open_u = {"fmu": fmu, "backend": "logged", "open_inputs": ["u"], "parameters": {"u": 2.0}}
+    raw = {"scenario": {"name": "deferred", "stop_time": 0.003, "step_size": 0.001, "algorithm": algorithm},
+           "instances": {"bus_a": dict(open_u), "free": dict(open_u), "sink": {"fmu": fmu, "backend": "logged"},
+                         "bus_b": {"fmu": fmu, "backend": "logged"}},
+           "wiring": {"connections": [["bus_a.y", "sink.u"], ["sink.y", "bus_b.u"]]}}
+    return parse(raw, "deferred.toml")
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_deferred_component_finishes_its_step_just_before_its_first_reader(fmu_dir, algorithm):
+    """The master's Python copy of stepper.c steps every system with a component that is
+    not an FMU, and it alone knows deferred bindings (the CAN bridge's)."""
+    CALLS.clear()
+    trace = run(build(deferred_chain(fmu_dir, algorithm)), ["bus_a.y", "sink.y", "bus_b.y"])
+    assert trace.engine == "python"
+    if algorithm == "jacobi":  # every component steps whole: no begin, no finish
+        assert not {"begin", "finish"} & {call for call, _ in CALLS}
+        return
+    # the last step (bus_a's u is open: never set; nobody reads free: never read)
+    assert CALLS[-11:] == [("begin", "bus_a"), ("step", "free"), ("finish", "bus_a"), ("get", "bus_a"),
+                           ("set", "sink"), ("step", "sink"), ("get", "sink"),
+                           ("set", "bus_b"), ("begin", "bus_b"), ("finish", "bus_b"), ("get", "bus_b")]
+    assert np.allclose(trace["sink.y"][-1], 2.0 * (0.003 ** 2 / 2 + 0.001 * 0.003 / 2), rtol=1e-12)
 
 
 # ---------------------------------------------------------------------- where files are found

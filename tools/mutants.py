@@ -77,6 +77,7 @@ MONO = "tests/test_monolithic_ex2.py::test_the_masters_exchange_is_exactly_gauss
 TOPO = "tests/test_topologies.py"
 METRICS = "tests/test_paper_reference_metrics.py"
 MASTER = "tests/test_paper_reference_master.py"
+ENGINE = "tests/test_engine.py"
 SCALING = "tests/test_paper_reference_scaling.py"
 BRIDGE_PROTOCOL = "tests/test_hw_bridge_protocol.py"
 STATE = "tests/test_instances_and_state.py"
@@ -217,15 +218,20 @@ MUTANTS = [
     Mutant("master_py_step_before_push", MASTER_PY,
            "        for b in bindings:\n            b.push()\n            b.step(t, h)\n            b.pull()\n",
            "        for b in bindings:\n            b.step(t, h)\n            b.push()\n            b.pull()\n",
-           (MASTER, f"{TOPO}::test_native_and_python_loops_give_identical_results"),
-           "the Python loop's Gauss-Seidel with a one-step input delay"),
+           (MASTER, f"{ENGINE}::test_a_registered_backend_is_found_by_name_and_runs_under_the_master"),
+           "the Python copy's Gauss-Seidel with a one-step input delay"),
     Mutant("master_py_jacobi_pull_first", MASTER_PY,
            "        for b in bindings:\n            b.step(t, h)\n        for b in bindings:\n            b.pull()\n",
            "        for b in bindings:\n            b.pull()\n        for b in bindings:\n            b.step(t, h)\n",
-           (MASTER,), "the Python loop's Jacobi reads outputs before stepping"),
+           (MASTER,), "the Python copy's Jacobi reads outputs before stepping"),
     Mutant("master_init_one_pass", MASTER_PY, "for sweep in range(max(2, len(bindings) + 1)):",
            "for sweep in range(1):", (MASTER,),
-           "initial values propagated once: a feedback loop's inputs stay at their start values"),
+           "the Python copy propagates initial values once: a feedback loop's inputs stay at their start values"),
+    Mutant("stepper_init_one_pass", STEPPER_C, "limit = n_slots + 1 > 2 ? n_slots + 1 : 2", "limit = 1",
+           (MASTER,), "initial values propagated once, in the orchestrator and the scenario FMU alike"),
+    Mutant("stepper_init_two_passes", STEPPER_C, "limit = n_slots + 1 > 2 ? n_slots + 1 : 2", "limit = 2",
+           (f"{MASTER}::test_nor_are_two_ex3_without_fade_in_takes_three",),
+           "two fixed passes, as the scenario FMU made before issue 25"),
     # ---------------------------------------------------------------- metrics
     Mutant("metric_l2_per_sample", METRICS_PY, "np.trapezoid(_norm(signal) ** 2, time) / span",
            "np.trapezoid(_norm(signal) ** 2, time) / len(time)", (METRICS,), "1/T read as 1/N"),

@@ -8,10 +8,23 @@ Time is ``t_k = k * h`` for an integer step count k; it is never accumulated.
   already at ``t_{k+1}``.
 - **Jacobi**: every component reads its sources' outputs at ``t_k``, then all step.
 
-Before the first step, inside the FMUs' initialization mode, inputs and outputs are
-propagated through the order until no signal changes (at least twice), so that initial
-states that depend on inputs (a delay buffer filled with what its input has been) and
+Before the first step, inside the components' initialization mode, inputs and outputs
+are propagated through the order until a pass changes no signal (at least two passes, at
+most one per component more), then every input is set once more, so that initial states
+that depend on inputs (a delay buffer filled with what its input has been) and
 direct-feedthrough outputs at t = 0 are consistent.
+
+The algorithm is C, in one place: ``native/stepper.c`` (``stepper_initialize``,
+``stepper_run``), which the scenario FMU (``fmu_export``) compiles too. When every
+component is an FMU, this module only drives it: in chunks of steps (the native engine)
+or one step at a time (the Python loop, for observers that need every step). A system
+with a component that is not an FMU (the CAN bridge, a test double), or a run without
+the native library (it is optional, ``paths.native_library``), is stepped by the Python
+copy at the end of this module instead: calling such a component back from C would let
+a signal vanish (a KeyboardInterrupt raised as a ctypes callback is entered is printed
+and dropped, and hil's safe stop on Ctrl-C then never comes).
+tests/test_paper_reference_master.py holds the copy to the C, bit for bit, on every
+shipped scenario.
 """
 from __future__ import annotations
 
@@ -68,9 +81,10 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     stop_time : override the scenario's stop time, s
     progress : show a progress bar (a ``ProgressBar`` observer)
     label : the progress bar's label
-    engine : "native" (the C loop of ``native/stepper.c``; FMU components only, observers
-        told once per chunk), "python" (any component, observers told every step), or
-        "auto" (native when it can)
+    engine : "native" (``native/stepper.c`` over chunks of steps; FMU components only,
+        observers told once per chunk), "python" (any component, observers told every
+        step: FMUs only, the same C one step at a time; otherwise, or without the native
+        library, the Python copy below), or "auto" (native when it can)
 
     Returns
     -------
@@ -85,24 +99,26 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     if progress:
         watchers.append(ProgressBar(label or f"running {scenario.name}"))
     observed = {pair for o in watchers for pair in o.observed(system)}
-    bindings, signals, slot = _initialize(system, observed, t_end)
+    bindings, signals, slot, loop = _initialize(system, observed, t_end)
     every_step = any(o.every_step for o in watchers)
     all_fmus = all(isinstance(b, FmuBinding) for b in bindings)
     if engine == "auto":
-        engine = "native" if all_fmus and native.available() and not every_step else "python"
+        engine = "native" if all_fmus and loop is not None and not every_step else "python"
     if engine == "native" and not all_fmus:
         raise ValueError("the native engine drives FMU components only")
     if engine == "native" and every_step:
         raise ValueError("an observer needs every step; the native engine reports once per chunk")
-    loop = native.NativeLoop(bindings, signals, recorder.index_for(system, slot), scenario.algorithm == "jacobi") \
-        if engine == "native" else None
+    if engine == "native" and loop is None:
+        raise ValueError("the native engine needs the native library (libstepper.so: make fmus)")
+    if loop is not None:
+        loop.record(recorder.index_for(system, slot))
     execution = Execution(system, signals, slot, steps, h)
     error = None
     try:
         for o in watchers:
             o.initialized(execution)
-        if loop is not None:
-            _native_steps(loop, recorder, watchers, steps, h)
+        if loop is not None:  # the Python loop over FMUs: stepper.c's steps one at a time
+            _native_steps(loop, recorder, watchers, steps, h, CHUNK if engine == "native" else 1)
         else:
             _python_steps(bindings, watchers, steps, h, scenario.algorithm == "jacobi")
     except BaseException as e:
@@ -129,9 +145,10 @@ def _finish(watchers, error: BaseException | None) -> None:
 CHUNK = 500  # steps the native loop takes between two calls to the observers
 
 
-def _native_steps(loop, recorder: TimeSeriesRecorder, watchers, steps: int, h: float) -> None:
-    for k0 in range(0, steps, CHUNK):
-        n = min(CHUNK, steps - k0)
+def _native_steps(loop, recorder: TimeSeriesRecorder, watchers, steps: int, h: float, chunk: int = CHUNK) -> None:
+    """`chunk` steps of ``stepper_run`` between two calls to the observers."""
+    for k0 in range(0, steps, chunk):
+        n = min(chunk, steps - k0)
         loop.run(k0, n, h, recorder.rows(k0, n))
         recorder.filled_native(k0 + n)
         for o in watchers:
@@ -140,9 +157,14 @@ def _native_steps(loop, recorder: TimeSeriesRecorder, watchers, steps: int, h: f
             return
 
 
+# The Python copy of stepper.c (_python_steps, _python_initialize, _macro_step,
+# _deferred_needs), for a system with a component that is not an FMU and for a run
+# without the native library (the module's docstring says why). Keep it stepper.c's
+# algorithm: tests/test_paper_reference_master.py runs every shipped scenario through
+# both and compares every signal at every step, bit for bit. Deferred bindings exist
+# only here: only a component that is not an FMU can be one.
 def _python_steps(bindings, watchers, steps: int, h: float, jacobi: bool) -> None:
-    """The loop of native/stepper.c, in Python, for components that are not FMUs and
-    for observers that see every step."""
+    """``stepper_run`` in Python, one step at a time, observers told after each."""
     needs = _deferred_needs(bindings)
     for k in range(steps):
         _macro_step(bindings, k * h, h, jacobi, needs)
@@ -154,7 +176,9 @@ def _python_steps(bindings, watchers, steps: int, h: float, jacobi: bool) -> Non
 
 def _initialize(system: System, observed: set, t_end: float):
     """Bind every component to one signal vector, and propagate initial values inside
-    initialization mode. Returns the bindings in order, the signals and their slots."""
+    initialization mode. Returns the bindings in order, the signals, their slots, and
+    the C loop over the bindings (None if a component is not an FMU, or without the
+    native library: the Python copy then steps)."""
     # each component's outputs that are read by someone, as one contiguous slice
     needed = {(s, o) for s, o, _, _ in system.connections} | observed
     slot: dict[tuple[str, str], int] = {}
@@ -173,8 +197,34 @@ def _initialize(system: System, observed: set, t_end: float):
         offset, outs = layout[name]
         bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
                                                       signals, offset))
-    # inside initialization mode, so that initial inputs are seen as such: propagate until
-    # no signal changes (a fixed point), at least twice, at most once per component more
+    loop = native.NativeLoop(bindings, signals, jacobi=system.scenario.algorithm == "jacobi") \
+        if native.available() and all(isinstance(b, FmuBinding) for b in bindings) else None
+    if loop is not None:
+        loop.initialize()  # inside initialization mode, to a fixed point (stepper.c)
+    else:
+        _python_initialize(bindings, signals)
+    for name in system.order:
+        system.components[name].exit_initialization()
+    if loop is not None:
+        loop.read_outputs()
+    else:
+        for b in bindings:
+            b.pull()
+    return bindings, signals, slot, loop
+
+
+def initial_inputs(system: System) -> dict[tuple[str, str], float]:
+    """The value every connected input has at t = 0 after the master's initial
+    propagation (for runners that do not propagate, e.g. as SSP start values).
+    Initializes the system's components; terminate them afterwards."""
+    _, signals, slot, _ = _initialize(system, set(), system.scenario.step_size)
+    return {(d, i): float(signals[slot[(s, o)]]) for s, o, d, i in system.connections}
+
+
+def _python_initialize(bindings, signals) -> None:
+    """``stepper_initialize``: inside initialization mode, so that initial inputs are seen
+    as such, propagate until no signal changes (a fixed point; ``==``, so 0.0 equals -0.0),
+    at least twice, at most once per component more; then set every input once more."""
     for sweep in range(max(2, len(bindings) + 1)):
         before = signals.copy()
         for b in bindings:
@@ -184,19 +234,6 @@ def _initialize(system: System, observed: set, t_end: float):
             break
     for b in bindings:  # every input now holds its source's latest output
         b.push()
-    for name in system.order:
-        system.components[name].exit_initialization()
-    for b in bindings:
-        b.pull()
-    return bindings, signals, slot
-
-
-def initial_inputs(system: System) -> dict[tuple[str, str], float]:
-    """The value every connected input has at t = 0 after the master's initial
-    propagation (for runners that do not propagate, e.g. as SSP start values).
-    Initializes the system's components; terminate them afterwards."""
-    _, signals, slot = _initialize(system, set(), system.scenario.step_size)
-    return {(d, i): float(signals[slot[(s, o)]]) for s, o, d, i in system.connections}
 
 
 def _macro_step(bindings, t, h, jacobi, needs=None):
@@ -252,11 +289,15 @@ class Stepper:
         self.system = system
         scenario = system.scenario
         self.h, self.jacobi, self.k = scenario.step_size, scenario.algorithm == "jacobi", 0
-        self._bindings, self.signals, self._slot = _initialize(system, set(observed), scenario.stop_time)
-        self._needs = _deferred_needs(self._bindings)
+        self._bindings, self.signals, self._slot, self._loop = _initialize(system, set(observed), scenario.stop_time)
+        self._needs = _deferred_needs(self._bindings) if self._loop is None else None
+        self._rows = np.zeros((1, 0))
 
     def step(self) -> None:
-        _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, self._needs)
+        if self._loop is not None:
+            self._loop.run(self.k, 1, self.h, self._rows)
+        else:
+            _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, self._needs)
         self.k += 1
 
     def index(self, instance: str, ports: list[str]) -> np.ndarray:

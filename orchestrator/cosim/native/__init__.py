@@ -1,4 +1,4 @@
-"""ctypes front of ``stepper.c``, the C build of the master's hot loop.
+"""ctypes front of ``stepper.c``, the master's algorithm in C (its one copy).
 
 Used when every component is an FMU: it calls the FMUs' entry points directly, so a
 step costs C calls rather than Python-level ctypes calls. ``make fmus`` builds it into
@@ -36,17 +36,24 @@ def available() -> bool:
 def _library():
     global _lib
     if _lib is None:
-        _lib = ctypes.CDLL(str(native_library()))
-        _lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
-                                     POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure), POINTER(c_double)]
-        _lib.stepper_run.restype = c_int
+        lib = ctypes.CDLL(str(native_library()))
+        lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
+                                    POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure), POINTER(c_double)]
+        lib.stepper_run.restype = c_int
+        lib.stepper_initialize.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, POINTER(c_double),
+                                           POINTER(c_int), POINTER(c_int), POINTER(Failure)]
+        lib.stepper_initialize.restype = c_int
+        lib.stepper_read_outputs.argtypes = [POINTER(Slot), c_int, POINTER(Failure)]
+        lib.stepper_read_outputs.restype = c_int
+        _lib = lib
     return _lib
 
 
 class NativeLoop:
-    """The slots of a list of ``FmuBinding`` objects, in stepping order."""
+    """The slots of a list of ``FmuBinding`` objects, in stepping order, over one signal
+    vector (`rec_index`: the slots ``run`` records; ``record`` sets them later)."""
 
-    def __init__(self, bindings, signals: np.ndarray, rec_index: np.ndarray, jacobi: bool):
+    def __init__(self, bindings, signals: np.ndarray, rec_index=(), jacobi: bool = False):
         self._lib = _library()
         self.bindings = bindings
         self._keep = []
@@ -63,17 +70,36 @@ class NativeLoop:
             slot.out_vr, slot.n_out, slot.out = b.out_vrs, b.n_out, b.out_ptr
         self.signals = signals
         self._signals_ptr = signals.ctypes.data_as(POINTER(c_double))
-        self.rec_index = np.ascontiguousarray(rec_index, dtype=np.int64)
-        self._rec_ptr = self.rec_index.ctypes.data_as(POINTER(c_long))
+        self._before = np.empty_like(signals)  # stepper_initialize's scratch
+        self.record(rec_index)
         self.jacobi = int(jacobi)
         self.failure = Failure()
         self.busy = None  # profile(): seconds per slot and call (set, step, get)
+        self.passes, self.converged = 0, False  # what initialize() did
+
+    def record(self, rec_index) -> None:
+        """The slots of ``signals`` that ``run`` copies into its rows after each step."""
+        self.rec_index = np.ascontiguousarray(rec_index, dtype=np.int64)
+        self._rec_ptr = self.rec_index.ctypes.data_as(POINTER(c_long))
 
     def profile(self) -> np.ndarray:
         """Starts adding up each FMI call's wall time, per slot: rows in stepping order,
         columns fmi2SetReal, fmi2DoStep, fmi2GetReal (two clock reads per call)."""
         self.busy = np.zeros((len(self.bindings), len(CALLS)))
         return self.busy
+
+    def initialize(self) -> None:
+        """Inside the FMUs' initialization mode: propagate to a fixed point
+        (``stepper_initialize``); ``passes`` and ``converged`` say how it went."""
+        passes, converged = c_int(), c_int()
+        self._check(self._lib.stepper_initialize(self.slots, len(self.bindings), self._signals_ptr, self.signals.size,
+                                                 self._before.ctypes.data_as(POINTER(c_double)), ctypes.byref(passes),
+                                                 ctypes.byref(converged), ctypes.byref(self.failure)), 0.0)
+        self.passes, self.converged = passes.value, bool(converged.value)
+
+    def read_outputs(self) -> None:
+        """After initialization mode: every FMU's outputs read, in order."""
+        self._check(self._lib.stepper_read_outputs(self.slots, len(self.bindings), ctypes.byref(self.failure)), 0.0)
 
     def run(self, k0: int, n_steps: int, h: float, rows: np.ndarray) -> None:
         """Steps k0 .. k0 + n_steps - 1, recording into `rows` (n_steps x n_rec, C order)."""
@@ -83,6 +109,9 @@ class NativeLoop:
                                        rows.ctypes.data_as(POINTER(c_double)), ctypes.byref(self.failure),
                                        None if self.busy is None else self.busy.ctypes.data_as(POINTER(c_double)))
         if status:
+            self._check(status, self.failure.step * h)
+
+    def _check(self, status: int, time: float) -> None:
+        if status:
             f = self.failure
-            b = self.bindings[f.slot]
-            b.fmu.fail(CALLS[f.call], f.status, f.step * h)
+            self.bindings[f.slot].fmu.fail(CALLS[f.call], f.status, time)

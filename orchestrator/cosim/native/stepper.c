@@ -1,13 +1,31 @@
-/* The master's hot loop in C: the same fixed-step Gauss-Seidel / Jacobi algorithm as
- * orchestrator/master.py, driving FMUs through their own fmi2SetReal / fmi2DoStep /
- * fmi2GetReal entry points. Python sets it up once and calls it in chunks of steps;
- * per step it costs one C call per FMI call instead of one Python-level ctypes call.
- * Time is t = k * h for an integer step count k. */
+/* The master's algorithm, its one copy in C: the initial propagation to a fixed point
+ * and the fixed-step Gauss-Seidel / Jacobi macro step, driving FMUs through their own
+ * fmi2SetReal / fmi2DoStep / fmi2GetReal entry points. Its callers:
+ * - orchestrator/cosim/master.py (through native/__init__.py, a ctypes library), for
+ *   every system whose components are all FMUs: the native engine in chunks of steps,
+ *   the Python loop (an observer needs every step) one step at a time, and the initial
+ *   propagation of both;
+ * - the scenario FMU (native/system/system_fmu.c includes this file).
+ * master.py keeps a Python copy for a system with a component that is not an FMU (the
+ * CAN bridge, a test double) and for a run without this library, which is optional: a
+ * Python component called back from C could not be interrupted safely (a signal raised
+ * as a ctypes callback is entered is swallowed: hil's safe stop on Ctrl-C). The copy is
+ * held to this file bit for bit on every shipped scenario
+ * (tests/test_paper_reference_master.py).
+ * Per step it costs one C call per FMI call instead of one Python-level ctypes call.
+ * Time is t = k * h for an integer step count k. One translation unit with no header of
+ * its own: a sweep's worker builds it alone (orchestrator/sweep/worker.py). */
 #ifndef _POSIX_C_SOURCE
 #define _POSIX_C_SOURCE 200809L /* clock_gettime under -std=c99, however it is compiled */
 #endif
 #include <stddef.h>
+#include <string.h>
 #include <time.h>
+
+/* the library's entry points; the scenario FMU, which includes this file, exports none */
+#ifndef STEPPER_API
+#define STEPPER_API __attribute__((visibility("default")))
+#endif
 
 typedef int (*SetRealFn)(void *, const unsigned int *, size_t, const double *);
 typedef int (*GetRealFn)(void *, const unsigned int *, size_t, double *);
@@ -77,11 +95,71 @@ static int macro_step(const Slot *slots, int n_slots, double *signals, double t,
     return 0;
 }
 
+/* ------------------------------------------------------------------ initialization */
+/* One FMI call of slot j outside the steps: a failure names step 0. */
+#define TRY(expr, which) do { int st_ = (expr); \
+    if (st_ > FMI_WARNING) { fail->slot = j; fail->call = (which); fail->status = st_; fail->step = 0; return st_; } \
+    } while (0)
+
+/* One pass through the order without stepping: each slot's inputs set from the latest
+ * outputs of its sources, then its outputs read. (Also the scenario FMU's update of its
+ * outputs after new inputs between steps.) */
+static int propagation_pass(const Slot *slots, int n_slots, double *signals, Failure *fail)
+{
+    int j;
+    for (j = 0; j < n_slots; j++) {
+        TRY(push(&slots[j], signals), CALL_SET);
+        TRY(pull(&slots[j]), CALL_GET);
+    }
+    return 0;
+}
+
+/* Inside the components' initialization mode, so that initial inputs are seen as such:
+ * passes through the order until a pass changes no signal (a fixed point), at least two,
+ * at most one per slot more (max(2, n_slots + 1)); then every input is set once more, so
+ * that it holds its source's latest output. "No change" is C's ==, element by element
+ * over all n_signals: 0.0 equals -0.0, and a NaN never equals itself (our FMUs refuse
+ * to output one). When the passes run out first, initialization goes on with the last
+ * values, and *converged is 0: not an error, as it never was in master.py (a feedthrough
+ * cycle that is an algebraic loop need not settle bit for bit). `before`: scratch of
+ * n_signals. *passes: the passes made.
+ * Returns 0, or the status of the first failing call (described in fail). */
+STEPPER_API
+int stepper_initialize(const Slot *slots, int n_slots, double *signals, long n_signals, double *before,
+                       int *passes, int *converged, Failure *fail)
+{
+    int j, pass, limit = n_slots + 1 > 2 ? n_slots + 1 : 2, status;
+    long i;
+    *passes = *converged = 0;
+    for (pass = 0; pass < limit && !*converged; pass++) {
+        memcpy(before, signals, (size_t)n_signals * sizeof *signals);
+        status = propagation_pass(slots, n_slots, signals, fail);
+        if (status) return status;
+        *passes = pass + 1;
+        if (pass >= 1) {
+            for (i = 0; i < n_signals && before[i] == signals[i]; i++) {}
+            *converged = i == n_signals;
+        }
+    }
+    for (j = 0; j < n_slots; j++) TRY(push(&slots[j], signals), CALL_SET);
+    return 0;
+}
+
+/* After the components left initialization mode: every slot's outputs read, in order. */
+STEPPER_API
+int stepper_read_outputs(const Slot *slots, int n_slots, Failure *fail)
+{
+    int j;
+    for (j = 0; j < n_slots; j++) TRY(pull(&slots[j]), CALL_GET);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ stepping */
 /* Steps k0 .. k0 + n_steps - 1; after each, copies signals[rec_index] into the next row
  * of rec. Returns 0, or the FMI status of the first failing call (described in fail).
  * busy is NULL, or 3 x n_slots seconds (set, step, get per slot) that the calls' wall
  * times are added to: a profile for `make bench`, at two clock reads per call. */
-__attribute__((visibility("default")))
+STEPPER_API
 int stepper_run(const Slot *slots, int n_slots, double *signals, long k0, long n_steps, double h,
                 int jacobi, const long *rec_index, int n_rec, double *rec, Failure *fail, double *busy)
 {
