@@ -16,8 +16,8 @@ from fmpy.validation import validate_fmu
 from conftest import ROOT
 from orchestrator import experiments
 from orchestrator.cli import main
-from orchestrator.cosim import load
-from orchestrator.cosim.fmu_export import fmi_headers
+from orchestrator.cosim import graph, load, master
+from orchestrator.cosim.fmu_export import export, fmi_headers
 
 SECONDS = 10.0
 ARMS = ("arm_m", "arm_f")
@@ -167,3 +167,143 @@ def test_misuse_under_sanitizers(ex4_fmu, tmp_path):
                 if line.startswith("not ok") and "is not a multiple of" not in line]
     assert not failures, "\n".join(failures) + "\n" + out[-4000:]
     assert int(summary.group(1)) >= 2 * len(cases) + 20
+
+
+# ---------------------------------------------------------------------- initialization
+def assert_bits_equal(theirs, ours, label):
+    theirs, ours = np.ascontiguousarray(theirs, dtype=np.float64), np.ascontiguousarray(ours, dtype=np.float64)
+    assert theirs.shape == ours.shape, label
+    bad = np.flatnonzero(theirs.view(np.uint64) != ours.view(np.uint64))
+    assert bad.size == 0, f"{label}: first difference at row {bad[0]}: {theirs[bad[0]]!r} != {ours[bad[0]]!r}"
+
+
+def read_results(path):
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)  # %.17g: every double read back exactly
+    return {c: data[:, i] for i, c in enumerate(header)}
+
+
+# The arm's accelerations and its applied torque are outputs of arm_f that depend directly
+# on its torque input, which ctrl_f computes from arm_m's xdd, which depends directly on
+# ctrl_m's torque, later in the order: with the target on from t = 0 (no fade-in) the master
+# arm starts off its target, and the initial propagation reaches a fixed point in the third
+# pass. The scenario FMU used to make two (arm_f.qdd[2] 0 instead of 3.028 at t = 0).
+EX3_T0 = ["--set", "instances.target.parameters.fade_in=0",
+          "--set", 'record.signals=["arm_f.qdd", "arm_f.xdd", "arm_f.tau_applied"]']
+
+
+def test_ex3_without_fade_in_is_the_runs_from_t0_to_the_end(tmp_path):
+    fmu = tmp_path / "EX3.fmu"
+    assert main(["export-fmu", "EX3", str(fmu), *EX3_T0]) == 0
+    assert main(["run", "EX3", *EX3_T0, "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    ours = read_results(tmp_path / "run" / "results.csv")
+    labels = [c for c in ours if c != "time"]
+    theirs = simulate_fmu(str(fmu), stop_time=float(ours["time"][-1]), step_size=1e-3, output_interval=1e-3,
+                          output=labels)
+    for label in ("arm_f.qdd[2]", "arm_f.xdd[1]", "arm_f.tau_applied[1]"):
+        assert ours[label][0] != 0 and theirs[label][0] == ours[label][0], label
+    for label in labels:
+        assert_bits_equal(theirs[label], ours[label], label)
+
+
+def ex3_with_open_inputs(values: dict[str, list[float]], seconds: float):
+    """EX3 without its target: the master's controller and both humans read the target's
+    signals from the system's inputs instead (given as the open inputs' values)."""
+    ex3 = load("EX3")
+    sc = ex3.subsystem([n for n in ex3.instances if n != "target"], name="EX3_open", stop_time=seconds)
+    sc = sc.with_open_inputs("ctrl_m", ["x_ref", "xd_ref", "xdd_ref"])
+    for human in ("human_m", "human_f"):
+        sc = sc.with_open_inputs(human, ["t", "td", "tdd"])
+    names = {"x_ref": "t", "xd_ref": "td", "xdd_ref": "tdd"}
+    return sc.with_overrides({**{f"instances.ctrl_m.parameters.{k}": v for k, v in values.items()},
+                              **{f"instances.{h}.parameters.{names[k]}": v for h in ("human_m", "human_f")
+                                 for k, v in values.items()}})
+
+
+OPEN_OUTPUTS = ["arm_f.qdd", "arm_f.xdd", "arm_f.tau_applied", "arm_m.xdd", "arm_m.x", "arm_f.x", "ctrl_m.tau",
+                "ctrl_f.tau", "human_m.u"]
+START = {"x_ref": [0.17, 0.37], "xd_ref": [0.01, -0.02], "xdd_ref": [0.1, 0.05]}  # off the arm's start (0.15, 0.4)
+
+
+@pytest.fixture(scope="module")
+def open_fmu(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fmu") / "EX3_open.fmu"
+    export(ex3_with_open_inputs(START, 1.0), path, outputs=OPEN_OUTPUTS)
+    return path
+
+
+class Slave:
+    """The scenario FMU under fmpy's FMI calls, inputs set in initialization mode."""
+
+    def __init__(self, path):
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.inputs = [v for v in self.md.modelVariables if v.causality == "input"]
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.unzipped = extract(str(path))
+
+    def run(self, inputs: dict[str, float], steps: int, h: float = 1e-3) -> np.ndarray:
+        """Outputs after initialization and after each step: (steps + 1) x outputs."""
+        fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipped,
+                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="open")
+        fmu.instantiate()
+        try:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            for name, value in inputs.items():
+                fmu.setReal([self.vr[name]], [value])
+            fmu.exitInitializationMode()
+            refs = [self.vr[o] for o in self.outputs]
+            rows = [fmu.getReal(refs)]
+            for k in range(steps):
+                fmu.doStep(k * h, h)
+                rows.append(fmu.getReal(refs))
+            return np.array(rows)
+        finally:
+            fmu.terminate()
+            fmu.freeInstance()
+
+
+def test_open_inputs_set_in_initialization_mode_give_the_runs_trace(open_fmu):
+    """Inputs other than their start values, set inside initialization mode, propagate
+    through the loop as the orchestrator's run with those values does."""
+    values = {"x_ref": [0.14, 0.41], "xd_ref": [-0.02, 0.01], "xdd_ref": [-0.05, 0.2]}
+    sc = ex3_with_open_inputs(values, 0.3)
+    system = graph.build(sc, {})
+    try:
+        ours = master.run(system, OPEN_OUTPUTS)
+    finally:
+        system.terminate()
+    slave = Slave(open_fmu)
+    names = {"x_ref": "t", "xd_ref": "td", "xdd_ref": "tdd"}
+    inputs = {f"ctrl_m.{k}[{i + 1}]": x for k, v in values.items() for i, x in enumerate(v)}
+    inputs.update({f"{h}.{names[k]}[{i + 1}]": x for h in ("human_m", "human_f") for k, v in values.items()
+                   for i, x in enumerate(v)})
+    assert set(inputs) == {v.name for v in slave.inputs}
+    theirs = slave.run(inputs, 300)
+    assert ours["arm_f.qdd[2]"][0] != 0
+    for j, label in enumerate(slave.outputs):
+        assert_bits_equal(theirs[:, j], ours[label], label)
+
+
+def test_the_declared_initial_dependencies_hold_every_input_that_moves_an_output(open_fmu, tmp_path):
+    """Each input moved alone inside initialization mode: every output it moves at t = 0
+    must list it among its InitialUnknowns dependencies. On EX3 with open inputs the
+    master's reference reaches the follower's accelerations in the third pass; on paper
+    B's scenario, the shipped one with open inputs, the left hand's intention."""
+    proposed = tmp_path / "proposed.fmu"
+    assert main(["export-fmu", str(ROOT / "scenarios" / "paperB" / "proposed.toml"), str(proposed)]) == 0
+    moved_somewhere = {}
+    for path in (open_fmu, proposed):
+        slave = Slave(path)
+        declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in slave.md.initialUnknowns}
+        base = slave.run({}, 0)[0]
+        for v in slave.inputs:
+            moved = slave.run({v.name: float(v.start) + 0.01}, 0)[0]
+            changed = {o for o, a, b in zip(slave.outputs, base, moved) if a != b}
+            undeclared = sorted(o for o in changed if v.name not in declared[o])
+            assert not undeclared, f"{path.name}: {v.name} moves {undeclared} at t = 0, undeclared"
+            moved_somewhere[(path.name, v.name)] = changed
+    assert {"arm_f.qdd[1]", "arm_f.tau_applied[2]"} <= moved_somewhere[(open_fmu.name, "ctrl_m.x_ref[1]")]
+    assert moved_somewhere[("proposed.fmu", "human_left.t[1]")] == {"human_left.intention[1]"}

@@ -1,8 +1,9 @@
 """A whole scenario as one FMI 2.0 co-simulation FMU (``exo-cosim export-fmu``).
 
-The FMU's binary is our master loop (``native/stepper.c``) over the scenario's FMUs,
-which ship unpacked in its ``resources/``; its FMI entry points are the glue of
-``fmus/common`` (``native/system/``). Its ports:
+The FMU's binary is our master's algorithm (``native/stepper.c``, the very source the
+orchestrator's loops run) over the scenario's FMUs, which ship unpacked in its
+``resources/``; its FMI entry points are the glue of ``fmus/common`` (``native/system/``).
+Its ports:
 
 - parameters: ``step_size`` (the macro step) and every parameter the scenario (and its
   extensions' preparation) sets, as ``instance.name``, plus those named with
@@ -12,7 +13,9 @@ which ship unpacked in its ``resources/``; its FMI entry points are the glue of
   ``[record]``), or the ``outputs`` given, ``instance.port``.
 
 The inner order is the Gauss-Seidel order our master derives (or Jacobi), and
-initialization is our master's: two propagation passes inside initialization mode.
+initialization is our master's (``stepper_initialize``): inside initialization mode,
+inputs and outputs propagate through the order until a pass changes no signal (at least
+two passes, at most one per inner FMU more).
 Each output's dependencies are the inputs it reaches through the inner FMUs' declared
 direct feedthroughs and the connections. The variables, the XML and the docs are
 rendered by fmugen, like every FMU's; the wiring is a generated C header, and the

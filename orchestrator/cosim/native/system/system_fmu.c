@@ -8,11 +8,13 @@
  * causality checks, step sizes, logging); its macro step is model_substep. The entry
  * points below add the inner FMUs' life cycle around the glue's.
  *
- * Initialization is our master's (orchestrator/cosim/master.py, _initialize): the
- * inner FMUs get their parameters, enter initialization mode, inputs and outputs are
- * propagated twice through the order, then they leave it in order and their outputs
- * are read. Each propagation starts from the inputs' start values, so reading outputs
- * during initialization mode does not change what initialization gives. */
+ * The algorithm is stepper.c's, the orchestrator's own, called here as there (no copy of
+ * it lives in this file): the inner FMUs get their parameters and enter initialization
+ * mode; stepper_initialize propagates inputs and outputs through the order to a fixed
+ * point; they leave initialization mode in order, and stepper_read_outputs reads their
+ * outputs; each macro step is stepper.c's macro_step. Each propagation starts from the
+ * signals at zero and the inputs' values, so reading outputs during initialization mode
+ * does not change what initialization gives. */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -20,6 +22,7 @@
 #include <string.h>
 
 #include "fmu_glue.h"
+#define STEPPER_API /* stepper.c's entry points stay inside this FMU (-fvisibility=hidden) */
 #include "stepper.c"
 #include "system_config.h"
 
@@ -46,6 +49,7 @@ struct SysRuntime {
     Inner inner[SYS_N_INNER];
     Slot slots[SYS_N_INNER];
     double signals[SYS_N_SIGNALS > 0 ? SYS_N_SIGNALS : 1];
+    double before[SYS_N_SIGNALS > 0 ? SYS_N_SIGNALS : 1]; /* stepper_initialize's scratch */
     double in_buf[SYS_N_IN > 0 ? SYS_N_IN : 1];
     fmi2CallbackFunctions callbacks;  /* what the inner FMUs get: logging through ours */
     Instance *owner;
@@ -235,16 +239,22 @@ static void give_outputs(Instance *c)
     for (k = 0; k < SYS_N_TOP_OUT; k++) *real_at(c, SYS_TOP_OUT[k].offset) = rt->signals[SYS_TOP_OUT[k].signal];
 }
 
-/* One pass through the order without stepping: push, pull. */
+/* A failure of stepper.c's, logged: 0 if there was none. */
+static int stepper_failed(Instance *c, const char *fn, int status, const Failure *fail)
+{
+    if (!status) return 0;
+    LOG_ERROR(c, "%s: %s: %s returned status %d", fn, SYS_INNER[fail->slot].name, CALL_NAMES[fail->call],
+              fail->status);
+    return 1;
+}
+
+/* New inputs between steps reach the outputs: one pass through the order without
+ * stepping (stepper.c's propagation_pass). */
 static int propagate(Instance *c)
 {
     struct SysRuntime *rt = RUNTIME(c);
-    int j;
-    for (j = 0; j < SYS_N_INNER; j++) {
-        if (failed(c, j, "fmi2SetReal", push(&rt->slots[j], rt->signals))) return 0;
-        if (failed(c, j, "fmi2GetReal", pull(&rt->slots[j]))) return 0;
-    }
-    return 1;
+    Failure fail;
+    return !stepper_failed(c, "fmi2GetReal", propagation_pass(rt->slots, SYS_N_INNER, rt->signals, &fail), &fail);
 }
 
 static int set_parameters(Instance *c)
@@ -270,17 +280,20 @@ static int set_parameters(Instance *c)
 /* ------------------------------------------------------------------ model hooks */
 fmi2Status model_validate(Instance *c) { return RUNTIME(c) ? fmi2OK : fmi2Error; }
 
-/* In initialization mode: the master's two propagation passes, from signals at zero
- * (every connected input is pushed before its FMU is read, as in master.py). */
+/* In initialization mode: the master's propagation to a fixed point (stepper.c), from
+ * signals at zero and the system's inputs, as master.py's from signals at zero. */
 fmi2Status model_initialize(Instance *c)
 {
     struct SysRuntime *rt = RUNTIME(c);
-    int k;
+    Failure fail;
+    int k, passes, converged;
     if (!set_parameters(c)) return fmi2Error;
     for (k = 0; k < SYS_N_SIGNALS; k++) rt->signals[k] = 0.0;
     take_inputs(c);
-    for (k = 0; k < 2; k++)
-        if (!propagate(c)) return fmi2Error;
+    if (stepper_failed(c, "initialization", stepper_initialize(rt->slots, SYS_N_INNER, rt->signals, SYS_N_SIGNALS,
+                                                               rt->before, &passes, &converged, &fail), &fail))
+        return fmi2Error;
+    LOG_EVENT(c, "initial values propagated in %d passes%s", passes, converged ? "" : ", not to a fixed point");
     return fmi2OK;
 }
 
@@ -371,6 +384,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component)
 {
     Instance *c = (Instance *)component;
     struct SysRuntime *rt;
+    Failure fail;
     fmi2Status status = glue_fmi2ExitInitializationMode(component);
     int j;
     if (status > fmi2Warning) return status;
@@ -381,11 +395,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component)
             return fmi2Error;
         }
     }
-    for (j = 0; j < SYS_N_INNER; j++) {
-        if (failed(c, j, "fmi2GetReal", pull(&rt->slots[j]))) {
-            c->core.state = ST_ERROR;
-            return fmi2Error;
-        }
+    if (stepper_failed(c, "fmi2ExitInitializationMode", stepper_read_outputs(rt->slots, SYS_N_INNER, &fail), &fail)) {
+        c->core.state = ST_ERROR;
+        return fmi2Error;
     }
     give_outputs(c);
     return status;
