@@ -236,12 +236,12 @@ def open_fmu(tmp_path_factory):
 class Slave:
     """The scenario FMU under fmpy's FMI calls, inputs set in initialization mode."""
 
-    def __init__(self, path):
+    def __init__(self, path, folder):
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.inputs = [v for v in self.md.modelVariables if v.causality == "input"]
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.unzipped = extract(str(path))
+        self.unzipped = extract(str(path), unzipdir=str(folder / path.stem))
 
     def run(self, inputs: dict[str, float], steps: int, h: float = 1e-3) -> np.ndarray:
         """Outputs after initialization and after each step: (steps + 1) x outputs."""
@@ -265,7 +265,7 @@ class Slave:
             fmu.freeInstance()
 
 
-def test_open_inputs_set_in_initialization_mode_give_the_runs_trace(open_fmu):
+def test_open_inputs_set_in_initialization_mode_give_the_runs_trace(open_fmu, tmp_path):
     """Inputs other than their start values, set inside initialization mode, propagate
     through the loop as the orchestrator's run with those values does."""
     values = {"x_ref": [0.14, 0.41], "xd_ref": [-0.02, 0.01], "xdd_ref": [-0.05, 0.2]}
@@ -275,7 +275,7 @@ def test_open_inputs_set_in_initialization_mode_give_the_runs_trace(open_fmu):
         ours = master.run(system, OPEN_OUTPUTS)
     finally:
         system.terminate()
-    slave = Slave(open_fmu)
+    slave = Slave(open_fmu, tmp_path)
     names = {"x_ref": "t", "xd_ref": "td", "xdd_ref": "tdd"}
     inputs = {f"ctrl_m.{k}[{i + 1}]": x for k, v in values.items() for i, x in enumerate(v)}
     inputs.update({f"{h}.{names[k]}[{i + 1}]": x for h in ("human_m", "human_f") for k, v in values.items()
@@ -296,7 +296,7 @@ def test_the_declared_initial_dependencies_hold_every_input_that_moves_an_output
     assert main(["export-fmu", str(ROOT / "scenarios" / "paperB" / "proposed.toml"), str(proposed)]) == 0
     moved_somewhere = {}
     for path in (open_fmu, proposed):
-        slave = Slave(path)
+        slave = Slave(path, tmp_path)
         declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in slave.md.initialUnknowns}
         base = slave.run({}, 0)[0]
         for v in slave.inputs:
