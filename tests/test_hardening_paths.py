@@ -278,12 +278,14 @@ def test_a_run_killed_while_it_publishes_leaves_a_partial_folder_the_next_run_re
 
 
 # ---------------------------------------------------------------------- minor: the scenario file is named
-@pytest.mark.parametrize("override, says", [
-    ("instances.arm_a.parameters.hand_mass=0", "arm_a: fmi2GetReal at t = 0 s"),
-    ("instances.human_a.parameters.visual_delay=1.5", "human_a:"),
-], ids=["component", "component-bound"])
-def test_an_error_after_the_scenario_loaded_names_the_scenario_file(capsys, tmp_path, override, says):
-    line = error_line(capsys, ["run", "EX1", "--no-progress", *QUICK, "--out", str(tmp_path / "r"), "--set", override])
+@pytest.mark.parametrize("overrides, says", [
+    (["instances.arm_a.parameters.hand_mass=0"], "arm_a: fmi2GetReal at t = 0 s"),
+    # within the declared bounds, but 5000 samples: more than the FMU's delay line holds
+    (["instances.human_a.parameters.visual_delay=0.5", "instances.human_a.parameters.solver_step=0.0001"], "human_a:"),
+], ids=["component", "component-limit"])
+def test_an_error_after_the_scenario_loaded_names_the_scenario_file(capsys, tmp_path, overrides, says):
+    sets = [a for o in overrides for a in ("--set", o)]
+    line = error_line(capsys, ["run", "EX1", "--no-progress", *QUICK, "--out", str(tmp_path / "r"), *sets])
     assert line.startswith(f"exo-cosim: error: {ROOT / 'scenarios' / 'EX1.toml'}: ") and says in line, line
 
 

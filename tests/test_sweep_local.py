@@ -20,7 +20,7 @@ from orchestrator.sweep.run import run_sweep
 SPEC = """
 [sweep]
 name = "local"
-description = "EX2 at 1 s, five cases, one with a delay the FMU refuses"
+description = "EX2 at 1 s, five cases, one with a delay the FMU refuses (5000 samples of 0.1 ms)"
 scenario = "EX2"
 record = [1]
 
@@ -31,7 +31,8 @@ record = [1]
 name = "case"
 values = [0, 1, 2, 3, 4]
 [axes.zip]
-"instances.human_a.parameters.visual_delay" = [0.10, 0.12, 1.5, 0.14, 0.16]
+"instances.human_a.parameters.visual_delay" = [0.10, 0.12, 0.5, 0.14, 0.16]
+"instances.human_a.parameters.solver_step" = [0.001, 0.001, 0.0001, 0.001, 0.001]
 "instances.ctrl_*.parameters.r" = [0.02, 0.03, 0.04, 0.05, 0.06]
 
 [[figures]]
