@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from orchestrator.cosim import (CosimError, Observer, PortRef, RunResult, Scenario, ScenarioError, build,
+from orchestrator.cosim import (CosimError, Observer, PortRef, RunResult, Scenario, ScenarioError, base_name, build,
                                 fresh_folder, initial_inputs, prepare, run_scenario, write_json)
 
 from .files import fmu_ports
@@ -92,20 +92,16 @@ def plan(scenario: Scenario) -> HilPlan:
     return HilPlan(reduced, tuple(arms))
 
 
-def _base(port: str) -> str:
-    return port.split("[")[0]
-
-
 def _fmu_inputs(scenario: Scenario, name: str) -> list[str]:
     """The base names of the inputs of `name`'s FMU, in order."""
     ports = fmu_ports(scenario.instances[name].fmu).values()
-    return list(dict.fromkeys(_base(p.name) for p in ports if p.causality == "input"))
+    return list(dict.fromkeys(base_name(p.name) for p in ports if p.causality == "input"))
 
 
 def _wearer(scenario: Scenario, arm: str) -> str | None:
     """The instance driving the arm FMU's inputs that the bridge does not have."""
     physical = set(_fmu_inputs(scenario, arm)) - set(CanArm.INPUTS)
-    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and _base(b.port) in physical}
+    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and base_name(b.port) in physical}
     if len(drivers) > 1:
         raise ScenarioError(scenario.source, "wiring.connections", f"{' and '.join(sorted(drivers))} all drive "
                             f"inputs of the CAN arm {arm} that are physics ({', '.join(sorted(physical))}); one "
@@ -122,7 +118,7 @@ def _wearer(scenario: Scenario, arm: str) -> str | None:
 
 def _controller(scenario: Scenario, arm: str) -> str | None:
     """The one instance driving the arm's torque, if there is one."""
-    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and _base(b.port) == "tau"}
+    drivers = {a.instance for a, b in scenario.connections if b.instance == arm and base_name(b.port) == "tau"}
     return drivers.pop() if len(drivers) == 1 else None
 
 
@@ -136,7 +132,7 @@ def _physics(scenario: Scenario, arm: str, wearer: str | None) -> Scenario:
     a, b = PHYSICS_STOP
     physics = scenario.with_backend(arm, "fmu").subsystem(keep, name=f"{scenario.name}-{arm}-hardware",
                                                           stop_time=scenario.stop_time * a + b)
-    driven = {_base(d.port) for _, d in physics.connections if d.instance == arm}
+    driven = {base_name(d.port) for _, d in physics.connections if d.instance == arm}
     return physics.with_open_inputs(arm, [p for p in _fmu_inputs(scenario, arm) if p not in driven])
 
 
@@ -144,7 +140,7 @@ def _bridged(scenario: Scenario, hw: HardwareArm) -> Scenario:
     """`scenario` with the bridge's own inputs accounted for: the controller's
     ``violation`` wired to it (else left open), and no open input the bridge lacks."""
     inst = scenario.instances[hw.name]
-    kept = [p for p in inst.open_inputs if _base(p) in CanArm.INPUTS]
+    kept = [p for p in inst.open_inputs if base_name(p) in CanArm.INPUTS]
     if kept != list(inst.open_inputs):
         scenario = scenario.with_overrides({("instances", hw.name, "open_inputs"): kept})
     target = PortRef(hw.name, "violation")

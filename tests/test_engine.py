@@ -496,3 +496,16 @@ def test_every_extension_hook_has_a_no_op_default_the_engine_calls_directly():
     finally:
         from orchestrator.cosim.extensions import EXTENSIONS
         EXTENSIONS._items.pop("bare-for-test", None)
+
+
+def test_a_trace_finds_a_record_arrays_columns_by_their_base_name():
+    """``trace["arm.joint.q0"]`` is every ``arm.joint[i].q0`` column (split("[") made it ``arm.joint``)."""
+    from orchestrator.cosim import Trace
+    columns = ["arm.joint[1].q0", "arm.joint[2].q0", "arm.x[1]", "arm.x[2]", "ctrl.P"]
+    data = np.arange(10.0).reshape(2, 5)
+    trace = Trace(columns, data, 1e-3, [], "")
+    np.testing.assert_array_equal(trace["arm.joint.q0"], data[:, :2])
+    np.testing.assert_array_equal(trace["arm.x"], data[:, 2:4])
+    np.testing.assert_array_equal(trace["ctrl.P"], data[:, 4])
+    with pytest.raises(KeyError, match="arm.joint.q0"):
+        trace["arm.joint"]

@@ -29,7 +29,8 @@ import can
 import numpy as np
 from canopen.profiles.p402 import State402
 
-from orchestrator.cosim import Binding, Component, ComponentError, PortInfo, ScenarioError, UnknownPortError, expand
+from orchestrator.cosim import (Binding, Component, ComponentError, PortInfo, ScenarioError, UnknownPortError, base_name,
+                                expand)
 
 from ..files import fmu_ports
 from ..protocol import busload, pdo
@@ -137,7 +138,7 @@ class CanArm(Component):
         if self.planar:
             outs += [f"{p}[{i + 1}]" for p in ("x", "xd") for i in range(2)]
         outs += [f"f_sensor[{i + 1}]" for i in range(self.nf)] + [f"tau_applied[{i + 1}]" for i in range(n)]
-        ports.update({o: PortInfo(o, "output", UNITS[o.split("[")[0]], None, None, None) for o in outs})
+        ports.update({o: PortInfo(o, "output", UNITS[base_name(o)], None, None, None) for o in outs})
         ports.update({p.name: p for p in self.model.values() if p.causality == "parameter"})
         return ports
 
@@ -158,7 +159,7 @@ class CanArm(Component):
         names = expand(self.model, port)
         if not names:
             return None
-        measured = ", ".join(dict.fromkeys(p.split("[")[0] for p in self._out_names))
+        measured = ", ".join(dict.fromkeys(base_name(p) for p in self._out_names))
         if self.model[names[0]].causality == "input":
             return (f"the hardware takes no {port}: it acts on the real arm (hil takes the instance that drives "
                     f"it out of the co-simulation); the bridge's inputs are tau and violation")

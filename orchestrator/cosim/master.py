@@ -36,6 +36,7 @@ from . import native
 from .fmu import FmuBinding
 from .graph import System
 from .observers import Execution, ProgressBar, TimeSeriesRecorder
+from .portnames import base_name
 
 
 @dataclass
@@ -57,14 +58,20 @@ class Trace:
         """``trace["arm.x"]`` -> (rows, 2); ``trace["ctrl.P"]`` or ``trace["arm.x[1]"]`` -> (rows,)."""
         if ref in self._index:
             return self.data[:, self._index[ref]]
-        cols = [i for c, i in self._index.items() if c.split("[")[0] == ref]
+        cols = [i for c, i in self._index.items() if _column_base(c) == ref]
         if not cols:
             raise KeyError(f"{ref!r} was not recorded (recorded: {', '.join(sorted(self._base))})")
         return self.data[:, cols]
 
     def __post_init__(self):
         self._index = {c: i for i, c in enumerate(self.columns)}
-        self._base = {c.split("[")[0] for c in self.columns}
+        self._base = {_column_base(c) for c in self.columns}
+
+
+def _column_base(column: str) -> str:
+    """``arm.joint[2].q0`` -> ``arm.joint.q0``: the instance, then its port's base name."""
+    instance, _, port = column.partition(".")
+    return f"{instance}.{base_name(port)}"
 
 
 def run(system: System, record=(), *, observers=(), stop_time: float | None = None, progress: bool = False,
