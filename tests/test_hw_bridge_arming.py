@@ -30,6 +30,7 @@ import time
 
 import pytest
 
+from conftest import ROOT
 from hil_support import bridge_and_device, enabling, hil_scenario, histories, watched_before_enabled
 from hw_bridge.protocol import pdo
 from hw_bridge.runtime import safety
@@ -291,7 +292,9 @@ def test_a_failed_arming_is_one_line_exit_2_and_every_drive_disabled(tmp_path, c
     from orchestrator import cli
     fault = fault.replace("AFTER_ENABLING", str(after_enabling(1))).replace("WALK_STARTS", str(walk_starts(2)))
     assert cli.main(_hil(tmp_path, "--fault", f"arm_a.{fault}")) == 2
-    assert _one_line(capsys) == f"exo-cosim: error: arm_a: arming failed: {line}; events in {tmp_path / 'hil'}/events.json"
+    scenario_file = ROOT / "scenarios" / "EX2_hil.toml"  # every error of a loaded scenario names its file
+    assert _one_line(capsys) == (f"exo-cosim: error: {scenario_file}: arm_a: arming failed: {line}; "
+                                 f"events in {tmp_path / 'hil'}/events.json")
     assert sorted(p.name for p in (tmp_path / "hil").iterdir()) == ["device_log.json", "events.json"]
     events, device = _events(tmp_path)
     assert [d["state"] for d in device["drives"].values()] == final
