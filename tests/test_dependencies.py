@@ -16,7 +16,7 @@ import pytest
 from fmpy import read_model_description
 
 from conftest import ALL_FMUS, blf_dual_point, fmu_path
-from orchestrator.cosim import FmuComponent
+from orchestrator.cosim import ComponentError, FmuComponent
 
 STEPS = 20
 
@@ -174,7 +174,7 @@ def accepted_switch_values(name: str) -> dict[str, set[int]]:
                     fmu.set_parameters({v.name: value})
                     fmu.initialize(0.0)
                     found[v.name].add(value)
-                except Exception:  # noqa: BLE001 - refused: not a mode of this variant
+                except ComponentError:  # the FMU refused the value: not a mode of this variant
                     pass
                 finally:
                     fmu.terminate()
