@@ -169,7 +169,12 @@ def test_an_sdo_timeout_at_any_step_of_the_arming_rolls_it_back(node):
                     "off: it faults once the bridge's heartbeat stops" in str(failure.value), n
                 device.stop()  # as the line says: it faults, from disabled (no torque)
                 expired = [e for e in device.drive_events if e["node"] == node]
-                assert [(e["state_before"], e["state"]) for e in expired] == [("SWITCH ON DISABLED", "FAULT")], n
+                # from disabled, torque off; a heartbeat of the rollback late beyond the consumer time (seen
+                # once in CI under load) faults it earlier, and the next one heard and lost again faults it
+                # again from FAULT, as CiA 301's consumer does: never from an enabled state
+                transitions = [(e["state_before"], e["state"], e["permille"]) for e in expired]
+                assert transitions[0] == ("SWITCH ON DISABLED", "FAULT", 0), (n, transitions)
+                assert set(transitions[1:]) <= {("FAULT", "FAULT", 0)}, (n, transitions)
             for other in device.drives:
                 if other.id != node:
                     assert other.state == "SWITCH ON DISABLED" and other.consumer.value == 0, n
