@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from orchestrator.cosim import ScenarioError, build, load, prepare, run_scenario
 from orchestrator.cosim.master import Trace
 from orchestrator.cosim.recorder import write_csv
@@ -182,3 +183,40 @@ def test_matrix_ports_survive_the_csv(tmp_path):
     with open(path, newline="") as f:
         header, row = list(csv.reader(f))
     assert header == ["time", "plant.task_jacobian[1,2]", "ctrl.e1[1]"] and [float(x) for x in row] == [0, 1.5, 2.5]
+
+
+RENAMED = {"plant": "exo", "human_left": "wearer_l", "human_right": "wearer_r", "estimator": "intent", "ctrl": "law"}
+
+
+def renamed_copy(tmp_path, names=RENAMED):
+    """paperB/proposed.toml with its instances renamed, as a user's own file would name them."""
+    text = (ROOT / "scenarios" / "paperB" / "proposed.toml").read_text()
+    for old, new in names.items():
+        text = text.replace(f"[instances.{old}]", f"[instances.{new}]").replace(f'"{old}.', f'"{new}.')
+    path = tmp_path / "proposed_renamed.toml"
+    path.write_text(text)
+    return path
+
+
+def test_paper_b_finds_its_instances_by_role_not_by_name(tmp_path):
+    # issue 25: runs.py and metrics.py wrote "plant", "human_left", "estimator" as literals while
+    # subjects.py found the plant by FMU name; a scenario naming them otherwise lost its metrics
+    short = {"scenario.stop_time": 1.2}  # past SETTLE, so that every index is a number
+    original = run_scenario(load("paperB/proposed").with_overrides(short), progress=False)
+    renamed_scenario = load(renamed_copy(tmp_path)).with_overrides(short)
+    assert set(renamed_scenario.instances) == set(RENAMED.values())
+    renamed = run_scenario(renamed_scenario, progress=False)
+    assert json.dumps(renamed.metrics["paper_b"], sort_keys=True) == \
+        json.dumps(original.metrics["paper_b"], sort_keys=True)  # the same run: to the bit
+    assert renamed.trace["exo.lambda_n"].tobytes() == original.trace["plant.lambda_n"].tobytes()
+    # the subject's tables went to the renamed instances (subject 1's limb stiffness, not the FMU default)
+    assert renamed.metadata["paper_b_subject"] == original.metadata["paper_b_subject"]
+
+
+def test_a_paper_b_scenario_without_a_left_hand_is_refused_naming_the_wiring(tmp_path):
+    text = renamed_copy(tmp_path).read_text().replace('["wearer_l.u[1]", "exo.u[1]"], ', "")
+    path = tmp_path / "no_left_hand.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=r"wiring\.connections.*one human_hand instance driving exo\.u\[1\] "
+                                            r"\(human_left\), found \[\]"):
+        run_scenario(load(path).with_overrides({"scenario.stop_time": 0.01}), progress=False)

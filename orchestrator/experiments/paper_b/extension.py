@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 from ...cosim import Extension, Preparation, RunContext, Scenario, Trace, start_values
 from . import metrics
+from .roles import Roles, RoleTrace
 from .subjects import load_subjects, parameters_of, subjects_file
 
 NAME = "paper_b"
@@ -47,11 +48,13 @@ class PaperBSubject(Extension):
         return self.prepare(scenario, context=context)  # the subjects file's tables: no run needed
 
     def record(self, scenario: Scenario) -> list[str]:
-        return list(metrics.RECORD)
+        roles = Roles.of(scenario)
+        return [roles.resolve(signal) for signal in metrics.RECORD]
 
     def evaluate(self, scenario: Scenario, trace: Trace) -> dict:
         subject = scenario.extensions[NAME].parameters
-        return {"paper_b": metrics.run_metrics(trace, subject, plant_path(scenario), target_force(scenario))}
+        return {"paper_b": metrics.run_metrics(RoleTrace(trace, Roles.of(scenario)), subject, plant_path(scenario),
+                                               target_force(scenario))}
 
     def summary(self, result) -> list[str]:
         m = result.metrics.get("paper_b")
@@ -75,14 +78,11 @@ def _parameter(inst, name: str):
 
 def plant_path(scenario: Scenario) -> dict:
     """The drawn circle of the scenario's exo_dual."""
-    from .subjects import plant_instance
-    inst = scenario.instances[plant_instance(scenario)]
+    inst = scenario.instances[Roles.of(scenario).plant]
     return {name: _parameter(inst, name) for name in ("path_centre", "path_radius")}
 
 
 def target_force(scenario: Scenario) -> float:
     """The controller's lambda_d (blf_dual's instance), else paper B's."""
-    for inst in scenario.instances.values():
-        if inst.fmu.stem == "blf_dual":
-            return _parameter(inst, "lambda_d")
-    return metrics.LAMBDA_D
+    ctrl = Roles.of(scenario).ctrl
+    return metrics.LAMBDA_D if ctrl is None else _parameter(scenario.instances[ctrl], "lambda_d")

@@ -1,4 +1,4 @@
-"""Paper B's indices from one run's trace (the signals of ``RECORD``).
+"""Paper B's indices from one run's trace (the signals of ``RECORD``, by role: ``roles.py``).
 
 - Table II, per joint of the drawing arm (q_1: shoulder flexion, elbow): L2(e), e_F (the
   largest |e| in the last 2 s), L2(U) and U_m, with e the joint error against the
@@ -51,8 +51,9 @@ def task_jacobians(trace) -> np.ndarray:
 
 
 def run_metrics(trace, subject: dict, plant: dict, lambda_d: float = LAMBDA_D) -> dict:
-    """Every index of one run (module docstring); `plant` is exo_dual's path parameters,
-    `lambda_d` the controller's target force."""
+    """Every index of one run (module docstring); `trace` is read by role (a
+    ``roles.RoleTrace``), `plant` is exo_dual's path parameters, `lambda_d` the
+    controller's target force."""
     t = trace.time
     J1 = task_jacobians(trace)
     e_joint = _solve(J1, trace["ctrl.e1"][:, :, None])[:, :, 0]

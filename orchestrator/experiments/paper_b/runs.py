@@ -19,6 +19,7 @@ import numpy as np
 
 from ...cosim import load, run_scenario
 from .intention import fig10, lap_duration
+from .roles import Roles, RoleTrace
 from .subjects import load_subjects
 
 TAIL = 5.0            # s after the lap
@@ -28,7 +29,7 @@ FIG10_SUBJECTS = tuple(fig10()[0])
 SERIES = ["plant.lambda_n", "plant.x_co[1]", "plant.x_co[2]", "estimator.t_hat[1]", "estimator.t_hat[2]",
           "plant.f_sensor_board[1]", "plant.f_sensor_board[2]", "estimator.f_hat[1]", "estimator.f_hat[2]",
           "estimator.K_hat[1]", "estimator.K_hat[2]", "estimator.B_hat[1]", "estimator.B_hat[2]",
-          "estimator.Xi_hat[1]", "estimator.Xi_hat[2]", "human_left.F_d[1]", "human_left.F_d[2]"]
+          "estimator.Xi_hat[1]", "estimator.Xi_hat[2]", "human_left.F_d[1]", "human_left.F_d[2]"]  # by role
 
 
 @dataclass(frozen=True)
@@ -58,16 +59,19 @@ def scenario_of(job: Job, subjects: dict | None = None):
     stop time of the lap plus TAIL."""
     subjects = subjects or load_subjects()
     human = subjects[job.subject]["human_left"]
+    scenario = load(job.scenario_name)
+    roles = Roles.of(scenario)
     varying = job.kind == "fd_varying"
     values = {"paper_b.subject": job.subject}
     if varying:  # the scenario files hold F_d constant; Fig. 10's runs take the subject's rate
-        values.update({("instances", inst, "parameters", "fd_b"): human["fd_b"] for inst in ("human_left", "estimator")})
+        values.update({("instances", roles.instance(role), "parameters", "fd_b"): human["fd_b"]
+                       for role in ("human_left", "estimator")})
     if job.kind == "gravity":
-        values[("instances", "plant", "parameters", "gravity")] = [0.0, 0.0, -9.81]
+        values[("instances", roles.plant, "parameters", "gravity")] = [0.0, 0.0, -9.81]
     if job.kind == "paper_gains":
-        values[("instances", "estimator", "parameters", "gamma_e")] = PAPER_GAMMA_E
+        values[("instances", roles.instance("estimator"), "parameters", "gamma_e")] = PAPER_GAMMA_E
     values["scenario.stop_time"] = round(lap_duration(human, varying) + TAIL, 3)
-    return load(job.scenario_name).with_overrides(values)
+    return scenario.with_overrides(values)
 
 
 def run_job(job: Job):
@@ -75,7 +79,7 @@ def run_job(job: Job):
     scenario = scenario_of(job)
     result = run_scenario(scenario, progress=False)
     m = dict(result.metrics["paper_b"], stop_time=scenario.stop_time)
-    trace = result.trace
+    trace = RoleTrace(result.trace, Roles.of(scenario))
     series = np.column_stack([trace.time] + [trace[s] for s in SERIES])[::SERIES_EVERY]
     return m, series
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from ...cosim import Scenario, ScenarioError, load_toml, scenario_dir
+from .roles import Roles
 
 SUBJECTS_FILE_NAME = "subjects_paperB.toml"
-HUMANS = ("human_left", "human_right")
+HUMANS = ("human_left", "human_right")  # the subjects file's tables, by role (roles.py)
 
 
 def subjects_file() -> Path:
@@ -29,23 +30,15 @@ def load_subjects(path: Path | None = None) -> dict[str, dict]:
     return subjects
 
 
-def plant_instance(scenario: Scenario) -> str:
-    names = [n for n, inst in scenario.instances.items() if inst.fmu.stem == "exo_dual"]
-    if len(names) != 1:
-        raise ScenarioError(scenario.source, "instances", f"paper B needs one exo_dual instance, found {names}")
-    return names[0]
-
-
 def parameters_of(scenario: Scenario, subject: dict) -> dict[str, dict]:
-    """{instance: parameters} of `subject` for `scenario`: exo_dual's table to its exo_dual
-    instance, the humans' to the instances of their names, and the drawing hand's F_d to
-    the estimator (an instance named ``estimator``), as (16) takes it. Values may be
-    lists of lists (the engine flattens them row by row)."""
-    out = {plant_instance(scenario): dict(subject["exo_dual"])}
+    """{instance: parameters} of `subject` for `scenario`, by role: exo_dual's table to the
+    plant, each human's to the hand it drives, and the drawing hand's F_d to the
+    estimator, if there is one, as (16) takes it. Values may be lists of lists (the engine
+    flattens them row by row)."""
+    roles = Roles.of(scenario)
+    out = {roles.plant: dict(subject["exo_dual"])}
     for human in HUMANS:
-        if human not in scenario.instances:
-            raise ScenarioError(scenario.source, f"instances.{human}", "paper B's subjects need this instance")
-        out[human] = dict(subject[human])
-    if "estimator" in scenario.instances:
-        out["estimator"] = {k: subject["human_left"][k] for k in ("fd_a", "fd_b")}
+        out[roles.instance(human)] = dict(subject[human])
+    if roles.estimator is not None:
+        out[roles.estimator] = {k: subject["human_left"][k] for k in ("fd_a", "fd_b")}
     return out
