@@ -8,10 +8,10 @@ closed loop, the reference estimator and controller take the FMUs' places in a r
 scenarios/paperB/proposed.toml with the real exo_dual and human_hand FMUs.
 
 Measured (this machine, the lock's numpy): every output of a paper equation agrees to
-<= 3e-14 open loop, <= 7e-14 closed loop on the rigid model and <= 1e-11 in 2 s of the
-paper-B scenario (the contact's stiffness amplifies rounding). The bounds below are those
-with a margin of about three orders of magnitude, and far below what a different reading
-changes (test_the_comparison_tells_readings_apart: 1e-3 to 1 in the same units).
+<= 1e-13 open loop, <= 3e-14 closed loop on the rigid model and <= 3.1e-11 in 2 s of the
+paper-B scenario (the contact's stiffness amplifies rounding: tau_f, lambda). The bounds
+below are those with a margin of 300-1000, and far below what a different reading
+changes (test_the_comparison_tells_readings_apart: 1e-4 to 1 in the same units).
 
 Where the two part, the tests named ``..._reading_difference`` record it: not in a
 paper equation, but in what the ports add (tdd_hat's filter, the outputs in safe mode).
@@ -29,9 +29,9 @@ from paper_reference_b2.harness import columns, drive, drive_fmu, run_with
 from paper_reference_b2.rigid import RigidDrawingModel
 
 STEP = 1e-3
-OPEN_LOOP_TOL = 1e-10      # measured <= 3e-14
-RIGID_LOOP_TOL = 1e-10     # measured <= 7e-14
-PAPER_B_LOOP_TOL = 1e-8    # measured <= 1e-11 over 2 s
+OPEN_LOOP_TOL = 1e-10      # measured <= 9.2e-14 (tau on generic kinematics)
+RIGID_LOOP_TOL = 1e-10     # measured <= 2.8e-14 (B_hat)
+PAPER_B_LOOP_TOL = 1e-8    # measured <= 3.1e-11 over 2 s (tau_f)
 PAPER_B_SECONDS = 2.0
 
 EST_PAPER_OUTPUTS = [f"{b}[{i}]" for b in ("t_hat", "td_hat", "K_hat", "B_hat", "Xi_hat", "f_hat") for i in (1, 2)]
@@ -205,6 +205,24 @@ def test_controller_open_loop_agrees_on_generic_kinematics(parameters):
     assert np.max(fmu_values[:, CTRL_OUTPUTS.index("c_hat[1]")]) > 1e-3   # the adaptation acts
     assert np.max(fmu_values[:, CTRL_OUTPUTS.index("safe_mode")]) == 0.0
     _assert_agree(fmu_values, ref_values, CTRL_OUTPUTS, OPEN_LOOP_TOL, str(parameters))
+
+
+def test_sub_steps_agree():
+    """A communication step of five solver steps, the inputs held: both integrate five
+    samples (Phi_1's backward difference, the adaptation, the estimator's ODEs)."""
+    ctrl_inputs = {k: v[::5] for k, v in _controller_sweep().items()}
+    fmu_values, ref_values = (drive_fmu(fmu_path("blf_dual"), ctrl_inputs, CTRL_OUTPUTS, {}, 5 * STEP),
+                              drive(ReferenceController("ref", fmu_path("blf_dual")), ctrl_inputs, CTRL_OUTPUTS, {},
+                                    5 * STEP))
+    _assert_agree(fmu_values, ref_values, CTRL_OUTPUTS, OPEN_LOOP_TOL, "controller, 5 ms steps")
+    est_inputs = {k: v[::5] for k, v in _estimator_sweep().items()}
+    parameters = {"mode": 1, "gamma_e": 25.0, "gamma_K": 2000.0, "gamma_B": 500.0,
+                  "fd_a[1]": 0.3, "fd_a[2]": 0.6, "fd_b[1]": 0.2, "fd_b[2]": -0.1}
+    fmu_values, ref_values = (drive_fmu(fmu_path("intention_estimator"), est_inputs, EST_PAPER_OUTPUTS, parameters,
+                                        5 * STEP),
+                              drive(ReferenceEstimator("ref", fmu_path("intention_estimator")), est_inputs,
+                                    EST_PAPER_OUTPUTS, parameters, 5 * STEP))
+    _assert_agree(fmu_values, ref_values, EST_PAPER_OUTPUTS, OPEN_LOOP_TOL, "estimator, 5 ms steps")
 
 
 @pytest.mark.parametrize("breach, code, zeroed", [("e1", 1.0, ("e2[1]", "e2[2]", "tau_f", "barrier_margin")),
