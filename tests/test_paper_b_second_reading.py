@@ -308,7 +308,11 @@ def test_closed_loop_in_the_paper_b_scenario(paper_b_fmu_run):
 def test_the_comparison_tells_readings_apart(paper_b_fmu_run):
     """The agreement above means something only if a different reading of the same
     equation would show: each alternative reading below, evaluated on the FMUs' own
-    signals, misses the FMU by orders of magnitude more than the tolerance."""
+    signals, misses the FMU by orders of magnitude more than the tolerance. Measured gaps:
+    (19) explicit 2.5e-3 N in f_hat; (31)'s sign 8.0 N.m in tau; J_1 as the partial
+    dX_1/dq_1 0.076 rad/s in e2; tau_m = A T 0.44 N.m; td_hat without (16)'s chain rule
+    2.6e-3 m/s (of 0.2). (Phi_1 = 0 instead of the backward difference would leave c^_1 at
+    0, which the generic open loop's c_hat[1] > 1e-3 rules out.)"""
     # (14)+(19) read explicitly, dX^_e/dt in (19) from the previous sample instead of solved
     trace = paper_b_fmu_run
     K, B, Xi = (columns(trace, f"estimator.{n}") for n in ("K_hat", "B_hat", "Xi_hat"))
@@ -320,6 +324,21 @@ def test_the_comparison_tells_readings_apart(paper_b_fmu_run):
     # (31) read literally, lambda = ... - tau_f: the force torque with the other sign
     tau_f, Jh1 = columns(trace, "ctrl.tau_f")[:, 0], columns(trace, "plant.constraint_jacobian")[:, :5]
     assert np.max(np.abs(2 * tau_f[:, None] * Jh1)) > 1.0
+    # Sec. IV's J_1 read as the partial derivative dX_1/dq_1 (without dOmega/dq_1), and
+    # Sec. V's tau_m read as A T (without (A^T A)^-1), at every 20th sample of the run
+    ctrl_inputs = _controller_inputs(trace)
+    p = bimanual.ControllerParameters()
+    e2_gap, tau_gap = 0.0, 0.0
+    for k in range(0, len(tau_f), 20):
+        u = bimanual.Inputs.from_ports({name: values[k] for name, values in ctrl_inputs.items()})
+        e1 = u.x_task - u.x_ref
+        command = -bimanual.barrier_cos2(e1, p.epsilon) * p.K1 * e1 + u.xd_ref
+        partial_e2 = u.qd[bimanual.INDEPENDENT] - np.linalg.solve(u.Jt[:, bimanual.INDEPENDENT], command)
+        e2_gap = max(e2_gap, float(np.max(np.abs(partial_e2 - columns(trace, "ctrl.e2")[k]))))
+        terms, _ = bimanual.law(p, bimanual.ControllerState(), k * STEP, u)
+        T = terms.T_a + terms.T_b
+        tau_gap = max(tau_gap, float(np.max(np.abs(terms.A @ T - terms.tau_m))))
+    assert e2_gap > 1e-3 and tau_gap > 1e-2
     # (16)'s velocity without the chain rule (td_hat = dX^_r/dt only), with F_d(t) and K^ adapting
     parameters = {"mode": 1, "gamma_e": 25.0, "gamma_K": 2000.0, "gamma_B": 500.0,
                   "fd_a[1]": 0.3, "fd_a[2]": 0.6, "fd_b[1]": 0.2, "fd_b[2]": -0.1}

@@ -65,11 +65,17 @@ class Inputs:
 
     @classmethod
     def from_ports(cls, v: dict[str, float]) -> "Inputs":
-        vec = lambda base, k: np.array([v[f"{base}[{i + 1}]"] for i in range(k)])  # noqa: E731
-        mat = lambda base, r, c: np.array([[v[f"{base}[{i + 1},{j + 1}]"] for j in range(c)]  # noqa: E731
-                                           for i in range(r)])
-        return cls(vec("qd", 5), vec("x_ref", 2), vec("xd_ref", 2), vec("x_task", 2), float(v["lambda"]),
-                   mat("constraint_jacobian", 3, 5), mat("task_jacobian", 2, 5), vec("constraint", 3))
+        values = np.array([v[name] for name in INPUT_PORTS])
+        return cls(values[0:5], values[5:7], values[7:9], values[9:11], float(values[11]),
+                   values[12:27].reshape(3, 5), values[27:37].reshape(2, 5), values[37:40])
+
+
+# the input ports in the order Inputs.from_ports slices them
+INPUT_PORTS = ([f"qd[{i}]" for i in range(1, 6)] + ["x_ref[1]", "x_ref[2]", "xd_ref[1]", "xd_ref[2]",
+                                                     "x_task[1]", "x_task[2]", "lambda"]
+               + [f"constraint_jacobian[{r},{c}]" for r in range(1, 4) for c in range(1, 6)]
+               + [f"task_jacobian[{r},{c}]" for r in range(1, 3) for c in range(1, 6)]
+               + [f"constraint[{r}]" for r in range(1, 4)])
 
 
 def partition_matrix(Jh: np.ndarray) -> np.ndarray | None:

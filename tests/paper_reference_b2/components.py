@@ -25,6 +25,7 @@ class _Reference(Component):
         self.state = None
         self.initializing = True
         self._cache = None   # the outputs at the current inputs and state
+        self._names = {}     # output -> its scalar port names
 
     def ports(self):
         return dict(self._ports)
@@ -64,11 +65,12 @@ class _Reference(Component):
     def flat_outputs(self) -> dict[str, float]:
         flat = {}
         for base, value in self.outputs().items():
-            value = np.atleast_1d(value)
-            if value.size == 1 and base in self._ports:
-                flat[base] = float(value[0])
-            else:
-                flat.update({f"{base}[{i + 1}]": float(v) for i, v in enumerate(value)})
+            names = self._names.get(base)
+            if names is None:
+                size = np.size(value)
+                names = self._names[base] = [base] if size == 1 and base in self._ports else \
+                    [f"{base}[{i + 1}]" for i in range(size)]
+            flat.update(zip(names, np.atleast_1d(value).tolist()))
         return flat
 
     def step(self, time, step_size):
