@@ -226,7 +226,8 @@ def test_sub_steps_agree():
 
 
 @pytest.mark.parametrize("breach, code, zeroed", [("e1", 1.0, ("e2[1]", "e2[2]", "tau_f", "barrier_margin")),
-                                                  ("e2", 2.0, ("tau_f", "barrier_margin"))])
+                                                  ("e2", 2.0, ("tau_f", "barrier_margin")),
+                                                  ("partition", 3.0, ("tau_f", "barrier_margin"))])
 def test_safe_mode_outputs_reading_difference(breach, code, zeroed):
     """Outside the law's domain (no paper equation: Theorem 5.1 assumes the errors stay
     inside). Both latch the same safe mode at the same sample and command the same
@@ -234,20 +235,31 @@ def test_safe_mode_outputs_reading_difference(breach, code, zeroed):
     READING (second reference): e2 = qd_1 - vartheta_1, tau_f of (32) and barrier_margin =
     1 - |e1|/epsilon keep their port definitions. What the FMU evidently does: it reports
     tau_f = 0 and barrier_margin = 0 from the latching sample on, and e2 = 0 too when e1
-    crossed its barrier (safe mode 1; with e2 over its bound, mode 2, e2 goes on). Measured with e1[1]
-    set to 31 mm (the barrier 30 mm) at 1.2 s, or qd[2] raised by 1.5 rad/s (|e2| over
-    rho/sqrt(lambda_max) = 1.06 rad/s): the ports' difference is the reference's value."""
+    crossed its barrier (safe mode 1; with e2 over its bound, mode 2, e2 goes on). Where
+    dh/dq_2 is singular (mode 3), the reference has no e2 (NaN: q_1 and vartheta_1 need the
+    partition) and the FMU reports finite values (up to 1.14 rad/s here). Measured with,
+    from 1.2 s on, e1[1] set to 31 mm (the barrier 30 mm), or qd[2] raised by 1.5 rad/s
+    (|e2| over rho/sqrt(lambda_max) = 1.06 rad/s), or dh/dq's column of q[4] set to that
+    of q[1]: the ports' difference is the reference's value."""
     inputs = _controller_sweep()
     t = np.arange(len(inputs["lambda"])) * STEP
     if breach == "e1":
         inputs["x_task[1]"] = np.where(t > 1.2, inputs["x_ref[1]"] + 0.031, inputs["x_task[1]"])
-    else:
+    elif breach == "e2":
         inputs["qd[2]"] = np.where(t > 1.2, inputs["qd[2]"] + 1.5, inputs["qd[2]"])
+    else:
+        for r in (1, 2, 3):
+            inputs[f"constraint_jacobian[{r},4]"] = np.where(t > 1.2, inputs[f"constraint_jacobian[{r},1]"],
+                                                              inputs[f"constraint_jacobian[{r},4]"])
     fmu_values, ref_values = _controller_pair(inputs, {})
     col = {n: j for j, n in enumerate(CTRL_OUTPUTS)}
     latched = fmu_values[:, col["safe_mode"]] != 0
     assert latched.any() and np.all(fmu_values[latched, col["safe_mode"]] == code)
-    agreeing = [n for n in CTRL_OUTPUTS if n not in zeroed]
+    undefined = ("e2[1]", "e2[2]") if breach == "partition" else ()
+    if undefined:
+        assert np.all(np.isnan(ref_values[latched][:, [col[n] for n in undefined]]))
+        assert np.all(np.isfinite(fmu_values[latched][:, [col[n] for n in undefined]]))
+    agreeing = [n for n in CTRL_OUTPUTS if n not in zeroed + undefined]
     _assert_agree(fmu_values[:, [col[n] for n in agreeing]], ref_values[:, [col[n] for n in agreeing]], agreeing,
                   OPEN_LOOP_TOL, f"safe mode {code}")
     for name in zeroed:

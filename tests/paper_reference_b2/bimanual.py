@@ -95,6 +95,11 @@ def partition_matrix(Jh: np.ndarray) -> np.ndarray | None:
     return A
 
 
+def force_command(p: ControllerParameters, lam: float) -> float:
+    """tau_f = lambda_d - K_f e_lambda, e_lambda = lambda - lambda_d, eq. (32)."""
+    return p.lambda_d - p.K_f * (lam - p.lambda_d)
+
+
 def barrier_cos2(err: np.ndarray, bound: float, scale: float = 1.0) -> float:
     """cos^2(pi scale e^T e / (2 bound^2)), the tan-BLF's factor of (23), (25), (28), beta_1,2."""
     return float(np.cos(np.pi * scale * (err @ err) / (2.0 * bound ** 2)) ** 2)
@@ -156,8 +161,7 @@ def law(p: ControllerParameters, s: ControllerState, t: float,
     # so its inverse), because the paper states J_1 J_1^+ = I.
     vartheta = np.linalg.lstsq(J1, -c_e1 * p.K1 * e1 + u.xd_ref, rcond=None)[0]
     e2 = u.qd[INDEPENDENT] - vartheta
-    # (32)
-    tau_f = p.lambda_d - p.K_f * (u.lam - p.lambda_d)
+    tau_f = force_command(p, u.lam)
     if np.linalg.norm(e1) >= p.epsilon:
         return TrackingTerms(e2, tau_f), SAFE_E1
     # READING: eq. (28)'s beta_1 divides T_b of (29): the law is defined while
@@ -211,7 +215,8 @@ def outputs(p: ControllerParameters, s: ControllerState, u: Inputs, evaluated) -
     terms, why = evaluated
     why = s.latched or why
     e1 = u.x_task - u.x_ref
-    e2, tau_f = (np.full(2, np.nan), np.nan) if terms is None else (terms.e2, terms.tau_f)
+    # e2 has no value without a partition (q_1, vartheta_1 need A and J_1); tau_f always has
+    e2, tau_f = (np.full(2, np.nan), force_command(p, u.lam)) if terms is None else (terms.e2, terms.tau_f)
     if why or not isinstance(terms, LawTerms):
         # READING: (not in the paper) where the law is undefined, the FMU's safe mode:
         # tau = -safe_damping q' (variables.toml, safe_damping)
