@@ -151,8 +151,8 @@ def law(p: ControllerParameters, s: ControllerState, t: float,
     if A is None:
         return None, SAFE_PARTITION
     # READING: Sec. IV, X_1' = J_1 q_1': J_1 = (dX_1/dq) A, the task Jacobian along the
-    # constraint manifold, because on the manifold q' = A q_1' (the paper's "J_R =
-    # diag[J_1, J_2]" cannot hold as written for a q_1 that moves X_2's joints too).
+    # constraint manifold, because on the manifold q' = A q_1' and X_1 depends on q_2 too
+    # (the paper's block-diagonal "J_R = diag[J_1, J_2]" holds only if it does not).
     J1 = u.Jt @ A
     if np.linalg.svd(J1, compute_uv=False)[-1] < 1e-9:
         return None, SAFE_J1
@@ -192,9 +192,10 @@ def law(p: ControllerParameters, s: ControllerState, t: float,
     T_b = -(beta2 / beta1) * float(np.sum(np.abs(s.c_hat) * Phi ** 2 / denom)) * e2
     # the adaptive law under (29): c^_i' = -Gamma_i (sigma_i c^_i - Phi_i^2 |e2|^2 / (beta_1 (Phi_i |e2| + beta_1 omega_i)))
     c_hat_dot = -p.Gamma * (sigma * s.c_hat - Phi ** 2 * n_e2 ** 2 / (beta1 * denom))
-    # READING: Sec. V, tau_m = A^{+T} T: A^{+T} (n-l x n) times T (n-l) has no meaning;
-    # tau_m = A^+ T with A^+ = A (A^T A)^-1, because that is the one torque in the range of
-    # A with A^T tau_m = T, what (22) needs ("A^+ is the left inverse of A^T").
+    # READING: Sec. V, tau_m = A^{+T} T: with the paper's A^+ = A (A^T A)^-1 (n x n-l),
+    # A^{+T} T does not conform; tau_m = A (A^T A)^-1 T (the transpose of the usual
+    # pseudo-inverse (A^T A)^-1 A^T), because that is the one torque in the range of A with
+    # A^T tau_m = T, what (22) needs ("A^+ is the left inverse of A^T").
     tau_m = A @ np.linalg.solve(A.T @ A, T_a + T_b)
     # READING: eqs. (30)-(33): only the normal force (h_1, the tip height) is measured, so the
     # force loop acts through J_R's first row alone: tau = tau_m + (dh_1/dq)^T tau_f, because
