@@ -9,8 +9,9 @@ Layers, bottom up:
   ``scaling``, ``transport`` (what goes on the wire and what it means);
 - ``runtime``: ``drive`` (one CiA 402 node's set-up and arming), ``cycle`` (one bus's
   cycle), ``safety`` (the supervisor and its watchdogs), ``kinematics``, ``rt``
-  (pacing), ``bridge`` (``CanArm``, the component the engine steps), ``observers``
-  (arming and the safe stop in the engine's runner);
+  (pacing), ``stop`` (the safe stop of one arm and of several together), ``bridge``
+  (``CanArm``, the component the engine steps), ``observers`` (arming and the safe
+  stop in the engine's runner);
 - ``sim``: the simulated exoskeleton (``drive``, ``exoskeleton``, ``faults``,
   ``process`` for a child process, ``devices`` for a run's set of them);
 - ``hil`` (the scenario's split and the HIL run on the engine's pipeline), ``plugin``

@@ -40,10 +40,10 @@ from . import kinematics, safety
 from .cycle import BusCycle
 from .drive import Drive
 from .rt import Pacer
+from .stop import StopSequence, stop_safely
 
 log = logging.getLogger("hw_bridge")
 
-MAX_STOP_ATTEMPTS = 50  # cycles spent trying to get the quick stop out on a failing bus
 WARMUP_CYCLES = 50      # unarmed cycles at initialization (a cold first cycle took 0.7 ms to answer)
 UNITS = {"q": "rad", "qd": "rad/s", "x": "m", "xd": "m/s", "f_sensor": "N", "tau_applied": "N.m"}
 
@@ -63,8 +63,10 @@ class CanBinding(Binding):
 
 
 class CanArm(Component):
-    """One arm on one bus: its ports, the set-up of its drives, the stepping of its
-    cycle under the supervisor's watchdogs, the safe stop, and its report.
+    """One arm on one bus, as the engine's component: its ports, the set-up and arming of
+    its drives, the stepping of its cycle under the supervisor's watchdogs, and its
+    report. The safe stop is its ``stop`` (``stop.StopSequence``), which shares the
+    bus's cycle count and the arm's armed state with the stepping.
 
     Parameters
     ----------
@@ -92,6 +94,7 @@ class CanArm(Component):
         self.load = busload.check(config, step_size, sensor_bytes=self.force.length)
         self.cycle = BusCycle(config, self.pacer, (self.force.frame_id, self.force.length), bus)
         self.drives = [Drive(self.cycle.network, i, config, name) for i in range(n)]
+        self.stop = StopSequence(name, self.drives, self.cycle, self.pacer, self.supervisor, config.safety)
         self.model = model
         self.planar = len(expand(model, "x")) == 2 and n == 2
         self._parameters = {p.name: p.start for p in model.values() if p.causality == "parameter"}
@@ -102,12 +105,10 @@ class CanArm(Component):
         self._in = np.zeros(n + 1)
         self._out = np.zeros(len(self._out_names))
         self._q, self._qd, self._tau_applied, self._f = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(self.nf)
-        self.connected = self.armed = self.stopped = False
+        self.connected = False
         self.arming: str | None = None  # why the last arming failed and what became of each drive
         self._touched: list[Drive] = []   # the drives the arming touched, in that order
-        self._undisabled: list[Drive] = []  # drives the bridge tried to disable and could not
         self.cycles = 0  # the last run cycle collected
-        self._k = -1     # the cycle begun last
         self._missing: list[int] = []  # drives whose position TPDO the last cycle lacked
         self._f_missing = True         # the last cycle had no force frame
 
@@ -147,6 +148,16 @@ class CanArm(Component):
             return kinematics.link_lengths(parameters)
         except ValueError as e:
             raise ComponentError(self.name, "set_parameters", None, str(e)) from None
+
+    @property
+    def armed(self) -> bool:
+        """The arming completed and the safe stop has not ended it."""
+        return self.stop.armed
+
+    @property
+    def stopped(self) -> bool:
+        """The safe stop is over, or the stop cycles of a trip during the run went out."""
+        return self.stop.stopped
 
     # ---------------------------------------------------------------- component interface
     def ports(self) -> dict[str, PortInfo]:
@@ -245,7 +256,7 @@ class CanArm(Component):
            torque (``Drive.enable``), and the run's cycle gets the bus.
 
         Any failure on the way in (an SDO timeout or abort, a wrong state, a drive that
-        does not answer, an exception, a signal) rolls the arming back (``_roll_back``)
+        does not answer, an exception, a signal) rolls the arming back (``StopSequence.roll_back``)
         before it is raised: ``ArmingError``, naming the cause and what became of each
         drive (``arming``), or the signal's KeyboardInterrupt.
 
@@ -255,7 +266,8 @@ class CanArm(Component):
         """
         if not self.connected:
             raise safety.SafetyError(f"{self.name}: arm before initialize")
-        self.arming, self._touched, self._undisabled = None, [], []
+        self.arming, self._touched = None, []
+        self.stop.undisabled.clear()
         with (hold or _NoHold)() as held:
             step = "starting the bridge's heartbeat"
             try:
@@ -290,69 +302,15 @@ class CanArm(Component):
                     cause = f"interrupted by {held.received or str(e) or 'KeyboardInterrupt'} ({step})"
                 else:
                     cause = f"{step}: {type(e).__name__}: {' '.join(str(e).split())}"
-                self._roll_back(cause)
+                self.arming = self.stop.roll_back(self._touched, cause)
+                self._touched = []
                 if isinstance(e, Exception):
                     raise safety.ArmingError(f"{self.name}: arming failed: {self.arming}") from e
                 raise
-        self.armed = True
+        self.stop.armed = True
         log.info("%s: armed: %d drives in OPERATION ENABLED, cyclic synchronous torque", self.name, self.n)
         if held.received:  # came after the last step: the run's safe stop takes it
             raise KeyboardInterrupt(held.received)
-
-    def _roll_back(self, cause: str) -> None:
-        """The arming failed (`cause`): every drive it touched is disabled by SDO, the
-        last first, and every drive's heartbeat consumer switched off (a disabled drive
-        must not fault when the bridge's heartbeat stops); then the heartbeat stops. A
-        drive whose SDO does not answer gets disable voltage by PDO at once (so that
-        the order holds if it acts on it), and keeps its consumer: if the consumer was
-        confirmed watching, the bridge waits until it has expired (its time plus one
-        heartbeat period after the last heartbeat); if not, the drive was never
-        monitored, and the record says so. Each step is an event, and ``arming`` the
-        summary."""
-        sup, sc, k = self.supervisor, self.config.safety, self._k
-        sup.note(k, safety.ARMING_FAILED, cause)
-        log.error("%s: arming failed: %s", self.name, cause)
-        self.cycle.stop_pumping()
-        parts, left = [], []
-        for drive in reversed(self._touched):
-            monitored = drive.monitored is not None
-            failure = drive.disable_voltage()
-            if failure is None:
-                sup.note(k, safety.DISABLED, f"drive {drive.id} disabled")
-                parts.append(f"drive {drive.id} disabled")
-                continue
-            pdo_sent = "sent by PDO" if self.cycle.disable_by_pdo(drive.index) else "by PDO failed too"
-            sup.note(k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}; disable voltage {pdo_sent}")
-            self._undisabled.append(drive)
-            if monitored:
-                left.append(drive)
-                sup.note(k, safety.LEFT_TO_CONSUMER, f"drive {drive.id} not confirmed disabled: its heartbeat consumer, "
-                         f"confirmed watching at the arming, stops it {sc.heartbeat_timeout_ms} ms after the bridge's "
-                         "last heartbeat; the bridge stops its heartbeat and waits that long, plus one heartbeat period")
-                parts.append(f"drive {drive.id} NOT confirmed disabled ({failure}; disable voltage {pdo_sent}), left "
-                             f"to its heartbeat consumer (watching since the arming), which stops it "
-                             f"{sc.heartbeat_timeout_ms} ms after the bridge's last heartbeat")
-            else:
-                sup.note(k, safety.NOT_MONITORED, f"drive {drive.id} not confirmed disabled, and its heartbeat "
-                         "consumer was never confirmed watching: it may still be enabled; remove its power")
-                parts.append(f"drive {drive.id} NOT confirmed disabled ({failure}; disable voltage {pdo_sent}) and "
-                             "never monitored by a heartbeat consumer: it may still be enabled")
-        untouched = [d.id for d in self.drives if d not in self._touched]
-        if untouched:
-            parts.append(f"{_drives(untouched)} never enabled" if self._touched else "no drive had been enabled")
-        for drive in self.drives:
-            if drive not in left and (failure := drive.consumer_off()):
-                sup.note(k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}: it faults once the bridge's "
-                         "heartbeat stops (clear the fault before arming again)")
-                parts.append(f"drive {drive.id}'s heartbeat consumer could not be switched off: it faults once the "
-                             "bridge's heartbeat stops")
-        self.cycle.stop_heartbeat()
-        if left:
-            wait = self.cycle.heartbeat_sent + (sc.heartbeat_timeout_ms + sc.heartbeat_ms) * 1e-3 - time.perf_counter()
-            if wait > 0:
-                time.sleep(wait)
-        self._touched = []
-        self.arming = f"{cause}; rolled back: {'; '.join(parts)}"
 
     def step(self, time_: float, step_size: float) -> None:
         self.begin_step(time_, step_size)
@@ -363,22 +321,21 @@ class CanArm(Component):
         stop and zero torque once the supervisor has tripped)."""
         if not self.armed:
             raise safety.SafetyError(f"{self.name}: the drives are not armed; call arm() first (an explicit step)")
-        k = self._k = int(round(time_ / self.h))
+        k = self.stop.last_cycle = int(round(time_ / self.h))
         tau = self.watchdogs.command(k, self.pacer.wait(k), self._in[:self.n], self._in[self.n])
         self.cycle.send(k, self._command(tau))
 
     def finish_step(self) -> None:
         """Collect the cycle's TPDOs and force frame (until the deadline), run the
         watchdogs, and publish the outputs."""
-        k, sup = self._k, self.supervisor
+        k = self.stop.last_cycle
         rx = self.cycle.collect(k)
         self._take(k, rx)
         force = self.watchdogs.received(k, rx, self.drives)
         if force is not None:
             self._f[:] = force
-        if sup.stopping:
-            sup.stop_cycle(rx.send_error is None)
-            self.stopped = not self._stop_due()
+        if self.supervisor.stopping:
+            self.stop.stop_cycle_in_run(rx.send_error is None)
         self._publish()
 
     def terminate(self) -> None:
@@ -386,7 +343,7 @@ class CanArm(Component):
         try:
             if self.armed:
                 self.safe_stop(safety.END, "the run is complete", fault=False)
-            self._disable()  # drives enabled by an arming that did not complete
+            self.stop.disable()  # drives enabled by an arming that did not complete
         finally:
             self._disconnect()
 
@@ -395,83 +352,12 @@ class CanArm(Component):
         """Quick stop + zero torque for the stop cycles, then disable the drives: on a
         fault (`fault`: Ctrl-C, an exception in the loop) or at the normal end of a run.
         Does nothing unless the drives are armed. ``stop_safely`` stops several arms."""
-        stop_safely([self], kind, detail, fault=fault)
-
-    def _begin_stop(self, kind: str, detail: str, fault: bool) -> None:
-        sup = self.supervisor
-        if sup.stopping or sup.stop_from is not None:
-            return  # a stop under way (a trip during the run) goes on
-        if fault:
-            sup.trip(self._k, kind, detail)  # self._k: the last cycle whose RPDO may have carried torque
-        else:
-            sup.stop_without_fault(self._k, kind, detail)
-
-    def _stop_due(self) -> bool:
-        """Still sending quick stop: not all stop cycles went out, within the attempts."""
-        sup = self.supervisor
-        return sup.stop_left > 0 and self._k - sup.stop_from < MAX_STOP_ATTEMPTS
-
-    def _end_stop(self) -> None:
-        sup, k = self.supervisor, self._k
-        if sup.stop_left > 0:
-            sup.note(k, "stop_unconfirmed", f"quick stop not sent in {k - sup.stop_from} cycles; "
-                     f"{self._left_to_consumers()}")
-        self.stopped = True
-        self.armed = False
-        self._disable()
-
-    def _left_to_consumers(self) -> str:
-        """What stops the drives still enabled when the bridge cannot: their heartbeat
-        consumers, if they were confirmed watching at the arming; else nothing."""
-        timeout = self.config.safety.heartbeat_timeout_ms
-        last = self.cycle.heartbeat_sent
-        sent = "the bridge never sent a heartbeat" if last == -math.inf else \
-            f"the bridge's last heartbeat went out {(time.perf_counter() - last) * 1e3:.0f} ms ago"
-        held = [d for d in self.drives if d.enabled or d.touched]
-        watched = [d.id for d in held if d.monitored is not None]
-        blind = [d.id for d in held if d.monitored is None]
-        text = sent
-        if watched:
-            text += (f"; the heartbeat consumers of {_drives(watched)}, confirmed watching at the arming, stop them "
-                     f"{timeout} ms after it")
-        if blind:
-            text += (f"; {_drives(blind)} never confirmed watched by a heartbeat consumer: nothing stops them but "
-                     "their power")
-        return text
-
-    def _consumer_deadline(self) -> float:
-        """perf_counter time by which every drive's heartbeat consumer has expired (with
-        one heartbeat period of margin for the drives' timers), if the stop was not
-        confirmed (else 0)."""
-        if self.supervisor.stop_left <= 0:
-            return 0.0
-        sc = self.config.safety
-        return self.cycle.heartbeat_sent + (sc.heartbeat_timeout_ms + sc.heartbeat_ms) * 1e-3
-
-    def _disable(self) -> None:
-        """Disable every drive that may be enabled, the last first, and switch its
-        heartbeat consumer off; one that cannot be disabled keeps its consumer on."""
-        drives = [d for d in self.drives if d.enabled or d.touched]
-        if not drives:
-            return
-        self.cycle.stop_pumping()
-        for drive in reversed(drives):
-            if failure := drive.disable_voltage():
-                self._undisabled.append(drive)
-                self.supervisor.note(self._k, safety.DISABLE_FAILED, f"drive {drive.id}: {failure}")
-            elif failure := drive.consumer_off():
-                self.supervisor.note(self._k, safety.DISABLE_FAILED, f"drive {drive.id}: disabled, but {failure}")
-
-    def _stop_failed(self, error: Exception) -> None:
-        log.error("%s: safe stop failed: %s", self.name, error, exc_info=error)
-        self.supervisor.note(self._k, "stop_failed", f"{type(error).__name__}: {error}")
-        self.stopped = True
-        self.armed = False
+        stop_safely([self.stop], kind, detail, fault=fault)
 
     # ---------------------------------------------------------------- the cycle's data
     def _command(self, tau) -> tuple[int, list[int]]:
         if tau is None:
-            return State402.CW_QUICK_STOP, [0] * self.n
+            return self.stop.command
         return State402.CW_OPERATION_ENABLED, [self.joints.permille(i, t) for i, t in enumerate(tau)]
 
     def _take(self, k: int, rx) -> None:
@@ -537,71 +423,9 @@ class CanArm(Component):
     def outcome(self) -> str:
         """What became of the arm, in a few words (``hil`` prints it after a failure or
         a signal)."""
-        sup = self.supervisor
-        kinds = {e.kind for e in sup.events}
         if self.arming is not None:
             return f"arming failed: {self.arming}"
-        if kinds & {"stop_unconfirmed", "stop_failed"}:
-            if not self._undisabled and "stop_failed" not in kinds:
-                return "quick stop NOT confirmed, but the drives were disabled"
-            left = self._undisabled or [d for d in self.drives if d.enabled or d.touched]
-            watched = [d.id for d in left if d.monitored is not None]
-            blind = [d.id for d in left if d.monitored is None]
-            text = "safe stop NOT confirmed"
-            if watched:
-                text += f": {_drives(watched)} left to their heartbeat consumers (watching since the arming)"
-            if blind:
-                text += f": {_drives(blind)} never monitored by a heartbeat consumer: they may still be enabled"
-            return text
-        if sup.stop_from is None:
-            return "not armed"
-        start = "before its first cycle" if sup.stop_from < 0 else f"from cycle {sup.stop_from}"
-        if safety.DISABLE_FAILED in kinds:
-            return f"quick stop sent {start}, but disabling the drives failed (see events)"
-        return f"stopped safely {start}"
-
-
-def stop_safely(bridges, kind: str, detail: str, *, fault: bool = True) -> None:
-    """The safe stop of every armed bridge of `bridges`, together: quick stop + zero
-    torque on every bus in the same cycles (on the run's clock), so that no arm waits
-    for another's stop, until each bus's stop cycles went out or ``MAX_STOP_ATTEMPTS``
-    cycles have passed since its stop began; then each arm's drives are disabled. An
-    arm whose stop was not confirmed (a dead bus) is waited for until its drives'
-    heartbeat consumers have expired, counted from the bridge's last heartbeat. One
-    arm's failure does not stop the others' (it is logged and noted)."""
-    armed = [b for b in bridges if b.armed]
-    for b in list(armed):
-        try:
-            b._begin_stop(kind, detail, fault)
-        except Exception as e:
-            armed.remove(b)
-            b._stop_failed(e)
-    going = [b for b in armed if b._stop_due()]
-    k = max((b._k for b in going), default=0)
-    while going:
-        k += 1
-        for phase in ("send", "collect"):
-            for b in list(going):
-                try:
-                    if phase == "send":
-                        b._k = k
-                        b.pacer.wait(k)
-                        b.cycle.send(k, b._command(None))
-                    else:
-                        b.supervisor.stop_cycle(b.cycle.collect(k).send_error is None)
-                except Exception as e:
-                    going.remove(b)
-                    armed.remove(b)
-                    b._stop_failed(e)
-        going = [b for b in going if b._stop_due()]
-    for b in armed:
-        try:
-            b._end_stop()
-        except Exception as e:
-            b._stop_failed(e)
-    wait = max((b._consumer_deadline() for b in armed), default=0.0) - time.perf_counter()
-    if wait > 0:
-        time.sleep(wait)
+        return self.stop.outcome()
 
 
 class _NoHold:
@@ -614,11 +438,6 @@ class _NoHold:
 
     def __exit__(self, *exc):
         return False
-
-
-def _drives(ids: list[int]) -> str:
-    """"drive 2", "drives 1, 2"."""
-    return f"drive {ids[0]}" if len(ids) == 1 else f"drives {', '.join(map(str, ids))}"
 
 
 def _check(held) -> None:

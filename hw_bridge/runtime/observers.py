@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from orchestrator.cosim import Observer
 
 from . import safety
-from .bridge import stop_safely
+from .stop import stop_safely
 
 log = logging.getLogger("hw_bridge")
 
@@ -111,7 +111,7 @@ class Arming(Observer):
 
 
 class SafeStop(Observer):
-    """Stops the run after a trip, and every arm at the run's end (``bridge.stop_safely``).
+    """Stops the run after a trip, and every arm at the run's end (``stop.stop_safely``).
     Placed before the real-time set-up and the simulated devices, so that the stop runs
     while they are still there; `interrupts` names the signal of an interrupted run."""
 
@@ -132,4 +132,4 @@ class SafeStop(Observer):
             kind, fault = safety.INTERRUPTED, True
         else:
             kind, detail, fault = safety.EXCEPTION, f"{type(error).__name__}: {error}", True
-        stop_safely(self.bridges, kind, detail, fault=fault)
+        stop_safely([b.stop for b in self.bridges], kind, detail, fault=fault)
