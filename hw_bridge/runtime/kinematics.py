@@ -6,6 +6,14 @@ The link lengths come from the arm's parameters, the ones its FMU would use: l1 
 elbow's origin along the upper arm (``joint[2].origin_xyz[1]``) and l2 the end effector's
 along the forearm (``ee_offset[1]``). Any other geometry (joint axes not along z, frame
 rotations, offsets off the links' x axes) is refused rather than approximated.
+
+The one source of the arm's kinematics is the FMU's C, ``fmus/exo_arm/chain.c``
+(``planar_kinematics``, with xd = J qd in ``model.c``). This is its planar two-joint
+case written out, operation for operation, and tests/test_hw_bridge_kinematics.py
+checks that it gives the FMU's x and xd bit for bit. A copy rather than a call: no
+shared library of the project's run time exports chain.c (the FMU's binary hides its
+symbols, and ``build/testlib`` is a test build, one per variant), and the bridge must
+not need a test build to run.
 """
 from __future__ import annotations
 
@@ -47,11 +55,15 @@ def link_lengths(parameters: dict[str, float]) -> tuple[float, float]:
 
 
 def planar_fk(q, qd, lengths) -> tuple[float, float, float, float]:
-    """End-effector position and velocity of a planar 2-link arm: (x1, x2, xd1, xd2).
-    Scalar math: this runs in the 1 kHz loop, where numpy's per-call cost dominates."""
+    """End-effector position and velocity of a planar 2-link arm: (x1, x2, xd1, xd2),
+    in chain.c's order of operations (module doc): the forearm's orientation by angle
+    addition (c12 = c1 c2 - s1 s2), the Jacobian's columns z x (x - o_i) with o_i joint
+    i's origin, xd summed joint by joint. Scalar math: this runs in the 1 kHz loop,
+    where numpy's per-call cost dominates."""
     l1, l2 = lengths
-    q1, q12 = float(q[0]), float(q[0] + q[1])
-    qd1, qd12 = float(qd[0]), float(qd[0] + qd[1])
-    c1, s1, c12, s12 = math.cos(q1), math.sin(q1), math.cos(q12), math.sin(q12)
-    return (l1 * c1 + l2 * c12, l1 * s1 + l2 * s12,
-            -l1 * s1 * qd1 - l2 * s12 * qd12, l1 * c1 * qd1 + l2 * c12 * qd12)
+    q1, q2, qd1, qd2 = float(q[0]), float(q[1]), float(qd[0]), float(qd[1])
+    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
+    c12, s12 = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+    elbow1, elbow2 = c1 * l1, s1 * l1
+    x1, x2 = elbow1 + c12 * l2, elbow2 + s12 * l2
+    return x1, x2, -x2 * qd1 + -(x2 - elbow2) * qd2, x1 * qd1 + (x1 - elbow1) * qd2
