@@ -34,7 +34,8 @@ from orchestrator.experiments.extension import PaperExperiments  # noqa: E402
 from orchestrator.sweep import table  # noqa: E402
 from orchestrator.sweep.engine import Cluster  # noqa: E402
 from orchestrator.sweep.run import run_sweep, run_task, task_of  # noqa: E402
-from orchestrator.sweep.spec import expand, load_spec  # noqa: E402
+from orchestrator.sweep.plan import expand  # noqa: E402
+from orchestrator.sweep.spec import load_spec  # noqa: E402
 from orchestrator.sweep.worker import POOL, use_pool  # noqa: E402
 
 RUNS, SECONDS, SHORT, PASSES = 64, 5.0, 1.0, 3

@@ -22,7 +22,8 @@ from orchestrator.cli import main
 from orchestrator.cosim import load
 from orchestrator.sweep import run as sweep_run, spec as sweep_spec, table
 from orchestrator.sweep.run import label_types, row_of
-from orchestrator.sweep.spec import MAX_AXIS_VALUES, MAX_RUNS, expand, load_spec
+from orchestrator.sweep.plan import expand
+from orchestrator.sweep.spec import MAX_AXIS_VALUES, MAX_RUNS, load_spec
 
 FAST = 2.0  # s: every refusal below is measured at a few to a few hundred ms here, 10x under this
 SMALL = """

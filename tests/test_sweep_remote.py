@@ -25,7 +25,8 @@ from orchestrator import experiments
 from orchestrator.cosim import parse
 from orchestrator.cosim.paths import FMU_DIR_ENV, LIB_DIR_ENV, SCENARIO_DIR_ENV
 from orchestrator.sweep import table
-from orchestrator.sweep.spec import expand, load_spec
+from orchestrator.sweep.plan import expand
+from orchestrator.sweep.spec import load_spec
 
 DASK = Path(sys.executable).with_name("dask")
 TIMEOUT = 120

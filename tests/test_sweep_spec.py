@@ -12,7 +12,8 @@ from conftest import fmu_path
 from orchestrator.cli import main
 from orchestrator.cosim import FmuComponent, ScenarioError
 from orchestrator.sweep import gains
-from orchestrator.sweep.spec import expand, load_spec, run_key
+from orchestrator.sweep.plan import expand, run_key
+from orchestrator.sweep.spec import load_spec
 
 STEP = 1e-3
 BASE = """

@@ -33,7 +33,8 @@ class Sweep(Command):
     def run(self, args):
         from ..cosim import escape
         from .run import run_sweep
-        from .spec import expand, load_spec
+        from .plan import expand
+        from .spec import load_spec
         spec = load_spec(args.spec)
         if args.check:
             plan = expand(spec)

@@ -1,4 +1,4 @@
-"""Running a sweep: its matrix (``spec.expand``), the runs as Dask tasks
+"""Running a sweep: its matrix (``plan.expand``), the runs as Dask tasks
 (``engine.Cluster``), the rows into the table as they finish (``table``), the traces
 asked for, and the figures.
 
@@ -7,7 +7,7 @@ Each run has its own key, row and error. A Dask task carries a few consecutive r
 sets it), because a task costs the scheduler and the transfer ~1.5 ms, a third of a
 short run. A run on a worker: the resolved scenario table is parsed there (against the
 worker's copies of the files), the run goes through the engine's one pipeline in the
-sweep's context (``spec.run_context``: the regime, for every extension's ``prepare``), and
+sweep's context (``plan.run_context``: the regime, for every extension's ``prepare``), and
 it returns its row. A run that fails is a row with its
 error; the sweep goes on. A task lost with its worker is redone whole by Dask; its runs
 reach the table only from the task that finished, so each is there once.
@@ -23,7 +23,8 @@ from ..cosim import CosimError, PathError, ScenarioError, escape, output_folder,
 from ..cosim import save
 from . import figures, table
 from .engine import Cluster, batch_size
-from .spec import MAX_RUNS, Plan, RunSpec, Spec, canonical, expand, load_spec, run_context
+from .plan import Plan, RunSpec, canonical, expand, run_context
+from .spec import MAX_RUNS, Spec, load_spec
 from .worker import POOL, check_setup, local_folder, worker_name
 
 RESULTS = Path("results") / "sweeps"
@@ -58,7 +59,7 @@ def run_task(task: Task):
         check_setup()
         scenario = parse(task.raw, local_folder(task.folder) / task.filename)
         require_simulation(scenario)
-        # the raw table is the scenario configured in the sweep's context (spec.expand); every
+        # the raw table is the scenario configured in the sweep's context (plan.expand); every
         # extension prepares the run in that context
         result = run_scenario(scenario, progress=False, context=run_context(task.regime))
         out["metrics"] = result.metrics

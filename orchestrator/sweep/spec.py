@@ -1,5 +1,6 @@
-"""Sweep files: a base scenario, its axes, Monte Carlo draws and replicates, expanded
-into a run matrix that is validated whole before anything runs.
+"""Sweep files, read and validated: a base scenario, its axes, Monte Carlo draws and
+replicates, the ``Spec`` that ``plan`` expands into a run matrix, validated whole before
+anything runs.
 
 Schema (every key is checked; an unknown key is an error)::
 
@@ -37,42 +38,28 @@ The matrix is scenario x axes x Monte Carlo samples x replicates. Its size is th
 product of those counts, computed from the file before anything is expanded, and a
 matrix above ``MAX_RUNS`` runs, or an axis of more than ``MAX_AXIS_VALUES`` values, is
 refused at once (docs/sweeps.md says why these numbers). Every run is
-resolved (the regime, through the extensions' ``configure``, then [set], axes, draws,
-seeds, then the designed gains, from the extensions' ``preview``) and checked
-by the engine as ``exo-cosim run`` would check it, on the FMUs' declared ports, without
-instantiating or stepping anything. A figure's metric must be one the runs will record:
-each active extension evaluates a stand-in trace of zeros shaped as the run's recorded
-signals, and the names it returns are the table's metric columns. Any error is a
-``ScenarioError`` naming this file and the field that caused it.
+resolved and checked by ``plan`` (with ``checks``), as ``exo-cosim run`` would check it,
+on the FMUs' declared ports, without instantiating or stepping anything; a figure's
+metric must be one the runs will record. Any error is a ``ScenarioError`` naming this
+file and the field that caused it.
 """
 from __future__ import annotations
 
 import copy
-import difflib
-import fnmatch
-import hashlib
-import itertools
-import json
 import math
 import re
-import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..cosim import (Preparation, RunContext, Scenario, ScenarioError, Table, Trace, active_extensions, check_scenario,
-                     configure, declared_ports, fmu_guid, git_revision, load, load_toml, preview, record_list,
-                     scenario_path, split_port_ref, start_values)
-from ..cosim import expand as port_names
-from . import gains
-from .table import flatten
+from ..cosim import ScenarioError, Table, load_toml, scenario_path
+from .paths import check_path
 
 REGIMES = ("nominal", "paper")
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "sd"), "lognormal": ("median", "sigma")}
 COLUMNS = ("run", "key", "scenario", "sample", "replicate", "seed", "status", "error", "duration", "worker", "finished")
 METRIC_ROOTS = ("mean", "arms")
-HUMAN_FMU = "human_hand"
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # The largest matrix, and the most values of one axis (docs/sweeps.md, "Limits"). On this
 # machine the matrix takes ~2 ms and ~9 kB a run to expand and check (20,000 runs: ~45 s
@@ -100,8 +87,8 @@ class Setter:
             return copy.deepcopy(self.data[index])
         base, slope, step = self.data
         if isinstance(base, list):
-            return [_rounded(b + s * x, step) for b, s in zip(base, slope)]
-        return _rounded(base + slope * x, step)
+            return [rounded(b + s * x, step) for b, s in zip(base, slope)]
+        return rounded(base + slope * x, step)
 
 
 @dataclass(frozen=True)
@@ -133,7 +120,7 @@ class Draw:
                 "lognormal": lambda: stats.lognorm(p["sigma"], scale=p["median"])}[self.distribution]()
         a, b = dist.cdf(self.lo), dist.cdf(self.hi)
         x = np.clip(dist.ppf(a + u * (b - a)), self.lo, self.hi)
-        return np.array([_rounded(float(v), self.round) for v in x])
+        return np.array([rounded(float(v), self.round) for v in x])
 
 
 @dataclass(frozen=True)
@@ -176,28 +163,6 @@ class Spec:
             [d.name for d in self.draws]
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of the matrix, resolved."""
-    index: int
-    key: str
-    scenario: str                       # the scenario's name
-    labels: dict                        # axis and draw name -> value, sample, replicate
-    raw: dict = field(repr=False)       # the resolved scenario table (what the key hashes)
-    source: Path = field(repr=False)    # the scenario file (on the client)
-    regime: str = "nominal"
-    record: bool = False
-    guids: dict = field(repr=False, default_factory=dict)
-
-
-@dataclass
-class Plan:
-    spec: Spec
-    runs: list[RunSpec]
-    revision: str
-    fmus: dict                          # FMU name -> {"path", "guid", "sha256"}
-    metrics: tuple[str, ...] | None = None  # the metric columns the runs will have; None: unknown until they ran
-
 
 # ---------------------------------------------------------------------- loading
 def load_spec(path: str | Path) -> Spec:
@@ -233,7 +198,7 @@ def load_spec(path: str | Path) -> Spec:
     fixed = {}
     fixed_table = top.table("set")
     for p, v in fixed_table.value.items():
-        _check_path(fixed_table, p)
+        check_path(fixed_table, p)
         fixed[p] = v
 
     names_seen = {"scenario"} if len(scenarios) > 1 else set()
@@ -311,17 +276,6 @@ def _scenario_path(spec_file: Path, text: str, where: str) -> Path:
     return found.resolve()
 
 
-def _check_path(table: Table, text: str, key: str | None = None) -> None:
-    """A PATH's shape (its targets are checked on the scenario); `key` is the field that
-    holds it, when the path is not the key itself."""
-    parts = text.split(".")
-    if not text or not all(parts):
-        raise table.error(key or text, f"{text!r} is not a dotted path such as instances.ctrl_a.parameters.r")
-    fixed = [p for i, p in enumerate(parts) if not (i == 1 and parts[0] == "instances")]
-    if any(c in p for p in fixed for c in "*?["):
-        raise table.error(key or text, f"{text!r}: only the instance name of a path (instances.NAME...) may be a glob")
-
-
 def _name(table: Table, key: str, name: str, seen: set) -> str:
     if not _NAME.match(name) or name in COLUMNS or name in METRIC_ROOTS:
         raise table.error(key, f"{name!r} must be an identifier and not one of the table's own columns "
@@ -358,14 +312,14 @@ def _setters(t: Table, count: int | None, *, numeric: bool) -> tuple[Setter, ...
     out = []
     if "path" in t:
         p = t.string("path", nonempty=True)
-        _check_path(t, p, "path")
+        check_path(t, p, "path")
         out.append(Setter(p, t.field("path"), "value"))
     if "zip" in t:
         z = t.table("zip")
         if count is None:
             raise t.error("zip", "a draw sets its paths with path or linear")
         for p, vals in z.value.items():
-            _check_path(z, p)
+            check_path(z, p)
             if not (isinstance(vals, list) and len(vals) == count):
                 raise z.error(p, f"must be a list of {count} values (one per axis value), got {vals!r}")
             out.append(Setter(p, z.field(p), "zip", tuple(vals)))
@@ -374,7 +328,7 @@ def _setters(t: Table, count: int | None, *, numeric: bool) -> tuple[Setter, ...
         if not numeric:
             raise t.error("linear", "needs numeric values")
         for p, spec in lin.value.items():
-            _check_path(lin, p)
+            check_path(lin, p)
             out.append(Setter(p, lin.field(p), "linear", _linear(lin, p, spec)))
     paths = [s.path for s in out]
     if len(set(paths)) != len(paths):
@@ -453,7 +407,7 @@ def _check_sorted(mc: Table, names: tuple[str, ...], draws: list[Draw]) -> None:
 def _seeds(t: Table) -> dict:
     out = {}
     for p in t.keys():
-        _check_path(t, p)
+        check_path(t, p)
         out[p] = t.integer(p, lo=0, hi=2**31 - 1)
     return out
 
@@ -500,318 +454,8 @@ def _check_conflicts(spec: Spec) -> None:
         owners[p] = where
 
 
-# ---------------------------------------------------------------------- paths
-def concrete_paths(text: str, scenario: Scenario, source: Path, where: str) -> list[tuple[str, ...]]:
-    """The scenario-table key tuples a sweep PATH stands for in `scenario`."""
-    parts = text.split(".")
-    if parts[0] != "instances" or len(parts) < 3:
-        return [tuple(parts)]
-    names = [n for n in scenario.instances if fnmatch.fnmatchcase(n, parts[1])]
-    if not names:
-        raise ScenarioError(source, where, f"no instance of {scenario.name} matches {parts[1]!r} "
-                            f"(instances: {', '.join(scenario.instances)})")
-    rest = parts[2:]
-    if rest[0] == "parameters" and len(rest) > 1:
-        rest = ["parameters", ".".join(rest[1:])]
-    return [("instances", n, *rest) for n in names]
-
-
-def _rounded(x: float, step: float | None) -> float:
+def rounded(x: float, step: float | None) -> float:
     if step is None:
         return float(x)
     return float(f"{round(x / step) * step:.12g}")
 
-
-# ---------------------------------------------------------------------- expansion
-class _Fmus:
-    """Per FMU file: its declared ports and GUID (``declared_ports``, nothing
-    instantiated) and hash, read once."""
-
-    def __init__(self):
-        self._info: dict[Path, tuple[dict, str, str]] = {}
-
-    def info(self, path: Path) -> tuple[dict, str, str]:
-        if path not in self._info:
-            self._info[path] = (declared_ports(path), fmu_guid(path), hashlib.sha256(path.read_bytes()).hexdigest())
-        return self._info[path]
-
-    def catalogue(self) -> dict:
-        return {p.stem: {"path": str(p), "guid": g, "sha256": h} for p, (_, g, h) in sorted(self._info.items())}
-
-
-def canonical(obj) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
-
-
-def run_key(raw: dict, regime: str, guids: dict, revision: str, profiles: dict | None = None) -> str:
-    """The run's identity: its resolved scenario table (with the extensions' prepared
-    parameters when they are known before the run), regime, FMU GUIDs and revision."""
-    payload = canonical({"scenario": raw, "regime": regime, "fmus": guids, "revision": revision,
-                         "subjects": profiles})
-    return hashlib.sha256(payload.encode()).hexdigest()[:24]
-
-
-def expand(spec: Spec, *, revision: str | None = None) -> Plan:
-    """Every run of the matrix, resolved and validated (module docstring)."""
-    revision = git_revision() if revision is None else revision
-    fmus = _Fmus()
-    context = run_context(spec.regime)
-    draws = _draw_table(spec)
-    bases = []
-    for path in spec.scenarios:
-        try:
-            base = load(path)
-        except ScenarioError as e:
-            raise ScenarioError(spec.source, "sweep.scenario", str(e)) from None
-        bases.append(configure(base, context))
-    _check_bounds(spec, bases[0])
-    record = spec.record
-    runs, seen, metrics, previews = [], {}, _Metrics(fmus), _Previews(context)
-    grid = [range(len(a.values)) for a in spec.axes]
-    samples = range(spec.samples) if spec.samples else [None]
-    reps = range(spec.replicates) if spec.replicates else [None]
-    index = 0
-    for base in bases:
-        for point in itertools.product(*grid):
-            for sample in samples:
-                for rep in reps:
-                    labels, overrides = _run_values(spec, base, point, sample, rep, draws)
-                    scenario = _resolve(spec, base, overrides, labels, index)
-                    prepared = previews.get(scenario)
-                    scenario = _designed(spec, scenario, overrides, labels, index, prepared)
-                    guids = {n: fmus.info(i.fmu)[1] for n, i in scenario.instances.items() if i.backend == "fmu"}
-                    known = None if prepared.pending else prepared.parameters
-                    _validate(spec, scenario, overrides, labels, index, known)
-                    metrics.add(scenario)
-                    key = run_key(scenario.raw, spec.regime, guids, revision, known)
-                    if key in seen:
-                        raise ScenarioError(spec.source, "axes", f"runs {seen[key]} and {index} are the same run "
-                                            f"({_describe(labels)}): the axes do not change it")
-                    seen[key] = index
-                    wanted = record is True or (isinstance(record, tuple) and index in record)
-                    runs.append(RunSpec(index, key, scenario.name, labels, scenario.raw, scenario.source, spec.regime,
-                                        wanted, guids))
-                    index += 1
-    if isinstance(record, tuple) and record and max(record) >= len(runs):
-        raise ScenarioError(spec.source, "sweep.record", f"run {max(record)} does not exist (runs 0-{len(runs) - 1})")
-    plan = Plan(spec, runs, revision, fmus.catalogue(), metrics.names())
-    _check_figures(spec, plan.metrics)
-    return plan
-
-
-class _Metrics:
-    """The metric columns the runs will have: what each active extension's ``evaluate``
-    returns for a stand-in trace of zeros, shaped as the run's recorded signals (on the
-    FMUs' declared ports), once per scenario file, extension tables and FMUs. Unknown
-    (None) if an extension cannot evaluate the stand-in: then only the runs tell."""
-
-    ROWS = 3001  # a few seconds at 1 kHz: the indices' windows (the last 2 s, after the first second) are not empty
-
-    def __init__(self, fmus: "_Fmus"):
-        self.fmus = fmus
-        self._seen: set[str] = set()
-        self._names: dict[str, None] = {}
-        self.unknown = False
-
-    def add(self, scenario: Scenario) -> None:
-        if self.unknown:
-            return
-        key = canonical([str(scenario.source), scenario.step_size,
-                         {n: str(i.fmu) for n, i in scenario.instances.items()},
-                         {k: v for k, v in scenario.raw.items() if k not in ("scenario", "instances")}])
-        if key in self._seen:
-            return
-        self._seen.add(key)
-        try:
-            columns = []
-            for ref in record_list(scenario):
-                name, port = split_port_ref(ref)
-                columns += [f"{name}.{p}" for p in port_names(self.fmus.info(scenario.instances[name].fmu)[0], port)]
-            rows = min(scenario.steps + 1, self.ROWS)
-            trace = Trace(columns, np.zeros((rows, len(columns))), scenario.step_size, [], "")
-            values: dict = {}
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                for ext in active_extensions(scenario):
-                    values.update(ext.evaluate(scenario, trace))
-        except Exception:  # an extension that needs a real trace: its figures are checked after the runs
-            self.unknown = True
-            return
-        self._names.update(dict.fromkeys(flatten(values)))
-
-    def names(self) -> tuple[str, ...] | None:
-        return None if self.unknown else tuple(self._names)
-
-
-def _check_figures(spec: Spec, metrics: tuple[str, ...] | None) -> None:
-    if metrics is None:
-        return
-    for fig in spec.figures:
-        if fig.metric not in metrics:
-            near = difflib.get_close_matches(fig.metric, metrics, n=3)
-            hint = f"did you mean {', '.join(near)}? " if near else ""
-            shown = ", ".join(metrics[:6]) + (", ..." if len(metrics) > 6 else "")
-            raise ScenarioError(spec.source, f"{fig.field}.metric", f"{fig.metric!r} is not a metric the runs record "
-                                f"({hint}they record {len(metrics)}: {shown})")
-
-
-def _draw_table(spec: Spec) -> dict[str, np.ndarray]:
-    """Draw name -> one value per sample, from one seeded generator, draws in file order."""
-    if not spec.samples:
-        return {}
-    rng = np.random.default_rng(np.random.SeedSequence(spec.mc_seed))
-    table = {d.name: d.sample(rng.random(spec.samples)) for d in spec.draws}
-    if spec.sorted_draws:
-        block = np.sort(np.column_stack([table[n] for n in spec.sorted_draws]), axis=1)
-        for j, n in enumerate(spec.sorted_draws):
-            table[n] = block[:, j]
-    return table
-
-
-def _run_values(spec: Spec, base: Scenario, point, sample, rep, draws) -> tuple[dict, dict]:
-    labels: dict = {}
-    if len(spec.scenarios) > 1:
-        labels["scenario"] = base.name
-    overrides: dict = {}   # key tuple -> (value, field)
-
-    def put(text, value, where):
-        for keys in concrete_paths(text, base, spec.source, where):
-            overrides[keys] = (copy.deepcopy(value), where)
-
-    for p, v in spec.fixed.items():
-        put(p, v, f"set.{p}")
-    for axis, i in zip(spec.axes, point):
-        x = axis.values[i]
-        labels[axis.name] = x
-        for s in axis.setters:
-            put(s.path, s.value(x, i), s.field)
-    if sample is not None:
-        labels["sample"] = sample
-        for d in spec.draws:
-            x = float(draws[d.name][sample])
-            labels[d.name] = x
-            for s in d.setters:
-                put(s.path, s.value(x), s.field)
-        for p, seed in spec.sample_seeds.items():
-            put(p, seed + sample, f"monte_carlo.seeds.{p}")
-    if rep is not None:
-        labels["replicate"] = rep
-        for p, seed in spec.replicate_seeds.items():
-            put(p, seed + rep, f"replicates.seeds.{p}")
-    return labels, overrides
-
-
-def _describe(labels: dict) -> str:
-    return ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in labels.items()) or "-"
-
-
-def _engine_error(spec: Spec, e: ScenarioError, overrides: dict, labels: dict, index: int,
-                  default_field: str) -> ScenarioError:
-    """The engine's error on a resolved run, as an error of the sweep file's field that
-    set the offending path."""
-    where = default_field
-    for keys, (_, origin) in overrides.items():
-        dotted = ".".join(keys)
-        if e.field == dotted or e.field.startswith(dotted + ".") or e.field.startswith(dotted + "["):
-            where = origin
-    return ScenarioError(spec.source, where, f"run {index} ({_describe(labels)}): {e.field}: {e.reason} "
-                         f"(scenario {Path(e.source).name})")
-
-
-def _resolve(spec: Spec, base: Scenario, overrides: dict, labels: dict, index: int) -> Scenario:
-    try:
-        return base.with_overrides({k: v for k, (v, _) in overrides.items()})
-    except ScenarioError as e:
-        raise _engine_error(spec, e, overrides, labels, index, "set") from None
-
-
-class _Previews:
-    """The extensions' preparation of a run as far as it is known before the run
-    (``cosim.preview``), asked once per scenario file, extension tables and instances
-    (names and FMUs): the hook's contract is that it does not read parameter values."""
-
-    def __init__(self, context: RunContext):
-        self.context = context
-        self._made: dict[str, Preparation] = {}
-
-    def get(self, scenario: Scenario) -> Preparation:
-        key = canonical([str(scenario.source), {n: str(i.fmu) for n, i in scenario.instances.items()},
-                         {k: v for k, v in scenario.raw.items() if k not in ("scenario", "instances")}])
-        if key not in self._made:
-            self._made[key] = preview(scenario, self.context)
-        return copy.deepcopy(self._made[key])
-
-
-def run_context(regime: str) -> RunContext:
-    """What a sweep says about each of its runs to the extensions' hooks: its regime
-    (``[sweep] regime``), the same when the matrix is planned and on the worker."""
-    return RunContext({"regime": regime})
-
-
-def _designed(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int,
-              prepared: Preparation) -> Scenario:
-    """The run with designed gains for every human whose design the sweep changes."""
-    if not spec.design_gains:
-        return scenario
-    touched: dict[str, str] = {}
-    for keys, (_, origin) in overrides.items():
-        if len(keys) == 4 and keys[0] == "instances" and keys[2] == "parameters" and keys[3] in gains.DEPENDS_ON:
-            inst = scenario.instances.get(keys[1])
-            if inst is not None and inst.fmu.stem == HUMAN_FMU:
-                touched.setdefault(keys[1], origin)
-    if not touched:
-        return scenario
-    if prepared.pending:
-        inst, origin = next(iter(touched.items()))
-        raise ScenarioError(spec.source, origin, f"run {index}: sets {inst}'s subject, but {scenario.name}'s "
-                            f"preparation, which the gains are designed from, is made only when it runs ("
-                            f"{prepared.pending}; sort exchangeable draws with monte_carlo.sorted)")
-    profiles = prepared.parameters
-    designed = {}
-    for name, origin in touched.items():
-        inst = scenario.instances[name]
-        own = inst.parameters
-        if own.get("passive") or profiles.get(name, {}).get("passive"):
-            continue
-        for k in gains.GAINS:
-            if ("instances", name, "parameters", k) in overrides:
-                raise ScenarioError(spec.source, overrides[("instances", name, "parameters", k)][1],
-                                    f"sets {name}.{k}, which design_gains = true designs; set design_gains = false "
-                                    "to give the gains yourself")
-        values = {k: start_values(inst.fmu, k) for k in gains.DEPENDS_ON}
-        values.update({k: v for k, v in profiles.get(name, {}).items() if k in gains.DEPENDS_ON})
-        values.update({k: v for k, v in own.items() if k in gains.DEPENDS_ON})
-        try:
-            K = gains.subject_gains(values)
-        except ValueError as e:
-            raise ScenarioError(spec.source, origin, f"run {index} ({_describe(labels)}): {name}: {e}") from None
-        designed.update({("instances", name, "parameters", k): v for k, v in K.items()})
-    return scenario.with_overrides(designed) if designed else scenario
-
-
-def _validate(spec: Spec, scenario: Scenario, overrides: dict, labels: dict, index: int,
-              parameters: dict | None) -> None:
-    """The engine's checks of a run, on the declared ports (no instance, no step), with
-    the prepared `parameters` when they are known before the run."""
-    try:
-        check_scenario(scenario, parameters)
-    except ScenarioError as e:
-        raise _engine_error(spec, e, overrides, labels, index, "axes") from None
-
-
-def _check_bounds(spec: Spec, base: Scenario) -> None:
-    """Each draw's bounds must be valid values themselves (the realized draws are
-    checked with their runs; a bound outside a parameter's range is an error even if no
-    draw reached it)."""
-    for d in spec.draws:
-        for bound in d.bounds_given:
-            x = getattr(d, bound)
-            overrides = {}
-            for s in d.setters:
-                for keys in concrete_paths(s.path, base, spec.source, s.field):
-                    overrides[keys] = (s.value(_rounded(x, d.round)), f"{d.field}.{bound}")
-            try:
-                scenario = base.with_overrides({k: v for k, (v, _) in overrides.items()})
-                check_scenario(scenario)
-            except ScenarioError as e:
-                raise ScenarioError(spec.source, f"{d.field}.{bound}", f"{x:g} gives {e.field}: {e.reason}") from None

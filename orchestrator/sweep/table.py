@@ -44,7 +44,7 @@ TAIL = ("sample", "replicate", "seed", "status", "error", "duration", "worker", 
 INTEGER_COLUMNS = ("run", "sample", "replicate")
 FLOAT_COLUMNS = ("duration",)
 STATUSES = ("ok", "error")
-KEY = re.compile(r"[0-9a-f]{24}")   # spec.run_key
+KEY = re.compile(r"[0-9a-f]{24}")   # plan.run_key
 RESUME_HINT = "move it away, or run without --resume"
 
 
