@@ -73,7 +73,7 @@ LQR_SPREAD_RTOL = 5e-14
 def test_the_lqr_solve_is_the_analytic_butterworth_design_within_the_libraries_spread(subject):
     """A triple integrator under Q = diag(w^6, 0, 0), R = 1 has the unit-input gains
     [w^3, 2 w^2, 2 w] (Butterworth, radius w); the FMU's K_p, K_v are those over the strength."""
-    from orchestrator.sweep import gains
+    from orchestrator.experiments import gains
     w = gains.pole_radius(**subject)
     s = subject.get("strength", gains.reference()["strength"])
     analytic = np.array([w**3 / s, 2 * w**2 / s, 2 * w])

@@ -11,7 +11,7 @@ import pytest
 from conftest import fmu_path
 from orchestrator.cli import main
 from orchestrator.cosim import FmuComponent, ScenarioError
-from orchestrator.sweep import gains
+from orchestrator.experiments import gains
 from orchestrator.sweep.plan import expand, run_key
 from orchestrator.sweep.spec import load_spec
 

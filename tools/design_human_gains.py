@@ -2,7 +2,7 @@
 """Design the human_hand tracking gains K = [K_p, K_v, K_a] of paper A eq. (1) by LQR
 on the error dynamics of eqs. (2)-(5), and write them into the FMU's variable table.
 
-The design is ``orchestrator.sweep.gains.design``, which a sweep also runs for every
+The design is ``orchestrator.experiments.gains.design``, which a sweep also runs for every
 subject it draws. Per axis the error state is E = [e, ed, edd] and the input is the jerk
 of the error (eq. (5): Ed = A E + B (u'/m + f_e'/m - t''')), a triple integrator. The
 weights put all state cost on the position error, Q = diag(omega^6, 0, 0), R = 1, so the
@@ -10,7 +10,7 @@ closed loop has Butterworth poles of radius omega: -omega and omega * (-1/2 +- j
 omega = 12 rad/s gives K_a = 2 omega = 24 1/s, a muscle activation time constant of
 42 ms, and a position bandwidth of the order of human pursuit tracking (about 2 Hz).
 The table holds the reference subject's gains (design_mass 4 kg, strength 1, visual
-delay 0.12 s: the FMU's defaults); ``orchestrator/sweep/gains.py`` says how mass,
+delay 0.12 s: the FMU's defaults); ``orchestrator/experiments/gains.py`` says how mass,
 weakness and delay change them.
 
 Usage: design_human_gains.py [--check]   (--check: fail if the table is out of date)
@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # also from a checkout that is not installed
-from orchestrator.sweep.gains import OMEGA, error_dynamics  # noqa: E402,F401  (the tests read both here)
-from orchestrator.sweep.gains import design as _design  # noqa: E402
+from orchestrator.experiments.gains import OMEGA, error_dynamics  # noqa: E402,F401  (the tests read both here)
+from orchestrator.experiments.gains import design as _design  # noqa: E402
 
 TABLE = Path(__file__).resolve().parent.parent / "fmus" / "human_hand" / "variables.toml"
 

@@ -20,17 +20,20 @@ engine. What a plug-in needs beyond running scenarios:
   scenario folder), ``native_library``, ``native_source``, ``NATIVE_LIBRARY`` and
   ``search_environment`` (the variables that point a worker at other folders);
 - user paths: ``file_problem`` and ``os_error_reason`` (an OS error as one line);
-- the extensions a scenario uses: ``active_extensions``.
+- the extensions a scenario uses: ``active_extensions``; every registered one:
+  ``registered_extensions`` (what a sweep asks of them before any scenario loads: their
+  context options' values, their metrics' roots); a design of parameters from others
+  that a sweep redoes for each run: ``ParameterDesign``.
 """
 from .backends import Backend, get_backend, register_backend
 from .component import Binding, Component, PortInfo
 from .errors import ComponentError, CosimError, NotFoundError, PathError, ScenarioError, UnknownPortError, escape
 from .execution import RunResult, prepare, record_list, require_simulation, run_scenario, save, summary
-from .extensions import Extension, Preparation, active_extensions, register_extension
+from .extensions import Extension, ParameterDesign, Preparation, active_extensions, register_extension
 from .fmu import FmuComponent, declared_ports, fmu_guid, start_values
 from .graph import System, build, check_scenario
 from .execution import configure, preview
-from .extensions import RunContext
+from .extensions import RunContext, registered_extensions
 from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .paths import NATIVE_LIBRARY, fmu_dir, native_library, native_source, scenario_dir, search_environment
@@ -56,3 +59,4 @@ __all__ = [
     "scenario_path", "search_environment", "split_port_ref", "start_values", "summary", "write_csv", "write_json",
 ]
 __all__ += ["RunContext", "configure", "preview"]  # a run's context for the extensions' hooks
+__all__ += ["ParameterDesign", "registered_extensions"]  # what a sweep asks of the extensions

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from .registry import Registry
 
@@ -55,12 +55,45 @@ class RunContext:
 NO_CONTEXT = RunContext()
 
 
+def _never(parameters: dict) -> bool:
+    return False
+
+
+@dataclass(frozen=True)
+class ParameterDesign:
+    """Parameters of an FMU's instances that an extension designs from others of their
+    parameters (paper A: a human's tracking gains from its mass, strength and delay). A
+    sweep that sets some of the `inputs` of an instance designs its `outputs` for that run
+    (``[sweep] design_gains``)."""
+    fmu: str                                # the FMU's name (its file's stem)
+    inputs: tuple[str, ...]                 # the parameters the design reads
+    outputs: tuple[str, ...]                # the parameters it designs
+    design: Callable[[dict], dict]          # {input: value} -> {output: value}; ValueError: no design
+    skip: Callable[[dict], bool] = _never   # an instance's parameters -> True: it is not designed
+
+
 class Extension:
     """Base of an extension. Every hook has a no-op default, and the engine calls every
     hook of every extension directly (a plug-in's extension subclasses this): a plug-in
     overrides only the hooks it needs."""
 
     tables: tuple[str, ...] = ()
+
+    def context_values(self) -> dict[str, tuple]:
+        """The values of the run-context options the extension reads, per option, the
+        first the default: what a sweep file may set for its runs (``[sweep] regime``).
+        None by default."""
+        return {}
+
+    def metric_roots(self) -> tuple[str, ...]:
+        """The top-level names of what ``evaluate`` returns (a sweep's table has a column
+        per leaf under them, so its axes may not take these names). None by default."""
+        return ()
+
+    def designs(self) -> tuple[ParameterDesign, ...]:
+        """Parameters the extension designs from others (``ParameterDesign``). None by
+        default."""
+        return ()
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         """Options the extension adds to every command that loads a scenario
@@ -134,6 +167,11 @@ def owners() -> dict[str, tuple[str, Extension]]:
         for table in ext.tables:
             out[table] = (name, ext)
     return out
+
+
+def registered_extensions() -> list[Extension]:
+    """Every registered extension, in registry order."""
+    return list(EXTENSIONS.all().values())
 
 
 def active_extensions(scenario: "Scenario") -> list[Extension]:

@@ -9,14 +9,30 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cosim import CosimError, Extension, Preparation, RunContext, RunResult, Scenario, Trace
-from . import experiment, tables
+from ..cosim import CosimError, Extension, ParameterDesign, Preparation, RunContext, RunResult, Scenario, Trace
+from . import experiment, gains, tables
 from .figures import run_figure
+from .regimes import REGIME_NAMES
 from .subjects import subject_groups, subjects_file
+
+HUMAN_FMU = "human_hand"
+# A human's tracking gains of paper A eq. (1), designed by LQR from its mass, strength and
+# visual delay (``gains``); a passive human tracks nothing and keeps them.
+HUMAN_GAINS = ParameterDesign(HUMAN_FMU, gains.DEPENDS_ON, gains.GAINS, gains.subject_gains,
+                              lambda parameters: bool(parameters.get("passive")))
 
 
 class PaperExperiments(Extension):
     tables = ("subjects", "arms", "metrics")
+
+    def context_values(self) -> dict[str, tuple]:
+        return {"regime": REGIME_NAMES}  # a context's variant is an object: no file names it
+
+    def metric_roots(self) -> tuple[str, ...]:
+        return ("mean", "arms")  # experiment.compute_metrics
+
+    def designs(self) -> tuple[ParameterDesign, ...]:
+        return (HUMAN_GAINS,)
 
     def parse(self, raw_tables, scenario: Scenario):
         return tables.parse(raw_tables, scenario)

@@ -35,9 +35,9 @@ class RunSpec:
     labels: dict                        # axis and draw name -> value, sample, replicate
     raw: dict = field(repr=False)       # the resolved scenario table (what the key hashes)
     source: Path = field(repr=False)    # the scenario file (on the client)
-    regime: str = "nominal"
-    record: bool = False
-    guids: dict = field(repr=False, default_factory=dict)
+    regime: str                         # the sweep's (spec.Spec.regime), for the run's context
+    record: bool
+    guids: dict = field(repr=False)
 
 
 @dataclass

@@ -6,10 +6,11 @@ Schema (every key is checked; an unknown key is an error)::
 
     [sweep]         name (default: the file's stem), description, scenario (a scenario
                     file or name, or a list of them: then "scenario" is the first axis),
-                    regime ("nominal" | "paper": the runs' context, ``run_context``, which
-                    paper A's extension reads; orchestrator.experiments.regimes),
-                    design_gains (true: a subject whose mass, strength or visual delay
-                    the sweep sets gets its own LQR gains, ``gains``), record (false |
+                    regime (the runs' context, ``plan.run_context``: one of the values
+                    the registered extensions read, ``Extension.context_values``, the
+                    first by default), design_gains (true: the parameters an extension
+                    designs from others the sweep sets, ``Extension.designs``, are
+                    designed for each run, e.g. a drawn human's gains; ``design``), record (false |
                     true | [run indices]: write those runs' traces)
     [set]           PATH = value for every run (PATH as for ``exo-cosim run --set``)
     [[axes]]        name, values = [...], and what each value sets: path = PATH (the
@@ -53,13 +54,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim import ScenarioError, Table, load_toml, scenario_path
+from ..cosim import ScenarioError, Table, load_toml, registered_extensions, scenario_path
 from .paths import check_path
 
-REGIMES = ("nominal", "paper")
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "sd"), "lognormal": ("median", "sigma")}
 COLUMNS = ("run", "key", "scenario", "sample", "replicate", "seed", "status", "error", "duration", "worker", "finished")
-METRIC_ROOTS = ("mean", "arms")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # The largest matrix, and the most values of one axis (docs/sweeps.md, "Limits"). On this
 # machine the matrix takes ~2 ms and ~9 kB a run to expand and check (20,000 runs: ~45 s
@@ -185,7 +184,7 @@ def load_spec(path: str | Path) -> Spec:
     scenarios = tuple(_scenario_path(path, n, head.field("scenario")) for n in names)
     if len(set(scenarios)) != len(scenarios):
         raise head.error("scenario", "names a scenario twice")
-    regime = head.string("regime", default="nominal", choices=REGIMES)
+    regime = _context_option(head, "regime")
     design_gains = head.value.get("design_gains", True)
     if not isinstance(design_gains, bool):
         raise head.error("design_gains", f"must be true or false, got {design_gains!r}")
@@ -276,10 +275,28 @@ def _scenario_path(spec_file: Path, text: str, where: str) -> Path:
     return found.resolve()
 
 
+def _context_option(head: Table, option: str) -> str:
+    """A run-context option of every run: one of the values the registered extensions read
+    (``Extension.context_values``), the first by default; "" if none reads it."""
+    values = tuple(dict.fromkeys(v for ext in registered_extensions() for v in ext.context_values().get(option, ())))
+    if not values:
+        if option in head:
+            raise head.error(option, "no registered extension reads this option of a run's context")
+        return ""
+    return head.string(option, default=values[0], choices=values)
+
+
+def reserved_names() -> tuple[str, ...]:
+    """The table's own columns and the roots of its metric columns (``Extension.metric_roots``):
+    names an axis or draw may not take."""
+    return tuple(dict.fromkeys([*COLUMNS, *(r for ext in registered_extensions() for r in ext.metric_roots())]))
+
+
 def _name(table: Table, key: str, name: str, seen: set) -> str:
-    if not _NAME.match(name) or name in COLUMNS or name in METRIC_ROOTS:
+    reserved = reserved_names()
+    if not _NAME.match(name) or name in reserved:
         raise table.error(key, f"{name!r} must be an identifier and not one of the table's own columns "
-                          f"({', '.join(COLUMNS + METRIC_ROOTS)})")
+                          f"({', '.join(reserved)})")
     if name in seen:
         raise table.error(key, f"the name {name!r} is taken by another axis or draw")
     seen.add(name)
@@ -361,9 +378,10 @@ def _linear(t: Table, key: str, spec) -> tuple:
 
 
 def _draw(t: Table, name: str, seen: set) -> Draw:
-    if not _NAME.match(name) or name in COLUMNS or name in METRIC_ROOTS or name in seen:
+    reserved = reserved_names()
+    if not _NAME.match(name) or name in reserved or name in seen:
         raise ScenarioError(t.source, t.where, f"the draw name {name!r} must be a new identifier, not one of "
-                            f"{', '.join(COLUMNS + METRIC_ROOTS)} or another axis or draw")
+                            f"{', '.join(reserved)} or another axis or draw")
     seen.add(name)
     dist = t.string("distribution", choices=tuple(DISTRIBUTIONS))
     own = DISTRIBUTIONS[dist]

@@ -24,7 +24,8 @@ its closed loop on a mass m is  lambda^3 + K_a lambda^2 + s K_v lambda + s K_p: 
 design's unit-input gains k are realized by K_p = k_0 / s, K_v = k_1 / s, K_a = k_2.
 
 ``tools/design_human_gains.py`` writes the reference gains into the FMU's table; a sweep
-designs the gains of every subject it draws (``orchestrator.sweep.design``).
+designs the gains of every subject it draws, through the extension's ``designs`` hook
+(``orchestrator.sweep.design``).
 """
 from __future__ import annotations
 
