@@ -56,3 +56,51 @@ def _literals(path: Path) -> set[str]:
 def test_no_sweep_source_holds_a_papers_name(name):
     holders = [p.name for p in sorted(SWEEP.glob("*.py")) if name in _literals(p)]
     assert holders == [], f"{name!r} is a string of {holders}: it belongs to the experiments"
+
+
+MAPPED = """
+[sweep]
+scenario = "EX2"
+[set]
+"scenario.stop_time" = 0.5
+[[axes]]
+name = "d"
+values = [0, 7, 30]
+"""
+
+
+def _sweep(tmp_path, text: str) -> Path:
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_a_named_map_sets_what_its_linear_entries_would(tmp_path):
+    from orchestrator.experiments.experiment import paper_data
+    lines = paper_data()["profile_maps"]["fim_deficit"]
+    by_hand = MAPPED + "[axes.linear]\n" + "".join(
+        f'"instances.human_*.parameters.{p}" = {{ base = {b!r}, slope = {s!r}'
+        + (f', round = {lines["round"][p]!r} }}\n' if p in lines.get("round", {}) else " }\n")
+        for p, (b, s) in lines["linear"].items())
+    mapped = expand(load_spec(_sweep(tmp_path, MAPPED + 'map = { "instances.human_*" = "fim_deficit" }\n')),
+                    revision="test")
+    written = expand(load_spec(_sweep(tmp_path, by_hand)), revision="test")
+    assert [r.raw for r in mapped.runs] == [r.raw for r in written.runs]
+    assert [r.key for r in mapped.runs] == [r.key for r in written.runs]
+    human = mapped.runs[1].raw["instances"]["human_b"]["parameters"]  # d = 7
+    assert human["visual_delay"] == 0.145 and human["strength"] == pytest.approx(0.79, rel=1e-12)
+
+
+@pytest.mark.parametrize("entry, field, message", [
+    ('map = { "instances.human_*" = "no_such_map" }', 'axes[0].map.instances.human_*',
+     "'no_such_map' is not a map of a registered extension (maps: fim_deficit)"),
+    ('map = { "instances.human_a.parameters" = "fim_deficit" }', "axes[0].map.instances.human_a.parameters",
+     "must name instances (instances.NAME, NAME may be a glob)"),
+    ('map = { "instances.human_*" = "fim_deficit" }\nlinear = { "instances.human_*.parameters.strength" = [1.0, -0.01] }',
+     "axes[0].path", "sets a path twice: instances.human_*.parameters.strength"),
+])
+def test_a_map_that_cannot_apply_is_an_error_of_its_field(tmp_path, entry, field, message):
+    from orchestrator.cosim import ScenarioError
+    with pytest.raises(ScenarioError) as e:
+        load_spec(_sweep(tmp_path, MAPPED + entry + "\n"))
+    assert e.value.field == field and message in e.value.reason

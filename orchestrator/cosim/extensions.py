@@ -90,6 +90,13 @@ class Extension:
         per leaf under them, so its axes may not take these names). None by default."""
         return ()
 
+    def parameter_maps(self) -> dict[str, dict[str, tuple]]:
+        """Named linear maps of one number onto an instance's parameters, name ->
+        {parameter: (base, slope, round)} (base + slope * x, to a multiple of round unless
+        it is None): what a sweep's axis or draw sets by name (``map``; paper A: a subject's
+        FIM deficit onto the human's parameters). None by default."""
+        return {}
+
     def designs(self) -> tuple[ParameterDesign, ...]:
         """Parameters the extension designs from others (``ParameterDesign``). None by
         default."""

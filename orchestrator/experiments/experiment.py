@@ -12,6 +12,7 @@ from pathlib import Path
 from ..cosim import (Preparation, RunContext, RunResult, Scenario, ScenarioError, Trace, load_toml,
                      require_simulation, run_scenario)
 from . import metrics
+from .profiles import profile_map
 from .regimes import NOMINAL, Regime, named
 from .subjects import assign_roles, group_pair, load_subjects
 from .tables import ExperimentTables
@@ -30,22 +31,6 @@ def paper_data(name: str = "paper_a") -> dict:
 
 
 # ---------------------------------------------------------------------- variants
-def _profile_map(spec: dict):
-    """A profile map of data/paper_a.toml as a function of one human_hand profile."""
-    def apply(profile: dict) -> dict:
-        p = dict(profile)
-        p.update(spec.get("set", {}))
-        if "deficit_from" in spec:
-            src = spec["deficit_from"]
-            d = (p[src["parameter"]] - src["base"]) / src["slope"]
-            for name, (base, slope) in spec["linear"].items():
-                p[name] = base + slope * d
-            for name, low in spec.get("floor", {}).items():
-                p[name] = max(low, p[name])
-        return p
-    return apply
-
-
 @dataclass(frozen=True)
 class Variant:
     """A sensitivity variant: parameter overrides for every instance of an FMU, a map of
@@ -81,7 +66,7 @@ class Variant:
         data = data or paper_data()
         maps = data.get("profile_maps", {})
         return [cls(v["name"], v["description"], v.get("fmu_parameters", {}),
-                    _profile_map(maps[v["profile_map"]]) if "profile_map" in v else None, v.get("only_if"),
+                    profile_map(maps[v["profile_map"]], maps) if "profile_map" in v else None, v.get("only_if"),
                     v.get("fmu_scale", {}), v.get("flip_target_seeds", False), v.get("flip_theta0", False))
                 for v in data["variants"]]
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..cosim import CosimError, Extension, ParameterDesign, Preparation, RunContext, RunResult, Scenario, Trace
 from . import experiment, gains, tables
 from .figures import run_figure
+from .profiles import deficit_maps
 from .regimes import REGIME_NAMES
 from .subjects import subject_groups, subjects_file
 
@@ -30,6 +31,9 @@ class PaperExperiments(Extension):
 
     def metric_roots(self) -> tuple[str, ...]:
         return ("mean", "arms")  # experiment.compute_metrics
+
+    def parameter_maps(self) -> dict[str, dict[str, tuple]]:
+        return deficit_maps(experiment.paper_data().get("profile_maps", {}))  # the FIM-deficit map
 
     def designs(self) -> tuple[ParameterDesign, ...]:
         return (HUMAN_GAINS,)

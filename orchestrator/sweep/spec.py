@@ -16,13 +16,15 @@ Schema (every key is checked; an unknown key is an error)::
     [[axes]]        name, values = [...], and what each value sets: path = PATH (the
                     value itself), zip.PATH = [one value per axis value], or
                     linear.PATH = [base, slope] | {base, slope, round} (base + slope *
-                    value, elementwise for list bases; round: to a multiple of it).
+                    value, elementwise for list bases; round: to a multiple of it), or
+                    map."instances.NAME" = MAP (an extension's named linear map of the
+                    value onto those instances' parameters, ``Extension.parameter_maps``).
                     Axes combine as a product, in file order (the last varies fastest)
     [monte_carlo]   samples, seed, sorted = [draw names] (sorted ascending in every
                     sample: exchangeable subjects, the first named gets the smallest)
     [monte_carlo.draws.NAME]  distribution = "uniform" (lo, hi) | "normal" (mean, sd)
                     | "lognormal" (median, sigma: of log x), truncated to [lo, hi] when
-                    given; round; and path = PATH or linear.PATH as for an axis
+                    given; round; and path = PATH, linear.PATH or map as for an axis
     [monte_carlo.seeds]   PATH = base: sample i sets base + i
     [replicates]    count, and [replicates.seeds] PATH = base: replicate k sets base + k
     [[figures]]     metric (a column, e.g. "mean.L2_e"), x (an axis or draw), lines (a
@@ -304,7 +306,7 @@ def _name(table: Table, key: str, name: str, seen: set) -> str:
 
 
 def _axis(t: Table, seen: set) -> Axis:
-    t.only("name", "values", "path", "zip", "linear")
+    t.only("name", "values", "path", "zip", "linear", "map")
     name = _name(t, "name", t.string("name"), seen)
     values = t.value.get("values")
     if isinstance(values, list) and len(values) > MAX_AXIS_VALUES:  # before any check that visits them
@@ -321,7 +323,7 @@ def _axis(t: Table, seen: set) -> Axis:
         raise t.error("values", f"repeats a value: {values!r}")
     setters = _setters(t, len(values), numeric=kinds == {float})
     if not setters:
-        raise t.error("values", "the axis sets nothing: give path, zip or linear")
+        raise t.error("values", "the axis sets nothing: give path, zip, linear or map")
     return Axis(name, tuple(values), setters, t.where)
 
 
@@ -334,7 +336,7 @@ def _setters(t: Table, count: int | None, *, numeric: bool) -> tuple[Setter, ...
     if "zip" in t:
         z = t.table("zip")
         if count is None:
-            raise t.error("zip", "a draw sets its paths with path or linear")
+            raise t.error("zip", "a draw sets its paths with path, linear or map")
         for p, vals in z.value.items():
             check_path(z, p)
             if not (isinstance(vals, list) and len(vals) == count):
@@ -347,6 +349,10 @@ def _setters(t: Table, count: int | None, *, numeric: bool) -> tuple[Setter, ...
         for p, spec in lin.value.items():
             check_path(lin, p)
             out.append(Setter(p, lin.field(p), "linear", _linear(lin, p, spec)))
+    if "map" in t:
+        if not numeric:
+            raise t.error("map", "needs numeric values")
+        out += _mapped(t.table("map"))
     paths = [s.path for s in out]
     if len(set(paths)) != len(paths):
         raise t.error("path", f"sets a path twice: {sorted(p for p in paths if paths.count(p) > 1)[0]}")
@@ -377,6 +383,26 @@ def _linear(t: Table, key: str, spec) -> tuple:
     return float(base), float(slope), step
 
 
+def _mapped(t: Table) -> list[Setter]:
+    """The setters of ``map``: one linear setter per parameter of the named map, for each
+    instance path (``instances.NAME``, NAME a glob)."""
+    maps = {}
+    for ext in registered_extensions():
+        maps.update(ext.parameter_maps())
+    out = []
+    for prefix, name in t.value.items():
+        parts = prefix.split(".")
+        if len(parts) != 2 or parts[0] != "instances":
+            raise t.error(prefix, f"{prefix!r} must name instances (instances.NAME, NAME may be a glob)")
+        check_path(t, prefix)
+        if not isinstance(name, str) or name not in maps:
+            raise t.error(prefix, f"{name!r} is not a map of a registered extension (maps: "
+                          f"{', '.join(maps) or 'none'})")
+        out += [Setter(f"{prefix}.parameters.{parameter}", t.field(prefix), "linear",
+                       (float(base), float(slope), step)) for parameter, (base, slope, step) in maps[name].items()]
+    return out
+
+
 def _draw(t: Table, name: str, seen: set) -> Draw:
     reserved = reserved_names()
     if not _NAME.match(name) or name in reserved or name in seen:
@@ -385,7 +411,7 @@ def _draw(t: Table, name: str, seen: set) -> Draw:
     seen.add(name)
     dist = t.string("distribution", choices=tuple(DISTRIBUTIONS))
     own = DISTRIBUTIONS[dist]
-    t.only("distribution", *own, *(k for k in ("lo", "hi") if k not in own), "round", "path", "linear")
+    t.only("distribution", *own, *(k for k in ("lo", "hi") if k not in own), "round", "path", "linear", "map")
     params = {k: t.number(k) for k in own}
     if dist == "uniform":
         lo, hi = params["lo"], params["hi"]
@@ -403,7 +429,7 @@ def _draw(t: Table, name: str, seen: set) -> Draw:
     step = t.number("round", positive=True) if "round" in t else None
     setters = _setters(t, None, numeric=True)
     if not setters:
-        raise t.error("path", "the draw sets nothing: give path or linear")
+        raise t.error("path", "the draw sets nothing: give path, linear or map")
     return Draw(name, dist, params, lo, hi, step, setters, t.where, tuple(b for b in ("lo", "hi") if b in t))
 
 
