@@ -10,8 +10,8 @@ Schema (every key is checked; an unknown key is an error)::
                     the registered extensions read, ``Extension.context_values``, the
                     first by default), design_gains (true: the parameters an extension
                     designs from others the sweep sets, ``Extension.designs``, are
-                    designed for each run, e.g. a drawn human's gains; ``design``), record (false |
-                    true | [run indices]: write those runs' traces)
+                    designed for each run, e.g. a drawn human's gains; ``design``),
+                    record (false | true | [run indices]: write those runs' traces)
     [set]           PATH = value for every run (PATH as for ``exo-cosim run --set``)
     [[axes]]        name, values = [...], and what each value sets: path = PATH (the
                     value itself), zip.PATH = [one value per axis value], or
