@@ -35,7 +35,7 @@ folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test test-latest lock fmus bench venv sysdeps ctests testlibs lint clean print-variants
+.PHONY: run test test-latest lock fmus bench venv sysdeps browserdeps ctests testlibs lint clean print-variants
 
 # ---------------------------------------------------------------- environment
 # Two Python environments from one lock (uv.lock, made by uv from pyproject.toml):
@@ -74,6 +74,15 @@ sysdeps:
 	test -z "$$missing" && exit 0; missing="$${missing# }"; \
 	$(call APT_INSTALL,$$missing)
 
+# the browser the tests of `exo-cosim view` drive headless (tests/test_view_browser.py);
+# the test set only: `make run` never opens a page
+browserdeps:
+	@missing=; \
+	command -v chromium >/dev/null || missing="$$missing chromium"; \
+	command -v chromedriver >/dev/null || missing="$$missing chromium-driver"; \
+	test -z "$$missing" && exit 0; missing="$${missing# }"; \
+	$(call APT_INSTALL,$$missing)
+
 $(UV): requirements/uv.txt | sysdeps
 	@echo "installing uv, the lock tool (requirements/uv.txt)"
 	test -x $(UV_VENV)/bin/python || $(PYTHON) -m venv $(UV_VENV)
@@ -94,14 +103,14 @@ $(RUN_STAMP): pyproject.toml uv.lock | $(UV)
 	$(LINK_FMI_HEADERS)
 	touch $@
 
-$(TEST_STAMP): pyproject.toml uv.lock | $(UV)
+$(TEST_STAMP): pyproject.toml uv.lock | $(UV) browserdeps
 	@echo "installing the test environment into $(VENV) from uv.lock"
 	$(UV_SYNC) --locked --group test
 	$(LINK_FMI_HEADERS)
 	touch $@ $(RUN_STAMP)
 else
 # DEPS=latest: the newest versions the ranges in pyproject.toml allow, ignoring the lock
-$(RUN_STAMP) $(TEST_STAMP): pyproject.toml | $(UV)
+$(RUN_STAMP) $(TEST_STAMP): pyproject.toml | $(UV) browserdeps
 	@echo "installing the newest versions into $(VENV), ignoring uv.lock"
 	test -x $(PY) || $(UV) venv --python $(PYTHON) $(VENV)
 	$(UV) pip install --python $(PY) --upgrade -e . --group test

@@ -30,7 +30,7 @@ ARCHITECTURE = ROOT / "docs" / "architecture.md"
 # the packages of the "who imports whom" table: folder, and the folder its module names start from
 PACKAGE_SOURCES = [(ROOT / "orchestrator", ROOT), (BRIDGE, ROOT),
                    (ROOT / "fmus" / "common" / "fmugen", ROOT / "fmus" / "common")]
-PLUGINS = ("orchestrator.experiments", "orchestrator.sweep", "hw_bridge")
+PLUGINS = ("orchestrator.experiments", "orchestrator.sweep", "orchestrator.view", "hw_bridge")
 
 
 def _type_checking_nodes(tree: ast.AST) -> set[int]:
