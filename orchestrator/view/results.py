@@ -261,7 +261,7 @@ def _markdown_tables(text: str):
             while i < len(lines) and lines[i].startswith("|"):
                 block.append(lines[i])
                 i += 1
-            yield _comparison(" / ".join(headings[k] for k in sorted(headings) if k > 1), block)
+            yield _comparison(" / ".join(headings[k] for k in sorted(headings)), block)
             continue
         i += 1
 
@@ -279,7 +279,7 @@ def _comparison(title: str, block: list[str]) -> Comparison | None:
     labels = [k for k, h in enumerate(header) if k not in used and not _numeric_column(body, k)]
     columns = [header[k] for k in labels]
     for quantity, *_ in pairs:
-        columns += [f"{quantity}: ours", f"{quantity}: paper", f"{quantity}: ours / paper"]
+        columns += [f"{quantity}: {what}" if quantity else what for what in ("ours", "paper", "ours / paper")]
     rows = []
     for cells in body:
         row = [cells[k] if k < len(cells) else "" for k in labels]
@@ -307,8 +307,8 @@ def _pairs(header: list[str]) -> list[tuple[str, int, int | None]]:
             ours = NAMED_PAIRS.get(h)
             candidates = [ours] if ours else [rest, f"this run {rest}".strip()]
             match = next((header.index(c) for c in candidates if c and c in header), None)
-            if match is not None:
-                out.append((header[match] if rest.startswith(("[", "(")) or not rest else rest, match, k))
+            if match is not None:   # named after our column, or "[s]" for a "this run [s]" beside "paper [s]"
+                out.append((header[match] if ours else rest, match, k))
     return out
 
 
