@@ -215,10 +215,12 @@ class SweepView:
         columns = [TableColumn(field="run", title="run", width=50)]
         columns += [TableColumn(field=n, title=n) for n in sweep.labels]
         columns += [TableColumn(field="status", title="status", width=60)]
-        columns += [TableColumn(field=n, title=n, formatter=number) for n in sweep.metrics]
+        metrics = sorted(sweep.metrics, key=lambda m: not m.startswith("mean."))  # the means first
+        columns += [TableColumn(field=n, title=n, formatter=number, width=130) for n in metrics]
         columns += [TableColumn(field="error", title="error", width=300)]
-        self.table = DataTable(source=self.source, view=self.view, columns=columns, width=1300, height=360,
-                               name=f"sweep-table:{sweep.name}", selectable=True, index_position=None)
+        self.table = DataTable(source=self.source, view=self.view, columns=columns, width=1300, height=300,
+                               name=f"sweep-table:{sweep.name}", selectable=True, index_position=None,
+                               autosize_mode="none")
         self.count = Div(text=self._count_text(len(sweep.rows)), name=f"sweep-count:{sweep.name}")
         self.filters = [MultiChoice(title=n, options=sorted(set(data[f"text:{n}"]), key=_order), value=[],
                                     name=f"filter:{n}", width=220) for n in filtered]
