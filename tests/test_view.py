@@ -4,6 +4,7 @@ the reproduce tables against the report the experiments write, and bad input as 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -141,3 +142,70 @@ def test_bad_input_is_one_line_on_the_terminal_and_on_the_page(tmp_path, one_run
     for (path, why), line in zip(cases.values(), errors):
         assert line.startswith(f"exo-cosim: error: {path}") and why in line, line
         assert json.dumps(why)[1:-1] in html or why in html   # the page's error line (JSON-escaped in the doc)
+
+
+# ---------------------------------------------------------------------- a run's page, in Python
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory) -> Path:
+    """3 s of EX2: 3001 rows, more than the 2 x 1200 points a line sends undecimated."""
+    out = tmp_path_factory.mktemp("view_long") / "EX2"
+    subprocess.run([*EXO, "run", "EX2", "--set", "scenario.stop_time=3", "--out", str(out), "--no-progress"],
+                   check=True, capture_output=True)
+    return out
+
+
+def served_document(paths, signals):
+    from bokeh.document import Document
+
+    from orchestrator.view.page import build
+    doc, said = Document(), []
+    build(doc, [open_result(p) for p in paths], live=True, report=said.append, signals=signals)
+    return doc, said
+
+
+def test_a_zoom_sends_the_window_again_at_full_rate_and_the_whole_run_decimated(long_run):
+    from bokeh.events import RangesUpdate
+    doc, said = served_document([long_run], ["arm_a.x[1]"])
+    [plot] = doc.get_model_by_name("plots").children
+    [line] = [r for r in plot.renderers if r.name == "line:0:arm_a.x[1]"]
+    whole = line.data_source.data
+    assert 2 * 1000 < len(whole["time"]) <= 2 * decimate.PIXELS + 2     # decimated over the whole run
+    assert whole["time"][0] == 0.0 and whole["time"][-1] == pytest.approx(3.0)
+    plot._trigger_event(RangesUpdate(plot, x0=1.0, x1=1.5, y0=0, y1=1))
+    part = line.data_source.data
+    full = open_result(long_run).signals(["time", "arm_a.x[1]"])
+    inside = (full["time"] >= 1.0 - 1.5e-3) & (full["time"] <= 1.5 + 1.5e-3)
+    np.testing.assert_array_equal(part["time"], full["time"][inside])    # 503 samples: all of them
+    np.testing.assert_array_equal(part["value"], full["arm_a.x[1]"][inside])
+    assert said == []
+
+
+def test_a_runs_events_are_marked_on_its_time_axis(long_run, tmp_path):
+    run = tmp_path / "with_events"
+    shutil.copytree(long_run, run)
+    header = (run / "results.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(run / "results.csv", delimiter=",", skiprows=1)
+    flag = header.index("ctrl_a.violation")
+    data[:, flag] = (data[:, 0] > 1.9495) & (data[:, 0] < 2.0505)   # the barrier violated from t = 1.950 s
+    np.savetxt(run / "results.csv", data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    (run / "events.json").write_text(json.dumps({"events": [
+        {"cycle": 1200, "time": 1.2, "kind": "heartbeat", "detail": "drive 2 silent", "trip": True, "arm": "arm_a"}]}))
+    events = open_result(run).events()
+    assert [(e.time, e.kind) for e in events] == [(1.2, "heartbeat (trip)"), (pytest.approx(1.95), "violation")]
+    doc, _ = served_document([run], ["arm_a.x[1]"])
+    [plot] = doc.get_model_by_name("plots").children
+    from bokeh.models import Span
+    spans = [m for m in plot.center if isinstance(m, Span)]
+    assert sorted(s.location for s in spans) == [1.2, pytest.approx(1.95)]
+    assert "heartbeat (trip) arm_a drive 2 silent" in doc.get_model_by_name("meta:with_events").text
+
+
+def test_without_paths_view_shows_every_result_in_results_and_one_level_below(tmp_path, one_run):
+    from orchestrator.view.results import found_under
+    shutil.copytree(one_run, tmp_path / "EX2")
+    shutil.copytree(one_run, tmp_path / "sweeps" / "s" / "runs" / "00000")   # a sweep's kept run is not listed
+    (tmp_path / "sweeps" / "s" / "runs.parquet").write_bytes(b"")
+    (tmp_path / "notes").mkdir()
+    assert found_under(tmp_path) == [tmp_path / "EX2", tmp_path / "sweeps" / "s"]
+    with pytest.raises(ResultError, match="holds no run, sweep or reproduce folder"):
+        found_under(tmp_path / "notes")

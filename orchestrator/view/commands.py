@@ -20,8 +20,9 @@ class View(Command):
                    "at a free port; --static writes the page as one HTML file instead.")
 
     def add_arguments(self, parser):
-        parser.add_argument("paths", nargs="*", type=Path, default=[Path("results")], metavar="PATH",
-                            help="run folders (overlaid), sweep folders, reproduce folders (default: results)")
+        parser.add_argument("paths", nargs="*", type=Path, metavar="PATH",
+                            help="run folders (overlaid), sweep folders, reproduce folders (default: every one in "
+                            "results/ and its subfolders)")
         parser.add_argument("--signal", action="append", default=[], metavar="NAME",
                             help="a signal to show at first (repeatable; default: the first recorded)")
         parser.add_argument("--static", type=Path, metavar="OUT.html",
@@ -30,9 +31,9 @@ class View(Command):
 
     def run(self, args):
         from ..cosim import escape, output_file
-        from .results import ResultError, Run, open_result
+        from .results import ResultError, Run, found_under, open_result
         results = []
-        for path in args.paths:
+        for path in args.paths or found_under(Path("results")):
             try:
                 result = open_result(path)
                 if isinstance(result, Run):  # what the first page needs, in one pass: a bad file is refused now

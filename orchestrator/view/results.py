@@ -348,6 +348,20 @@ def open_result(path: Path):
                       "(reproduce) in it")
 
 
+def is_result(path: Path) -> bool:
+    return any((path / name).is_file() for name in (RESULTS, sweep_table.TABLE, REPORT))
+
+
+def found_under(folder: Path) -> list[Path]:
+    """The results in `folder` and one level further (``results/EX2``,
+    ``results/sweeps/NAME``), for a ``view`` without paths; a ResultError if none."""
+    found = [p for p in sorted(Path(folder).glob("*")) if p.is_dir() and is_result(p)]
+    found += [p for p in sorted(Path(folder).glob("*/*")) if p.is_dir() and is_result(p) and not is_result(p.parent)]
+    if not found:
+        raise ResultError(folder, "holds no run, sweep or reproduce folder: name the results to show")
+    return found
+
+
 def _flat(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
