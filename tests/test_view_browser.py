@@ -201,6 +201,9 @@ def test_the_static_page_opens_with_no_network(results, browser, folder):
         choose(browser, 0, "ctrl_a.tau", "ctrl_a.tau[1]")  # every signal is in the file: the choice shows it
         assert wait_for(lambda: browser.execute_script(PLOTS)[0][1] == [
             "a: arm_a.x[1]", "b: arm_a.x[1]", "a: ctrl_a.tau[1]", "b: ctrl_a.tau[1]"])
+        [run_b] = [c for c in browser.execute_script(FIND, "label") if c.text == "b"]   # run b's box, unticked
+        run_b.click()
+        assert wait_for(lambda: browser.execute_script(PLOTS)[0][1] == ["a: arm_a.x[1]", "a: ctrl_a.tau[1]"])
         fetched = browser.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
         assert all(n.startswith(("file:", "data:", "blob:")) for n in fetched), fetched
         browser.save_screenshot(str(folder / "static.png"))

@@ -169,12 +169,18 @@ class RunsView:
         """No server: the choice of signals shows and hides the lines the file holds."""
         lines = [r for f in self.plots.children for r in f.renderers if (r.name or "").startswith("line:")]
         f = self.plots.children[0]
-        self.choice.js_on_change("value", CustomJS(args={"lines": lines, "plot": f, "legend": f.legend[0]}, code="""
-            const chosen = new Set(cb_obj.value);
-            for (const r of lines) r.visible = chosen.has(r.name.split(':').slice(2).join(':'));
+        toggle = CustomJS(args={"lines": lines, "plot": f, "legend": f.legend[0], "choice": self.choice,
+                                "shown": self.shown}, code="""
+            const chosen = new Set(choice.value), runs = new Set(shown.active.map(String));
+            for (const r of lines) {   // a line's name is line:RUN:SIGNAL
+                const [, run, ...signal] = r.name.split(':');
+                r.visible = runs.has(run) && chosen.has(signal.join(':'));
+            }
             for (const item of legend.items) item.visible = item.renderers.some(r => r.visible);
-            plot.title.text = cb_obj.value.join(', ').slice(0, 120) || 'no signal chosen';
-        """))
+            plot.title.text = choice.value.join(', ').slice(0, 120) || 'no signal chosen';
+        """)
+        self.choice.js_on_change("value", toggle)
+        self.shown.js_on_change("active", toggle)
 
     def _zoomed(self, event) -> None:
         for (k, s), src in self.sources.items():
@@ -242,12 +248,14 @@ class SweepView:
         """)
         for f in self.filters:
             f.js_on_change("value", apply)
-        numeric_axes = sweep.labels
+        axes = sweep.labels   # an axis of strings (scenario names) plots as categories
+        # written to a file, the plot is the one drawn then: its choices need the server
         self.metric = Select(title="metric", options=sweep.metrics, value=_default_metric(sweep.metrics),
-                             name="sweep-metric")
-        self.x_axis = Select(title="against", options=numeric_axes, value=numeric_axes[0] if numeric_axes else "",
-                             name="sweep-x")
-        self.y_axis = Select(title="and (heatmap)", options=["none", *numeric_axes], value="none", name="sweep-y")
+                             name="sweep-metric", disabled=not live)
+        self.x_axis = Select(title="against", options=axes, value=axes[0] if axes else "",
+                             name="sweep-x", disabled=not live)
+        self.y_axis = Select(title="and (heatmap)", options=["none", *axes], value="none", name="sweep-y",
+                             disabled=not live)
         self.plot = column(self._plot(), name="sweep-plot")
         hint = ("click a row to see its run's signals" if live and sweep.kept else
                 "the sweep kept no run's signals (record = true in its file keeps them)" if not sweep.kept else
