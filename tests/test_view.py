@@ -5,20 +5,18 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from orchestrator.cli import main
 from orchestrator.cosim import pyplot
 from orchestrator.experiments.paper_b.report import markdown as paper_b_markdown
 from orchestrator.experiments.report import PAPER_TABLE_III, PAPER_TABLE_IV, format_table_iii, format_table_iv
 from orchestrator.view import decimate
 from orchestrator.view.results import ResultError, open_result, read_reproduce
 
-EXO = [sys.executable, "-m", "orchestrator"]
 
 
 # ---------------------------------------------------------------------- decimation
@@ -122,22 +120,22 @@ def bad_inputs(tmp_path: Path, run_folder: Path) -> dict[str, tuple[Path, str]]:
 
 
 @pytest.fixture(scope="module")
-def one_run(tmp_path_factory) -> Path:
+def long_run(tmp_path_factory) -> Path:
+    """3 s of EX2: 3001 rows, more than the 2 x 1200 points a line sends undecimated."""
     out = tmp_path_factory.mktemp("view_run") / "EX2"
-    subprocess.run([*EXO, "run", "EX2", "--set", "scenario.stop_time=0.05", "--out", str(out), "--no-progress"],
-                   check=True, capture_output=True)
+    assert main(["run", "EX2", "--set", "scenario.stop_time=3", "--out", str(out), "--no-progress"]) == 0
     return out
 
 
-def test_bad_input_is_one_line_on_the_terminal_and_on_the_page(tmp_path, one_run):
-    cases = bad_inputs(tmp_path, one_run)
+def test_bad_input_is_one_line_on_the_terminal_and_on_the_page(tmp_path, long_run, capsys):
+    cases = bad_inputs(tmp_path, long_run)
     page = tmp_path / "page.html"
-    proc = subprocess.run([*EXO, "view", *[str(p) for p, _ in cases.values()], str(one_run), "--static", str(page)],
-                          capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert "Traceback" not in proc.stderr
-    errors = [line for line in proc.stderr.splitlines() if line.startswith("exo-cosim: error: ")]
-    assert len(errors) == len(cases), proc.stderr
+    capsys.readouterr()
+    # in-process: an exception would fail the test with its traceback, so none escapes the command
+    assert main(["view", *[str(p) for p, _ in cases.values()], str(long_run), "--static", str(page)]) == 2
+    stderr = capsys.readouterr().err
+    errors = [line for line in stderr.splitlines() if line.startswith("exo-cosim: error: ")]
+    assert len(errors) == len(cases) and len(stderr.splitlines()) == len(cases), stderr
     html = page.read_text()
     for (path, why), line in zip(cases.values(), errors):
         assert line.startswith(f"exo-cosim: error: {path}") and why in line, line
@@ -145,15 +143,6 @@ def test_bad_input_is_one_line_on_the_terminal_and_on_the_page(tmp_path, one_run
 
 
 # ---------------------------------------------------------------------- a run's page, in Python
-@pytest.fixture(scope="module")
-def long_run(tmp_path_factory) -> Path:
-    """3 s of EX2: 3001 rows, more than the 2 x 1200 points a line sends undecimated."""
-    out = tmp_path_factory.mktemp("view_long") / "EX2"
-    subprocess.run([*EXO, "run", "EX2", "--set", "scenario.stop_time=3", "--out", str(out), "--no-progress"],
-                   check=True, capture_output=True)
-    return out
-
-
 def served_document(paths, signals):
     from bokeh.document import Document
 
@@ -200,10 +189,10 @@ def test_a_runs_events_are_marked_on_its_time_axis(long_run, tmp_path):
     assert "heartbeat (trip) arm_a drive 2 silent" in doc.get_model_by_name("meta:with_events").text
 
 
-def test_without_paths_view_shows_every_result_in_results_and_one_level_below(tmp_path, one_run):
+def test_without_paths_view_shows_every_result_in_results_and_one_level_below(tmp_path, long_run):
     from orchestrator.view.results import found_under
-    shutil.copytree(one_run, tmp_path / "EX2")
-    shutil.copytree(one_run, tmp_path / "sweeps" / "s" / "runs" / "00000")   # a sweep's kept run is not listed
+    shutil.copytree(long_run, tmp_path / "EX2")
+    shutil.copytree(long_run, tmp_path / "sweeps" / "s" / "runs" / "00000")   # a sweep's kept run is not listed
     (tmp_path / "sweeps" / "s" / "runs.parquet").write_bytes(b"")
     (tmp_path / "notes").mkdir()
     assert found_under(tmp_path) == [tmp_path / "EX2", tmp_path / "sweeps" / "s"]
