@@ -192,12 +192,6 @@ class RunsView:
 
 
 # ---------------------------------------------------------------------- a sweep
-def _cell(v):
-    if v is None:
-        return math.nan
-    return v
-
-
 def _text(v) -> str:
     if isinstance(v, float) and v.is_integer():
         return str(int(v))
@@ -211,8 +205,9 @@ class SweepView:
     def __init__(self, sweep: Sweep, *, live: bool, open_run: Callable[[Sweep, int], None] | None):
         self.sweep, self.live = sweep, live
         filtered = [*sweep.labels, "status"]
-        data = {n: [_cell(r.get(n)) for r in sweep.rows] for n in ["run", *sweep.labels, "status", *sweep.metrics,
-                                                                   "error"]}
+        data = {n: [r.get(n) for r in sweep.rows] for n in ["run", *sweep.labels, "status", "error"]}
+        data["error"] = [e or "" for e in data["error"]]
+        data.update({n: [math.nan if r.get(n) is None else r[n] for r in sweep.rows] for n in sweep.metrics})
         for n in filtered:
             data[f"text:{n}"] = [_text(r.get(n)) for r in sweep.rows]
         self.source = ColumnDataSource(data, name=f"sweep-source:{sweep.name}")
@@ -227,7 +222,7 @@ class SweepView:
         self.table = DataTable(source=self.source, view=self.view, columns=columns, width=1300, height=300,
                                name=f"sweep-table:{sweep.name}", selectable=True, index_position=None,
                                autosize_mode="none")
-        self.count = Div(text=self._count_text(len(sweep.rows)), name=f"sweep-count:{sweep.name}")
+        self.count = Div(text=f"{len(sweep.rows)} of {len(sweep.rows)} runs shown", name=f"sweep-count:{sweep.name}")
         self.filters = [MultiChoice(title=n, options=sorted(set(data[f"text:{n}"]), key=_order), value=[],
                                     name=f"filter:{n}", width=220) for n in filtered]
         apply = CustomJS(args={"source": self.source, "view": self.view, "filters": self.filters,
@@ -270,10 +265,6 @@ class SweepView:
                                      f"{len(sweep.kept)} runs kept; {escape(hint)}</p>"),
                             row(*self.filters), self.count, self.table,
                             row(self.metric, self.x_axis, self.y_axis), self.plot)
-
-    @staticmethod
-    def _count_text(n: int) -> str:
-        return f"{n} of {n} runs shown"
 
     def _rows(self) -> list[dict]:
         return [self.sweep.rows[i] for i in self.view.filter.indices]
