@@ -35,7 +35,7 @@ folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test test-latest lock fmus bench venv sysdeps browserdeps ctests testlibs lint clean print-variants
+.PHONY: run test test-latest lock fmus bench venv sysdeps browserdeps ctests testlibs testfmus lint clean print-variants
 
 # ---------------------------------------------------------------- environment
 # Two Python environments from one lock (uv.lock, made by uv from pyproject.toml):
@@ -173,6 +173,20 @@ SYSTEM_FMU_SRC := $(wildcard orchestrator/cosim/native/system/*) orchestrator/co
 $(BUILD)/scenario_fmus/%.fmu: $(FMU_FILES) $(SYSTEM_FMU_SRC) $(COMMON_DEPS)
 	$(PY) -m orchestrator export-fmu $* $@
 
+# FMUs this project's generator did not make, for the tests of names from a model
+# description (tests/test_third_party_fmus.py): a hand-written C FMU with Modelica-style
+# names, packaged with its hand-written modelDescription.xml, and a pythonfmu export
+TEST_FMUS := $(BUILD)/testfmus/modelica_filter.fmu $(BUILD)/testfmus/assist_gain.fmu
+$(BUILD)/testfmus/modelica_filter.fmu: tests/fmus/modelica_filter/filter.c tests/fmus/modelica_filter/modelDescription.xml Makefile | $(STAMP)
+	rm -rf $(BUILD)/testfmus/modelica_filter && mkdir -p $(BUILD)/testfmus/modelica_filter/binaries/linux64
+	$(CC) $(WARN) -O2 -fPIC -shared -I$(FMI_INC) -o $(BUILD)/testfmus/modelica_filter/binaries/linux64/modelica_filter.so $< -lm
+	cp tests/fmus/modelica_filter/modelDescription.xml $(BUILD)/testfmus/modelica_filter/
+	cd $(BUILD)/testfmus/modelica_filter && $(abspath $(PY)) -m zipfile -c ../modelica_filter.fmu modelDescription.xml binaries
+$(BUILD)/testfmus/assist_gain.fmu: tests/fmus/assist_gain/assist_gain.py Makefile | $(TEST_STAMP)
+	@mkdir -p $(@D)
+	$(PY) -m pythonfmu build -f $< -d $(@D)
+testfmus: $(TEST_FMUS)
+
 fmus: $(FMU_FILES) $(STEPPER)
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
@@ -197,7 +211,7 @@ TEST_ENV := EXO_COSIM_BUILD_DIR=$(abspath $(BUILD)) EXO_COSIM_FMU_DIR=$(abspath 
   EXO_COSIM_LIB_DIR=$(abspath $(BUILD))/lib
 endif
 
-test: $(TEST_STAMP) lint fmus ctests testlibs fuzz-smoke
+test: $(TEST_STAMP) lint fmus ctests testlibs testfmus fuzz-smoke
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests
 
 run: fmus

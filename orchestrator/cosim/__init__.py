@@ -13,8 +13,10 @@ engine. What a plug-in needs beyond running scenarios:
 
 - an FMU without an instance: ``declared_ports``, ``fmu_guid``, ``start_values`` (its
   model description only), and ``check_scenario``, a run's checks on those ports;
-- port names: ``split_port_ref`` (``instance.port``), ``port_name`` / ``PortName``,
-  ``base_name``, ``element_index`` and ``expand`` (module ``portnames``);
+- port names: ``split_port_ref`` (``instance.port``), ``field_path`` (a dotted path to a
+  scenario field), ``resolve`` (a name against declared ports, with near misses),
+  ``port_name`` / ``PortName``, ``base_name``, ``element_index`` and ``expand`` (module
+  ``portnames``);
 - a run's files: ``save`` (what ``run_scenario`` writes, for a result made elsewhere);
 - where files are found: ``fmu_dir``, ``scenario_dir``, ``scenario_path`` (a name in the
   scenario folder), ``native_library``, ``native_source``, ``NATIVE_LIBRARY`` and
@@ -37,7 +39,7 @@ from .extensions import RunContext, registered_extensions
 from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .paths import NATIVE_LIBRARY, fmu_dir, native_library, native_source, scenario_dir, search_environment
-from .portnames import PortName, base_name, element_index, expand, port_name, split_port_ref
+from .portnames import PortName, base_name, element_index, expand, field_path, port_name, resolve, split_port_ref
 from .recorder import atomic_path, fresh_folder, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .scenario import resolve_path as scenario_path
@@ -60,3 +62,4 @@ __all__ = [
 ]
 __all__ += ["RunContext", "configure", "preview"]  # a run's context for the extensions' hooks
 __all__ += ["ParameterDesign", "registered_extensions"]  # what a sweep asks of the extensions
+__all__ += ["field_path", "resolve"]  # references resolved against a model description

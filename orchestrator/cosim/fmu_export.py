@@ -105,7 +105,8 @@ def build_model(scenario: Scenario, outputs: list[str] | None = None, parameters
         exposed = {(n, p): v for n, params in system.parameters.items() for p, v in params.items()
                    if ports[n][p].causality == "parameter" and ports[n][p].type in C_TYPES}
         for ref in parameters or []:
-            inst, _, name = ref.partition(".")
+            parsed = PortRef.parse(ref, scenario.source, "--parameter")
+            inst, name = parsed.instance, parsed.port
             names = graph.expand(ports.get(inst, {}), name)
             if not names or any(ports[inst][x].causality != "parameter" or ports[inst][x].type not in C_TYPES
                                 for x in names):

@@ -12,7 +12,7 @@ from .component import Component, PortInfo
 from .errors import ScenarioError
 from .extensions import active_extensions
 from .fmu import declared_ports
-from .portnames import expand
+from .portnames import expand, near_misses, resolve
 from .scenario import PortRef, Scenario
 
 INT32 = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
@@ -50,9 +50,10 @@ class System:
         inst, port = ref.instance, ref.port
         if inst not in self.ports:
             raise ScenarioError(self.scenario.source, str(ref), f"no instance {inst!r}")
-        names = expand(self.ports[inst], port)
-        if not names:
-            raise ScenarioError(self.scenario.source, ref, f"{inst} has no port {port!r}")
+        try:
+            names = resolve(self.ports[inst], port, ("output", "input"))
+        except ValueError as e:
+            raise ScenarioError(self.scenario.source, ref, f"{inst} has {e}") from None
         out = []
         for n in names:
             info = self.ports[inst][n]
@@ -152,11 +153,11 @@ def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str,
         where = f"wiring.connections[{i}]"
         (si, sp), (di, dp) = (a.instance, a.port), (b.instance, b.port)
         s_names, d_names = expand(ports[si], sp), expand(ports[di], dp)
-        for inst, port, names in ((si, sp, s_names), (di, dp, d_names)):
+        for inst, port, names, kind in ((si, sp, s_names, "output"), (di, dp, d_names, "input")):
             if not names:
                 hint = components[inst].missing_port_hint(port)
                 raise ScenarioError(src, where, f"{inst} ({components[inst].describe()}) has no port {port!r}"
-                                    + (f": {hint}" if hint else ""))
+                                    + (f": {hint}" if hint else near_misses(ports[inst], port, (kind,))))
         s_caus = {ports[si][n].causality for n in s_names}
         d_caus = {ports[di][n].causality for n in d_names}
         if s_caus != {"output"}:
@@ -181,7 +182,8 @@ def _wire(scenario: Scenario, components: dict[str, Component], extra: dict[str,
         for port in inst.open_inputs:
             names = expand(ports[name], port)
             if not names or any(ports[name][n].causality != "input" for n in names):
-                raise ScenarioError(src, f"instances.{name}.open_inputs", f"{port!r} is not an input of {name}")
+                raise ScenarioError(src, f"instances.{name}.open_inputs", f"{port!r} is not an input of {name}"
+                                    + near_misses(ports[name], port, ("input",)))
             open_inputs.update(names)
         for port, info in ports[name].items():
             if info.causality == "input" and (name, port) not in driven and port not in open_inputs:
@@ -201,9 +203,10 @@ def _scalar_parameters(src, instance: str, ports: dict[str, PortInfo], params: d
     out = {}
     for key, value in params.items():
         where = f"instances.{instance}.parameters.{key}" if key in own else f"prepared parameters for {instance}: {key}"
-        names = expand(ports, key)
-        if not names:
-            raise ScenarioError(src, where, f"{instance} has no parameter {key!r}")
+        try:
+            names = resolve(ports, key, ("parameter", "input"), "parameter")
+        except ValueError as e:
+            raise ScenarioError(src, where, f"{instance} has {e}") from None
         values = _flatten(value)
         if len(values) != len(names):
             raise ScenarioError(src, where, f"{key} has {len(names)} elements; got {len(values)} value(s)")

@@ -36,7 +36,7 @@ from . import native
 from .fmu import FmuBinding
 from .graph import System
 from .observers import Execution, ProgressBar, TimeSeriesRecorder
-from .portnames import base_name
+from .portnames import base_name, split_instance
 
 
 @dataclass
@@ -70,7 +70,7 @@ class Trace:
 
 def _column_base(column: str) -> str:
     """``arm.joint[2].q0`` -> ``arm.joint.q0``: the instance, then its port's base name."""
-    instance, _, port = column.partition(".")
+    instance, port = split_instance(column)
     return f"{instance}.{base_name(port)}"
 
 

@@ -26,6 +26,7 @@ refers to it), ``subsystem`` (some instances and the connections among them),
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +34,7 @@ from pathlib import Path
 from . import extensions, paths
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
-from .portnames import split_port_ref
+from .portnames import field_path, split_port_ref, valid_instance_name
 from .schema import Table, load_toml
 from .userpaths import exists, file_problem, reason
 
@@ -95,13 +96,20 @@ class Scenario:
     # ------------------------------------------------------------------ edits
     def with_overrides(self, overrides: dict) -> "Scenario":
         """A copy with overrides applied and validated again. Keys are dotted paths, e.g.
-        ``{"instances.ctrl_a.parameters.r": 0.01, "scenario.stop_time": 5}``, or tuples of
-        keys for names that contain dots (``("instances", "arm", "parameters", "joint.q0")``)."""
+        ``{"instances.ctrl_a.parameters.r": 0.01, "scenario.stop_time": 5}``, split by
+        ``portnames.field_path`` (a parameter's name may hold dots: ``...parameters.joint[1].q0``),
+        or tuples of keys. An instance that the scenario does not have is an error (an
+        override does not add one)."""
         raw = copy.deepcopy(self.raw)
         for path, value in overrides.items():
             node = raw
-            keys = list(path) if isinstance(path, tuple) else path.split(".")
+            keys = list(path) if isinstance(path, tuple) else list(field_path(path))
             path = ".".join(keys)
+            if len(keys) > 2 and keys[0] == "instances" and keys[1] not in self.instances:
+                near = difflib.get_close_matches(keys[1], list(self.instances), n=3)
+                hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
+                raise ScenarioError(self.source, path, f"no instance {keys[1]!r} ({hint}instances: "
+                                    f"{', '.join(self.instances)})")
             for key in keys[:-1]:
                 if not isinstance(node.get(key, {}), dict):
                     raise ScenarioError(self.source, path, f"{key} is not a table")
@@ -302,6 +310,10 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
     inst_table = top.table("instances", required=True)
     if not inst_table.value:
         raise top.error("instances", "no instances")
+    for iname in inst_table.keys():
+        if not valid_instance_name(iname):
+            raise inst_table.error(iname, f"{iname!r} cannot name an instance: a reference instance.port is split "
+                                   "at its first dot, so the name holds no dot, bracket or quote")
     instances = {iname: _instance(src, iname, inst_table.table(iname)) for iname in inst_table.keys()}
 
     wiring = top.table("wiring")

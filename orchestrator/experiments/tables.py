@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, scenario_path, split_port_ref
+from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, resolve, scenario_path, split_port_ref
 from .subjects import ROLE_MODES, Subjects
 
 ARM_KEYS = ("arm", "controller", "human", "estimator")
@@ -104,9 +104,10 @@ def check(t: ExperimentTables, scenario: Scenario, system) -> None:
     if t.target is None:
         return
     inst, port = split_port_ref(t.target)
-    size = len(expand(system.ports[inst], port))
-    if size == 0:
-        raise ScenarioError(scenario.source, "metrics.target", f"{inst} has no port {port!r}")
+    try:
+        size = len(resolve(system.ports[inst], port, ("output",)))
+    except ValueError as e:
+        raise ScenarioError(scenario.source, "metrics.target", f"{inst} has {e}") from None
     for role, arm in t.arms.items():
         n = len(expand(system.ports[arm["arm"]], "x"))
         if n != size:
