@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import extensions, paths
+from . import extensions, paths, ssp_import
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
 from .portnames import field_path, split_port_ref, valid_instance_name
@@ -193,9 +193,15 @@ class Scenario:
 
 # ---------------------------------------------------------------------- files
 def load(path: str | Path) -> Scenario:
-    """Read and validate a scenario file. A bare name is looked up in the scenario
-    folder (``paths.scenario_dir``)."""
+    """Read and validate a scenario file, TOML or an SSP archive (``ssp_import``: its
+    system becomes the same table). A bare name is looked up in the scenario folder
+    (``paths.scenario_dir``)."""
     path = resolve_path(path)
+    if ssp_import.is_ssp(path):
+        problem = file_problem(path)
+        if problem is not None:
+            raise ScenarioError(path, "file", f"{problem} (an SSP archive)")
+        return parse(ssp_import.read(path), path)
     return parse(load_toml(path, "see `exo-cosim list`"), path)
 
 

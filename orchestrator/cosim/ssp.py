@@ -1,4 +1,6 @@
-"""SSP 1.0 export: ``SystemStructure.ssd`` plus the FMUs in ``resources/``, one archive.
+"""SSP 1.0 export: ``SystemStructure.ssd`` plus the FMUs in ``resources/``, one archive
+(``ssp_import`` reads one back: the export of a scenario, imported, runs to the bit as
+the scenario does).
 
 The SSD holds the same graph as the scenario: every instance with its parameters
 (with the extensions' preparation applied), every scalar connection, the default

@@ -1,0 +1,268 @@
+"""SSP import: `exo-cosim run SYSTEM.ssp` (it answered with a TOML decoding error, even
+for the project's own export). The export of each shipped experiment, imported, runs
+to the bit like its TOML file; an SSP edited as another tool would edit it (a component
+renamed, a binding changed, a component's values moved to an .ssv file) runs and gives
+what the edit means: the TOML run with the same edit, to the bit, and libcosim's run of
+the same file under Jacobi. A malformed SSP is one line naming the SSD's element,
+exit 2."""
+from __future__ import annotations
+
+import csv
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from lxml import etree
+
+from orchestrator.cli import main
+from orchestrator.cosim import load
+
+SSD = "SystemStructure.ssd"
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+SECONDS = 2.0
+
+
+@pytest.fixture(autouse=True)
+def ssp_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("EXO_COSIM_SSP_CACHE", str(tmp_path / "ssp-cache"))
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    data = np.array(rows[1:], dtype=float)
+    return {name: data[:, i] for i, name in enumerate(rows[0])}
+
+
+def cli(capsys, *args) -> tuple[int, str]:
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err
+
+
+def rewrite(ssp: Path, out: Path, edit, extra: dict[str, bytes] | None = None) -> Path:
+    """`ssp` with its SSD edited by `edit(root)` (lxml) and `extra` members added, as
+    another tool would write it."""
+    with zipfile.ZipFile(ssp) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    root = etree.fromstring(members[SSD])
+    edit(root)
+    members[SSD] = etree.tostring(root, xml_declaration=True, encoding="UTF-8")
+    members.update(extra or {})
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    return out
+
+
+def input_sources(ssp: Path) -> dict[str, str]:
+    """endElement.endConnector -> startElement.startConnector of every connection."""
+    with zipfile.ZipFile(ssp) as z:
+        root = etree.fromstring(z.read(SSD))
+    return {f"{c.get('endElement')}.{c.get('endConnector')}": f"{c.get('startElement')}.{c.get('startConnector')}"
+            for c in root.iterfind(".//ssd:Connection", NS)}
+
+
+def assert_same_trace(toml: dict, ssp: dict, sources: dict, renamed: dict | None = None):
+    """Every column of the TOML run, in the SSP run (which records every output): an
+    output as itself, a recorded input as the output that drives it."""
+    renamed = renamed or {}
+
+    def in_ssp(column: str) -> str:
+        instance, _, port = column.partition(".")
+        column = f"{renamed.get(instance, instance)}.{port}"
+        return column if column in ssp else sources[column]
+
+    assert len(toml) > 10
+    for column, values in toml.items():
+        np.testing.assert_array_equal(ssp[in_ssp(column) if column != "time" else column], values, err_msg=column)
+
+
+@pytest.mark.parametrize("name", ["EX1", "EX2", "EX3", "EX4", "paperB/proposed"])
+def test_the_export_imported_runs_to_the_bit_like_the_toml(tmp_path, capsys, name):
+    stop = ["--set", f"scenario.stop_time={SECONDS}"]
+    ssp = tmp_path / "system.ssp"
+    assert cli(capsys, "export-ssp", name, ssp, *stop) == (0, "")
+    code, err = cli(capsys, "run", name, "--out", tmp_path / "toml", "--no-progress", *stop)
+    assert code == 0, err
+    code, err = cli(capsys, "run", ssp, "--out", tmp_path / "ssp", "--no-progress")
+    assert code == 0, err
+    toml, imported = read_csv(tmp_path / "toml" / "results.csv"), read_csv(tmp_path / "ssp" / "results.csv")
+    assert len(imported["time"]) == round(SECONDS / 1e-3) + 1
+    assert_same_trace(toml, imported, input_sources(ssp))
+
+
+def test_the_imported_scenario_is_the_ssds_system(tmp_path, capsys):
+    ssp = tmp_path / "EX4.ssp"
+    assert cli(capsys, "export-ssp", "EX4", ssp) == (0, "")
+    scenario, original = load(ssp), load("EX4")
+    assert list(scenario.instances) == list(original.instances)
+    assert (scenario.name, scenario.stop_time, scenario.step_size) == ("EX4", 20.0, 0.001)
+    assert scenario.instances["ctrl_m"].parameters["r"] == 0.04
+    assert {i.fmu.name for i in scenario.instances.values()} == {i.fmu.name for i in original.instances.values()}
+    assert {(str(a), str(b)) for a, b in scenario.connections} >= {("arm_m.x[1]", "estimator.x[1]")}
+    assert "arm_m.x[1]" in {str(r) for r in scenario.record}
+
+
+# ---------------------------------------------------------------------- edited as another tool would
+def edited(ex4: Path, out: Path) -> Path:
+    """ctrl_f renamed follower; the target's fade_in bound to 1 s; arm_f's values moved to an .ssv."""
+    ssv = {}
+
+    def edit(root):
+        for c in root.iterfind(".//ssd:Component", NS):
+            if c.get("name") == "ctrl_f":
+                c.set("name", "follower")
+            if c.get("name") == "target":
+                [fade_in] = [p for p in c.iterfind(".//ssv:Parameter", NS) if p.get("name") == "fade_in"]
+                fade_in[0].set("value", "1.0")
+            if c.get("name") == "arm_f":
+                binding = c.find("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+                values = binding.find("ssd:ParameterValues", NS)
+                [parameter_set] = values
+                binding.remove(values)
+                binding.set("source", "resources/arm_f.ssv")
+                ssv["resources/arm_f.ssv"] = etree.tostring(parameter_set, xml_declaration=True, encoding="UTF-8")
+        for c in root.iterfind(".//ssd:Connection", NS):
+            for end in ("startElement", "endElement"):
+                if c.get(end) == "ctrl_f":
+                    c.set(end, "follower")
+
+    return rewrite(ex4, out, edit, ssv)  # edit fills ssv before the members are written
+
+
+@pytest.fixture(scope="module")
+def ex4_ssp(tmp_path_factory):
+    ssp = tmp_path_factory.mktemp("ex4") / "EX4.ssp"
+    assert main(["export-ssp", "EX4", str(ssp), "--set", f"scenario.stop_time={SECONDS}"]) == 0
+    return ssp
+
+
+def test_an_edited_ssp_runs_what_the_edit_means(tmp_path, capsys, ex4_ssp):
+    ssp = edited(ex4_ssp, tmp_path / "edited.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        assert "resources/arm_f.ssv" in z.namelist()
+    code, err = cli(capsys, "run", ssp, "--out", tmp_path / "ssp", "--no-progress")
+    assert code == 0, err
+    code, err = cli(capsys, "run", "EX4", "--out", tmp_path / "toml", "--no-progress",
+                    "--set", f"scenario.stop_time={SECONDS}", "--set", "instances.target.parameters.fade_in=1.0")
+    assert code == 0, err
+    toml, imported = read_csv(tmp_path / "toml" / "results.csv"), read_csv(tmp_path / "ssp" / "results.csv")
+    assert "follower.tau[1]" in imported and "ctrl_f.tau[1]" not in imported
+    assert_same_trace(toml, imported, input_sources(ssp), renamed={"ctrl_f": "follower"})
+    code, _ = cli(capsys, "run", ex4_ssp, "--out", tmp_path / "plain", "--no-progress")
+    plain = read_csv(tmp_path / "plain" / "results.csv")
+    assert code == 0 and not np.array_equal(plain["ctrl_m.tau[1]"], imported["ctrl_m.tau[1]"])  # the edit mattered
+
+
+def test_libcosim_runs_the_edited_ssp_as_the_import_does_under_jacobi(tmp_path, capsys, ex4_ssp):
+    ssp = edited(ex4_ssp, tmp_path / "edited.ssp")
+    code, err = cli(capsys, "run", ssp, "--out", tmp_path / "ours", "--no-progress",
+                    "--set", 'scenario.algorithm="jacobi"')
+    assert code == 0, err
+    ours = read_csv(tmp_path / "ours" / "results.csv")
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(str(ssp), step_size=1_000_000)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    columns = {"arm_f": ("x[1]", "x[2]"), "follower": ("tau[1]", "tau[2]"), "ctrl_m": ("tau[1]", "tau[2]")}
+    index = {name: execution.slave_index_from_instance_name(name) for name in columns}
+    refs = {name: [next(v.reference for v in execution.slave_variables(index[name]) if v.name.decode() == port)
+                   for port in ports] for name, ports in columns.items()}
+    theirs = {name: [] for name in columns}
+    for _ in range(round(SECONDS * 1000)):
+        execution.step()
+        for name in columns:
+            theirs[name].append(observer.last_real_values(index[name], refs[name]))
+    for name, ports in columns.items():
+        mine = np.column_stack([ours[f"{name}.{p}"][1:] for p in ports])
+        difference = np.max(np.abs(np.array(theirs[name]) - mine))
+        print(f"{name}: libcosim vs the imported SSP under Jacobi, max |difference| {difference:.1e}")
+        np.testing.assert_array_equal(np.array(theirs[name]), mine, err_msg=name)
+
+
+# ---------------------------------------------------------------------- malformed, one line each
+def _component(root, name):
+    return next(c for c in root.iterfind(".//ssd:Component", NS) if c.get("name") == name)
+
+
+def _set(element, **attributes):
+    for k, v in attributes.items():
+        element.set(k, v)
+
+
+MALFORMED = {
+    "missing FMU": (lambda r: _set(_component(r, "arm_m"), source="resources/nowhere.fmu"),
+                    r"SystemStructure\.ssd: Component 'arm_m': source 'resources/nowhere\.fmu' is neither a member "
+                    r"of the archive nor a file beside it"),
+    "unknown connector": (lambda r: _set(next(r.iterfind(".//ssd:Connection", NS)), endConnector="x_reff[1]"),
+                          r"SystemStructure\.ssd: Connection 1 \(target\.t\[1\] -> ctrl_m\.x_reff\[1\]\): endConnector "
+                          r"'x_reff\[1\]' is not a connector of component 'ctrl_m' \(did you mean 'x_ref\[1\]'"),
+    "unknown component": (lambda r: _set(next(r.iterfind(".//ssd:Connection", NS)), startElement="tagret"),
+                          r"Connection 1 \(tagret\.t\[1\] -> ctrl_m\.x_ref\[1\]\): startElement 'tagret' is not a "
+                          r"component"),
+    "binding to a missing parameter": (
+        lambda r: _set(next(p for p in _component(r, "ctrl_m").iterfind(".//ssv:Parameter", NS)
+                            if p.get("name") == "r"), name="rr"),
+        r"SystemStructure\.ssd: Component 'ctrl_m': ParameterBinding 1: Parameter 'rr': blf_controller\.fmu has no "
+        r"variable 'rr' \(did you mean 'r'"),
+    "a binding of the wrong type": (
+        lambda r: next(p for p in _component(r, "target").iterfind(".//ssv:Parameter", NS)
+                       if p.get("name") == "seed")[0].set("value", "1.5"),
+        r"Component 'target': ParameterBinding 1: Parameter 'seed': '1\.5' is not a Integer"),
+    "a connector the FMU lacks": (
+        lambda r: _set(_component(r, "arm_m").find("ssd:Connectors/ssd:Connector", NS), name="qq[1]"),
+        r"Component 'arm_m': Connector 'qq\[1\]': exo_arm\.fmu has no variable 'qq\[1\]' \(did you mean 'q\[1\]'"),
+    "not schema-valid": (lambda r: _set(next(r.iterfind(".//ssd:Connection", NS)), bogus="1"),
+                         r"SystemStructure\.ssd: not valid SSP 1\.0: .*bogus"),
+}
+
+
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_a_malformed_ssp_is_one_line_naming_the_element(tmp_path, capsys, ex4_ssp, case):
+    edit, expected = MALFORMED[case]
+    ssp = rewrite(ex4_ssp, tmp_path / "bad.ssp", edit)
+    code, err = cli(capsys, "run", ssp, "--out", tmp_path / "out", "--no-progress")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"exo-cosim: error: {ssp}: ")
+    assert re.search(expected, err), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_xml_and_a_non_zip_are_one_line(tmp_path, capsys, ex4_ssp):
+    with zipfile.ZipFile(ex4_ssp) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    members[SSD] = members[SSD].replace(b"</ssd:Elements>", b"</ssd:Element>")
+    broken = tmp_path / "broken.ssp"
+    with zipfile.ZipFile(broken, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    code, err = cli(capsys, "run", broken, "--no-progress")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert re.search(rf"{re.escape(str(broken))}: SystemStructure\.ssd: malformed XML: .*line \d+", err), err
+    not_zip = tmp_path / "text.ssp"
+    not_zip.write_text("[scenario]\n")
+    code, err = cli(capsys, "run", not_zip, "--no-progress")
+    assert (code, err) == (2, f"exo-cosim: error: {not_zip}: file: not an SSP archive (not a zip file)\n")
+    no_ssd = tmp_path / "empty.ssp"
+    with zipfile.ZipFile(no_ssd, "w") as z:
+        z.writestr("resources/x.txt", "")
+    code, err = cli(capsys, "run", no_ssd, "--no-progress")
+    assert code == 2 and "SystemStructure.ssd: not in the archive" in err
+    code, err = cli(capsys, "run", tmp_path / "absent.ssp", "--no-progress")
+    assert (code, err) == (2, f"exo-cosim: error: {tmp_path / 'absent.ssp'}: file: does not exist (an SSP archive)\n")
+
+
+def test_an_fmu_is_extracted_once_per_archive_content(tmp_path, ex4_ssp):
+    first = load(ex4_ssp).instances["arm_m"].fmu
+    stamp = first.stat().st_mtime_ns
+    again = load(ex4_ssp).instances["arm_m"].fmu
+    assert again == first and again.stat().st_mtime_ns == stamp
+    assert str(first).startswith(str(tmp_path / "ssp-cache"))
+    with zipfile.ZipFile(ex4_ssp) as z:
+        assert first.read_bytes() == z.read("resources/exo_arm.fmu")
