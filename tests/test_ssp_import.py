@@ -266,3 +266,25 @@ def test_an_fmu_is_extracted_once_per_archive_content(tmp_path, ex4_ssp):
     assert str(first).startswith(str(tmp_path / "ssp-cache"))
     with zipfile.ZipFile(ex4_ssp) as z:
         assert first.read_bytes() == z.read("resources/exo_arm.fmu")
+
+
+def test_a_sweep_runs_an_ssp_and_sets_its_bindings(tmp_path, capsys, ex4_ssp):
+    from orchestrator.sweep import table
+    from orchestrator.sweep.run import run_sweep
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(f'[sweep]\nname = "ssp"\nscenario = "{ex4_ssp}"\nrecord = [0, 1]\n\n[set]\n'
+                    '"scenario.stop_time" = 0.5\n\n[[axes]]\nname = "fade"\nvalues = [1.0, 2.0]\n'
+                    'path = "instances.target.parameters.fade_in"\n')
+    run_sweep(spec, out=tmp_path / "out", workers=1, progress=False, timeout=120, echo=lambda *_: None)
+    assert [r["status"] for r in table.read(tmp_path / "out")] == ["ok", "ok"]
+    for i, fade_in in enumerate([1.0, 2.0]):
+        code, err = cli(capsys, "run", ex4_ssp, "--out", tmp_path / f"run{i}", "--no-progress",
+                        "--set", "scenario.stop_time=0.5", "--set", f"instances.target.parameters.fade_in={fade_in}")
+        assert code == 0, err
+        swept = read_csv(tmp_path / "out" / "runs" / f"{i:05d}" / "results.csv")
+        alone = read_csv(tmp_path / f"run{i}" / "results.csv")
+        assert swept.keys() == alone.keys()
+        for column in swept:
+            np.testing.assert_array_equal(swept[column], alone[column], err_msg=column)
+    first, second = (read_csv(tmp_path / f"run{i}" / "results.csv")["target.t[1]"] for i in (0, 1))
+    assert not np.array_equal(first, second)

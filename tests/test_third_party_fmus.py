@@ -271,3 +271,24 @@ def test_a_sweep_sets_dotted_and_indexed_names_and_its_runs_filter_with_them(tmp
         u = np.column_stack([trace["filt.u[1]"], trace["filt.u[2]"]])
         y = np.column_stack([trace["filt.lowpass.y[1]"], trace["filt.lowpass.y[2]"]])
         np.testing.assert_array_equal(y, reference_filter(u, T=T, stages=2, k=1.0))
+
+
+# ---------------------------------------------------------------------- exported with them
+def test_their_scenario_exported_as_ssp_and_as_one_fmu_runs_to_the_bit(tmp_path, fmus, capsys, monkeypatch):
+    from fmpy import simulate_fmu
+    monkeypatch.setenv("EXO_COSIM_SSP_CACHE", str(tmp_path / "ssp-cache"))
+    path = write_scenario(tmp_path, fmus, stop_time=0.3, algorithm="gauss-seidel")
+    for args in (["export-ssp", str(path), str(tmp_path / "byo.ssp")], ["export-fmu", str(path), str(tmp_path / "byo.fmu")],
+                 ["run", str(path), "--out", str(tmp_path / "toml"), "--no-progress"],
+                 ["run", str(tmp_path / "byo.ssp"), "--out", str(tmp_path / "ssp"), "--no-progress"]):
+        code, err = run(args, capsys)
+        assert code == 0, (args, err)
+    toml, ssp = read_csv(tmp_path / "toml" / "results.csv"), read_csv(tmp_path / "ssp" / "results.csv")
+    theirs = simulate_fmu(str(tmp_path / "byo.fmu"), stop_time=0.3, step_size=H, output_interval=H,
+                          output=[c for c in toml if c.startswith("filt.lowpass.y")])
+    for column in ["filt.lowpass.y[1]", "filt.lowpass.y[2]", "filt.lowpass.y_norm", "filt.monitor.'u.norm'",
+                   "gain.hand.y[1]", "filt.body.frame_a.r_0[2]"]:
+        np.testing.assert_array_equal(ssp[column], toml[column], err_msg=column)
+    for column in ["filt.lowpass.y[1]", "filt.lowpass.y[2]", "filt.lowpass.y_norm"]:
+        np.testing.assert_array_equal(theirs[column], toml[column], err_msg=column)
+    assert np.ptp(toml["filt.lowpass.y[1]"]) > 0.01
