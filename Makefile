@@ -224,6 +224,7 @@ bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
 	$(PY) bench/bench_cosim.py
 	$(PY) bench/bench_hil.py
 	$(PY) bench/bench_sweep.py
+	$(PY) bench/bench_output.py
 
 # the suite on the newest versions of every dependency, in its own environment and build
 # folder (not part of CI's default path): drift shows here before a user meets it

@@ -56,7 +56,7 @@ def test_results_are_complete_or_absent(tmp_path):
     (["simulate", "build/fmus/missing.fmu"], "does not exist (build the FMUs with `make fmus`)"),
     (["simulate", "FMU", "--input", "u[1]=foo(t)"], "unknown names ['foo']"),
     (["simulate", "FMU", "--input", "nonsense"], "expected PORT=EXPRESSION"),
-    (["simulate", "FMU", "--input", "q[1]=1"], "has no input of that name"),
+    (["simulate", "FMU", "--input", "q[1]=1"], "--input q[1]: q[1] is not an input (its causality is output)"),
     (["simulate", "FMU", "--param", "hand_mass=-1"], "hand_mass"),
 ])
 def test_cli_errors_are_one_line_with_exit_code_2(args, message, capsys, tmp_path):

@@ -292,3 +292,30 @@ def test_their_scenario_exported_as_ssp_and_as_one_fmu_runs_to_the_bit(tmp_path,
     for column in ["filt.lowpass.y[1]", "filt.lowpass.y[2]", "filt.lowpass.y_norm"]:
         np.testing.assert_array_equal(theirs[column], toml[column], err_msg=column)
     assert np.ptp(toml["filt.lowpass.y[1]"]) > 0.01
+
+
+# ---------------------------------------------------------------------- one FMU alone
+def test_simulate_expands_a_vector_input_and_records_named_outputs(tmp_path, fmus, capsys):
+    """`simulate --input u=3` did not expand a vector port as scenarios do."""
+    code, err = run(["simulate", str(fmus["modelica_filter"]), "--input", "u=3", "--record", "lowpass.y",
+                     "monitor.'u.norm'", "--stop-time", "0.2", "--out", str(tmp_path / "sim"), "--no-progress"],
+                    capsys)
+    assert code == 0, err
+    trace = read_csv(tmp_path / "sim" / "results.csv")
+    assert list(trace) == ["time", "lowpass.y[1]", "lowpass.y[2]", "monitor.'u.norm'"]
+    held = np.full((len(trace["time"]), 2), 3.0)  # the profile, held over each step
+    y = reference_filter(held, T=0.05, stages=1, k=1.0)  # the FMU's defaults
+    np.testing.assert_array_equal(np.column_stack([trace["lowpass.y[1]"], trace["lowpass.y[2]"]]), y)
+    np.testing.assert_array_equal(trace["monitor.'u.norm'"][1:], np.hypot(3.0, 3.0))
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--input", "uu=3"], "--input uu: modelica_filter.fmu has no port 'uu' (did you mean 'u'?)"),
+    (["--record", "lowpass.y_nrm"], "--record lowpass.y_nrm: modelica_filter.fmu has no port 'lowpass.y_nrm' "
+                                    "(did you mean 'lowpass.y_norm'"),
+    (["--record", "u"], "--record u: u[1] is not an output (its causality is input)"),
+])
+def test_simulate_names_the_near_miss(tmp_path, fmus, capsys, args, expected):
+    code, err = run(["simulate", str(fmus["modelica_filter"]), *args, "--stop-time", "0.01",
+                     "--out", str(tmp_path / "sim"), "--no-progress"], capsys)
+    assert code == 2 and expected in err, err

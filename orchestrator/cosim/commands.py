@@ -72,6 +72,10 @@ def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
     scenario = scenarios.load(args.scenario)
     args._scenario_source = scenario.source  # the CLI names it in any later error
     overrides = dict(parse_override(t) for t in getattr(args, "overrides", []))
+    if getattr(args, "record", None):  # --record: the signals recorded besides what extensions need
+        overrides["record.signals"] = args.record
+    if getattr(args, "output_interval", None) is not None:
+        overrides["record.interval"] = args.output_interval
     for ext in extensions.EXTENSIONS.all().values():
         overrides.update(ext.overrides(args, scenario))
     return scenario.with_overrides(overrides) if overrides else scenario
@@ -116,7 +120,13 @@ class Run(Command):
     def add_arguments(self, parser):
         add_scenario_arguments(parser)
         parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
-        parser.add_argument("--no-progress", action="store_true")
+        parser.add_argument("--record", nargs="+", action="extend", metavar="SIGNAL",
+                            help="record these signals (instance.port) instead of the scenario's [record] signals "
+                            "(what the extensions need is recorded too)")
+        parser.add_argument("--output-interval", type=_positive, metavar="DT",
+                            help="s between recorded rows, a whole number of steps ([record] interval; default "
+                            "every step)")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
         scenario = load_scenario(args)
@@ -201,16 +211,19 @@ class Simulate(Command):
         parser.add_argument("--step-size", type=_positive, default=1e-3, help="communication step, s (default 0.001)")
         parser.add_argument("--input", action="append", default=[], metavar="PORT=EXPR",
                             help="input profile as an expression of t, e.g. 'u[1]=3*cos(2*pi*0.5*t)'")
-        parser.add_argument("--param", action="append", default=[], type=_parameter, metavar="NAME=VALUE")
+        parser.add_argument("--param", action="append", default=[], type=_parameter, metavar="NAME=VALUE",
+                            help="a parameter's or an input's start value")
+        parser.add_argument("--record", nargs="+", action="extend", metavar="OUTPUT",
+                            help="record these outputs (a vector's base name is its elements; default every output)")
         parser.add_argument("--out", type=Path, default=Path("results/simulate"), help="results folder")
-        parser.add_argument("--no-progress", action="store_true")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
         inputs = [InputProfile.parse(text) for text in args.input]
         input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
         output_folder(args.out, "--out", replaced=False)
         simulate(args.fmu, stop_time=args.stop_time, step_size=args.step_size, inputs=inputs,
-                 parameters=dict(args.param), out_dir=args.out, progress=not args.no_progress)
+                 parameters=dict(args.param), record=args.record, out_dir=args.out, progress=not args.no_progress)
         print(f"results written to {escape(args.out)}/ (results.csv, metadata.json, outputs.png)")
         return 0
 

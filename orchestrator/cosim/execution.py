@@ -132,12 +132,13 @@ CSV_BYTES_PER_VALUE = 24  # "%.17g" and a comma: at most 24 characters per value
 def _check_disk(system: graph.System, record: list[str], out_dir: Path) -> None:
     """Refuse a run whose results.csv would not fit the disk, before it starts."""
     columns = 1 + sum(len(system.signal(ref)) for ref in record)
-    need = (system.scenario.steps + 1) * columns * CSV_BYTES_PER_VALUE
+    rows = system.scenario.steps // system.scenario.record_stride + 1
+    need = rows * columns * CSV_BYTES_PER_VALUE
     folder = next(p for p in (out_dir, *out_dir.parents) if p.exists())
     free = shutil.disk_usage(folder).free
     if need > 0.9 * free:
         raise CosimError(f"{system.scenario.source}: scenario.stop_time: results.csv would take up to "
-                         f"{need / 2**30:.1f} GiB ({system.scenario.steps + 1} rows x {columns} columns), more than "
+                         f"{need / 2**30:.1f} GiB ({rows} rows x {columns} columns), more than "
                          f"the {free / 2**30:.1f} GiB free at {folder}")
 
 
@@ -147,7 +148,7 @@ def _metadata(scenario: Scenario, system: graph.System, trace: master.Trace, pre
     meta = {
         "scenario": scenario.name, "source": str(scenario.source), "description": scenario.description,
         "git_revision": git_revision(), "step_size": scenario.step_size, "stop_time": scenario.stop_time,
-        "steps": trace.data.shape[0] - 1, "algorithm": trace.algorithm, "order": trace.order,
+        "steps": trace.steps, "record_interval": trace.stride * trace.step_size, "algorithm": trace.algorithm, "order": trace.order,
         "order_note": trace.order_note, "engine": trace.engine,
         "fmus": {n: {"fmu": str(i.fmu), "backend": i.backend, "guid": getattr(system.components[n], "guid", None)}
                  for n, i in scenario.instances.items()},

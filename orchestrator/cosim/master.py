@@ -41,7 +41,9 @@ from .portnames import base_name, split_instance
 
 @dataclass
 class Trace:
-    """Recorded signals: one row per communication point, ``time[k] = k * step_size``."""
+    """Recorded signals: one row per recorded communication point, every `stride`-th
+    (``[record] interval``), ``time[k] = (k * stride) * step_size``, the master's integer
+    time. `steps` is the master's steps done."""
     columns: list[str]
     data: np.ndarray
     step_size: float
@@ -49,10 +51,12 @@ class Trace:
     algorithm: str
     order_note: str = ""
     engine: str = "python"
+    stride: int = 1
+    steps: int | None = None
 
     @property
     def time(self) -> np.ndarray:
-        return np.arange(self.data.shape[0]) * self.step_size
+        return np.arange(self.data.shape[0]) * self.stride * self.step_size
 
     def __getitem__(self, ref: str) -> np.ndarray:
         """``trace["arm.x"]`` -> (rows, 2); ``trace["ctrl.P"]`` or ``trace["arm.x[1]"]`` -> (rows,)."""
@@ -101,7 +105,7 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     h = scenario.step_size
     t_end = scenario.stop_time if stop_time is None else stop_time
     steps = int(round(t_end / h))
-    recorder = TimeSeriesRecorder(record)
+    recorder = TimeSeriesRecorder(record, scenario.record_stride)
     watchers = [recorder, *observers]
     if progress:
         watchers.append(ProgressBar(label or f"running {scenario.name}"))
@@ -133,7 +137,8 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
         raise
     finally:
         _finish(watchers, error)
-    return Trace(recorder.columns, recorder.data, h, list(system.order), scenario.algorithm, system.order_note, engine)
+    return Trace(recorder.columns, recorder.data, h, list(system.order), scenario.algorithm, system.order_note, engine,
+                 recorder.stride, recorder.steps)
 
 
 def _finish(watchers, error: BaseException | None) -> None:

@@ -88,17 +88,21 @@ def trace_buffer(rows: int, columns: int, *, limit: int | None = None, folder: s
 
 class TimeSeriesRecorder(Observer):
     """Records signals (``instance.port``; inputs resolve to their sources) at every
-    communication point: row k is ``t = k * step_size``. The native loop writes rows
-    straight into its buffer (``rows``)."""
+    `stride`-th communication point: row k is ``t = k * stride * step_size``. The trace
+    holds only those rows: its memory is the recorded rows', not the run's steps'. With
+    stride 1 the native loop writes rows straight into the trace (``rows``); otherwise
+    into a chunk's scratch rows, of which every `stride`-th is kept."""
 
-    def __init__(self, refs):
+    def __init__(self, refs, stride: int = 1):
         self.refs = list(refs)
+        self.stride = stride
         self.columns: list[str] = []
         self.data = np.zeros((1, 0))
         self.index = np.zeros(0, dtype=np.intp)
         self._filled = 0
         self._signals = None
         self._sources = None
+        self._scratch = (0, np.zeros((0, 0)))  # the first step of the chunk the native loop fills, its rows
 
     def sources(self, system: "System") -> dict[str, tuple[str, str]]:
         """label -> (instance, output), in recording order (resolved once per system:
@@ -114,7 +118,7 @@ class TimeSeriesRecorder(Observer):
         recorded = self.sources(execution.system)
         self.columns = list(recorded)
         self.index = np.array([execution.slot[s] for s in recorded.values()], dtype=np.intp)
-        self.data = trace_buffer(execution.steps + 1, len(recorded))
+        self.data = trace_buffer(execution.steps // self.stride + 1, len(recorded))
         self._signals = execution.signals
         np.take(self._signals, self.index, out=self.data[0])
         self._filled = 0
@@ -124,21 +128,37 @@ class TimeSeriesRecorder(Observer):
         return np.array([slot[s] for s in self.sources(system).values()], dtype=np.intp)
 
     def rows(self, first: int, count: int) -> np.ndarray:
-        """The buffer rows of steps first+1 .. first+count, for the native loop to fill."""
-        return self.data[first + 1:first + 1 + count]
+        """The rows of steps first+1 .. first+count, for the native loop to fill: the
+        trace's own, or (stride > 1) scratch rows that ``filled_native`` thins out."""
+        if self.stride == 1:
+            return self.data[first + 1:first + 1 + count]
+        scratch = self._scratch[1]
+        if scratch.shape != (count, self.index.size):
+            scratch = np.empty((count, self.index.size))
+        self._scratch = (first, scratch)
+        return scratch
 
     def step_complete(self, step: int, time: float) -> None:
         if step > self._filled:
-            if step == self._filled + 1:  # stepped in Python: copy this row
-                np.take(self._signals, self.index, out=self.data[step])
+            if step == self._filled + 1 and step % self.stride == 0:  # stepped in Python: copy this row
+                np.take(self._signals, self.index, out=self.data[step // self.stride])
             self._filled = step
 
     def filled_native(self, last_step: int) -> None:
         """The native loop has written every row up to `last_step`."""
+        if self.stride > 1:
+            first, scratch = self._scratch
+            kept = np.arange(-first % self.stride or self.stride, last_step - first + 1, self.stride)  # steps - first
+            self.data[(first + kept) // self.stride] = scratch[kept - 1]
         self._filled = last_step
 
+    @property
+    def steps(self) -> int:
+        """The steps recorded so far (all of the run's, once it completes)."""
+        return self._filled
+
     def finished(self, error: BaseException | None) -> None:
-        self.data = self.data[:self._filled + 1]
+        self.data = self.data[:self._filled // self.stride + 1]
 
 
 class ProgressBar(Observer):

@@ -20,13 +20,33 @@ from .paths import SOURCE_TREE
 from .userpaths import partial_prefix, remove_stale_partials
 
 
+def umask() -> int:
+    """The process's umask, read without changing it (os.umask sets it, and another
+    thread creating a file meanwhile would get the wrong mode): Linux's /proc first."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_path(path: Path):
-    """Yield a temporary path beside `path`; rename it over `path` on success only."""
+    """Yield a temporary path beside `path`; rename it over `path` on success only. The
+    file gets the mode a plain open would give it (0666 less the umask), not mkstemp's
+    0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    try:
+        os.fchmod(fd, 0o666 & ~umask())
+    finally:
+        os.close(fd)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -47,6 +67,7 @@ def fresh_folder(path: Path):
     remove_stale_partials(path)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=partial_prefix(path)))
     try:
+        os.chmod(tmp, 0o777 & ~umask())  # the folder a plain mkdir makes, not mkdtemp's 0700
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

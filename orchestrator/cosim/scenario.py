@@ -13,7 +13,9 @@ checked; an unknown key is an error, not ignored)::
                     options (``[instances.arm_a.can]``; the backend's own schema)
     [wiring]        connections = list of ["src.port", "dst.port"]; vector ports expand
                     element-wise
-    [record]        signals = ["instance.port", ...] recorded besides what extensions need
+    [record]        signals = ["instance.port", ...] recorded besides what extensions need;
+                    interval (s between recorded rows, a whole number of steps that divides
+                    the stop time; default every step)
 
 Any other top-level table belongs to a registered extension (``extensions``), which
 validates it. Port references are parsed once, into ``PortRef``.
@@ -88,10 +90,16 @@ class Scenario:
     record: tuple[PortRef, ...]
     extensions: dict[str, object] = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
+    record_interval: float | None = None  # [record] interval: s between recorded rows (None: every step)
 
     @property
     def steps(self) -> int:
         return int(round(self.stop_time / self.step_size))
+
+    @property
+    def record_stride(self) -> int:
+        """Steps between two recorded rows."""
+        return 1 if self.record_interval is None else int(round(self.record_interval / self.step_size))
 
     # ------------------------------------------------------------------ edits
     def with_overrides(self, overrides: dict) -> "Scenario":
@@ -293,6 +301,12 @@ def _instance(src: Path, name: str, spec: Table) -> Instance:
     return Instance(name, fmu, backend_name, params, tuple(open_inputs), options, dict(options_raw or {}))
 
 
+def _whole(length: float, unit: float) -> bool:
+    """Whether `length` is a whole number (>= 1) of `unit`s, to 1e-9 of it."""
+    n = round(length / unit)
+    return n >= 1 and abs(n * unit - length) <= 1e-9 * length
+
+
 def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
     """Validate a parsed scenario table (see the module docstring for the schema)."""
     src = Path(source)
@@ -308,8 +322,7 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
     head.string("notes", default="")
     stop_time = head.number("stop_time", positive=True)
     step_size = head.number("step_size", default=1e-3, positive=True)
-    steps = round(stop_time / step_size)
-    if abs(steps * step_size - stop_time) > 1e-9 * stop_time:
+    if not _whole(stop_time, step_size):
         raise head.error("stop_time", f"{stop_time} s is not a whole number of {step_size} s steps")
     algorithm = head.string("algorithm", default="gauss-seidel", choices=ALGORITHMS)
 
@@ -339,7 +352,12 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
         connections.append((a, b))
 
     rec = top.table("record")
-    rec.only("signals")
+    rec.only("signals", "interval")
+    interval = rec.number("interval", positive=True) if "interval" in rec else None
+    if interval is not None and not _whole(interval, step_size):
+        raise rec.error("interval", f"{interval} s is not a whole number of {step_size} s steps")
+    if interval is not None and not _whole(stop_time, interval):
+        raise rec.error("interval", f"the stop time {stop_time} s is not a whole number of {interval} s intervals")
     signals = rec.value.get("signals", [])
     if not isinstance(signals, list):
         raise rec.error("signals", "must be a list of 'instance.port'")
@@ -349,7 +367,7 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
             raise ScenarioError(src, f"record.signals[{i}]", f"unknown instance {ref.instance!r} in {str(ref)!r}")
 
     scenario = Scenario(src, name, description, stop_time, step_size, algorithm, instances, tuple(connections),
-                        record, {}, raw=copy.deepcopy(raw))
+                        record, {}, raw=copy.deepcopy(raw), record_interval=interval)
     by_extension: dict[str, dict[str, Table]] = {}
     for key in top.keys():
         if key in owned:

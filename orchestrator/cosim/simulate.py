@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from .errors import CosimError
 from .fmu import FmuComponent
-from .portnames import base_name
+from .portnames import base_name, resolve
 from .recorder import git_revision, pyplot, save_figure, write_csv, write_json
 
 _SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
@@ -88,21 +88,21 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
     fmu = FmuComponent(fmu_path, Path(fmu_path).stem)
     try:
         ports = fmu.ports()
-        record = record or [n for n, p in ports.items() if p.causality == "output"]
-        for profile in inputs:
-            if profile.port not in ports or ports[profile.port].causality != "input":
-                raise CosimError(f"--input {profile.port}: {Path(fmu_path).name} has no input of that name")
+        record = ([n for ref in record for n in _scalars(ports, ref, "output", "--record", fmu_path)] if record
+                  else [n for n, p in ports.items() if p.causality == "output"])
+        # a vector's base name is each of its elements, on the same profile (as a scenario expands it)
+        driven = [(n, profile) for profile in inputs for n in _scalars(ports, profile.port, "input", "--input", fmu_path)]
         fmu.set_parameters(dict(parameters or {}))
         fmu.initialize(0.0, stop_time)
-        in_handle = fmu.resolve([p.port for p in inputs])
+        in_handle = fmu.resolve([n for n, _ in driven])
         out_handle = fmu.resolve(record)
         data = np.empty((steps + 1, len(record) + 1))
         data[0, 0], data[0, 1:] = 0.0, fmu.get_outputs(out_handle)
         for k in tqdm(range(steps), desc=f"simulating {Path(fmu_path).name}", unit="step", disable=not progress,
                       mininterval=0.5, unit_scale=True):
             t = k * step_size
-            if inputs:
-                fmu.set_inputs(in_handle, [p(t) for p in inputs])
+            if driven:
+                fmu.set_inputs(in_handle, [profile(t) for _, profile in driven])
             fmu.step(t, step_size)
             data[k + 1, 0] = (k + 1) * step_size
             data[k + 1, 1:] = fmu.get_outputs(out_handle)
@@ -119,6 +119,19 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
             "git_revision": git_revision()})
         plot_outputs(out_dir / "outputs.png", columns, data)
     return columns, data
+
+
+def _scalars(ports, name: str, causality: str, flag: str, fmu_path: Path) -> list[str]:
+    """The scalar ports of `name` (``portnames.resolve``), each of `causality`."""
+    try:
+        names = resolve(ports, name, (causality,))
+    except ValueError as e:
+        raise CosimError(f"{flag} {name}: {Path(fmu_path).name} has {e}") from None
+    wrong = [n for n in names if ports[n].causality != causality]
+    if wrong:
+        raise CosimError(f"{flag} {name}: {wrong[0]} is not an {causality} (its causality is "
+                         f"{ports[wrong[0]].causality})")
+    return names
 
 
 def plot_outputs(path: Path, columns: list[str], data: np.ndarray, *, most: int = 12) -> None:
