@@ -215,12 +215,26 @@ def test_a_nul_in_a_scenario_path_is_one_line(capsys, tmp_path):
 
 def test_an_os_error_deep_in_a_command_is_still_one_line(capsys, tmp_path, monkeypatch):
     """The CLI's net: an OSError with an errno that no command caught (a full disk while
-    the results are written) is the path and the reason."""
-    from orchestrator.cosim import execution
+    results.csv is written, in the thread that writes it during the run) is the path and
+    the reason."""
+    from orchestrator.cosim import recorder
 
-    def full(path, *a, **kw):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-    monkeypatch.setattr(execution, "write_csv", full)
+    class FullDisk:
+        def __init__(self, file):
+            self.file = file
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # as write(2) reports it: no file name
+
+        def close(self):
+            self.file.close()
+
+    start = recorder.CsvStream.start
+
+    def start_on_a_full_disk(self, *a):
+        start(self, *a)
+        self._file = FullDisk(self._file)
+    monkeypatch.setattr(recorder.CsvStream, "start", start_on_a_full_disk)
     line = error_line(capsys, ["run", "EX1", *QUICK, "--no-progress", "--out", str(tmp_path / "r")])
     assert re.search(r"/\.r\.partial-[^/]+/results\.csv: No space left on device \(ENOSPC\)$", line), line
     assert not (tmp_path / "r").exists() and not list(tmp_path.iterdir())

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.cosim import graph, load, master, record_list
+from orchestrator.cosim import Observer, graph, load, master, record_list, run_scenario, write_csv
 from orchestrator.cosim.execution import prepare
 
 
@@ -105,3 +105,52 @@ def test_output_files_respect_the_umask(tmp_path, capsys, mask):
     assert len(files) >= 4
     for f in files:
         assert stat.S_IMODE(f.stat().st_mode) == 0o666 & ~mask, f
+
+
+# ---------------------------------------------------------------------- results.csv streamed during the run
+class _Watcher(Observer):
+    """Reads the size of the results.csv in the run's partial folder after each chunk."""
+
+    def __init__(self, out: Path):
+        self.out, self.sizes = out, []
+
+    def step_complete(self, step, time):
+        files = list(self.out.parent.glob(f".{self.out.name}.partial-*/results.csv"))
+        self.sizes.append(files[0].stat().st_size if files else None)
+
+
+@pytest.mark.parametrize("engine, interval", [("native", None), ("native", 0.002), ("python", 0.003)])
+def test_results_csv_is_written_during_the_run_with_the_bytes_of_the_finished_trace(tmp_path, engine, interval):
+    """Over 1024 recorded rows in every case (the recorder hands rows over 1024 at a time),
+    with strides that do and do not divide the native loop's 500-step chunk."""
+    scenario = load("EX4").with_overrides({"scenario.stop_time": 4.2, **({"record.interval": interval}
+                                                                        if interval else {})})
+    out = tmp_path / "out"
+    watcher = _Watcher(out)
+    result = run_scenario(scenario, out_dir=out, progress=False, engine=engine, observers=[watcher])
+    streamed = (out / "results.csv").read_bytes()
+    write_csv(tmp_path / "reference.csv", ["time"] + result.trace.columns,
+              np.column_stack([result.trace.time, result.trace.data]))
+    assert streamed == (tmp_path / "reference.csv").read_bytes()
+    header = len(streamed.split(b"\n", 1)[0]) + 1
+    during = [s for s in watcher.sizes[:-1] if s is not None]
+    assert during and max(during) > header, watcher.sizes[:5]  # rows on disk before the run ended
+    assert not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_a_run_that_fails_leaves_no_partial_results_and_the_old_ones_whole(tmp_path):
+    out = tmp_path / "out"
+    scenario = load("EX1").with_overrides({"scenario.stop_time": 0.5})
+    run_scenario(scenario, out_dir=out, progress=False)
+    before = (out / "results.csv").read_bytes()
+
+    class Fails(Observer):
+        def step_complete(self, step, time):
+            if step >= 200:
+                raise RuntimeError("stop here")
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        run_scenario(scenario.with_overrides({"scenario.stop_time": 3.0}), out_dir=out, progress=False,
+                     observers=[Fails()])
+    assert (out / "results.csv").read_bytes() == before
+    assert not list(tmp_path.glob(".out.partial-*"))

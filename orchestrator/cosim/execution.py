@@ -4,6 +4,10 @@ revision, FMU GUIDs, step, order, seeds) and the same files.
 
     prepare (extensions: e.g. subject profiles) -> graph.build -> master.run with the
     observers -> metadata -> evaluate (extensions: metrics) -> files
+
+With a results folder, the run fills a fresh partial folder beside it (``fresh_folder``)
+that replaces it whole at the end: results.csv is written into it while the run records
+(``recorder.CsvStream``), the other files after.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from . import extensions, graph, master
 from .backends import get_backend
 from .errors import CosimError, ScenarioError
 from .extensions import NO_CONTEXT, Preparation, RunContext
-from .recorder import fresh_folder, git_revision, write_csv, write_json
+from .recorder import CsvStream, fresh_folder, git_revision, write_csv, write_json
 from .scenario import Scenario
 
 
@@ -102,28 +106,39 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     """
     prepared = prepare(scenario, progress=progress, context=context) if prepared is None else prepared
     system = graph.build(scenario, prepared.parameters, components)
-    if out_dir is not None:
-        try:
-            _check_disk(system, record_list(scenario), Path(out_dir))
-        except BaseException:
-            system.terminate()
-            raise
+    if out_dir is None:
+        return _run(scenario, system, prepared, observers, progress, label, engine, None)
+    try:
+        _check_disk(system, record_list(scenario), Path(out_dir))
+    except BaseException:
+        system.terminate()
+        raise
+    with fresh_folder(Path(out_dir)) as folder:  # filled during the run: results.csv streams into it
+        stream = CsvStream(folder / "results.csv", scenario.step_size)
+        result = _run(scenario, system, prepared, observers, progress, label, engine, stream)
+        _write(result, folder, csv_written=True)
+    return result
+
+
+def _run(scenario: Scenario, system: graph.System, prepared: Preparation, observers, progress: bool,
+         label: str | None, engine: str, stream: CsvStream | None) -> RunResult:
+    """Run a built system (terminated at the end) and evaluate it; with `stream`, its
+    results.csv is written as it runs, and complete when this returns."""
     try:
         for ext in extensions.active_extensions(scenario):
             ext.check(scenario, system)
         trace = master.run(system, record_list(scenario), observers=observers, progress=progress,
-                           label=label or scenario.name, engine=engine)
+                           label=label or scenario.name, engine=engine, sink=stream)
         metadata = _metadata(scenario, system, trace, prepared, observers)
     finally:
         system.terminate()
+        if stream is not None:
+            stream.close()
     metrics = {}
     for ext in extensions.active_extensions(scenario):
         metrics.update(ext.evaluate(scenario, trace))
     files = {name: payload for o in observers for name, payload in o.files().items()}
-    result = RunResult(scenario, trace, metrics, metadata, files)
-    if out_dir is not None:
-        save(result, Path(out_dir))
-    return result
+    return RunResult(scenario, trace, metrics, metadata, files)
 
 
 CSV_BYTES_PER_VALUE = 24  # "%.17g" and a comma: at most 24 characters per value
@@ -169,9 +184,10 @@ def save(result: RunResult, out_dir: Path) -> None:
         _write(result, folder)
 
 
-def _write(result: RunResult, out_dir: Path) -> None:
+def _write(result: RunResult, out_dir: Path, csv_written: bool = False) -> None:
     trace = result.trace
-    write_csv(out_dir / "results.csv", ["time"] + trace.columns, np.column_stack([trace.time, trace.data]))
+    if not csv_written:
+        write_csv(out_dir / "results.csv", ["time"] + trace.columns, np.column_stack([trace.time, trace.data]))
     write_json(out_dir / "metadata.json", result.metadata)
     write_json(out_dir / "metrics.json", result.metrics)
     for name, payload in result.files.items():

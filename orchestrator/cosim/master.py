@@ -79,7 +79,7 @@ def _column_base(column: str) -> str:
 
 
 def run(system: System, record=(), *, observers=(), stop_time: float | None = None, progress: bool = False,
-        label: str | None = None, engine: str = "auto") -> Trace:
+        label: str | None = None, engine: str = "auto", sink=None) -> Trace:
     """Step `system` from 0 to the scenario's stop time (or `stop_time`) and record the
     signals named in `record` (``instance.port``; inputs resolve to their sources).
 
@@ -96,6 +96,7 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
         observers told once per chunk), "python" (any component, observers told every
         step: FMUs only, the same C one step at a time; otherwise, or without the native
         library, the Python copy below), or "auto" (native when it can)
+    sink : given the recorded rows as they are finished (``recorder.CsvStream``)
 
     Returns
     -------
@@ -105,7 +106,7 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     h = scenario.step_size
     t_end = scenario.stop_time if stop_time is None else stop_time
     steps = int(round(t_end / h))
-    recorder = TimeSeriesRecorder(record, scenario.record_stride)
+    recorder = TimeSeriesRecorder(record, scenario.record_stride, sink)
     watchers = [recorder, *observers]
     if progress:
         watchers.append(ProgressBar(label or f"running {scenario.name}"))

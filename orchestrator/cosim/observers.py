@@ -93,9 +93,13 @@ class TimeSeriesRecorder(Observer):
     stride 1 the native loop writes rows straight into the trace (``rows``); otherwise
     into a chunk's scratch rows, of which every `stride`-th is kept."""
 
-    def __init__(self, refs, stride: int = 1):
+    HAND_OVER = 1024  # rows gathered before they go to the sink
+
+    def __init__(self, refs, stride: int = 1, sink=None):
         self.refs = list(refs)
         self.stride = stride
+        self.sink = sink  # gets the finished rows as they come (recorder.CsvStream: results.csv during the run)
+        self._handed = 0
         self.columns: list[str] = []
         self.data = np.zeros((1, 0))
         self.index = np.zeros(0, dtype=np.intp)
@@ -121,7 +125,9 @@ class TimeSeriesRecorder(Observer):
         self.data = trace_buffer(execution.steps // self.stride + 1, len(recorded))
         self._signals = execution.signals
         np.take(self._signals, self.index, out=self.data[0])
-        self._filled = 0
+        self._filled = self._handed = 0
+        if self.sink is not None:
+            self.sink.start(self.columns, self.stride)
 
     def index_for(self, system: "System", slot: dict) -> np.ndarray:
         """The slots of the recorded signals (before ``initialized``)."""
@@ -143,6 +149,14 @@ class TimeSeriesRecorder(Observer):
             if step == self._filled + 1 and step % self.stride == 0:  # stepped in Python: copy this row
                 np.take(self._signals, self.index, out=self.data[step // self.stride])
             self._filled = step
+            self._hand_over(self.HAND_OVER)
+
+    def _hand_over(self, at_least: int) -> None:
+        """Give the sink the rows finished since the last time, once there are `at_least`."""
+        done = self._filled // self.stride + 1
+        if self.sink is not None and done - self._handed >= max(at_least, 1):
+            self.sink.write(self.data[self._handed:done], self._handed)
+            self._handed = done
 
     def filled_native(self, last_step: int) -> None:
         """The native loop has written every row up to `last_step`."""
@@ -151,6 +165,7 @@ class TimeSeriesRecorder(Observer):
             kept = np.arange(-first % self.stride or self.stride, last_step - first + 1, self.stride)  # steps - first
             self.data[(first + kept) // self.stride] = scratch[kept - 1]
         self._filled = last_step
+        self._hand_over(self.HAND_OVER)
 
     @property
     def steps(self) -> int:
@@ -159,6 +174,8 @@ class TimeSeriesRecorder(Observer):
 
     def finished(self, error: BaseException | None) -> None:
         self.data = self.data[:self._filled // self.stride + 1]
+        if error is None:
+            self._hand_over(1)
 
 
 class ProgressBar(Observer):

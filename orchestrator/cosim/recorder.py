@@ -8,9 +8,11 @@ import functools
 import io
 import json
 import os
+import queue
 import shutil
 import subprocess
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -81,13 +83,79 @@ def fresh_folder(path: Path):
         shutil.rmtree(old, ignore_errors=True)
 
 
-def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
+def _csv_header(columns: list[str]) -> str:
     """RFC 4180: a matrix element's name (``J[1,2]``) is quoted, so the header keeps one
     field per column for any CSV reader."""
     header = io.StringIO()
     csv.writer(header, lineterminator="").writerow(columns)
+    return header.getvalue()
+
+
+def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
+    """A results.csv: the header (``_csv_header``), then every row at ``%.17g``."""
     with atomic_path(path) as tmp:
-        np.savetxt(tmp, data, delimiter=",", header=header.getvalue(), comments="", fmt="%.17g")
+        np.savetxt(tmp, data, delimiter=",", header=_csv_header(columns), comments="", fmt="%.17g")
+
+
+class CsvStream:
+    """results.csv written while the run records it, the same bytes ``write_csv`` writes
+    for the finished trace: the recorder hands over its finished rows (``write``) and a
+    thread formats and writes them, while the master's C loop steps without the GIL.
+    The file lives in the run's partial results folder (``fresh_folder``), so a run that
+    fails leaves none; ``close`` waits for the last row."""
+
+    # rows formatted per write: one formatting call holds the GIL throughout, and a
+    # paced run's loop (hil) must not wait for it (4096 rows held it for ~0.2 s here, and a
+    # simulated drive missed its 100 ms heartbeat); 64 rows take ~2 ms
+    BLOCK = 64
+
+    def __init__(self, path: Path, step_size: float):
+        self.path, self.step_size = Path(path), step_size
+        self._queue: queue.Queue = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._file = None
+
+    def start(self, columns: list[str], stride: int) -> None:
+        self._file = open(self.path, "w", encoding="utf-8")
+        os.fchmod(self._file.fileno(), 0o666 & ~umask())
+        self._file.write(_csv_header(["time", *columns]) + "\n")
+        self._stride = stride
+        self._thread = threading.Thread(target=self._drain, name="results.csv", daemon=True)
+        self._thread.start()
+
+    def write(self, rows: np.ndarray, first: int) -> None:
+        """Rows `first` .. `first + len(rows) - 1` of the trace, final from now on."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put((rows, first))
+
+    def _drain(self) -> None:
+        try:
+            while (item := self._queue.get()) is not None:
+                rows, first = item
+                line = ",".join(["%.17g"] * (rows.shape[1] + 1)) + "\n"
+                for i in range(0, len(rows), self.BLOCK):
+                    block = rows[i:i + self.BLOCK]
+                    time = np.arange(first + i, first + i + len(block)) * self._stride * self.step_size
+                    table = np.column_stack([time, block])
+                    self._file.write((line * len(block)) % tuple(table.ravel().tolist()))
+        except BaseException as e:  # noqa: BLE001 - raised in the run's thread by write or close
+            if isinstance(e, OSError) and e.filename is None:
+                e.filename = str(self.path)  # a full disk names the file it was writing
+            self._error = e
+
+    def close(self) -> None:
+        """Wait for every row handed over and close the file; the writer's error, if any."""
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        if self._error is not None:
+            raise self._error
 
 
 def write_json(path: Path, payload: dict) -> None:
