@@ -319,3 +319,26 @@ def test_simulate_names_the_near_miss(tmp_path, fmus, capsys, args, expected):
     code, err = run(["simulate", str(fmus["modelica_filter"]), *args, "--stop-time", "0.01",
                      "--out", str(tmp_path / "sim"), "--no-progress"], capsys)
     assert code == 2 and expected in err, err
+
+
+def _describe(path, capsys) -> dict[str, list[str]]:
+    """describe dropped Boolean and String start values and showed bounds the FMU does
+    not declare ([-inf, inf]), with no type, variability or description."""
+    assert main(["describe", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()[2:]
+    return {line.split()[3]: line.split() for line in lines}
+
+
+def test_describe_lists_types_bounds_and_starts_of_every_kind(fmus, capsys):
+    rows = _describe(fmus["modelica_filter"], capsys)
+    assert len(rows) == 14
+    assert rows["lowpass.bypass"][:5] == ["parameter", "fixed", "Boolean", "lowpass.bypass", "start"]
+    assert rows["lowpass.bypass"][5] == "false"
+    assert rows["label"][2] == "String" and "'filter'" in rows["label"]
+    assert rows["lowpass.stages"][2:6] == ["Integer", "lowpass.stages", "[1,", "4]"]
+    assert rows["lowpass.T"][2:7] == ["Real", "lowpass.T", "s", "[1e-6,", "]"]
+    assert not any("inf" in " ".join(r) for r in rows.values())  # no bounds it does not declare
+    assert rows["monitor.'u.norm'"][-2:] == ["|u|", "now"]  # its description
+    # this project's own: human_hand's Boolean and target's String start values were dropped
+    assert _describe(ROOT / "build" / "fmus" / "human_hand.fmu", capsys)["prediction"][4:6] == ["start", "true"]
+    assert "'target_table.csv'" in _describe(ROOT / "build" / "fmus" / "target.fmu", capsys)["table_file"]

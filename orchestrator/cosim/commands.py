@@ -156,25 +156,46 @@ class ExportSsp(Command):
 
 
 class Describe(Command):
-    name, help, order = "describe", "list an FMU's ports with units, bounds and start values", 40
+    name, help, order = "describe", "list an FMU's variables: causality, variability, type, unit, declared bounds, "\
+        "start and description", 40
 
     def add_arguments(self, parser):
-        parser.add_argument("fmu", type=Path)
+        parser.add_argument("fmu", type=Path, help="an FMU file (.fmu)")
 
     def run(self, args):
         input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
         fmu = FmuComponent(args.fmu, escape(args.fmu.stem))
         try:
             md = fmu.model_description
-            print(f"{md.modelName}: {md.description}\nGUID {md.guid}")
-            for port in fmu.ports().values():
-                lo = port.min if port.min is not None else "-inf"
-                hi = port.max if port.max is not None else "inf"
-                start = "" if port.start is None else f"start {port.start:g}"
-                print(f"  {port.causality:9s} {port.name:28s} {port.unit or '':10s} {f'[{lo}, {hi}]':22s} {start}")
+            print(f"{escape(md.modelName)}: {escape(md.description or '')}\nGUID {escape(md.guid)}")
+            for line in describe_lines(md):
+                print(line)
         finally:
             fmu.terminate()
         return 0
+
+
+def describe_lines(md) -> list[str]:
+    """One line per variable of a model description, as it declares it: only the bounds
+    it declares, and every type's start value (a Boolean's as true/false, a String's
+    quoted)."""
+    lines = []
+    for v in md.modelVariables:
+        bounds = ""
+        if getattr(v, "min", None) is not None or getattr(v, "max", None) is not None:
+            bounds = f"[{v.min if v.min is not None else ''}, {v.max if v.max is not None else ''}]"
+        if v.start is None:
+            start = ""
+        elif v.type == "Boolean":
+            start = "start " + str(v.start in (True, "true", "1")).lower()
+        elif v.type == "String":
+            start = f"start {v.start!r}"
+        else:
+            start = f"start {v.start}"
+        lines.append(escape(f"  {v.causality:15s} {v.variability or '':10s} {v.type:8s} {v.name:28s} "
+                            f"{getattr(v, 'unit', None) or '':8s} {bounds:18s} {start:16s} {v.description or ''}"
+                            .rstrip()))
+    return lines
 
 
 class List(Command):
