@@ -1,7 +1,9 @@
 # Dual-arm exoskeleton co-simulation component set.
 #   make run    set up, build the FMUs, run the main job
 #   make test   set up, build, run every test (C tests under ASan/UBSan, then pytest)
-#   make fmus   build every FMU into build/fmus/<name>.fmu
+#   make fmus   build every FMU into build/fmus/<name>.fmu (FMI 2.0) and
+#               build/fmus/fmi3/<name>.fmu (FMI 3.0), for PLATFORMS (default linux64)
+#   make dist   the same for linux64 and win64 (mingw-w64), tested under Wine (make wine-test)
 #   make bench  print the benchmarks
 #   make fuzz   fuzz every FMU's FMI API for FUZZ_SECONDS each (libFuzzer, ASan, UBSan)
 SHELL := /bin/bash
@@ -13,6 +15,8 @@ PY := $(VENV)/bin/python
 FMI_INC := $(VENV)/fmi-headers
 BUILD := build
 CC := cc
+# Debian's wine64 package puts its loader here, not on PATH
+WINE := /usr/lib/wine/wine64
 
 WARN := -std=c99 -D_POSIX_C_SOURCE=200809L -Wall -Wextra -Wpedantic -Werror
 FMU_CFLAGS := $(WARN) -O3 -fPIC -shared -fvisibility=hidden
@@ -35,7 +39,7 @@ folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test test-latest lock fmus bench venv sysdeps browserdeps ctests testlibs testfmus lint clean print-variants
+.PHONY: run test test-latest lock fmus dist bench venv sysdeps sysdeps-win browserdeps ctests testlibs testfmus lint clean print-variants
 
 # ---------------------------------------------------------------- environment
 # Two Python environments from one lock (uv.lock, made by uv from pyproject.toml):
@@ -83,6 +87,14 @@ browserdeps:
 	test -z "$$missing" && exit 0; missing="$${missing# }"; \
 	$(call APT_INSTALL,$$missing)
 
+# mingw-w64 and Wine, for the win64 binaries (make dist)
+sysdeps-win:
+	@missing=; \
+	command -v $(MINGW_CC) >/dev/null || missing="$$missing gcc-mingw-w64-x86-64"; \
+	test -x $(WINE) || missing="$$missing wine64"; \
+	test -z "$$missing" && exit 0; missing="$${missing# }"; \
+	$(call APT_INSTALL,$$missing)
+
 $(UV): requirements/uv.txt | sysdeps
 	@echo "installing uv, the lock tool (requirements/uv.txt)"
 	test -x $(UV_VENV)/bin/python || $(PYTHON) -m venv $(UV_VENV)
@@ -125,6 +137,19 @@ lock: | $(UV)
 	$(UV) lock --upgrade --python $(PYTHON)
 
 # ---------------------------------------------------------------- FMUs
+# The platforms the archives carry binaries for: linux64 (cc) and win64 (mingw-w64).
+PLATFORMS ?= linux64
+MINGW_CC := x86_64-w64-mingw32-gcc
+# static libgcc: the DLL needs nothing beyond what Windows ships (msvcrt, kernel32)
+WIN_CFLAGS := $(WARN) -O3 -shared -static-libgcc
+FMI3_GLUE := $(COMMON_DIR)/fmi3/fmi3_glue.c
+FMI3_DEPS := $(FMI3_GLUE) $(COMMON_DIR)/fmi3/exports.map
+FMI3_LDFLAGS := -Wl,--version-script=$(COMMON_DIR)/fmi3/exports.map
+# binary FMI_VERSION PLATFORM VARIANT: where that variant's library is built
+binary = $(BUILD)/bin/$(if $(filter win64,$(2)),win64/)$(if $(filter 3,$(1)),fmi3/)$(3).$(if $(filter win64,$(2)),dll,so)
+comma := ,
+space := $(subst ,, )
+
 # For each variant: generate header, XML and docs from the variable table,
 # compile the binary, package the .fmu; plus a sanitizer-built misuse driver,
 # a ctypes library of the dynamics for the pinocchio tests, and a benchmark.
@@ -137,8 +162,30 @@ $(BUILD)/bin/$(1).so: $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c f
 	$(CC) $(FMU_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/fmus/$(1).fmu: $(BUILD)/bin/$(1).so $$(wildcard fmus/$(2)/resources/*)
-	$(FMUGEN) package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) $$< $$@
+$(BUILD)/fmus/$(1).fmu: $(foreach p,$(PLATFORMS),$(call binary,2,$(p),$(1))) $$(wildcard fmus/$(2)/resources/*)
+	$(FMUGEN) package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) \
+	  $$(subst $$(space),$$(comma),$(foreach p,$(PLATFORMS),$(p)=$(call binary,2,$(p),$(1)))) $$@
+
+# FMI 3.0: the same sources and the FMI 3.0 layer over the glue (fmus/common/fmi3/)
+$(BUILD)/bin/fmi3/$(1).so: $(BUILD)/bin/$(1).so $(FMI3_DEPS)
+	@mkdir -p $$(@D)
+	$(CC) $(FMU_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm $(FMI3_LDFLAGS)
+
+$(BUILD)/fmus/fmi3/$(1).fmu: $(foreach p,$(PLATFORMS),$(call binary,3,$(p),$(1))) $$(wildcard fmus/$(2)/resources/*)
+	$(FMUGEN) package fmus/$(2)/variables.toml $(1) $(BUILD)/gen/$(1) \
+	  $$(subst $$(space),$$(comma),$(foreach p,$(PLATFORMS),$(p)=$(call binary,3,$(p),$(1)))) $$@ 3
+
+# win64, cross-compiled with mingw-w64: the FMI 2.0 and the FMI 3.0 DLL
+$(BUILD)/bin/win64/$(1).dll: $(BUILD)/bin/$(1).so | sysdeps-win
+	@mkdir -p $$(@D)
+	$(MINGW_CC) $(WIN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
+
+$(BUILD)/bin/win64/fmi3/$(1).dll: $(BUILD)/bin/$(1).so $(FMI3_DEPS) | sysdeps-win
+	@mkdir -p $$(@D)
+	$(MINGW_CC) $(WIN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm
 
 $(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
@@ -187,7 +234,12 @@ $(BUILD)/testfmus/assist_gain.fmu: tests/fmus/assist_gain/assist_gain.py Makefil
 	$(PY) -m pythonfmu build -f $< -d $(@D)
 testfmus: $(TEST_FMUS)
 
-fmus: $(FMU_FILES) $(STEPPER)
+FMU3_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/fmi3/%.fmu)
+fmus: $(FMU_FILES) $(FMU3_FILES) $(STEPPER)
+
+# the multi-platform archives, their Windows binaries checked under Wine
+dist:
+	$(MAKE) fmus wine-test PLATFORMS="linux64 win64"
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
 

@@ -145,6 +145,12 @@ static fmi2Status finish(Instance *c, fmi2Status status)
     return status;
 }
 
+fmi2Status fmu_refuse(Instance *c)
+{
+    if (c->core.state != ST_FATAL) c->core.state = ST_ERROR;
+    return fmi2Error;
+}
+
 #define GUARD(fn, states)                                   \
     Instance *c = (Instance *)component;                    \
     if (!allowed(c, fn, states)) return fmi2Error

@@ -98,6 +98,11 @@ fmi2Status fmu_worst(fmi2Status a, fmi2Status b);
 fmi2Status fmu_require(Instance *c, int ok, fmi2ValueReference vr, const char *why);
 const char *fmu_var_name(fmi2ValueReference vr);
 
+/* A call that the FMI 3.0 layer (fmus/common/fmi3/fmi3_glue.c) refuses itself, an FMI 3.0
+ * argument that has no FMI 2.0 counterpart: having logged why, it puts the instance into
+ * the error state as the glue's own refusals do, and returns fmi2Error. */
+fmi2Status fmu_refuse(Instance *c);
+
 /* Current simulation time, counted, never accumulated: t_start + ticks * h + offset. */
 double fmu_time(const Instance *c);
 

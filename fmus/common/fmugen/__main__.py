@@ -2,7 +2,9 @@
 
     python -m fmugen variants TABLE                      # print the variant names
     python -m fmugen generate TABLE VARIANT OUTDIR       # model_vars.h, modelDescription.xml, index.html
-    python -m fmugen package TABLE VARIANT GENDIR SO OUT # zip everything into OUT.fmu
+    python -m fmugen package TABLE VARIANT GENDIR BINARIES OUT [FMI_VERSION]
+                          # zip everything into OUT.fmu; BINARIES: PLATFORM=PATH,... (linux64, win64);
+                          # FMI_VERSION 2 (default) or 3
     python -m fmugen ports-doc [--check] DOC            # DOC's port tables (ports_doc.py)
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ def main(argv: list[str]) -> int:
             print(" ".join(variant_names(argv[1])))
         elif len(argv) == 4 and argv[0] == "generate":
             generate(*argv[1:])
-        elif len(argv) == 6 and argv[0] == "package":
+        elif len(argv) in (6, 7) and argv[0] == "package":
             package(*argv[1:])
         elif argv and argv[0] == "ports-doc":
             return ports_doc.main(argv[1:])

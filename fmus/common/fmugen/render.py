@@ -9,6 +9,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from string import Template
 
+from . import fmi3
 from .table import TYPES, UNITS, Model
 
 COMMON_DIR = Path(__file__).resolve().parent.parent  # fmus/common: the shared C sources
@@ -101,6 +102,14 @@ ${starts}
 }
 #endif
 
+#ifdef MODEL_VARS_DEFINE_FMI3_TABLE
+/* FMI 3.0 (fmugen/fmi3.py): per FMI 2.0 value reference, the number of scalars of the
+ * FMI 3.0 variable whose value reference it is (0: it starts none); the independent
+ * variable time has the value reference MODEL_FMI3_TIME_VR. */
+#define MODEL_FMI3_TIME_VR MODEL_NUM_SCALARS
+static const unsigned MODEL_FMI3_COUNT[MODEL_NUM_SCALARS] = {${fmi3_counts}};
+#endif
+
 #endif
 """)
 NAMED_VALUES = Template("""
@@ -172,7 +181,8 @@ def render_header(model: Model) -> str:
         real_outputs=", ".join(real_outputs) if real_outputs else "0",
         # the tables are defined once, in the FMI glue's translation unit
         infos=_lines(_variable_info(*s) for s in model.scalars()),
-        starts=_lines(_start_statement(v) for v in model.variables if v.start))
+        starts=_lines(_start_statement(v) for v in model.variables if v.start),
+        fmi3_counts=", ".join(map(str, fmi3.count_table(model))))
 
 
 # ----------------------------------------------------------------------------- XML
@@ -267,7 +277,7 @@ td,th{border:1px solid #bbb;padding:2px 6px;font-size:90%}code{background:#eee}<
 <body>
 <h1>${variant}</h1>
 <p>${description}</p>
-<p>FMI 2.0 co-simulation. GUID <code>${guid}</code>. Dimensions: ${dims}.</p>
+<p>FMI 2.0 and FMI 3.0 co-simulation (two archives, one model). GUID and instantiation token <code>${guid}</code>. Dimensions: ${dims}.</p>
 ${doc_fragment}
 <h2>Variables</h2>
 <p>Generated from <code>variables.toml</code>, the same table that generates <code>modelDescription.xml</code>
