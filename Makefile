@@ -192,6 +192,11 @@ $(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h 
 	$(CC) $(SAN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
+$(BUILD)/ctest/$(1)_fmi3_misuse: tests/c/fmi3_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS)
+	@mkdir -p $$(@D)
+	$(CC) $(SAN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $$< $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm
+
 $(BUILD)/bench/$(1)_bench: bench/bench_$(2).c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
 	$(CC) $(BENCH_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
@@ -240,7 +245,7 @@ fmus: $(FMU_FILES) $(FMU3_FILES) $(STEPPER)
 # the multi-platform archives, their Windows binaries checked under Wine
 dist:
 	$(MAKE) fmus wine-test PLATFORMS="linux64 win64"
-ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse)
+ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse) $(VARIANT_NAMES:%=$(BUILD)/ctest/%_fmi3_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
 
 # one variant:folder a line, for tests/conftest.py

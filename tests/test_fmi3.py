@@ -3,6 +3,8 @@ as the FMI 2.0 variant with its arrays as FMI 3.0 arrays, and the same model, bi
 from __future__ import annotations
 
 import math
+import re
+import subprocess
 import shutil
 import zipfile
 from pathlib import Path
@@ -190,3 +192,15 @@ def test_fmi3_outputs_are_bit_identical_to_fmi2(name, tmp_path):
         r2.close()
         r3.close()
         shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_fmi3_misuse_is_refused_under_sanitizers(name):
+    """tests/c/fmi3_misuse.c (built by `make ctests` with ASan and UBSan)."""
+    exe = BUILD / "ctest" / f"{name}_fmi3_misuse"
+    if not exe.exists():
+        pytest.fail(f"{exe} is missing: run `make ctests` first")
+    proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    assert re.search(r"^(\d+) passed, 0 failed$", proc.stdout, re.M), proc.stdout[-2000:]
+    assert int(re.search(r"^(\d+) passed", proc.stdout, re.M).group(1)) >= 30
