@@ -141,7 +141,8 @@ lock: | $(UV)
 PLATFORMS ?= linux64
 MINGW_CC := x86_64-w64-mingw32-gcc
 # static libgcc: the DLL needs nothing beyond what Windows ships (msvcrt, kernel32)
-WIN_CFLAGS := $(WARN) -O3 -shared -static-libgcc
+# mingw's own C99 printf family (%zu, %lld), not msvcrt's
+WIN_CFLAGS := $(WARN) -D__USE_MINGW_ANSI_STDIO=1 -O3 -shared -static-libgcc
 FMI3_GLUE := $(COMMON_DIR)/fmi3/fmi3_glue.c
 FMI3_DEPS := $(FMI3_GLUE) $(COMMON_DIR)/fmi3/exports.map
 FMI3_LDFLAGS := -Wl,--version-script=$(COMMON_DIR)/fmi3/exports.map
@@ -245,6 +246,23 @@ fmus: $(FMU_FILES) $(FMU3_FILES) $(STEPPER)
 # the multi-platform archives, their Windows binaries checked under Wine
 dist:
 	$(MAKE) fmus wine-test PLATFORMS="linux64 win64"
+
+# tests/c/fmu_driver.c twice: natively for the .so, with mingw-w64 for the DLL under Wine,
+# in a Wine prefix of its own under build/ (silent; no Mono or Gecko: nothing is downloaded)
+WINE_ENV := WINEPREFIX=$(abspath $(BUILD))/wine/prefix WINEARCH=win64 WINEDEBUG=-all \
+  WINEDLLOVERRIDES="mscoree,mshtml=" DISPLAY=
+$(BUILD)/wine/fmu_driver: tests/c/fmu_driver.c | $(STAMP)
+	@mkdir -p $(@D)
+	$(CC) $(WARN) -O2 -I$(FMI_INC) -o $@ $< -ldl -lm
+$(BUILD)/wine/fmu_driver.exe: tests/c/fmu_driver.c | $(STAMP) sysdeps-win
+	@mkdir -p $(@D)
+	$(MINGW_CC) $(WARN) -D__USE_MINGW_ANSI_STDIO=1 -O2 -static-libgcc -I$(FMI_INC) -o $@ $<
+$(BUILD)/wine/prefix/system.reg: | sysdeps-win
+	@mkdir -p $(BUILD)/wine
+	$(WINE_ENV) timeout 300 $(WINE) wineboot --init
+.PHONY: wine-test
+wine-test: $(TEST_STAMP) fmus $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(BUILD)/wine/prefix/system.reg
+	$(TEST_ENV) $(PY) -m pytest -q -rs tests/test_wine.py
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse) $(VARIANT_NAMES:%=$(BUILD)/ctest/%_fmi3_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)
 

@@ -81,12 +81,18 @@ typedef struct Instance {
 #define V(field) (c->core.v.field)
 #define S(field) (c->core.s.field)
 
-/* Log through the environment's logger. category is one of the LogCategories. */
-void fmu_log(Instance *c, fmi2Status status, const char *category, const char *fmt, ...)
-#ifdef __GNUC__
-    __attribute__((format(printf, 4, 5)))
+/* printf-style format checking; mingw-w64 builds use its C99 printf (gnu_printf), not
+ * msvcrt's (the Makefile's __USE_MINGW_ANSI_STDIO) */
+#if defined(__MINGW32__)
+#define FMU_PRINTF(fmt, first) __attribute__((format(gnu_printf, fmt, first)))
+#elif defined(__GNUC__)
+#define FMU_PRINTF(fmt, first) __attribute__((format(printf, fmt, first)))
+#else
+#define FMU_PRINTF(fmt, first)
 #endif
-    ;
+
+/* Log through the environment's logger. category is one of the LogCategories. */
+void fmu_log(Instance *c, fmi2Status status, const char *category, const char *fmt, ...) FMU_PRINTF(4, 5);
 #define LOG_ERROR(c, ...) fmu_log((c), fmi2Error, "logStatusError", __VA_ARGS__)
 #define LOG_WARNING(c, ...) fmu_log((c), fmi2Warning, "logStatusWarning", __VA_ARGS__)
 #define LOG_EVENT(c, ...) fmu_log((c), fmi2OK, "logEvents", __VA_ARGS__)

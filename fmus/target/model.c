@@ -40,17 +40,29 @@ fmi2Status model_validate(Instance *c)
 /* ------------------------------------------------------------------ table */
 static int hex_value(char ch) { return isdigit((unsigned char)ch) ? ch - '0' : tolower((unsigned char)ch) - 'a' + 10; }
 
+static int is_absolute(const char *path)
+{
+#ifdef _WIN32
+    if (isalpha((unsigned char)path[0]) && path[1] == ':' && (path[2] == '/' || path[2] == '\\')) return 1;
+    if (path[0] == '\\') return 1;
+#endif
+    return path[0] == '/';
+}
+
 /* The table's path: absolute as given, otherwise inside the resources folder whose
  * file: URI the environment passed to fmi2Instantiate. */
 static int table_path(Instance *c, char *out, size_t size)
 {
     const char *uri = c->resource_location, *p;
     size_t n = 0;
-    if (V(table_file)[0] == '/') return snprintf(out, size, "%s", V(table_file)) < (int)size;
+    if (is_absolute(V(table_file))) return snprintf(out, size, "%s", V(table_file)) < (int)size;
     if (!uri || strncmp(uri, "file:", 5) != 0) return 0;
     p = uri + 5;
     if (strncmp(p, "///", 3) == 0) p += 2;
     else if (strncmp(p, "//localhost/", 12) == 0) p += 11;
+#ifdef _WIN32
+    if (p[0] == '/' && isalpha((unsigned char)p[1]) && p[2] == ':') p++; /* file:///C:/dir is C:/dir */
+#endif
     for (; *p && n + 1 < size; p++) { /* percent-decode */
         if (*p == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
             out[n++] = (char)(hex_value(p[1]) * 16 + hex_value(p[2]));
@@ -96,8 +108,14 @@ static char *read_table_file(Instance *c, const char *path, long *size)
     char *text;
     long n = 0, limit;
     ssize_t got;
-    /* O_NONBLOCK: opening a FIFO does not wait for a writer; fstat then refuses it */
+    /* O_NONBLOCK: opening a FIFO does not wait for a writer; fstat then refuses it.
+     * Windows has neither (its named pipes are not files open() opens), and O_BINARY
+     * keeps it from translating line ends. */
+#ifdef _WIN32
+    int fd = open(path, O_RDONLY | O_BINARY);
+#else
     int fd = open(path, O_RDONLY | O_NONBLOCK);
+#endif
     if (fd < 0) {
         LOG_ERROR(c, "parameter %s: cannot read %s: %s", fmu_var_name(VR_table_file), path, strerror(errno));
         return NULL;

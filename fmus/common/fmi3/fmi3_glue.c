@@ -102,11 +102,7 @@ static void forward_log(fmi2ComponentEnvironment env, fmi2String instanceName, f
 }
 
 /* Refuse a call this layer checks itself: log why, error state (fmu_refuse). */
-static fmi3Status refuse(fmi3Instance instance, const char *fmt, ...)
-#ifdef __GNUC__
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+static fmi3Status refuse(fmi3Instance instance, const char *fmt, ...) FMU_PRINTF(2, 3);
 static fmi3Status refuse(fmi3Instance instance, const char *fmt, ...)
 {
     Instance *c = (Instance *)instance;
