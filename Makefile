@@ -188,12 +188,12 @@ $(BUILD)/bin/win64/fmi3/$(1).dll: $(BUILD)/bin/$(1).so $(FMI3_DEPS) | sysdeps-wi
 	$(MINGW_CC) $(WIN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
+$(BUILD)/ctest/$(1)_misuse: tests/c/fmi_misuse.c tests/c/misuse_checks.h $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS)
 	@mkdir -p $$(@D)
 	$(CC) $(SAN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/ctest/$(1)_fmi3_misuse: tests/c/fmi3_misuse.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS)
+$(BUILD)/ctest/$(1)_fmi3_misuse: tests/c/fmi3_misuse.c tests/c/misuse_checks.h $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS)
 	@mkdir -p $$(@D)
 	$(CC) $(SAN_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm

@@ -17,35 +17,14 @@
 #define MODEL_VARS_DEFINE_FMI3_TABLE
 #include "fmu_glue.h" /* InstanceCore, to tamper with serialized states */
 
-static char log_text[16384];
-static int passed, failed;
+#include "misuse_checks.h"
 
 static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
 {
-    size_t used = strlen(log_text);
     (void)env; (void)status; (void)category;
-    if (used + strlen(message) + 2 < sizeof log_text) {
-        strcat(log_text, message);
-        strcat(log_text, "\n");
-    }
+    collect_log(message);
 }
 
-static void check(int ok, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    printf("%s - ", ok ? "ok" : "not ok");
-    vprintf(fmt, ap);
-    printf("\n");
-    va_end(ap);
-    if (ok) passed++;
-    else {
-        failed++;
-        printf("  log was:\n%s", log_text);
-    }
-}
-
-static int logged(const char *needle) { return strstr(log_text, needle) != NULL; }
 
 static fmi3Instance instantiate(void)
 {

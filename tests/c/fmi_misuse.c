@@ -20,38 +20,17 @@
 #include "model_vars.h"
 #include "fmu_glue.h" /* InstanceCore and ModelState, to tamper with states */
 
-static char log_text[16384];
-static int passed, failed;
+#include "misuse_checks.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...)
 {
-    size_t used = strlen(log_text);
     (void)env; (void)name; (void)status; (void)category;
-    if (used + strlen(message) + 2 < sizeof log_text) {
-        strcat(log_text, message);
-        strcat(log_text, "\n");
-    }
+    collect_log(message);
 }
 
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
-static void check(int ok, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    printf("%s - ", ok ? "ok" : "not ok");
-    vprintf(fmt, ap);
-    printf("\n");
-    va_end(ap);
-    if (ok) passed++;
-    else {
-        failed++;
-        printf("  log was:\n%s", log_text);
-    }
-}
-
-static int logged(const char *needle) { return strstr(log_text, needle) != NULL; }
 
 static fmi2ValueReference find_vr(const char *name)
 {

@@ -22,6 +22,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from .render import _element, _serialize, _xml_number
 from .table import UNITS, Model, TableError, Variable
 
 # FMI 3.0's type element of each table type
@@ -78,39 +79,9 @@ def count_table(model: Model) -> list[int]:
     return counts
 
 
-def _number(value, vtype: str) -> str:
-    if vtype == "Boolean":
-        return "true" if value else "false"
-    if vtype == "Integer":
-        return str(int(value))
-    return repr(float(value))
-
-
-def _element(parent, tag: str, **attrs) -> ET.Element:
-    return ET.SubElement(parent, tag, {k: str(v) for k, v in attrs.items() if v is not None})
-
-
-def _indent(elem: ET.Element, level: int = 0) -> None:
-    """Two spaces a level, one line per element."""
-    children = list(elem)
-    if not children:
-        return
-    pad = "\n" + "  " * (level + 1)
-    elem.text = pad
-    for child in children:
-        _indent(child, level + 1)
-        child.tail = pad
-    children[-1].tail = "\n" + "  " * level
-
-
-def _xml(root: ET.Element) -> str:
-    _indent(root)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").replace(" />", "/>") + "\n"
-
-
-def render_model_description(model: Model, log_categories, c_sources: list[str]) -> str:
-    """modelDescription.xml for FMI 3.0 co-simulation, from the same table as FMI 2.0's."""
-    del c_sources  # FMI 3.0 names the sources in sources/buildDescription.xml
+def render_model_description(model: Model, log_categories) -> str:
+    """modelDescription.xml for FMI 3.0 co-simulation, from the same table as FMI 2.0's
+    (FMI 3.0 names the sources in sources/buildDescription.xml, not here)."""
     fvars = variables(model)
     time_vr = sum(v.count for v in model.variables)
     root = ET.Element("fmiModelDescription", {
@@ -143,12 +114,12 @@ def render_model_description(model: Model, log_categories, c_sources: list[str])
         numeric = v.type not in ("Boolean", "String")
         start = None
         if v.start and v.type != "String":
-            start = " ".join(_number(v.start[k], v.type) for k in f.elements)
+            start = " ".join(_xml_number(v.start[k], v.type) for k in f.elements)
         el = _element(mv, TYPE_ELEMENT[v.type], name=f.name, valueReference=f.vr, causality=v.causality,
                       variability=v.variability, initial="exact" if v.causality == "parameter" else None,
                       description=v.full_description or None, start=start,
-                      min=_number(v.min, v.type) if numeric and v.min is not None else None,
-                      max=_number(v.max, v.type) if numeric and v.max is not None else None,
+                      min=_xml_number(v.min, v.type) if numeric and v.min is not None else None,
+                      max=_xml_number(v.max, v.type) if numeric and v.max is not None else None,
                       unit=v.unit if v.type == "Real" else None)
         if v.type == "String" and v.start:
             _element(el, "Start", value=str(v.start[0]))
@@ -169,7 +140,7 @@ def render_model_description(model: Model, log_categories, c_sources: list[str])
             deps = sorted({owner[d] for k in f.elements for d in per_element[k]})
             _element(structure, tag, valueReference=f.vr, dependencies=" ".join(map(str, deps)),
                      dependenciesKind=" ".join("dependent" for _ in deps) if deps else None)
-    return _xml(root)
+    return _serialize(root)
 
 
 def render_build_description(model: Model, c_sources: list[str]) -> str:
@@ -179,14 +150,8 @@ def render_build_description(model: Model, c_sources: list[str]) -> str:
     source_set = _element(config, "SourceFileSet", language="C99")
     for src in c_sources:
         _element(source_set, "SourceFile", name=src)
-    return _xml(root)
+    return _serialize(root)
 
 
-def element_names(f: Fmi3Variable) -> list[str]:
-    """The FMI 2.0 names of an FMI 3.0 variable's elements, row-major."""
-    names = f.var.scalar_names()
-    return [names[k] for k in f.elements]
-
-
-__all__ = ["Fmi3Variable", "TIME_NAME", "count_table", "element_names", "render_build_description",
+__all__ = ["Fmi3Variable", "TIME_NAME", "count_table", "render_build_description",
            "render_model_description", "variables"]

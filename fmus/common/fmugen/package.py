@@ -30,7 +30,7 @@ def generate(table: str, variant: str, outdir: str) -> None:
     write_atomic(out / "documentation" / "index.html", render_documentation(model))
     sources3 = source_c_files(model) + [FMI3_GLUE.name]
     write_atomic(out / "fmi3" / "modelDescription.xml",
-                 fmi3.render_model_description(model, LOG_CATEGORIES, sources3))
+                 fmi3.render_model_description(model, LOG_CATEGORIES))
     write_atomic(out / "fmi3" / "buildDescription.xml", fmi3.render_build_description(model, sources3))
 
 

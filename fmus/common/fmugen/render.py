@@ -9,7 +9,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from string import Template
 
-from . import fmi3
 from .table import TYPES, UNITS, Model
 
 COMMON_DIR = Path(__file__).resolve().parent.parent  # fmus/common: the shared C sources
@@ -149,6 +148,7 @@ def _variable_info(vr, v, k, sname) -> str:
 
 
 def render_header(model: Model) -> str:
+    from . import fmi3  # it builds on this module's XML helpers
     fields = []
     for v in model.variables:
         dims = "".join(f"[{d}]" for d in v.dims) + ("[FMU_STRING_CAPACITY]" if v.type == "String" else "")
@@ -261,6 +261,11 @@ def render_model_description(model: Model) -> str:
             _element(unknowns, "Unknown", index=index_of[vr], dependencies=" ".join(map(str, deps)),
                      dependenciesKind=" ".join("dependent" for _ in deps) if deps else None)
 
+    return _serialize(root)
+
+
+def _serialize(root: ET.Element) -> str:
+    """The document, indented, with its XML declaration."""
     _indent(root)
     # ElementTree ends an empty element with " />"; ">" inside attribute values is
     # escaped, so this only drops that space
