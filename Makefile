@@ -328,7 +328,9 @@ FUZZ_CFLAGS := $(WARN) -O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer,address,
 FUZZ_SECONDS ?= 60
 FUZZ_SMOKE_SECONDS ?= 3
 FUZZ_RUN_FLAGS := -timeout=20 -rss_limit_mb=2048 -max_len=4096 -print_final_stats=1
-FUZZ_BINS := $(VARIANT_NAMES:%=$(BUILD)/fuzz/%_fuzz)
+# each variant through FMI 2.0 (fuzz_fmi.c) and through FMI 3.0 (fuzz_fmi3.c, <variant>_fmi3)
+FUZZ_TARGETS := $(VARIANT_NAMES) $(VARIANT_NAMES:%=%_fmi3)
+FUZZ_BINS := $(FUZZ_TARGETS:%=$(BUILD)/fuzz/%_fuzz)
 
 .PHONY: fuzz fuzz-smoke fuzzdeps
 fuzzdeps:
@@ -343,13 +345,18 @@ $(BUILD)/fuzz/$(1)_fuzz: tests/c/fuzz_fmi.c $(BUILD)/gen/$(1)/model_vars.h $$(wi
 	@mkdir -p $$(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
+
+$(BUILD)/fuzz/$(1)_fmi3_fuzz: tests/c/fuzz_fmi3.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS) | fuzzdeps
+	@mkdir -p $$(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
+	  $$< $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm
 endef
 $(foreach v,$(FMU_VARIANTS),$(eval $(call FUZZ_RULES,$(call variant,$(v)),$(call folder,$(v)))))
 
 # run_fuzz MODE SECONDS EXTRA: each variant's binary on its corpora; one line per FMU
 define RUN_FUZZ
 	@mkdir -p $(BUILD)/fuzz/artifacts; failed=; start=$$(date +%s); \
-	for v in $(VARIANT_NAMES); do \
+	for v in $(FUZZ_TARGETS); do \
 	  work=$(BUILD)/fuzz/$(1)/$$v; $(if $(filter smoke,$(1)),rm -rf $$work;) mkdir -p $$work tests/fuzz/corpus/$$v; \
 	  $(BUILD)/fuzz/$${v}_fuzz $(FUZZ_RUN_FLAGS) $(3) -max_total_time=$(2) -artifact_prefix=$(BUILD)/fuzz/artifacts/$$v- \
 	    $$work tests/fuzz/corpus/$$v > $(BUILD)/fuzz/$(1)-$$v.log 2>&1 || failed="$$failed $$v"; \
