@@ -39,7 +39,7 @@ folder = $(word 2,$(subst :, ,$(1)))
 VARIANT_NAMES := $(foreach v,$(FMU_VARIANTS),$(call variant,$(v)))
 FMU_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/%.fmu)
 
-.PHONY: run test test-latest lock fmus dist bench venv sysdeps sysdeps-win browserdeps ctests testlibs testfmus lint clean print-variants
+.PHONY: run test test-latest lock fmus win-fmus dist bench venv sysdeps sysdeps-win browserdeps ctests testlibs testfmus lint clean print-variants
 
 # ---------------------------------------------------------------- environment
 # Two Python environments from one lock (uv.lock, made by uv from pyproject.toml):
@@ -260,6 +260,11 @@ $(BUILD)/wine/fmu_driver.exe: tests/c/fmu_driver.c | $(STAMP) sysdeps-win
 $(BUILD)/wine/prefix/system.reg: | sysdeps-win
 	@mkdir -p $(BUILD)/wine
 	$(WINE_ENV) timeout 300 $(WINE) wineboot --init
+# `make test` ships and checks the Windows binaries as well: the archives get them, and the
+# suite's tests/test_wine.py runs them under Wine against the linux64 ones
+.PHONY: win-fmus
+win-fmus: $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(BUILD)/wine/prefix/system.reg
+	$(MAKE) fmus PLATFORMS="linux64 win64"
 .PHONY: wine-test
 wine-test: $(TEST_STAMP) fmus $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(BUILD)/wine/prefix/system.reg
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests/test_wine.py
@@ -286,7 +291,7 @@ TEST_ENV := EXO_COSIM_BUILD_DIR=$(abspath $(BUILD)) EXO_COSIM_FMU_DIR=$(abspath 
   EXO_COSIM_LIB_DIR=$(abspath $(BUILD))/lib
 endif
 
-test: $(TEST_STAMP) lint fmus ctests testlibs testfmus fuzz-smoke
+test: $(TEST_STAMP) lint fmus win-fmus ctests testlibs testfmus fuzz-smoke
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests
 
 run: fmus
