@@ -71,3 +71,22 @@ def test_cli_rejects_a_non_positive_stop_time(capsys):
         main(["simulate", str(fmu_path("exo_arm")), "--stop-time", "0"])
     assert exit_info.value.code == 2
     assert "must be > 0" in capsys.readouterr().err
+
+
+def test_list_names_every_scenario_file_as_run_takes_it(capsys):
+    # issue 26: `list` left out scenarios/paperB/*; every file with a [scenario] table, in any
+    # subfolder, is listed by the name `run` takes, and each listed name loads
+    import tomllib
+
+    from conftest import ROOT
+    from orchestrator.cosim import load
+    folder = ROOT / "scenarios"
+    expected = sorted(p.relative_to(folder).with_suffix("").as_posix() for p in folder.rglob("*.toml")
+                      if "scenario" in tomllib.loads(p.read_text()))
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    listed = [line.split()[0] for line in out[1:out.index(next(x for x in out if x.startswith("FMUs")))]]
+    assert sorted(listed) == expected and "paperB/proposed" in listed
+    assert not any("INVALID" in line for line in out)
+    for name in listed:
+        assert load(name).source.resolve() == (folder / f"{name}.toml").resolve()

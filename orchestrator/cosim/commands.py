@@ -202,13 +202,15 @@ class List(Command):
     name, help, order = "list", "the scenario files and the built FMUs", 45
 
     def run(self, args):
-        print(f"scenarios ({escape(paths.scenario_dir())}):")
+        folder = paths.scenario_dir()
+        print(f"scenarios ({escape(folder)}):")
         for path in scenarios.list_scenarios():
+            name = path.relative_to(folder).with_suffix("").as_posix()  # what `run NAME` takes
             try:
                 sc = scenarios.load(path)
-                print(f"  {escape(path.stem):10s} {escape(sc.description)}")
+                print(f"  {escape(name):20s} {escape(sc.description)}")
             except CosimError as e:
-                print(f"  {escape(path.stem):10s} INVALID: {e}")
+                print(f"  {escape(name):20s} INVALID: {e}")
         try:
             folder = paths.fmu_dir()
         except NotFoundError as e:

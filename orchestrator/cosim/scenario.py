@@ -229,10 +229,10 @@ def resolve_path(path: str | Path) -> Path:
 
 
 def list_scenarios() -> list[Path]:
-    """The scenario files of the scenario folder (data files such as subject profiles,
-    which have no [scenario] table, are left out)."""
+    """The scenario files of the scenario folder and its subfolders (``paperB/proposed``;
+    data files such as subject profiles, which have no [scenario] table, are left out)."""
     out = []
-    for p in sorted(paths.scenario_dir().glob("*.toml")):
+    for p in sorted(paths.scenario_dir().rglob("*.toml")):
         try:
             if "scenario" in load_toml(p):
                 out.append(p)
