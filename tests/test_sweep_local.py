@@ -77,3 +77,31 @@ def test_a_local_sweep_matches_serial_runs_to_the_bit_and_records_the_failing_ru
         k: rows[1][k] for k in table.flatten(json.loads((recorded / "metrics.json").read_text()))}
     assert [p.name for p in outcome.figures] == ["lines-mean_L2_e-vs_case.png"]
     assert (tmp_path / "out" / "lines-mean_L2_e-vs_case.png").stat().st_size > 1000
+
+
+def test_a_sweep_whose_runs_all_fail_exits_with_the_first_runs_error(tmp_path, capsys):
+    # issue 26: when every run failed, the sweep reported a figure's missing metric instead
+    from conftest import ROOT
+    from orchestrator.cli import main
+    path = tmp_path / "all_fail.toml"
+    path.write_text(textwrap.dedent(f"""
+        [sweep]
+        name = "all_fail"
+        scenario = "{ROOT / 'scenarios' / 'EX2.toml'}"
+        [set]
+        "scenario.stop_time" = 0.05
+        "instances.human_a.parameters.solver_step" = 0.0001
+        [[axes]]
+        name = "delay"
+        values = [0.5, 0.45]
+        [axes.zip]
+        "instances.human_a.parameters.visual_delay" = [0.5, 0.45]
+        """))
+    out = tmp_path / "out"
+    code = main(["sweep", str(path), "--out", str(out), "--workers", "1", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"exo-cosim: error: {path}: every one of the 2 runs failed; run 0: ") and \
+        "visual_delay" in err[0] and "samples" in err[0] and f"{out / 'runs.parquet'}" in err[0], err
+    rows = table.read(out)
+    assert [r["status"] for r in rows] == ["error", "error"] and rows[0]["error"] in err[0]

@@ -208,6 +208,10 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
     meta["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
     meta["status"] = {"ok": sum(1 for r in results.rows.values() if r.get("status") == "ok"), "error": failed}
     results.write_metadata(meta)
+    rows = sorted(results.rows.values(), key=lambda r: r["run"])
+    if rows and not any(r.get("status") == "ok" for r in rows):  # the figures would only miss their metrics
+        raise CosimError(f"{spec.source}: every one of the {len(rows)} runs failed; run {rows[0]['run']}: "
+                         f"{rows[0]['error']} (each run's error is in {folder / table.TABLE})")
     drawn = _figures(spec, results, folder)
     return Outcome(folder, plan, len(todo), len(plan.runs) - len(todo), failed, drawn)
 
