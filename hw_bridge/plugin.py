@@ -55,7 +55,7 @@ class Hil(Command):
                           help="run as fast as the bus answers (the default with --simulate: the simulated devices "
                           "are too slow for a 0.8 ms deadline)")
         parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
-        parser.add_argument("--no-progress", action="store_true")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args) -> int:
         from . import hil

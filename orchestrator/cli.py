@@ -24,16 +24,35 @@ INTERRUPTED = "exo-cosim: interrupted by {}; nothing partial was published"
 def build_parser() -> argparse.ArgumentParser:
     from .cosim.commands import COMMANDS
     commands = sorted(COMMANDS.all().values(), key=lambda c: (c.order, c.name))
-    listing = "\n".join(f"  {c.name:12s} {c.help}" for c in commands)
     parser = argparse.ArgumentParser(prog="exo-cosim", description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog=f"commands:\n{listing}\n\nErrors are one line with exit code 2.")
-    sub = parser.add_subparsers(dest="command", required=True)
+                                     epilog="Errors are one line with exit code 2.")
+    parser.add_argument("--version", action=_Version, nargs=0, help="print the version and the git revision, and exit")
+    sub = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
     for command in commands:
         p = sub.add_parser(command.name, help=command.help, description=command.description or command.help)
         command.add_arguments(p)
         p.set_defaults(_command=command)
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``, looked up only when asked for (the revision costs two git calls)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog} {_version()}")
+        parser.exit()
+
+
+def _version() -> str:
+    """The installed distribution's version, and the source's git revision when known."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        number = version("exo-cosim")
+    except PackageNotFoundError:
+        number = "(not installed)"
+    from .cosim import git_revision
+    revision = git_revision()
+    return f"{number} (git {revision})" if revision and revision != "unknown" else number
 
 
 def _message(e: BaseException) -> str:

@@ -90,3 +90,28 @@ def test_list_names_every_scenario_file_as_run_takes_it(capsys):
     assert not any("INVALID" in line for line in out)
     for name in listed:
         assert load(name).source.resolve() == (folder / f"{name}.toml").resolve()
+
+
+def test_the_help_lists_each_command_once_and_every_argument_has_help(capsys):
+    # issue 26: the top-level help listed the commands twice (an epilog that had lost `simulate`), and
+    # --no-progress, --param and the positional arguments had no help text
+    import argparse
+
+    from orchestrator.cli import build_parser
+    from orchestrator.cosim.commands import COMMANDS
+    parser = build_parser()
+    text = parser.format_help()
+    for name in COMMANDS.all():
+        assert len([line for line in text.splitlines() if line.split()[:1] == [name]]) == 1, (name, text)
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {action.dest}" for name, p in subparsers.choices.items() for action in p._actions
+               if not action.help and not isinstance(action, argparse._HelpAction)]
+    assert missing == []
+
+
+def test_version_prints_the_installed_version_and_exits_0(capsys):
+    from importlib.metadata import version
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.startswith(f"exo-cosim {version('exo-cosim')}")

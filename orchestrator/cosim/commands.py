@@ -145,7 +145,7 @@ class ExportSsp(Command):
 
     def add_arguments(self, parser):
         add_scenario_arguments(parser)
-        parser.add_argument("out", type=Path)
+        parser.add_argument("out", type=Path, help="the .ssp archive to write")
 
     def run(self, args):
         from .ssp import export
@@ -229,7 +229,7 @@ class Simulate(Command):
     name, help, order = "simulate", "run one FMU on input profiles and write results", 48
 
     def add_arguments(self, parser):
-        parser.add_argument("fmu", type=Path)
+        parser.add_argument("fmu", type=Path, help="the .fmu file (FMI 2.0 co-simulation)")
         parser.add_argument("--stop-time", type=_positive, default=10.0, help="s (default 10)")
         parser.add_argument("--step-size", type=_positive, default=1e-3, help="communication step, s (default 0.001)")
         parser.add_argument("--input", action="append", default=[], metavar="PORT=EXPR",
@@ -256,7 +256,7 @@ class ExportFmu(Command):
 
     def add_arguments(self, parser):
         add_scenario_arguments(parser)
-        parser.add_argument("out", type=Path)
+        parser.add_argument("out", type=Path, help="the .fmu file to write")
         parser.add_argument("--output", action="append", default=None, metavar="INSTANCE.PORT",
                             help="an output of the FMU (default: the scenario's recorded signals)")
         parser.add_argument("--parameter", action="append", default=[], metavar="INSTANCE.NAME",

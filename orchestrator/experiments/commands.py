@@ -16,7 +16,7 @@ class Reproduce(Command):
         parser.add_argument("--paper", choices=("A", "B", "all"), default="all", help="which paper (default: both)")
         parser.add_argument("--baseline-only", action="store_true", help="paper A: skip the sensitivity variants "
                             "(paper B has none)")
-        parser.add_argument("--no-progress", action="store_true")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
         from ..cosim import atomic_path, escape, output_folder

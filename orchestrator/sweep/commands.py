@@ -28,7 +28,7 @@ class Sweep(Command):
                             "another (default: about four tasks per worker, at most 16 runs; 1 is a task per run)")
         parser.add_argument("--ship", action="store_true", help="ship the files to a local cluster's workers too")
         parser.add_argument("--check", action="store_true", help="expand and validate the matrix, run nothing")
-        parser.add_argument("--no-progress", action="store_true")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
         from ..cosim import escape
