@@ -243,6 +243,7 @@ def test_cycle_sends_sync_counter_and_scaled_torque_and_reads_back_the_arm(rig):
     assert statusframes == {0x281, 0x282}
 
 
+@pytest.mark.timing_sensitive
 def test_the_drives_heartbeat_consumers_are_switched_off_once_the_drives_are_disabled(rig):
     arm, device, hw = rig
     arm.initialize(0.0)
@@ -269,6 +270,7 @@ class _CommandsFail(FaultyBus):
 ARM_MASTER_ID = 127
 
 
+@pytest.mark.timing_sensitive
 def test_no_heartbeat_goes_out_in_a_cycle_whose_commands_failed():
     # the heartbeat tells the drives that the bridge commands them: on a bus that loses the SYNC
     # and the RPDOs (the quick stop too) the drives' consumers must stop them, even if the

@@ -11,7 +11,10 @@ a scratch folder, and for each mutant, one at a time, in that copy only:
 2. rebuilds what the file feeds (``make fmus testlibs`` there, against this checkout's
    ``.venv``; Python needs no build);
 3. runs the mutant's tests with a timeout. A failing test **kills** it; if all pass it
-   **survived**, and a test is missing;
+   **survived**, and a test is missing. A kill by a test marked ``timing_sensitive``
+   (it reads the wall clock: under load it can fail unmutated) counts only if that test
+   fails again on each of ``RERUNS`` reruns alone; if it passes once, it is set aside
+   and the mutant's other tests decide;
 4. restores the file.
 
 Before any mutant, the unmutated copy runs every listed test once (the baseline). A
@@ -24,7 +27,7 @@ does not track yet under ``tests/`` and ``tools/``, and builds everything afresh
 working tree that is in the middle of someone's edit.
 
     .venv/bin/python tools/mutants.py              # every mutant
-    .venv/bin/python tools/mutants.py -k stepper   # names containing "stepper"
+    .venv/bin/python tools/mutants.py -k stepper   # names containing "stepper" (-k again: or)
     .venv/bin/python tools/mutants.py --list       # the table of mutants, no runs
     .venv/bin/python tools/mutants.py --keep       # keep the scratch copy (its path is printed)
 
@@ -48,6 +51,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT = 420.0  # s per mutant's test run; a run that takes longer counts as killed (timeout)
+RERUNS = 2  # a timing-sensitive test's kill is confirmed by failing this many more times alone
+NO_TESTS_RAN = 5  # pytest's exit status when every test was deselected
 
 
 @dataclass
@@ -314,12 +319,35 @@ def run_tests(scratch: Path, tests, timeout: float) -> tuple[str, str, float]:
     except subprocess.TimeoutExpired:
         return "timeout", f"over {timeout:.0f} s", time.monotonic() - start
     seconds = time.monotonic() - start
-    if proc.returncode == 0:
+    if proc.returncode in (0, NO_TESTS_RAN):
         return "pass", "", seconds
     out = proc.stdout + proc.stderr
     failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", out, re.M)
     return "fail", (failed[0] if failed else out.strip().splitlines()[-1] if out.strip() else f"rc {proc.returncode}"), \
         seconds
+
+
+def timing_sensitive(scratch: Path, tests) -> set[str]:
+    """The node ids among tests marked timing_sensitive (pyproject.toml's markers)."""
+    cmd = [str(venv() / "bin" / "python"), "-m", "pytest", "--collect-only", "-q", "-m", "timing_sensitive",
+           "-p", "no:cacheprovider", *tests]
+    proc = subprocess.run(cmd, cwd=scratch, env=env_for(scratch), capture_output=True, text=True)
+    return {line.strip() for line in proc.stdout.splitlines() if "::" in line}
+
+
+def confirmed_run(scratch: Path, tests, timeout: float, sensitive: set[str]) -> tuple[str, str]:
+    """run_tests, but a failure of a timing-sensitive test is rerun alone RERUNS times: it
+    kills only if it fails every time; else it is deselected and the other tests run."""
+    set_aside: list[str] = []
+    while True:
+        deselect = [a for t in set_aside for a in ("--deselect", t)]
+        result, note, _ = run_tests(scratch, [*tests, *deselect], timeout)
+        aside = f" (set aside, passed on a rerun: {', '.join(set_aside)})" if set_aside else ""
+        if result != "fail" or note not in sensitive:
+            return result, note + aside
+        if all(run_tests(scratch, [note], timeout)[0] != "pass" for _ in range(RERUNS)):
+            return result, f"{note} (timing-sensitive, failed {RERUNS + 1} times){aside}"
+        set_aside.append(note)
 
 
 def target_of(scratch: Path, m: Mutant) -> Path | None:
@@ -329,7 +357,7 @@ def target_of(scratch: Path, m: Mutant) -> Path | None:
     return None
 
 
-def judge(scratch: Path, m: Mutant, baseline: dict, timeout: float) -> dict:
+def judge(scratch: Path, m: Mutant, baseline: dict, timeout: float, sensitive: set[str]) -> dict:
     row = {"name": m.name, "target": m.files[0], "status": "", "by": "", "seconds": 0.0}
     path = target_of(scratch, m)
     if path is None:
@@ -354,7 +382,7 @@ def judge(scratch: Path, m: Mutant, baseline: dict, timeout: float) -> dict:
             last = log.strip().splitlines()[-1] if log.strip() else ""
             row.update(status="invalid", by=f"does not build: {last}")
         else:
-            result, note, _ = run_tests(scratch, usable, timeout)
+            result, note = confirmed_run(scratch, usable, timeout, sensitive)
             if skipped:
                 note += f" (not run, failing unmutated: {', '.join(skipped)})"
             row.update(status={"pass": "SURVIVED", "fail": "killed", "timeout": "killed (timeout)"}[result], by=note)
@@ -375,14 +403,15 @@ def print_table(rows) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("-k", dest="pattern", default="", help="only mutants whose name contains this")
+    ap.add_argument("-k", dest="patterns", action="append", default=[],
+                    help="only mutants whose name contains this (given again: any of them)")
     ap.add_argument("--list", action="store_true", help="list the mutants and their tests, run nothing")
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy")
     ap.add_argument("--timeout", type=float, default=TIMEOUT, help="seconds per mutant's tests")
     ap.add_argument("--from", dest="source", choices=("worktree", "head"), default="worktree",
                     help="copy the working tree (default) or the last commit")
     args = ap.parse_args(argv)
-    chosen = [m for m in MUTANTS if args.pattern in m.name]
+    chosen = [m for m in MUTANTS if not args.patterns or any(p in m.name for p in args.patterns)]
     if args.list:
         for m in chosen:
             print(f"{m.name:<32} {m.files[0]:<40} {' '.join(m.tests)}\n{'':<32} {m.why}")
@@ -403,9 +432,12 @@ def main(argv=None) -> int:
             baseline[t] = run_tests(scratch, [t], args.timeout)
             status, note, secs = baseline[t]
             print(f"baseline {t}: {status} {note} ({secs:.1f} s)", flush=True)
+        sensitive = timing_sensitive(scratch, [t for t in tests if baseline[t][0] == "pass"])
+        if sensitive:
+            print(f"timing-sensitive, a kill by them is rerun: {len(sensitive)} tests", flush=True)
         rows = []
         for m in chosen:
-            row = judge(scratch, m, baseline, args.timeout)
+            row = judge(scratch, m, baseline, args.timeout, sensitive)
             rows.append(row)
             print(f"  {row['name']}: {row['status']} {row['by']} ({row['seconds']:.1f} s)", flush=True)
         build(scratch)
@@ -414,8 +446,9 @@ def main(argv=None) -> int:
         counts = {}
         for r in rows:
             counts[r["status"]] = counts.get(r["status"], 0) + 1
+        total = time.monotonic() - t0
         print(f"\n{len(rows)} mutants: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) +
-              f"; {time.monotonic() - t0:.0f} s in all")
+              f"; run time {total:.0f} s ({total / 60:.1f} min) in all")
         failing = [r for r in rows if r["status"] in ("SURVIVED", "invalid", "ambiguous")]
         return 1 if failing else 0
     finally:
