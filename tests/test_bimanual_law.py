@@ -55,6 +55,23 @@ def random_kinematics(rng):
             return Jh, Jt, A
 
 
+def random_samples(rng, count):
+    """Samples of the law inside its bounds: (t, q, qd, X1, X1d, X1d_dot, Jh, Jt, lambda), new
+    kinematics every 50 samples (the partition is taken at every sample), |e1| < 0.6 eps and
+    |e2| < 0.6 of its bound."""
+    for k in range(count):
+        if k % 50 == 0:
+            Jh, Jt, A = random_kinematics(rng)
+        q = rng.normal(0, 0.5, N)
+        X1d, X1d_dot = rng.normal(0, 0.1, M), rng.normal(0, 0.05, M)
+        e1 = rng.uniform(-0.6, 0.6, M) * PAPER["eps"] / np.sqrt(2)
+        c1 = np.cos(np.pi * (e1 @ e1) / (2 * PAPER["eps"] ** 2)) ** 2
+        theta = np.linalg.solve(Jt @ A, -c1 * np.array(PAPER["K1"]) * e1 + X1d_dot)
+        qd = rng.normal(0, 0.5, N)
+        qd[IDX1] = theta + rng.uniform(-0.6, 0.6, M) * E2_BOUND / np.sqrt(2)
+        yield k * STEP, q, qd, X1d + e1, X1d, X1d_dot, Jh, Jt, rng.normal(-2.0, 0.5)
+
+
 def test_the_fmu_is_the_papers_law_over_random_states():
     rng = np.random.default_rng(15)
     ref = BimanualReference(**PAPER)
@@ -64,28 +81,20 @@ def test_the_fmu_is_the_papers_law_over_random_states():
     fmu.set_inputs(fmu.resolve(IN), inputs(q0, np.zeros(N), Jt @ q0, Jt @ q0, np.zeros(M), Jh, Jt, -2.0))
     fmu.initialize(0.0)
     in_h, out_h = fmu.resolve(IN), fmu.resolve(OUT)
-    worst = {k: 0.0 for k in ("tau", "e2", "tau_f", "c_hat")}
+    worst = {k: 0.0 for k in ("tau", "e2", "tau_f", "c_hat", "barrier_margin")}
     scale = {k: 0.0 for k in worst}
-    for k in range(400):
-        t = k * STEP
-        if k % 50 == 0:  # new kinematics now and then: the partition is taken at every sample
-            Jh, Jt, A = random_kinematics(rng)
-        q = rng.normal(0, 0.5, N)
-        X1d, X1d_dot = rng.normal(0, 0.1, M), rng.normal(0, 0.05, M)
-        e1 = rng.uniform(-0.6, 0.6, M) * PAPER["eps"] / np.sqrt(2)
-        c1 = np.cos(np.pi * (e1 @ e1) / (2 * PAPER["eps"] ** 2)) ** 2
-        theta = np.linalg.solve(Jt @ A, -c1 * np.array(PAPER["K1"]) * e1 + X1d_dot)
-        qd = rng.normal(0, 0.5, N)
-        qd[IDX1] = theta + rng.uniform(-0.6, 0.6, M) * E2_BOUND / np.sqrt(2)
-        lam = rng.normal(-2.0, 0.5)
-        fmu.set_inputs(in_h, inputs(q, qd, X1d + e1, X1d, X1d_dot, Jh, Jt, lam))
+    for t, q, qd, X1, X1d, X1d_dot, Jh, Jt, lam in random_samples(rng, 400):
+        fmu.set_inputs(in_h, inputs(q, qd, X1, X1d, X1d_dot, Jh, Jt, lam))
         got = dict(zip(OUT, fmu.get_outputs(out_h)))
-        want = ref.step(t, STEP, q, qd, X1d + e1, X1d, X1d_dot, Jh, Jt, lam)
+        want = ref.step(t, STEP, q, qd, X1, X1d, X1d_dot, Jh, Jt, lam)
         assert got["safe_mode"] == 0 and got["violation"] == 0
         np.testing.assert_allclose([got["e1[1]"], got["e1[2]"]], want["e1"], rtol=0, atol=1e-15)
         pairs = {"tau": (np.array([got[f"tau[{i}]"] for i in range(1, 6)]), want["tau"]),
                  "e2": (np.array([got["e2[1]"], got["e2[2]"]]), want["e2"]),
-                 "tau_f": (np.array([got["tau_f"]]), np.array([want["tau_f"]]))}
+                 "tau_f": (np.array([got["tau_f"]]), np.array([want["tau_f"]])),
+                 # the documented margin (bimanual.h): 1 - |e1| / eps, from the reference's e1
+                 "barrier_margin": (np.array([got["barrier_margin"]]),
+                                    np.array([1.0 - np.linalg.norm(want["e1"]) / PAPER["eps"]]))}
         fmu.step(t, STEP)
         pairs["c_hat"] = (np.array(fmu.get([f"c_hat[{j}]" for j in range(1, 5)])), want["c_hat"])
         for key, (a, b) in pairs.items():
@@ -96,6 +105,35 @@ def test_the_fmu_is_the_papers_law_over_random_states():
     print("blf_dual against the paper's law, worst error / scale:", {k: f"{v:.1e}" for k, v in rel.items()})
     assert scale["c_hat"] > 1.0  # the adaptation ran: c_hat grew from 0
     assert all(v < 1e-12 for v in rel.values()), rel  # rounding; a misread term is off by 1e-3 or more
+
+
+def test_tau_max_clamps_the_law_on_both_sides():
+    """tau = clip(the paper's tau, -tau_max, tau_max) joint by joint, and `saturated` says
+    whether any joint was clipped: a limit that held one side only passed a test with
+    tau_max = 1e9."""
+    rng = np.random.default_rng(16)
+    ref = BimanualReference(**PAPER)
+    # N.m: the law's |tau| on these states is 45-1800 N.m (10th-90th percentile, median 390),
+    # so each joint is clipped above, below, and not at all, often
+    limit = 400.0
+    fmu = controller(tau_max=[limit] * N, K_h=[0.0, 0.0], D_h=[0.0, 0.0])
+    in_h, tau_h, sat_h = fmu.resolve(IN), fmu.resolve([f"tau[{i}]" for i in range(1, 6)]), fmu.resolve(["saturated"])
+    clipped = {"above": 0, "below": 0, "inside": 0}
+    for t, q, qd, X1, X1d, X1d_dot, Jh, Jt, lam in random_samples(rng, 200):
+        fmu.set_inputs(in_h, inputs(q, qd, X1, X1d, X1d_dot, Jh, Jt, lam))
+        if t == 0.0:
+            fmu.initialize(0.0)
+        want = ref.step(t, STEP, q, qd, X1, X1d, X1d_dot, Jh, Jt, lam)["tau"]
+        got = fmu.get_outputs(tau_h)
+        np.testing.assert_allclose(got, np.clip(want, -limit, limit), rtol=0, atol=1e-9)  # 1e-12 of the scale
+        assert fmu.get_outputs(sat_h)[0] == float(np.any(np.abs(want) > limit))
+        clipped["above"] += int(np.sum(want > limit))
+        clipped["below"] += int(np.sum(want < -limit))
+        clipped["inside"] += int(np.sum(np.abs(want) < limit))
+        fmu.step(t, STEP)
+    fmu.terminate()
+    print("joint samples of the law against tau_max:", clipped)
+    assert all(n > 50 for n in clipped.values()), clipped  # each side of the limit, and inside it, seen often
 
 
 @pytest.mark.parametrize("what", ["e1", "e2"])
