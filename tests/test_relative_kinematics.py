@@ -127,3 +127,29 @@ def test_partition_omega_and_A_on_the_constraint_manifold(arms):
     assert worst_JA <= TOL_MANIFOLD
     assert worst_sel <= TOL_MANIFOLD
     assert worst_A <= TOL_FD
+
+
+def test_the_solver_pivots_past_a_zero_leading_entry(arms):
+    """relkin_solve (partial pivoting, several right-hand sides) against numpy on systems
+    whose diagonal holds zeros: the partition's dh/dq2 and J_1 are well conditioned but
+    nothing keeps their leading entries away from zero (a joint that does not move the
+    pen's height), where elimination without the largest pivot divides by it."""
+    lib, _ = arms
+    lib.lib.relkin_solve.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_double),
+                                     ctypes.c_int]
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for l in (2, 3, 6):
+        for _ in range(50):
+            M = rng.normal(0, 1, (l, l))
+            M[np.diag_indices(l)] = 0.0
+            if np.linalg.cond(M) > 100:
+                continue
+            b = rng.normal(0, 1, (l, 2))
+            Mc, x = M.copy(), b.copy()  # solved in place
+            assert lib.lib.relkin_solve(l, _ptr(Mc), _ptr(x), 2) == 0, "refused a regular system as singular"
+            worst = max(worst, np.max(np.abs(x - np.linalg.solve(M, b))))
+    singular = np.ascontiguousarray(np.array([[1.0, 2.0], [2.0, 4.0]]))
+    assert lib.lib.relkin_solve(2, _ptr(singular), _ptr(np.zeros(2)), 1) == -1
+    print(f"relkin_solve against numpy: worst {worst:.1e}")
+    assert worst < 1e-12  # condition number below 100: rounding is ~1e-14
