@@ -7,12 +7,13 @@ import sys
 import tomllib
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from conftest import ROOT, fmu_path
 from orchestrator.cosim import FmuComponent
 from orchestrator.cosim.errors import ComponentError
-from reference_dual import DualLib, defaults
+from reference_dual import DualLib, PinArms, defaults
 
 STEP = 1e-3
 N, M = 5, 6
@@ -125,6 +126,59 @@ def test_the_contact_force_is_the_penalty_law():
     print(f"contact law: worst deviation {worst:.1e} N; steps {seen}")
     assert worst <= 1e-12
     assert all(v > 0 for v in seen.values()), seen
+
+
+def test_the_contact_acts_only_within_the_board_thickness():
+    """The pen put at rest above the board, in it, and deeper than its thickness (off its
+    underside, where nothing pushes): at initialization the contact outputs are the law
+    of the FMU's own x_co on each side of both faces (the run above never goes deeper
+    than a few millimetres)."""
+    p = defaults()
+    k, c, thickness = p["contact_stiffness"], p["contact_damping"], p["board_thickness"]
+    seen = {"above": 0, "inside": 0, "below": 0}
+    for offset in np.linspace(-0.08, 0.01, 19):  # the left elbow: about -21 to +2.6 mm of the tip's height
+        fmu = make({"joint[3].q0": float(p["joint.q0"][2]) + offset})
+        x, xd_z, lam, contact, depth = fmu.get(["x_co[1]", "x_co[2]", "x_co[3]"]), fmu.get(["xd_co[3]"])[0], \
+            *fmu.get(["lambda_n", "contact", "penetration"])
+        fmu.terminate()
+        d = -x[2]
+        touching = 0 < d < thickness and math.hypot(x[0], x[1]) <= p["board_radius"]
+        assert contact == float(touching) and depth == (d if touching else 0.0), (offset, d)
+        assert lam == pytest.approx(-max(0.0, k * d - c * xd_z) if touching else 0.0, rel=1e-12, abs=1e-12)
+        seen["above" if d <= 0 else "inside" if d < thickness else "below"] += 1
+    assert all(v > 0 for v in seen.values()), seen
+
+
+def test_the_contact_stiffness_limit_is_both_arms_effective_masses():
+    """The refusal's limits, 0.25 / (h^2 (1/m_L + 1/m_R)) for the stiffness and
+    0.5 / (h (1/m_L + 1/m_R)) for the damping (dual.c: check_stiffness), against the pen's
+    and the board's effective masses along the board normal at q0 from pinocchio's mass
+    matrices and frame Jacobians, 1/m = n^T J M^-1 J^T n."""
+    p, arms = defaults(), PinArms()
+    q0, h = p["joint.q0"], p["solver_step"]
+    pen, board = arms.placements(q0)
+    normal, tip = board.rotation[:, 2], pen.translation
+    inverse_masses = []
+    for model, data, q, frame, lever in ((arms.L, arms.dL, q0[:arms.nA], arms.pen, None),
+                                         (arms.R, arms.dR, q0[arms.nA:], arms.board, tip - board.translation)):
+        J6 = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+        J = J6[:3] if lever is None else J6[:3] - pin.skew(lever) @ J6[3:]  # the tip as a point of the board
+        Mq = pin.crba(model, data, q)
+        Mq = np.triu(Mq) + np.triu(Mq, 1).T
+        jn = J.T @ normal
+        inverse_masses.append(jn @ np.linalg.solve(Mq, jn))
+    mobility = sum(inverse_masses)
+    for name, value, want in (("contact_stiffness", 1e6, 0.25 / (h * h * mobility)),
+                              ("contact_damping", 1e4, 0.5 / (h * mobility))):
+        fmu = FmuComponent(fmu_path("exo_dual"), "dual")
+        fmu.set_parameters({name: value})
+        with pytest.raises(ComponentError, match=rf"need {name} <= ") as err:
+            fmu.initialize(0.0)
+        fmu.terminate()
+        got = float(err.value.args[0].split(f"need {name} <= ")[1].split(" ")[0])
+        print(f"{name}: limit {got:g}, pinocchio {want:g}; effective masses {1 / inverse_masses[0]:.3f} kg (pen), "
+              f"{1 / inverse_masses[1]:.3f} kg (board)")
+        assert got == pytest.approx(want, rel=1e-5)  # the message prints 6 significant digits
 
 
 def test_a_contact_too_stiff_for_the_step_is_refused_naming_it():
