@@ -42,33 +42,91 @@ def make(params):
     return fmu
 
 
-def test_the_force_is_paper_b_eq_6_of_the_sampled_hand():
-    """u after the sample from t_k is -(B (xd_k - Xd_e(t_k)) + (K + dK(t_k)) (x_k - X_e(t_k))),
-    with X_e(t_k), K + dK(t_k) the FMU's own outputs at t_k and Xd_e from the documented
-    phase rate: the law to rounding, whatever the hand does."""
+def eq6_worst(target=None) -> float:
+    """u after the sample from t_k against -(B (xd_k - Xd_e(t_k)) + (K + dK(t_k)) (x_k - X_e(t_k))),
+    with X_e(t_k), K + dK(t_k) the FMU's own outputs at t_k, X_e checked to lie on the
+    circle about path_centre + the target input, and Xd_e = the target's velocity + the
+    documented phase rate; target(t) gives the inputs t and td (None: at rest at 0)."""
     p = {**LIMB, "limb_damping[1]": 11.0, "limb_damping[2]": 9.0, "path_lap_time": 7.0, "path_laps": 0}
     fmu = make(p)
     inp = fmu.resolve(["x_hand[1]", "x_hand[2]", "xd_hand[1]", "xd_hand[2]"])
+    target_in = fmu.resolve(["t[1]", "t[2]", "td[1]", "td[2]"])
     out = fmu.resolve(OUT)
-    B, r, T = np.array([11.0, 9.0]), 0.05, 7.0
+    B, r, T, c = np.array([11.0, 9.0]), 0.05, 7.0, np.array([0.4, 0.1])
     rng = np.random.default_rng(1)
     worst = 0.0
+    tt, td = (np.zeros(2), np.zeros(2)) if target is None else target(0.0)
+    fmu.set_inputs(target_in, [*tt, *td])
     y = fmu.get_outputs(out)
     for k in range(3000):
         t = k * H
-        x = np.array([0.45, 0.1]) + 0.01 * np.array([math.sin(2 * t), math.cos(3 * t)]) + 1e-3 * rng.normal(size=2)
-        xd = 0.05 * rng.normal(size=2)
+        x = c + tt + np.array([0.05, 0.0]) + 0.01 * np.array([math.sin(2 * t), math.cos(3 * t)]) + \
+            1e-3 * rng.normal(size=2)
+        xd = td + 0.05 * rng.normal(size=2)
         fmu.set_inputs(inp, [*x, *xd])
         xe, K, fd = y[2:4], y[4:6], y[6:8]
-        phase = math.atan2(xe[1] - 0.1, xe[0] - 0.4)
-        xde = r * 2 * math.pi / T * np.hypot(*fd) * np.array([-math.sin(phase), math.cos(phase)])
+        assert np.hypot(*(xe - c - tt)) == pytest.approx(r, abs=1e-12)  # on the circle about centre + target
+        phase = math.atan2(*(xe - c - tt)[::-1])
+        xde = td + r * 2 * math.pi / T * np.hypot(*fd) * np.array([-math.sin(phase), math.cos(phase)])
         want = -(B * (xd - xde) + K * (x - xe))
         fmu.step(t, H)
+        if target is not None:  # the target moves between samples, as a target FMU's outputs do
+            tt, td = target(t + H)
+            fmu.set_inputs(target_in, [*tt, *td])
         y = fmu.get_outputs(out)
         worst = max(worst, np.max(np.abs(y[:2] - want)))
     fmu.terminate()
+    return worst
+
+
+def test_the_force_is_paper_b_eq_6_of_the_sampled_hand():
+    """Eq. (6) sampled, the target at rest: the law to rounding, whatever the hand does."""
+    worst = eq6_worst()
     print(f"eq. (6) sampled: worst deviation {worst:.1e} N")
     assert worst < 1e-9
+
+
+def test_the_force_is_eq_6_about_a_moving_target_with_a_varying_stiffness():
+    """The circle rides on the target input, X_e = path_centre + t + r (cos, sin), and
+    Xd_e adds its velocity td (the test above holds the target at 0, where neither term
+    shows); K + Delta K varies (stiffness_variation = 0.2 by default)."""
+    def target(t):
+        return (np.array([0.03 * math.sin(1.3 * t), -0.02 * math.cos(0.7 * t)]),
+                np.array([0.039 * math.cos(1.3 * t), 0.014 * math.sin(0.7 * t)]))
+    worst = eq6_worst(target)
+    print(f"eq. (6) about a moving target: worst deviation {worst:.1e} N")
+    assert worst < 1e-9
+
+
+def test_after_the_laps_x_e_stands_still_and_the_force_on_it_vanishes():
+    """A hand that stays on X_e, still: while X_e runs the circle the limb pulls it along
+    with u = B Xd_e, |Xd_e| = r (2 pi / T) |F_d|; once the laps are done X_e stops, and so
+    must its velocity in eq. (6): u = 0, not B times the speed it had (the lap test checks
+    where X_e stops, not that it stopped moving)."""
+    s = subjects()["subject1"]
+    left = params_of(s["human_left"])
+    fmu = make(left)
+    inp = fmu.resolve(["x_hand[1]", "x_hand[2]", "xd_hand[1]", "xd_hand[2]"])
+    out = fmu.resolve(["u[1]", "u[2]", "intention[1]", "intention[2]", "F_d[1]", "F_d[2]"])
+    B = np.array([left["limb_damping[1]"], left["limb_damping[2]"]])
+    r, T = left["path_radius"], left["path_lap_time"]
+    y = fmu.get_outputs(out)
+    moving, still = [], []
+    for k in range(int(round((s["completion_time"] + 0.5) / H))):
+        xe, fd = y[2:4], y[4:6]
+        fmu.set_inputs(inp, [*xe, 0.0, 0.0])
+        fmu.step(k * H, H)
+        y = fmu.get_outputs(out)
+        (still if np.array_equal(y[2:4], xe) else moving).append((k, np.abs(y[:2] / B), r * 2 * math.pi / T *
+                                                                  np.hypot(*fd)))
+    fmu.terminate()
+    # while moving: |u / B| is the speed of X_e at the sample's start, to rounding
+    for k, speed, want in moving:
+        assert np.hypot(*speed) == pytest.approx(want, rel=1e-12), k
+    assert moving and still and moving[-1][0] < still[0][0]  # it ran, then stopped for good
+    assert all(b[0] == a[0] + 1 for a, b in zip(still, still[1:]))
+    print(f"X_e stopped at step {still[0][0]}; |u| after: {max(np.hypot(*v) for _, v, _ in still):.1e} N / B")
+    assert all(np.hypot(*v) < 1e-12 for _, v, _ in still[1:])
 
 
 @pytest.mark.parametrize("name", ["subject1", "subject3", "subject5"])
