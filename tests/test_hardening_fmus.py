@@ -14,6 +14,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 
 from conftest import ALL_FMUS, BUILD, FOLDER, ROOT, fmu_path, fmugen
 from orchestrator.cosim import FmuComponent
@@ -187,8 +188,10 @@ def patched(blob, offset, fmt, value):
     ("h_internal", H_INTERNAL, "<d", 1e-12),
     ("ticks", TICKS, "<Q", 1 << 63),
     ("offset", OFFSET, "<d", math.inf),
+    ("offset", OFFSET, "<d", -math.inf),         # both sides: a check on one side only passed with +inf
     ("t_start", T_START, "<d", math.nan),
     ("outputs_dirty", OUTPUTS_DIRTY, "<i", 7),
+    ("outputs_dirty", OUTPUTS_DIRTY, "<i", -1),
 ])
 def test_a_tampered_serialized_state_is_refused_naming_the_field(fmu, field, offset, fmt, value):
     c = running(fmu)
@@ -199,6 +202,71 @@ def test_a_tampered_serialized_state_is_refused_naming_the_field(fmu, field, off
     with pytest.raises(ComponentError, match=rf"fmi2DeSerializeFMUstate: restored state: {field} .*refused"):
         c.deserialize_state(patched(blob, offset, fmt, value))
     c.terminate()
+
+
+GUID = 16  # the header's GUID: after magic, version (4 bytes each) and size (8)
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_a_state_with_another_guid_is_refused(fmu):
+    """A state of the same size whose GUID differs (another build of the FMU, another
+    variant of the same layout) is refused both as bytes and as a state in memory."""
+    c = running(fmu)
+    state = c.get_state()
+    blob = c.serialize_state(state)
+    c.free_state(state)
+    first = blob[GUID + 1:GUID + 2]  # the first hex digit after the brace
+    other = patched(blob, GUID + 1, "<c", b"0" if first != b"0" else b"1")
+    with pytest.raises(ComponentError, match="fmi2DeSerializeFMUstate: the bytes are not a state of this FMU"):
+        c.deserialize_state(other)
+    target = c.deserialize_state(blob)
+    ctypes.memmove(target, other, len(other))
+    with pytest.raises(ComponentError, match="fmi2SetFMUstate: the FMU state was not made by this FMU"):
+        c.set_state(target)
+    c.terminate()
+
+
+def real_parameter_in_state(fmu, blob):
+    """A bounded Real parameter whose start value occurs exactly once in the serialized
+    state (so its bytes are the parameter's), with its byte offset and bounds."""
+    md = read_model_description(str(fmu_path(fmu)))
+    for v in md.modelVariables:
+        if v.causality != "parameter" or v.type != "Real" or v.min is None or v.max is None:
+            continue
+        pattern = struct.pack("<d", float(v.start))
+        if blob.count(pattern) == 1 and float(v.min) < float(v.start) < float(v.max):
+            return v.name, blob.index(pattern), float(v.min), float(v.max)
+    raise AssertionError(f"{fmu}: no bounded Real parameter has a start value found once in the state")
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+def test_a_restored_parameter_beyond_either_bound_is_refused_naming_it(fmu):
+    """Each side of a parameter's bounds in a restored state, as the setter checks them
+    (test_model_description.py): the next double below the minimum and above the maximum."""
+    c = running(fmu)
+    state = c.get_state()
+    blob = c.serialize_state(state)
+    c.free_state(state)
+    name, at, lo, hi = real_parameter_in_state(fmu, blob)
+    for value in (np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)):
+        with pytest.raises(ComponentError, match=rf"restored state: {re.escape(name)} = .* is outside its bounds"):
+            c.deserialize_state(patched(blob, at, "<d", value))
+    c.free_state(c.deserialize_state(blob))  # the untampered bytes are taken back
+    c.terminate()
+
+
+@pytest.mark.parametrize("fmu", ALL_FMUS)
+@pytest.mark.parametrize("offset", [1e-4, -1e-4])
+def test_a_state_before_initialization_with_an_offset_is_refused(fmu, offset):
+    """A state taken while instantiated has no time past its start: neither steps (the
+    misuse driver's ticks case) nor an offset off the grid point."""
+    pre = FmuComponent(fmu_path(fmu), "pre")
+    state = pre.get_state()
+    blob = pre.serialize_state(state)
+    pre.free_state(state)
+    with pytest.raises(ComponentError, match=r"restored state: state = 'instantiated'.*time has passed"):
+        pre.deserialize_state(patched(blob, OFFSET, "<d", offset))
+    pre.terminate()
 
 
 def internal_step_start(fmu):
