@@ -207,6 +207,22 @@ def test_ex3_without_fade_in_is_the_runs_from_t0_to_the_end(tmp_path):
         assert_bits_equal(theirs[label], ours[label], label)
 
 
+def test_a_jacobi_scenario_is_the_runs_bit_for_bit(tmp_path):
+    """The scenario FMU steps with the scenario's algorithm: EX4 under Jacobi (every
+    export above is Gauss-Seidel, where a Jacobi scenario exported as Gauss-Seidel would
+    pass) against the orchestrator's run of the same scenario."""
+    jacobi = ["--set", "scenario.algorithm=jacobi", "--set", "scenario.stop_time=1.0", "--group", "1"]
+    fmu = tmp_path / "EX4_jacobi.fmu"
+    assert main(["export-fmu", "EX4", str(fmu), *jacobi]) == 0
+    assert main(["run", "EX4", *jacobi, "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    ours = read_results(tmp_path / "run" / "results.csv")
+    labels = [c for c in ours if c != "time"]
+    theirs = simulate_fmu(str(fmu), stop_time=float(ours["time"][-1]), step_size=1e-3, output_interval=1e-3,
+                          output=labels)
+    for label in labels:
+        assert_bits_equal(theirs[label], ours[label], label)
+
+
 def ex3_with_open_inputs(values: dict[str, list[float]], seconds: float):
     """EX3 without its target: the master's controller and both humans read the target's
     signals from the system's inputs instead (given as the open inputs' values)."""
@@ -285,6 +301,35 @@ def test_open_inputs_set_in_initialization_mode_give_the_runs_trace(open_fmu, tm
     assert ours["arm_f.qdd[2]"][0] != 0
     for j, label in enumerate(slave.outputs):
         assert_bits_equal(theirs[:, j], ours[label], label)
+
+
+def test_an_input_set_between_steps_reaches_the_outputs_at_once(open_fmu, tmp_path):
+    """After a step, an input set without a step moves at once the outputs it feeds
+    through (the master's torque), and only outputs that declare it a dependency
+    (ModelStructure/Outputs); the step's outputs went unchanged when it did not reach them."""
+    slave = Slave(open_fmu, tmp_path)
+    declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in slave.md.outputs}
+    name = "ctrl_m.x_ref[1]"
+    fmu = FMU2Slave(guid=slave.md.guid, unzipDirectory=slave.unzipped,
+                    modelIdentifier=slave.md.coSimulation.modelIdentifier, instanceName="between")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        for k in range(50):
+            fmu.doStep(k * 1e-3, 1e-3)
+        refs = [slave.vr[o] for o in slave.outputs]
+        before, start = np.array(fmu.getReal(refs)), fmu.getReal([slave.vr[name]])[0]
+        fmu.setReal([slave.vr[name]], [start + 0.01])
+        moved = np.array(fmu.getReal(refs))
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+    changed = {o for o, a, b in zip(slave.outputs, before, moved) if a != b}
+    feedthrough = {o for o in slave.outputs if name in declared[o]}
+    assert changed and changed <= feedthrough, (changed, feedthrough)
+    assert {"ctrl_m.tau[1]", "ctrl_m.tau[2]"} <= changed
 
 
 def test_the_declared_initial_dependencies_hold_every_input_that_moves_an_output(open_fmu, tmp_path):
