@@ -315,8 +315,9 @@ clean:
 	rm -rf $(BUILD)
 
 # Mutation testing, not part of `make test`: each mutant of tools/mutants.py applied alone in
-# a scratch copy of the tree, rebuilt there against this .venv, and its tests run; prints
-# killed / survived per mutant.
+# a scratch copy of the tree, rebuilt there against this .venv, and its tests run (those that
+# pass unmutated; a kill by a timing-sensitive test only if it fails on reruns too); prints
+# killed / survived per mutant and the run time.
 .PHONY: mutants
 mutants: fmus testlibs
 	$(PY) tools/mutants.py

@@ -93,6 +93,41 @@ ARM_C, CHAIN_C = "fmus/exo_arm/model.c", "fmus/exo_arm/chain.c"
 GLUE_C, JOINTS_H = "fmus/common/fmu_glue.c", "fmus/exo_arm/joints.h"
 STEPPER_C, MASTER_PY = "orchestrator/cosim/native/stepper.c", "orchestrator/cosim/master.py"
 METRICS_PY = "orchestrator/experiments/metrics.py"
+BIM_C, BIM_FMU_C = "fmus/blf_controller/bimanual.c", "fmus/blf_controller/bimanual_fmu.c"
+RELKIN_C, DUAL_C = "fmus/common/relkin.c", "fmus/exo_arm/dual.c"
+SYSTEM_C = "orchestrator/cosim/native/system/system_fmu.c"
+
+BIM = "tests/test_bimanual_law.py"
+BIM_RANDOM = f"{BIM}::test_the_fmu_is_the_papers_law_over_random_states"
+BIM_SAFE = f"{BIM}::test_initial_errors_outside_the_theorems_bounds_start_the_safe_mode"
+BIM_HOLD = f"{BIM}::test_the_constraint_hold_acts_off_the_reduced_dynamics"
+BIM_IMP = f"{BIM}::test_the_conventional_baseline_is_paper_bs_impedance_with_the_same_force_loop"
+BIM_SAT = f"{BIM}::test_tau_max_clamps_the_law_on_both_sides"
+RELKIN = "tests/test_relative_kinematics.py"
+RELKIN_SOLVE = f"{RELKIN}::test_the_solver_pivots_past_a_zero_leading_entry"
+DUAL_PLANT = "tests/test_exo_dual_plant.py"
+DUAL_LAW = f"{DUAL_PLANT}::test_the_contact_force_is_the_penalty_law"
+DUAL_THICK = f"{DUAL_PLANT}::test_the_contact_acts_only_within_the_board_thickness"
+DUAL_STIFF = f"{DUAL_PLANT}::test_the_contact_stiffness_limit_is_both_arms_effective_masses"
+DUAL_HELD = "tests/test_exo_dual_monolithic.py::test_held_contact_sliding_with_friction"
+LIMB = "tests/test_human_limb_impedance.py"
+LIMB_EQ6 = f"{LIMB}::test_the_force_is_paper_b_eq_6_of_the_sampled_hand"
+LIMB_LAP = f"{LIMB}::test_the_lap_takes_paper_b_completion_time"
+LIMB_DK = f"{LIMB}::test_the_variable_stiffness_is_seeded_and_bounded"
+LIMB_END = f"{LIMB}::test_after_the_laps_x_e_stands_still_and_the_force_on_it_vanishes"
+LIMB_MOVING = f"{LIMB}::test_the_force_is_eq_6_about_a_moving_target_with_a_varying_stiffness"
+HARD = "tests/test_hardening_fmus.py"
+TAMPERED = f"{HARD}::test_a_tampered_serialized_state_is_refused_naming_the_field"
+OTHER_FMU_STATE = f"{HARD}::test_a_state_with_another_guid_is_refused"
+STATE_BOUNDS = f"{HARD}::test_a_restored_parameter_beyond_either_bound_is_refused_naming_it"
+STATE_BEFORE_INIT = f"{HARD}::test_a_state_before_initialization_with_an_offset_is_refused"
+MASTER_ALGO = f"{MASTER}::test_every_loop_is_the_documented_algorithm"
+MASTER_FINAL_PUSH = f"{MASTER}::test_after_initialization_every_input_equals_its_sources_output"
+EXPORT = "tests/test_fmu_export.py"
+EX3_T0_TEST = f"{EXPORT}::test_ex3_without_fade_in_is_the_runs_from_t0_to_the_end"
+OPEN_INIT = f"{EXPORT}::test_open_inputs_set_in_initialization_mode_give_the_runs_trace"
+OPEN_BETWEEN = f"{EXPORT}::test_an_input_set_between_steps_reaches_the_outputs_at_once"
+EXPORT_JACOBI = f"{EXPORT}::test_a_jacobi_scenario_is_the_runs_bit_for_bit"
 SCALING_PY = ("hw_bridge/protocol/scaling.py", "hw_bridge/scaling.py")
 
 MUTANTS = [
@@ -262,6 +297,144 @@ MUTANTS = [
     Mutant("scaling_counts_inverted", SCALING_PY, "return counts / self.counts_per_rad[joint]",
            "return counts * (1.0 / self.counts_per_rad[joint]) * 4.0", (SCALING, BRIDGE_PROTOCOL),
            "quadrature counted twice"),
+    # ================================================================ the last round's C code (issue 30)
+    # ---------------------------------------------------------------- bimanual law, paper B (23), (27)-(33)
+    Mutant("bim_e1_sign", BIM_C, "out->e1[i] = in->X1[i] - in->X1d[i];\n    ne1 = norm2",
+           "out->e1[i] = in->X1d[i] - in->X1[i];\n    ne1 = norm2", (BIM_RANDOM,), "e1 = X1d - X1"),
+    Mutant("bim_K1_sign", BIM_C, "rhs[i] = -out->cos1 * p->K1[i] * out->e1[i]", "rhs[i] = out->cos1 * p->K1[i] * out->e1[i]",
+           (BIM_RANDOM,), "(23) drives e1 outwards"),
+    Mutant("bim_e2_index", BIM_C, "out->e2[i] = in->qd[IDX1[i]] - out->theta[i];",
+           "out->e2[i] = in->qd[i] - out->theta[i];", (BIM_RANDOM,), "e2 from joints 1, 2 instead of q1's 2, 3"),
+    Mutant("bim_theta_dot_first_sample", BIM_C, "theta_dot[i] = s->have_prev && h > 0.0 ?",
+           "theta_dot[i] = h > 0.0 ?", (BIM_RANDOM,), "Phi_1 at the first sample from a zero previous vartheta"),
+    Mutant("bim_phi_qd_partial", BIM_C, "nqd = norm2(in->qd, BIM_N);", "nqd = norm2(in->qd, BIM_N1);",
+           (BIM_RANDOM,), "Property 5.1's |qd| over q1's two joints only"),
+    Mutant("bim_beta2_lambda", BIM_C, "out->beta2 = cos2(PI * p->lambda_min", "out->beta2 = cos2(PI * p->lambda_max",
+           (BIM_RANDOM,), "beta_2 with lambda_max"),
+    Mutant("bim_Ta_J1_untransposed", BIM_C, "jte += J1[k * BIM_N1 + i] * out->e1[k];",
+           "jte += J1[i * BIM_N1 + k] * out->e1[k];", (BIM_RANDOM,), "(28) with J1 e1 for J1^T e1"),
+    Mutant("bim_Ta_cos_times", BIM_C, "-out->beta1 * jte / out->cos1", "-out->beta1 * jte * out->cos1", (BIM_RANDOM,),
+           "(28)'s 1/cos^2 as cos^2"),
+    Mutant("bim_adaptation_sign", BIM_C, "rate = -p->Gamma[k] * (sigma * s->c_hat[k] - out->Phi[k]",
+           "rate = -p->Gamma[k] * (sigma * s->c_hat[k] + out->Phi[k]", (BIM_RANDOM,), "c_hat' with the wrong sign"),
+    Mutant("bim_tau_f_sign", BIM_C, "out->tau_f = p->lambda_d - p->Kf * (in->lambda - p->lambda_d);",
+           "out->tau_f = p->lambda_d + p->Kf * (in->lambda - p->lambda_d);", (BIM_RANDOM,), "(32) as positive feedback"),
+    Mutant("bim_force_row", BIM_C, "out->tau[k] = out->tau_m[k] + in->Jh[k] * out->tau_f;",
+           "out->tau[k] = out->tau_m[k] + in->Jh[BIM_N + k] * out->tau_f;", (BIM_RANDOM,),
+           "the force term on a tilt row of dh/dq, not the normal"),
+    Mutant("bim_e2_bound_sqrt", BIM_C, "return p->rho / sqrt(fmax(p->lambda_max, 1.0));",
+           "return p->rho / fmax(p->lambda_max, 1.0);", (BIM_RANDOM, BIM_SAFE), "the bound without its square root"),
+    Mutant("bim_margin_squared", BIM_C, "out->e1_margin = 1.0 - ne1 / p->eps;",
+           "out->e1_margin = 1.0 - ne1 * ne1 / (p->eps * p->eps);", (BIM_RANDOM,),
+           "barrier_margin as 1 - |e1|^2 / eps^2"),
+    Mutant("bim_impedance_rate_sign", BIM_C, "F[i] = -B_d[i] * (x1d - in->X1d_dot[i])",
+           "F[i] = -B_d[i] * (x1d + in->X1d_dot[i])", (BIM_IMP,), "the baseline damps X1' + X1d'"),
+    Mutant("bim_fmu_hold_normal", BIM_FMU_C, "for (r = 1; r < BIM_L; r++) {", "for (r = 0; r < BIM_L; r++) {",
+           (BIM_HOLD,), "the constraint hold also on the normal row (it fights the force loop)"),
+    Mutant("bim_fmu_hold_damping_sign", BIM_FMU_C, "+ V(D_h)[r - 1] * rate;", "- V(D_h)[r - 1] * rate;", (BIM_HOLD,),
+           "the hold's damping pumps the tilt"),
+    Mutant("bim_fmu_safe_not_latched", BIM_FMU_C, "return S(safe) ? S(safe) : why;", "return why;", (BIM_SAFE,),
+           "the safe mode ends when the errors come back inside"),
+    Mutant("bim_fmu_safe_damping_sign", BIM_FMU_C, ": -V(safe_damping)[i] * V(qd)[i];",
+           ": V(safe_damping)[i] * V(qd)[i];", (BIM_SAFE,), "the safe mode pushes along qd"),
+    Mutant("bim_fmu_clamp_one_sided", BIM_FMU_C, "V(tau)[i] = raw > lim ? lim : (raw < -lim ? -lim : raw);",
+           "V(tau)[i] = raw > lim ? lim : raw;", (BIM_SAT,), "tau_max holds only the positive side"),
+    # ---------------------------------------------------------------- relkin.c, paper B (1)-(2), Sec. IV
+    Mutant("relkin_shift_sign", RELKIN_C, "out[n + j] -= c[1];", "out[n + j] += c[1];", (RELKIN,),
+           "P's -S(w) with a lost sign in one row"),
+    Mutant("relkin_rotate_transposed", RELKIN_C, "sign * (Ro[r] * in[(3 * b) * n + j] + Ro[3 + r]",
+           "sign * (Ro[3 * r] * in[(3 * b) * n + j] + Ro[3 + r]", (RELKIN,), "R_A^-1 with one entry of R_A"),
+    Mutant("relkin_jdot_cross_order", RELKIN_C,
+           "cross(wo, col, c);\n            for (r = 0; r < 3; r++) a[(3 * b + r) * nA + j]",
+           "cross(col, wo, c);\n            for (r = 0; r < 3; r++) a[(3 * b + r) * nA + j]", (RELKIN,),
+           "d(R^T)/dt = +R^T S(wo) on arm A"),
+    Mutant("relkin_jdot_pdot_sign", RELKIN_C, "for (r = 0; r < 3; r++) pbd[r * nB + j] -= c[r];",
+           "for (r = 0; r < 3; r++) pbd[r * nB + j] += c[r];", (RELKIN,), "P' J_B with the wrong sign"),
+    Mutant("relkin_frame_jdot_index", RELKIN_C, "for (r = 0; r < 3; r++) od[r] += c[r] * qd[j];",
+           "for (r = 0; r < 3; r++) od[r] += c[r] * qd[i];", (RELKIN,), "o_i' with the wrong joint's rate"),
+    Mutant("relkin_constraint_row", RELKIN_C, "Jh[j] = JR[2 * n + j];", "Jh[j] = JR[n + j];", (RELKIN,),
+           "the normal row from J_R's y row"),
+    Mutant("relkin_partition_sign", RELKIN_C, "B[i * m + k] = -Jh[i * n + idx1[k]];", "B[i * m + k] = Jh[i * n + idx1[k]];",
+           (RELKIN,), "dOmega/dq1 = +(dh/dq2)^-1 dh/dq1"),
+    Mutant("relkin_newton_sign", RELKIN_C, "for (k = 0; k < l; k++) q[idx2[k]] -= h[k];",
+           "for (k = 0; k < l; k++) q[idx2[k]] += h[k];", (RELKIN,), "Newton climbs |h|"),
+    Mutant("relkin_backsub_rhs", RELKIN_C, "s -= M[k * l + j] * b[j * nrhs + r];", "s -= M[k * l + j] * b[j * nrhs];",
+           (RELKIN,), "back substitution reads the first right-hand side for all"),
+    Mutant("relkin_pivot_smallest", RELKIN_C, "if (fabs(M[i * l + k]) > big) {", "if (fabs(M[i * l + k]) < big) {",
+           (RELKIN_SOLVE,), "partial pivoting picks the smallest pivot"),
+    # ---------------------------------------------------------------- exo_dual's pen-on-board contact
+    Mutant("dual_depth_sign", DUAL_C, "e->depth = -e->k.x_co[2];", "e->depth = e->k.x_co[2];", (DUAL_LAW,),
+           "penetration measured upwards"),
+    Mutant("dual_through_the_board", DUAL_C, "e->depth > 0.0 && e->depth < V(board_thickness) && rho",
+           "e->depth > 0.0 && rho", (DUAL_THICK,), "the board has no underside: a pen below it is still pushed"),
+    Mutant("dual_fn_damping_sign", DUAL_C, "* e->depth - V(contact_damping) * e->xd_co[2])",
+           "* e->depth + V(contact_damping) * e->xd_co[2])", (DUAL_LAW,), "the contact's damping pumps"),
+    Mutant("dual_pen_torque_sign", DUAL_C, "+ JpL[r * NA + i] * e->f_pen[r];", "- JpL[r * NA + i] * e->f_pen[r];",
+           (DUAL_HELD,), "the pen feels the board's reaction"),
+    Mutant("dual_board_reaction_sign", DUAL_C, "- JpR[r * NB + i] * e->f_pen[r];", "+ JpR[r * NB + i] * e->f_pen[r];",
+           (DUAL_HELD,), "the board is pushed like the pen"),
+    Mutant("dual_force_frame", DUAL_C, "mat_vec(e->k.board_R, fb, e->f_pen);", "mat_t_vec(e->k.board_R, fb, e->f_pen);",
+           (DUAL_HELD,), "the contact force rotated the wrong way into the world"),
+    Mutant("dual_slip_frame", DUAL_C, "mat_t_vec(e->k.board_R, dv, e->xd_co);", "mat_vec(e->k.board_R, dv, e->xd_co);",
+           (DUAL_HELD,), "the slip velocity rotated the wrong way into the board"),
+    Mutant("dual_lambda_sign", DUAL_C, "V(lambda_n) = -e.fn;", "V(lambda_n) = e.fn;", (DUAL_LAW,),
+           "lambda as the force on the pen"),
+    Mutant("dual_stiffness_one_arm", DUAL_C, "omega = sqrt(V(contact_stiffness) * (inv_l + inv_r));",
+           "omega = sqrt(V(contact_stiffness) * inv_l);", (DUAL_STIFF,),
+           "the contact's frequency without the board's mobility"),
+    # ---------------------------------------------------------------- human_hand's limb impedance, paper B (6), (12)-(19)
+    Mutant("limb_rate_after_the_laps", HAND_C, "double rate = path_done(c, phase) ? 0.0 : TWO_PI",
+           "double rate = TWO_PI", (LIMB_END,), "X_e stops but its velocity does not: the force stays after the laps"),
+    Mutant("limb_damping_sign", HAND_C, "(V(xd_hand)[k] - xde[k])", "(V(xd_hand)[k] + xde[k])", (LIMB_EQ6,),
+           "(6)'s damping on xd_hand + Xd_e"),
+    Mutant("limb_phase_left_end", HAND_C, "intention_norm(c, t + 0.5 * h);", "intention_norm(c, t);", (LIMB_LAP,),
+           "the phase by |F_d| at the sample's start, not its midpoint"),
+    Mutant("limb_no_end_clamp", HAND_C, "if (V(path_laps) > 0 && S(path_phase) > end) S(path_phase) = end;", "",
+           (LIMB_LAP,), "the last sample overshoots the end of the laps"),
+    Mutant("limb_dk_unscaled", HAND_C, "(1.0 + V(stiffness_variation) * s / 3.0)", "(1.0 + V(stiffness_variation) * s)",
+           (LIMB_DK,), "Delta K the sum of the sines, not their mean"),
+    Mutant("limb_xe_ignores_target", HAND_C, "xe[k] = V(path_centre)[k] + V(t)[k] +", "xe[k] = V(path_centre)[k] +",
+           (LIMB_MOVING,), "X_e does not follow the target input"),
+    Mutant("limb_xde_ignores_target", HAND_C, "xde[k] = V(td)[k] + (k < 2", "xde[k] = (k < 2", (LIMB_MOVING,),
+           "Xd_e without the target's velocity"),
+    Mutant("limb_stiffness_sample_time", HAND_C, "stiffness_now(c, k, t) * (V(x_hand)[k] - xe[k])",
+           "stiffness_now(c, k, t + h) * (V(x_hand)[k] - xe[k])", (LIMB_EQ6,),
+           "the force with K + Delta K of the sample's end"),
+    # ---------------------------------------------------------------- the glue's restore checks
+    Mutant("glue_deserialize_unchecked", GLUE_C,
+           "if (check_restored(c, bytes + sizeof h, \"fmi2DeSerializeFMUstate\") > fmi2Warning)",
+           "if (0 && check_restored(c, bytes + sizeof h, \"fmi2DeSerializeFMUstate\") > fmi2Warning)", (TAMPERED,),
+           "deserialized bytes taken unchecked"),
+    Mutant("glue_set_state_unchecked", GLUE_C,
+           "if (!snap || check_restored(c, &snap->core, \"fmi2SetFMUstate\") > fmi2Warning)",
+           "if (!snap)", (FORGED,), "a state in memory set unchecked"),
+    Mutant("glue_header_without_guid", GLUE_C,
+           "h->size == sizeof(InstanceCore) &&\n           strncmp(h->guid, MODEL_GUID, sizeof h->guid) == 0;",
+           "h->size == sizeof(InstanceCore);", (OTHER_FMU_STATE,), "another FMU's state of the same size taken"),
+    Mutant("glue_offset_one_sided", GLUE_C, "(k->offset >= 0.0 && k->offset < h), \"offset\"",
+           "(k->offset < h), \"offset\"", (TAMPERED,), "a continuous model's offset checked above the grid point only"),
+    Mutant("glue_outputs_dirty_one_sided", GLUE_C, "k->outputs_dirty == 0 || k->outputs_dirty == 1",
+           "k->outputs_dirty <= 1", (TAMPERED,), "a negative outputs_dirty taken"),
+    Mutant("glue_bounds_one_sided", GLUE_C, "&& (x < vi->min || x > vi->max)) {", "&& (x > vi->max)) {",
+           (STATE_BOUNDS,), "a restored parameter below its minimum taken"),
+    Mutant("glue_time_passed_offset", GLUE_C, "st = fmu_state_require(t, k->ticks == 0 && k->offset == 0.0, \"state\", why);",
+           "st = fmu_state_require(t, k->ticks == 0, \"state\", why);", (STATE_BEFORE_INIT,),
+           "a state before initialization with an offset taken"),
+    # ---------------------------------------------------------------- the scenario FMU and its stepper
+    Mutant("stepper_jacobi_as_gauss_seidel", STEPPER_C, "    if (jacobi) {\n", "    if (0) {\n", (MASTER_ALGO,),
+           "Jacobi runs as Gauss-Seidel"),
+    Mutant("stepper_step_time_late", STEPPER_C, "signals, (double)k * h, k, h, jacobi", "signals, (double)(k + 1) * h, k, h, jacobi",
+           (MASTER_ALGO,), "each step named by its end time"),
+    Mutant("stepper_no_final_push", STEPPER_C,
+           "    for (j = 0; j < n_slots; j++) TRY(push(&slots[j], signals), CALL_SET);\n    return 0;\n}",
+           "    return 0;\n}", (MASTER_FINAL_PUSH,), "inputs left at the values of the last pass, not the last outputs"),
+    Mutant("system_init_ignores_inputs", SYSTEM_C, "rt->signals[k] = 0.0;\n    take_inputs(c);",
+           "rt->signals[k] = 0.0;", (OPEN_INIT,), "inputs set in initialization mode unseen by the propagation"),
+    Mutant("system_inputs_between_steps_unpropagated", SYSTEM_C,
+           "if (take_inputs(c) && c->core.state == ST_STEP_COMPLETE) propagate(c);", "take_inputs(c);",
+           (OPEN_BETWEEN,), "new inputs between steps do not reach the outputs"),
+    Mutant("system_jacobi_ignored", SYSTEM_C, "h, SYS_JACOBI, &fail, NULL);", "h, 0, &fail, NULL);", (EXPORT_JACOBI,),
+           "a Jacobi scenario exported as Gauss-Seidel"),
 ]
 
 
