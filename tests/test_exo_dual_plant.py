@@ -150,7 +150,8 @@ def test_the_contact_acts_only_within_the_board_thickness():
 
 
 def test_the_contact_stiffness_limit_is_both_arms_effective_masses():
-    """The refusal's limits, 0.25 / (h^2 (1/m_L + 1/m_R)) for the stiffness and
+    """The refusal at its limits (just below taken, just above refused, and as its message
+    says), 0.25 / (h^2 (1/m_L + 1/m_R)) for the stiffness and
     0.5 / (h (1/m_L + 1/m_R)) for the damping (dual.c: check_stiffness), against the pen's
     and the board's effective masses along the board normal at q0 from pinocchio's mass
     matrices and frame Jacobians, 1/m = n^T J M^-1 J^T n."""
@@ -179,6 +180,9 @@ def test_the_contact_stiffness_limit_is_both_arms_effective_masses():
         print(f"{name}: limit {got:g}, pinocchio {want:g}; effective masses {1 / inverse_masses[0]:.3f} kg (pen), "
               f"{1 / inverse_masses[1]:.3f} kg (board)")
         assert got == pytest.approx(want, rel=1e-5)  # the message prints 6 significant digits
+        make({name: 0.99 * want}).terminate()  # and the refusal itself sits there: just below, it initializes
+        with pytest.raises(ComponentError, match=name):
+            make({name: 1.01 * want})
 
 
 def test_a_contact_too_stiff_for_the_step_is_refused_naming_it():
