@@ -389,8 +389,9 @@ MUTANTS = [
            "(6)'s damping on xd_hand + Xd_e"),
     Mutant("limb_phase_left_end", HAND_C, "intention_norm(c, t + 0.5 * h);", "intention_norm(c, t);", (LIMB_LAP,),
            "the phase by |F_d| at the sample's start, not its midpoint"),
-    Mutant("limb_no_end_clamp", HAND_C, "if (V(path_laps) > 0 && S(path_phase) > end) S(path_phase) = end;", "",
-           (LIMB_LAP,), "the last sample overshoots the end of the laps"),
+    Mutant("limb_no_end_clamp", HAND_C, "if (V(path_laps) > 0 && S(path_phase) > end) S(path_phase) = end;",
+           "if (V(path_laps) > 1 && S(path_phase) > end) S(path_phase) = end;", (LIMB_LAP,),
+           "a single lap's last sample overshoots its end"),
     Mutant("limb_dk_unscaled", HAND_C, "(1.0 + V(stiffness_variation) * s / 3.0)", "(1.0 + V(stiffness_variation) * s)",
            (LIMB_DK,), "Delta K the sum of the sines, not their mean"),
     Mutant("limb_xe_ignores_target", HAND_C, "xe[k] = V(path_centre)[k] + V(t)[k] +", "xe[k] = V(path_centre)[k] +",
@@ -431,8 +432,9 @@ MUTANTS = [
     Mutant("system_init_ignores_inputs", SYSTEM_C, "rt->signals[k] = 0.0;\n    take_inputs(c);",
            "rt->signals[k] = 0.0;", (OPEN_INIT,), "inputs set in initialization mode unseen by the propagation"),
     Mutant("system_inputs_between_steps_unpropagated", SYSTEM_C,
-           "if (take_inputs(c) && c->core.state == ST_STEP_COMPLETE) propagate(c);", "take_inputs(c);",
-           (OPEN_BETWEEN,), "new inputs between steps do not reach the outputs"),
+           "if (take_inputs(c) && c->core.state == ST_STEP_COMPLETE) propagate(c);",
+           "if (take_inputs(c) && c->core.state == ST_INIT_MODE) propagate(c);", (OPEN_BETWEEN,),
+           "new inputs propagated in initialization mode only, not between steps"),
     Mutant("system_jacobi_ignored", SYSTEM_C, "h, SYS_JACOBI, &fail, NULL);", "h, 0, &fail, NULL);", (EXPORT_JACOBI,),
            "a Jacobi scenario exported as Gauss-Seidel"),
 ]
@@ -483,8 +485,10 @@ def build(scratch: Path) -> tuple[bool, str]:
 
 
 def run_tests(scratch: Path, tests, timeout: float) -> tuple[str, str, float]:
-    """('pass' | 'fail' | 'timeout', first failing test or note, seconds)."""
-    cmd = [str(venv() / "bin" / "python"), "-m", "pytest", "-x", "-q", "-rf", "-p", "no:cacheprovider",
+    """('pass' | 'fail' | 'error' | 'timeout', first failing test or note, seconds). 'error': a
+    test's set-up failed, not the test (a mutant of a source a fixture compiles, such as the
+    scenario FMU's, that does not compile shows so): reported apart, to be looked at."""
+    cmd = [str(venv() / "bin" / "python"), "-m", "pytest", "-x", "-q", "-rfE", "-p", "no:cacheprovider",
            "-W", "ignore", *tests]
     start = time.monotonic()
     try:
@@ -495,9 +499,10 @@ def run_tests(scratch: Path, tests, timeout: float) -> tuple[str, str, float]:
     if proc.returncode in (0, NO_TESTS_RAN):
         return "pass", "", seconds
     out = proc.stdout + proc.stderr
-    failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", out, re.M)
-    return "fail", (failed[0] if failed else out.strip().splitlines()[-1] if out.strip() else f"rc {proc.returncode}"), \
-        seconds
+    failed = re.findall(r"^(FAILED|ERROR) (\S+)", out, re.M)
+    if failed:
+        return ("fail" if failed[0][0] == "FAILED" else "error"), failed[0][1], seconds
+    return "fail", out.strip().splitlines()[-1] if out.strip() else f"rc {proc.returncode}", seconds  # a crash
 
 
 def timing_sensitive(scratch: Path, tests) -> set[str]:
@@ -558,7 +563,8 @@ def judge(scratch: Path, m: Mutant, baseline: dict, timeout: float, sensitive: s
             result, note = confirmed_run(scratch, usable, timeout, sensitive)
             if skipped:
                 note += f" (not run, failing unmutated: {', '.join(skipped)})"
-            row.update(status={"pass": "SURVIVED", "fail": "killed", "timeout": "killed (timeout)"}[result], by=note)
+            row.update(status={"pass": "SURVIVED", "fail": "killed", "error": "killed (set-up error)",
+                               "timeout": "killed (timeout)"}[result], by=note)
     finally:
         path.write_text(text)  # restored; its new mtime makes make rebuild it before the next mutant
     row["seconds"] = time.monotonic() - start
