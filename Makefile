@@ -322,6 +322,20 @@ clean:
 mutants: fmus testlibs
 	$(PY) tools/mutants.py
 
+# Mutation testing of the Python modules that decide safety or a paper's number, not part of
+# `make test`: cosmic-ray's mutants in a scratch copy of the tree, each run against the tests
+# that covered its line in a baseline that must pass (tools/mutation.toml: the modules, their
+# tests, their time budgets); prints the score per module and every survivor.
+MUTATION_STAMP := $(VENV)/.installed-mutation
+$(MUTATION_STAMP): pyproject.toml uv.lock $(TEST_STAMP) | $(UV)
+	@echo "adding the mutation group (cosmic-ray, pytest-cov) to $(VENV) from uv.lock"
+	$(UV_SYNC) --locked --group test --group mutation
+	touch $@
+
+.PHONY: mutation
+mutation: $(MUTATION_STAMP) fmus testlibs
+	$(PY) tools/mutation.py
+
 # ---------------------------------------------------------------- fuzzing
 # libFuzzer over random FMI call sequences, values and mutated FMU states
 # (tests/c/fuzz_fmi.c), one binary per variant under ASan and UBSan. `make fuzz` runs each
