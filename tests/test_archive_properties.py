@@ -1,0 +1,121 @@
+"""The FMU archive's checks (orchestrator/cosim/archive.py) on every side of each one: a
+``..`` anywhere in a member's path, not only first; a backslash or a drive letter; names
+that merely contain dots; a size limit crossed by many small members, not one large one,
+and met exactly; a symbolic link among ordinary members; the platform binary's folder
+reported for each way it can be missing. Archives are written here with zipfile, members
+added to a real FMU's."""
+import re
+import stat
+import zipfile
+
+import pytest
+from conftest import fmu_path
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from orchestrator.cosim import archive
+from orchestrator.cosim.archive import ArchiveError
+
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+component = st.text(alphabet="abcXYZ019_-.", min_size=1, max_size=6).filter(lambda c: c not in (".", ".."))
+
+
+def with_members(path, members, base="target"):
+    """A copy of a built FMU with `members` (name -> bytes or ZipInfo, bytes) added."""
+    with zipfile.ZipFile(fmu_path(base)) as zin, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info.filename))
+        for name, data in members.items():
+            zout.writestr(name, data)
+    return path
+
+
+def original_size(base="target"):
+    with zipfile.ZipFile(fmu_path(base)) as z:
+        return sum(i.file_size for i in z.infolist())
+
+
+@SETTINGS
+@given(before=st.lists(component, max_size=3), after=st.lists(component, min_size=1, max_size=3),
+       sep=st.sampled_from(["/", "\\"]))
+def test_a_dot_dot_anywhere_in_a_member_path_is_refused(tmp_path_factory, before, after, sep):
+    name = sep.join(before + [".."] + after)
+    bad = with_members(tmp_path_factory.mktemp("slip") / "slip.fmu", {name: b"x"})
+    with pytest.raises(ArchiveError, match="would be extracted outside the FMU's folder"):
+        archive.check(bad)
+
+
+@SETTINGS
+@given(parts=st.lists(component, min_size=1, max_size=4))
+def test_names_that_only_contain_dots_are_accepted(tmp_path_factory, parts):
+    """'..x', 'a..b' and 'x.' are ordinary names: only a whole '..' part climbs."""
+    name = "resources/" + "/".join(f"..{p}" if i % 2 else f"{p}..{p}" for i, p in enumerate(parts))
+    ok = with_members(tmp_path_factory.mktemp("dots") / "dots.fmu", {name: b"x"})
+    assert archive.check(ok) == original_size() + 1
+
+
+@pytest.mark.parametrize("name", ["/abs/x", "\\abs\\x", "C:x", "c:/x/y", "resources/../../x", "a/b/c/../../../../x",
+                                  "resources\\..\\..\\x"])
+def test_absolute_drive_and_climbing_members_are_refused(tmp_path, name):
+    bad = with_members(tmp_path / "bad.fmu", {name: b"x"})
+    with pytest.raises(ArchiveError, match=re.escape(f"member {name!r} would be extracted outside")):
+        archive.check(bad)
+
+
+def test_a_symbolic_link_among_ordinary_members_is_refused(tmp_path):
+    link = zipfile.ZipInfo("resources/link")
+    link.external_attr = (stat.S_IFLNK | 0o777) << 16
+    regular = zipfile.ZipInfo("resources/file")
+    regular.external_attr = (stat.S_IFREG | 0o644) << 16
+    ok = with_members(tmp_path / "ok.fmu", {regular: b"data"})
+    assert archive.check(ok) == original_size() + 4
+    bad = with_members(tmp_path / "bad.fmu", {regular: b"data", link: b"/etc/passwd"})
+    with pytest.raises(ArchiveError, match="member 'resources/link' is a symbolic link"):
+        archive.check(bad)
+
+
+@SETTINGS
+@given(count=st.integers(2, 40), data=st.data())
+def test_the_size_limit_is_on_the_total_of_many_small_members(tmp_path_factory, monkeypatch, count, data):
+    """`count` members each far under the limit, in any order: refused once their total
+    (with the FMU's own members) passes the limit, accepted when it meets it exactly."""
+    sizes = data.draw(st.lists(st.integers(1, 300), min_size=count, max_size=count))
+    folder = tmp_path_factory.mktemp("many")
+    many = with_members(folder / "many.fmu", {f"resources/part{i}": bytes(n) for i, n in enumerate(sizes)})
+    total = original_size() + sum(sizes)
+    limit = data.draw(st.integers(total - min(sizes), total - 1))      # every member fits, all of them do not
+    with monkeypatch.context() as m:
+        m.setattr(archive, "MAX_UNCOMPRESSED", limit)
+        with pytest.raises(ArchiveError, match=rf"expands to \d+ MiB, above the limit"):
+            archive.check(many)
+        m.setattr(archive, "MAX_UNCOMPRESSED", total)
+        assert archive.check(many) == total
+
+
+def test_an_archive_without_a_model_description_is_not_an_fmu(tmp_path):
+    bare = tmp_path / "bare.fmu"
+    with zipfile.ZipFile(bare, "w") as z:
+        z.writestr("modelDescription.xml.bak", "<x/>")
+        z.writestr("docs/modelDescription.xml", "<x/>")
+    with pytest.raises(ArchiveError, match=r"not an FMU \(no modelDescription.xml\)"):
+        archive.check(bare)
+
+
+@pytest.mark.parametrize("identifier", ["9lives", "a-b", "a b", "", "a.b", "x\n"])
+def test_a_model_identifier_that_is_no_c_identifier_is_refused(identifier):
+    with pytest.raises(ArchiveError, match="is not a C identifier"):
+        archive.require_binary(fmu_path("target"), identifier)
+
+
+def test_the_platform_binary_is_found_and_each_way_it_can_be_missing_is_named(tmp_path):
+    assert archive.require_binary(fmu_path("target"), "target") == "binaries/linux64/target.so"
+    with pytest.raises(ArchiveError, match=r"expected binaries/linux64/other\.so; binaries/linux64/ holds target\.so; "
+                                           r"it carries its sources"):
+        archive.require_binary(fmu_path("target"), "other")
+    elsewhere = tmp_path / "elsewhere.fmu"
+    with zipfile.ZipFile(elsewhere, "w") as z:
+        z.writestr("modelDescription.xml", "<x/>")
+        z.writestr("binaries/win64/target.dll", b"")
+        z.writestr("binaries/darwin64/target.dylib", b"")
+        z.writestr("binaries/readme.txt", b"")
+    with pytest.raises(ArchiveError, match=r"it has binaries for darwin64, win64 only$"):
+        archive.require_binary(elsewhere, "target")

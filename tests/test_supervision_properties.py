@@ -1,0 +1,300 @@
+"""The safety supervisor (hw_bridge/runtime/safety.py) cycle by cycle, and the simulated
+drive's heartbeat consumer (hw_bridge/sim/drive.py), on random event sequences against a
+model written out here: a watchdog counts *consecutive* bad cycles (a good one resets it,
+so loss, recovery and loss again trips only when one run reaches the bound), the first
+trip wins and later ones are kept, and a limit on |tau| holds on both signs.
+
+The drives are the bridge's real ``Drive`` objects on a canopen network that is not
+connected; their heartbeat and EMCY arrive through the network's own dispatch
+(``Network.notify``), as the bus's frames do. Only the heartbeat's age is set directly
+(its time is the perf_counter time of reception: an old one is one received long ago)."""
+import math
+import threading
+import time
+
+import canopen
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hw_bridge.protocol import config as bus_config
+from hw_bridge.protocol.scaling import ForceScaling
+from hw_bridge.runtime import safety
+from hw_bridge.runtime.cycle import Received
+from hw_bridge.runtime.drive import Drive
+from hw_bridge.sim.drive import HeartbeatConsumer
+
+SETTINGS = settings(max_examples=80, deadline=None)
+OPERATIONAL, PRE_OPERATIONAL = 0x05, 0x7F  # NMT states in a heartbeat (CiA 301)
+H = 1e-3
+
+
+def bus(**safety_bounds) -> bus_config.BusConfig:
+    return bus_config.BusConfig(interface="virtual", channel="supervision", node_ids=(3, 4), gear_ratio=(100.0, 100.0),
+                                rated_torque=(0.5, 0.5), max_torque=(30.5, 20.0),
+                                safety=bus_config.SafetyConfig(**safety_bounds))
+
+
+# ---------------------------------------------------------------- symmetric limits
+@SETTINGS
+@given(limits=st.lists(st.floats(0.1, 100), min_size=1, max_size=4), data=st.data())
+def test_the_torque_gate_is_symmetric_in_the_sign_of_each_joint(limits, data):
+    """|tau_i| <= m_i passes for +tau and -tau alike; beyond it on either side, on any joint,
+    trips with that joint named; the command passes unchanged otherwise."""
+    inside = [data.draw(st.floats(-m, m)) for m in limits]
+    sup = safety.Supervisor("arm", limits, 5, H)
+    assert sup.gate(0, inside) == inside and sup.gate(1, [-t for t in inside]) == [-t for t in inside]
+    assert sup.gate(2, limits) == limits and sup.gate(3, [-m for m in limits]) == [-m for m in limits]
+    assert not sup.stopping
+    joint = data.draw(st.integers(0, len(limits) - 1))
+    sign = data.draw(st.sampled_from([1.0, -1.0]))
+    over = list(inside)
+    over[joint] = sign * math.nextafter(limits[joint], math.inf) * data.draw(st.sampled_from([1.0, 1.5, 10.0]))
+    assert sup.gate(4, over) is None
+    assert sup.tripped.kind == safety.TORQUE_REJECTED and sup.tripped.cycle == 4
+    assert f"joint {joint + 1}:" in sup.tripped.detail
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("joint", [0, 1])
+def test_a_torque_that_is_not_finite_is_refused_on_any_joint(bad, joint):
+    sup = safety.Supervisor("arm", [30.5, 20.0], 5, H)
+    tau = [1.0, -1.0]
+    tau[joint] = bad
+    assert sup.gate(7, tau) is None
+    assert sup.tripped.kind == safety.TORQUE_REJECTED and f"joint {joint + 1}: " in sup.tripped.detail
+    assert "not finite" in sup.tripped.detail
+
+
+def test_each_joint_has_its_own_limit():
+    """30.5 N.m passes joint 1 (limit 30.5) and trips joint 2 (limit 20), with either sign."""
+    for sign in (1, -1):
+        sup = safety.Supervisor("arm", [30.5, 20.0], 5, H)
+        assert sup.gate(0, [sign * 30.5, sign * 20.0]) == [sign * 30.5, sign * 20.0]
+        assert sup.gate(1, [0.0, sign * 30.5]) is None and "joint 2" in sup.tripped.detail
+
+
+# ---------------------------------------------------------------- stateful watchdogs
+def model_count(bad: list[bool], bound: int):
+    """The events a consecutive-cycle watchdog makes, in order, as (cycle, reached): a note
+    at the start of each bad run (when the bound is above one), and a trip each time a run
+    reaches the bound; and the first such cycle (the trip that stops the arm), or None."""
+    events, run = [], 0
+    for k, b in enumerate(bad):
+        run = run + 1 if b else 0
+        if run == 1 and bound > 1:
+            events.append((k, False))
+        if run == bound:
+            events.append((k, True))
+    reached = [k for k, r in events if r]
+    return events, (reached[0] if reached else None)
+
+
+@SETTINGS
+@given(bad=st.lists(st.booleans(), min_size=1, max_size=40), bound=st.integers(1, 5),
+       other=st.lists(st.booleans(), min_size=40, max_size=40))
+def test_a_watchdog_trips_on_consecutive_bad_cycles_and_a_good_one_resets_it(bad, bound, other):
+    """Random loss / recovery / loss sequences, with a second watchdog interleaved whose
+    count must not mix with the first's."""
+    sup = safety.Supervisor("arm", [1.0], 5, H)
+    for k, b in enumerate(bad):
+        sup.count(k, "first", b, bound, "first bad")
+        sup.count(k, "second", other[k], 10**6, "second bad")  # never trips, keeps its own count
+    events, trip = model_count(bad, bound)
+    first = [e for e in sup.events if e.kind == "first"]
+    assert [(e.cycle, "consecutive" in e.detail) for e in first] == events
+    assert [e.trip for e in first] == [k == trip and reached for k, reached in events]
+    if trip is None:
+        assert sup.tripped is None and not sup.stopping
+    else:
+        assert (sup.tripped.kind, sup.tripped.cycle, sup.tripped.trip) == ("first", trip, True)
+        assert sup.tripped.time == pytest.approx(trip * H) and f"({bound} consecutive cycles)" in sup.tripped.detail
+        assert sup.stop_from == trip and sup.stop_left == 5
+
+
+def test_the_first_trip_wins_and_later_ones_are_kept():
+    sup = safety.Supervisor("arm", [1.0], 4, H)
+    sup.trip(3, safety.EMCY, "first")
+    sup.trip(5, safety.DRIVE_FAULT, "second")
+    assert (sup.tripped.kind, sup.stop_from, sup.stop_left) == (safety.EMCY, 3, 4)
+    assert [(e.kind, e.trip) for e in sup.events] == [(safety.EMCY, True), (safety.DRIVE_FAULT, False)]
+    for sent in (True, False, True):           # a stop cycle whose frames did not go out does not count
+        sup.stop_cycle(sent)
+    assert sup.stop_left == 2
+    end = safety.Supervisor("arm", [1.0], 4, H)
+    end.stop_without_fault(9, safety.END, "done")
+    assert (end.tripped, end.stopping, end.stop_from, end.stop_left) == (None, False, 9, 4)
+    assert end.events[0].as_dict() == {"cycle": 9, "time": pytest.approx(9 * H), "kind": safety.END,
+                                       "detail": "done", "trip": False}
+
+
+def drives_on_a_network(config):
+    network = canopen.Network()
+    return network, [Drive(network, i, config, "arm") for i in range(len(config.node_ids))]
+
+
+class Cycles:
+    """Real drives, a real force scaling and the watchdogs of one bus, fed cycle by cycle."""
+
+    def __init__(self, config):
+        self.config = config
+        self.force = ForceScaling(config.sensor)
+        self.sup = safety.Supervisor("arm", config.max_torque, config.safety.stop_cycles, H)
+        self.dogs = safety.Watchdogs(self.sup, config, self.force)
+        self.network, self.drives = drives_on_a_network(config)
+        self.sync = 0
+
+    def heartbeat(self, drive, state=OPERATIONAL, age=0.0):
+        self.network.notify(0x700 + drive.id, bytes([state]), time.time())
+        drive.heartbeat = (drive.heartbeat[0] - age, drive.heartbeat[1])
+
+    def cycle(self, k, *, motion=(True, True), sensor=True, send_error=None, force=(1.0, -2.0)):
+        self.sync += 1
+        frame = self.force.encode(force, self.sync) if sensor else None
+        rx = Received([(0, 0) if m else None for m in motion], [None] * len(motion), frame, send_error, self.sync)
+        return self.dogs.received(k, rx, self.drives)
+
+
+@SETTINGS
+@given(events=st.lists(st.sampled_from(["fresh", "stale", "preop"]), min_size=1, max_size=30),
+       which=st.lists(st.integers(0, 1), min_size=30, max_size=30))
+def test_heartbeat_loss_recovery_and_loss_again(events, which):
+    """Each cycle one drive's last heartbeat is fresh, older than the consumer time, or says
+    pre-operational: the first bad cycle trips, every later bad one is kept, a fresh one
+    never adds an event."""
+    c = Cycles(bus(heartbeat_timeout_ms=100))
+    bad_cycles = []
+    for k, ev in enumerate(events):
+        for d in c.drives:  # every drive heard just now, but the one of this cycle's event
+            if d is c.drives[which[k]]:
+                c.heartbeat(d, PRE_OPERATIONAL if ev == "preop" else OPERATIONAL, 0.25 if ev == "stale" else 0.0)
+            else:
+                c.heartbeat(d)
+        c.cycle(k)
+        if ev != "fresh":
+            bad_cycles.append(k)
+    lost = [e for e in c.sup.events if e.kind == safety.HEARTBEAT_LOST]
+    assert [e.cycle for e in lost] == bad_cycles
+    assert [e.trip for e in lost] == [True] + [False] * (len(bad_cycles) - 1) if bad_cycles else lost == []
+    for e, k in zip(lost, bad_cycles):
+        ev, d = events[k], c.drives[which[k]]
+        assert f"drive {d.id}" in e.detail
+        assert ("not operational" in e.detail) == (ev == "preop")
+    assert (c.sup.tripped is None) == (not bad_cycles)
+    assert not [e for e in c.sup.events if e.kind != safety.HEARTBEAT_LOST]
+
+
+def test_a_drive_never_heard_is_lost_and_one_just_inside_the_consumer_time_is_not():
+    c = Cycles(bus(heartbeat_timeout_ms=100))
+    c.heartbeat(c.drives[0], age=0.09)      # 90 ms old against 100: still alive
+    c.cycle(0)
+    assert [(e.kind, e.detail) for e in c.sup.events] == [
+        (safety.HEARTBEAT_LOST, "drive 4: last heartbeat never (timeout 100 ms)")]
+
+
+@SETTINGS
+@given(missing=st.lists(st.tuples(st.booleans(), st.booleans()), min_size=1, max_size=25), bound=st.integers(1, 4))
+def test_each_drive_has_its_own_tpdo_count(missing, bound):
+    """Drive 3 and drive 4 lose position TPDOs at random: each drive's run of missing
+    cycles is counted apart, and a drive that recovers starts from zero."""
+    c = Cycles(bus(tpdo_missing_cycles=bound))
+    for k, (a, b) in enumerate(missing):
+        for d in c.drives:
+            c.heartbeat(d)
+        c.cycle(k, motion=(not a, not b))
+    trips = {f"{safety.TPDO_MISSING}:{nid}": model_count([m[i] for m in missing], bound)[1]
+             for i, nid in enumerate((3, 4))}
+    firsts = [(k, kind) for kind, k in trips.items() if k is not None]
+    if firsts:
+        k, kind = min(firsts)
+        assert (c.sup.tripped.kind, c.sup.tripped.cycle) == (kind, k)
+    else:
+        assert c.sup.tripped is None
+    tripped_kinds = {e.kind for e in c.sup.events if "consecutive" in e.detail}
+    assert tripped_kinds == {kind for kind, k in trips.items() if k is not None}
+
+
+def test_the_fault_bit_and_an_emcy_with_a_code_trip_an_emcy_without_one_does_not():
+    c = Cycles(bus())
+    for d in c.drives:
+        c.heartbeat(d)
+    c.network.notify(0x80 + 3, bytes(8), time.time())               # error reset: code 0
+    c.cycle(0)
+    assert c.sup.tripped is None and c.drives[0].emcy == []          # seen and consumed
+    c.drives[1].statusword = safety.FAULT_BIT | 0x0200
+    c.cycle(1)
+    assert (c.sup.tripped.kind, c.sup.tripped.cycle) == (safety.DRIVE_FAULT, 1) and "drive 4" in c.sup.tripped.detail
+    c.drives[1].statusword = 0x0237                                   # OPERATION ENABLED: no fault bit
+    c.network.notify(0x80 + 3, bytes([0x30, 0x81, 0x11, 0, 0, 0, 0, 0]), time.time())
+    c.cycle(2)
+    emcy = [e for e in c.sup.events if e.kind == safety.EMCY]
+    assert [(e.cycle, e.trip) for e in emcy] == [(2, False)] and "EMCY 0x8130" in emcy[0].detail
+    assert "error register 0x11" in emcy[0].detail
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_force_beyond_the_sensor_limit_on_either_sign_or_axis_trips(sign):
+    for axis in (0, 1):
+        c = Cycles(bus())
+        for d in c.drives:
+            c.heartbeat(d)
+        within = [sign * c.config.sensor.max_force, -sign * c.config.sensor.max_force]
+        assert c.cycle(0, force=within).tolist() == pytest.approx(within, abs=0.013)  # one count
+        beyond = [0.0, 0.0]
+        beyond[axis] = sign * (c.config.sensor.max_force + 1.0)
+        assert c.cycle(1, force=beyond) is None
+        assert (c.sup.tripped.kind, c.sup.tripped.cycle) == (safety.SENSOR_IMPLAUSIBLE, 1)
+
+
+@SETTINGS
+@given(overrun=st.lists(st.booleans(), min_size=1, max_size=25), bound=st.integers(1, 4),
+       violation=st.floats(0, 1))
+def test_the_command_watchdogs_overruns_and_the_barrier_flag(overrun, bound, violation):
+    c = Cycles(bus(overrun_cycles=bound))
+    trip = model_count(overrun, bound)[1]
+    for k, late in enumerate(overrun):
+        out = c.dogs.command(k, not late, [1.0, -1.0], 0.0)
+        assert (out is None) == (trip is not None and k >= trip)
+    fresh = Cycles(bus())
+    out = fresh.dogs.command(0, True, [1.0, -1.0], violation)
+    assert (out is None) == (violation > 0.5)
+    assert (fresh.sup.tripped is not None and fresh.sup.tripped.kind == safety.BARRIER_VIOLATION) == (violation > 0.5)
+
+
+# ---------------------------------------------------------------- the drive's consumer
+@pytest.mark.timing
+@settings(max_examples=6, deadline=None)
+@given(pattern=st.lists(st.sampled_from(["alive", "lost"]), min_size=2, max_size=6))
+def test_the_drive_heartbeat_consumer_fires_once_per_loss(pattern):
+    """CiA 301: the consumer watches from the first heartbeat, fires once when one is
+    missing for its consumer time, and watches again from the next heartbeat. "alive" is a
+    heartbeat, then 0.3 x the consumer time of silence (no loss); "lost" is 3 x of silence:
+    one loss however many follow each other, none before the first heartbeat."""
+    timeout = 0.06
+    fired = []
+    lock = threading.Lock()
+
+    def expired(now, seen):
+        with lock:
+            fired.append(now - seen)
+
+    consumer = HeartbeatConsumer("drive 3 consumer", expired)
+    consumer.configure((127 << 16) | int(timeout * 1e3))
+    consumer.start()
+    try:
+        expected, watching, lost = 0, False, False
+        for step in pattern:
+            if step == "alive":
+                consumer.heartbeat(time.perf_counter())
+                watching, lost = True, False
+                time.sleep(0.3 * timeout)
+            else:
+                time.sleep(3.0 * timeout)
+                consumer.settle()
+                if watching and not lost:
+                    expected, lost = expected + 1, True
+        with lock:
+            assert len(fired) == expected, (pattern, fired)
+            assert all(gap >= timeout for gap in fired)
+    finally:
+        consumer.stop()
