@@ -38,6 +38,10 @@ from hw_bridge.runtime.drive import Drive
 from hw_bridge.sim.exoskeleton import SimExoskeleton
 from hw_bridge.sim.faults import FaultPlan
 
+# the arming's SDO exchanges and heartbeat consumers run on timers:
+# under load a test here may fail without a bug (make mutation reruns such a kill)
+pytestmark = pytest.mark.timing
+
 
 def armed_rig(faults: FaultPlan | None = None):
     """A bridge, initialized, and its simulated exoskeleton (`faults` injected)."""

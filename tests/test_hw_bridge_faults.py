@@ -32,6 +32,10 @@ from hw_bridge.runtime import safety
 from hw_bridge.sim.faults import FaultPlan
 from orchestrator.cosim import CosimError
 
+# real-time HIL runs over a virtual bus: deadlines, heartbeat timers and signals:
+# under load a test here may fail without a bug (make mutation reruns such a kill)
+pytestmark = pytest.mark.timing
+
 AT = 200  # injection cycle
 
 

@@ -31,6 +31,7 @@ left out of the score's denominator. The session databases and the summary
     .venv/bin/python tools/mutation.py                     # every module
     .venv/bin/python tools/mutation.py -k metrics          # modules whose path contains "metrics"
     .venv/bin/python tools/mutation.py --list              # modules, targets and mutant counts, no runs
+    .venv/bin/python tools/mutation.py --survivors         # the last survivors again (after adding tests)
 
 Exit status: 1 if a module's baseline fails or its score is below ``min_score``; 0 otherwise.
 """
@@ -43,6 +44,7 @@ import json
 import os
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -85,6 +87,7 @@ class Target:
 
 @dataclass
 class Tally:
+    """A module's outcome, read back from its session."""
     killed: int = 0
     survived: list = field(default_factory=list)   # (mutation, diff, why: None | "uncovered" | reason)
     not_run: int = 0
@@ -103,7 +106,7 @@ class Tally:
     @property
     def score(self) -> float:
         counted = self.total - self.equivalent
-        return 100.0 * self.killed / counted if counted else 100.0
+        return 100.0 * self.killed / counted if counted else 0.0
 
 
 def load_config(path: Path = CONFIG) -> tuple[dict, list[Target]]:
@@ -342,15 +345,26 @@ def scratch_tree() -> Path:
     return tree
 
 
-def run_module(target: Target, cfg: dict, tree: Path) -> Tally:
-    tally = Tally()
+UNCOVERED = "no test of the selection executed this line"
+
+
+def run_module(target: Target, cfg: dict, tree: Path, survivors_only: bool) -> Tally:
+    """Run the module's pending mutants (all of a fresh session; with `survivors_only`, the
+    survivors of its last session again, its kills kept) and read the outcome back."""
     start = time.monotonic()
-    db_path = session(target, cfg, tree)
+    db_path = OUT / f"{target.stem}.sqlite"
+    if survivors_only and db_path.exists():
+        with use_db(str(db_path), WorkDB.Mode.open) as db:
+            again = [item.job_id for item, result in db.completed_work_items
+                     if result.test_outcome == TestOutcome.SURVIVED]
+        with sqlite3.connect(db_path) as raw:
+            raw.executemany("DELETE FROM work_results WHERE job_id = ?", [(j,) for j in again])
+    else:
+        db_path = session(target, cfg, tree)
     by_line, timing, seconds, failure = baseline(target, tree)
     if failure is not None:
         print(f"== {target.path}: baseline fails, no mutant run\n{failure}", flush=True)
-        tally.baseline_failed = True
-        return tally
+        return Tally(baseline_failed=True)
     print(f"== {target.path}: baseline passed in {seconds:.0f} s ({len(timing)} timing tests)", flush=True)
     timeout = 30 + 4 * seconds
     module = tree / target.path
@@ -358,33 +372,39 @@ def run_module(target: Target, cfg: dict, tree: Path) -> Tally:
     with use_db(str(db_path), WorkDB.Mode.open) as db:
         for item in db.pending_work_items:
             if time.monotonic() - start > target.budget:
-                tally.not_run += 1
-                continue
+                break
             (m,) = item.mutations
             operator = get_operator(m.operator_name)(**m.operator_args)
             with use_mutation(module, operator, m.occurrence) as (original_code, mutated_code):
                 if mutated_code is None:
                     db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.NO_TEST))
                     continue
-                diff = "\n".join(line for line in difflib.unified_diff(
-                    original_code.splitlines(), mutated_code.splitlines(), lineterm="", n=0))
+                diff = "\n".join(difflib.unified_diff(original_code.splitlines(), mutated_code.splitlines(),
+                                                      lineterm="", n=0))
                 ids = tests_for(range(m.start_pos[0], m.end_pos[0] + 1), first_line, by_line, target)
                 try:
-                    killed, by = judge(ids, timing, timeout, tree) if ids else (False, "")
+                    killed, by = judge(ids, timing, timeout, tree) if ids else (False, UNCOVERED)
                 except RuntimeError as e:
-                    tally.incompetent.append((m, diff, str(e)))
                     db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.EXCEPTION,
                                                           output=str(e), diff=diff))
                     continue
             db.set_result(item.job_id, WorkResult(
                 worker_outcome=WorkerOutcome.NORMAL, diff=diff, output=by,
                 test_outcome=TestOutcome.KILLED if killed else TestOutcome.SURVIVED))
-            if killed:
+            print(f"  {'killed  ' if killed else 'SURVIVED'} line {m.start_pos[0]} {m.operator_name}", flush=True)
+        tally = Tally(not_run=len(db.pending_work_items))
+        for item, result in db.completed_work_items:
+            (m,) = item.mutations
+            if result.worker_outcome == WorkerOutcome.EXCEPTION:
+                tally.incompetent.append((m, result.diff, result.output))
+            elif result.test_outcome == TestOutcome.KILLED:
                 tally.killed += 1
-            else:
-                original, mutated = changed_lines(diff)
-                why = "uncovered" if ids is None else equivalence(target, m.operator_name, original, mutated)
-                tally.survived.append((m, diff, why))
+            elif result.test_outcome == TestOutcome.SURVIVED:
+                original, mutated = changed_lines(result.diff)
+                why = "uncovered" if result.output == UNCOVERED else \
+                    equivalence(target, m.operator_name, original, mutated)
+                tally.survived.append((m, result.diff, why))
+    tally.survived.sort(key=lambda s: s[0].start_pos)
     tally.seconds = time.monotonic() - start
     return tally
 
@@ -406,9 +426,15 @@ def report(target: Target, tally: Tally) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("-k", default="", help="only the modules whose path contains this")
+    parser.add_argument("--config", type=Path, default=CONFIG, help="the modules' table (tools/mutation.toml)")
+    parser.add_argument("--out", type=Path, help="the sessions' and the summary's folder (build/mutation)")
     parser.add_argument("--list", action="store_true", help="list the modules and their mutant counts")
+    parser.add_argument("--survivors", action="store_true",
+                        help="run only the last session's survivors again, keeping its kills (after tests were added)")
     args = parser.parse_args(argv)
-    cfg, targets = load_config()
+    global OUT
+    OUT = (args.out or OUT).resolve()
+    cfg, targets = load_config(args.config)
     targets = [t for t in targets if args.k in t.path]
     # a `kill` (or make's, on Ctrl-C) ends the run through its cleanup: the scratch tree goes
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -423,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     tree = scratch_tree()
     try:
         for t in targets:
-            rows.append(report(t, run_module(t, cfg, tree)))
+            rows.append(report(t, run_module(t, cfg, tree, args.survivors)))
             r = rows[-1]
             print(f"-- {t.path}: killed {r['killed']}/{r['total'] - r['equivalent']} ({r['score']:.1f} %), "
                   f"{r['equivalent']} equivalent, {r['not_run']} not run, {r['seconds']} s", flush=True)
