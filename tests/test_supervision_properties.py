@@ -9,6 +9,7 @@ connected; their heartbeat and EMCY arrive through the network's own dispatch
 (``Network.notify``), as the bus's frames do. Only the heartbeat's age is set directly
 (its time is the perf_counter time of reception: an old one is one received long ago)."""
 import math
+import re
 import threading
 import time
 
@@ -180,6 +181,8 @@ def test_heartbeat_loss_recovery_and_loss_again(events, which):
         ev, d = events[k], c.drives[which[k]]
         assert f"drive {d.id}" in e.detail
         assert ("not operational" in e.detail) == (ev == "preop")
+        if ev == "stale":  # heard 250 ms ago (plus this cycle's own few ms)
+            assert 250 <= int(re.search(r"last heartbeat (\d+) ms ago", e.detail)[1]) < 400, e.detail
     assert (c.sup.tripped is None) == (not bad_cycles)
     assert not [e for e in c.sup.events if e.kind != safety.HEARTBEAT_LOST]
 
@@ -255,10 +258,72 @@ def test_the_command_watchdogs_overruns_and_the_barrier_flag(overrun, bound, vio
     for k, late in enumerate(overrun):
         out = c.dogs.command(k, not late, [1.0, -1.0], 0.0)
         assert (out is None) == (trip is not None and k >= trip)
-    fresh = Cycles(bus())
-    out = fresh.dogs.command(0, True, [1.0, -1.0], violation)
-    assert (out is None) == (violation > 0.5)
-    assert (fresh.sup.tripped is not None and fresh.sup.tripped.kind == safety.BARRIER_VIOLATION) == (violation > 0.5)
+    for flag in (violation, 0.5, math.nextafter(0.5, 1.0)):  # the flag's threshold, exactly and just past it
+        fresh = Cycles(bus())
+        out = fresh.dogs.command(0, True, [1.0, -1.0], flag)
+        assert (out is None) == (flag > 0.5)
+        assert (fresh.sup.tripped is not None and fresh.sup.tripped.kind == safety.BARRIER_VIOLATION) == (flag > 0.5)
+
+
+class SensorCycles(Cycles):
+    """Cycles whose force frames carry a counter offset from the SYNCs (a sensor counts from
+    wherever it was when the bridge started), with a SYNC that may fail, a frame that may be
+    missing, stalled (its count again) or late (an earlier cycle's count, none seen lately)."""
+
+    def __init__(self, config, offset):
+        super().__init__(config)
+        self.offset, self.count = offset, None
+
+    def step(self, k, what):
+        for d in self.drives:
+            self.heartbeat(d)
+        sync = None if what == "sync_failed" else self.sync + 1
+        if sync is not None:
+            self.sync = sync
+        if what in ("missing", "sync_failed"):
+            frame = None
+        else:
+            fresh = (self.sync + self.offset) % 256
+            counter = {"ok": fresh, "stalled": self.count if self.count is not None else fresh,
+                       "late": (fresh - 100 - 2 * k) % 256}[what]
+            if what == "ok":
+                self.count = fresh
+            frame = self.force.encode((1.0, 2.0), counter)
+        rx = Received([(0, 0)] * len(self.drives), [None] * len(self.drives), frame, None, sync)
+        return self.dogs.received(k, rx, self.drives)
+
+
+@settings(max_examples=30, deadline=None)
+@given(offset=st.integers(0, 255), head=st.integers(1, 260),
+       events=st.lists(st.sampled_from(["ok", "missing", "sync_failed", "late"]), max_size=20))
+def test_the_force_frame_counter_follows_the_syncs_sent_across_its_wrap(offset, head, events):
+    """After `head` good frames (the 8-bit counter wraps past 255 for most offsets), frames
+    that are missing, late or belong to a failed SYNC each count as a missing frame; a good
+    one resets the count; a trip comes only at 3 in a row."""
+    c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset)
+    for k in range(head):
+        assert c.step(k, "ok").tolist() == pytest.approx([1.0, 2.0], abs=0.013)
+    assert c.sup.events == []
+    bad = [e != "ok" for e in events]
+    for j, e in enumerate(events):
+        c.step(head + j, e)
+    expected, trip = model_count(bad, 3)
+    missing = [ev for ev in c.sup.events if ev.kind == safety.SENSOR_MISSING]
+    assert [(ev.cycle - head, "consecutive" in ev.detail) for ev in missing] == expected
+    assert (c.sup.tripped is None) == (trip is None)
+    assert not [ev for ev in c.sup.events if ev.kind not in (safety.SENSOR_MISSING, safety.SENSOR_STALLED)]
+
+
+def test_a_stalled_sensor_trips_after_its_bound_of_repeated_counts():
+    c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset=250)
+    for k in range(10):
+        c.step(k, "ok")
+    for k in range(10, 14):
+        c.step(k, "stalled")
+    assert c.sup.tripped is None
+    c.step(14, "stalled")
+    assert (c.sup.tripped.kind, c.sup.tripped.cycle) == (safety.SENSOR_STALLED, 14)
+    assert f"stuck at {(10 + 250) % 256}" in c.sup.tripped.detail
 
 
 # ---------------------------------------------------------------- the drive's consumer

@@ -150,7 +150,8 @@ def run_pytest(args: list[str], timeout: float, tree: Path, env: dict | None = N
     fresh process. The tree's packages come first for the tests' subprocesses too
     (PYTHONPATH); no bytecode is written, so a mutant and the next can never share a stale
     .pyc."""
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=str(tree), **(env or {}))
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=str(tree), TMPDIR=str(own_tmp(tree)),
+               **(env or {}))
     start = time.monotonic()
     proc = subprocess.Popen(PYTEST + args, cwd=tree, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
@@ -161,6 +162,15 @@ def run_pytest(args: list[str], timeout: float, tree: Path, env: dict | None = N
         out, _ = proc.communicate()
         return None, out, time.monotonic() - start
     return proc.returncode, out, time.monotonic() - start
+
+
+def own_tmp(tree: Path) -> Path:
+    """The runs' temporary folder, inside the scratch tree: a test that checks what the engine
+    left in the temporary folder must not see what another process on the machine is doing
+    there (a false failure in the baseline, a false kill after it)."""
+    folder = tree / ".tmp"
+    folder.mkdir(exist_ok=True)
+    return folder
 
 
 def preload(names: list[str]) -> None:
@@ -191,7 +201,8 @@ def fork_pytest(args: list[str], timeout: float, tree: Path) -> tuple[int | None
                 os.chdir(tree)
                 sys.path.insert(0, str(tree))
                 sys.dont_write_bytecode = True
-                os.environ.update(PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=str(tree))
+                os.environ.update(PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=str(tree), TMPDIR=str(own_tmp(tree)))
+                tempfile.tempdir = None  # this process had cached the machine's; the next call reads TMPDIR
                 # a mutant needs one failing example, not the smallest: no shrinking (on a kill
                 # it costs more than the search); failures found are still saved and replayed first
                 hypothesis.settings.register_profile("mutation", phases=[
