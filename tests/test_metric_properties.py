@@ -201,7 +201,7 @@ def signed_trace(seed):
     put("ctrl.e2", e2)
     constraint = rng.normal(0, 0.01, (n, 3))
     put("plant.constraint", constraint)
-    contact = (rng.uniform(size=n) < 0.8) * 1.0
+    contact = rng.choice([0.0, 0.5, 1.0], n)      # 0.5: the flag exactly on its threshold (no contact)
     put("plant.contact", contact)
     safe = np.zeros(n)
     start = int(rng.integers(1, n))
@@ -209,8 +209,10 @@ def signed_trace(seed):
     put("ctrl.safe_mode", safe)
     K = rng.normal(300, 20, (n, 2))
     put("estimator.K_hat", K)
+    B = rng.normal(12, 2, (n, 2))
+    put("estimator.B_hat", B)
     return trace, t, dict(lam=lam, f_m=f_m, f_hat=f_hat, e1=e1, e2=e2, constraint=constraint, contact=contact,
-                          safe=safe, start=start, K=K)
+                          safe=safe, start=start, K=K, B=B)
 
 
 @settings(max_examples=25, deadline=None)
@@ -236,7 +238,7 @@ def test_paper_b_indices_are_their_definitions_on_signed_signals(seed, lambda_d)
     assert m["tilt_max"] == pytest.approx(max(norms(s["constraint"][:, 1:])), rel=1e-12)
     assert m["safe_mode"] == s["safe"].max()
     assert m["safe_mode_at"] == pytest.approx(t[s["start"]], abs=1e-12)
-    assert m["K_hat_final"] == s["K"][-1].tolist()
+    assert m["K_hat_final"] == s["K"][-1].tolist() and m["B_hat_final"] == s["B"][-1].tolist()
     assert m["K_hat_change"] == pytest.approx((s["K"][-1] - s["K"][0]).tolist(), rel=1e-12)
 
 

@@ -231,8 +231,12 @@ def test_the_fault_bit_and_an_emcy_with_a_code_trip_an_emcy_without_one_does_not
     c.network.notify(0x80 + 3, bytes([0x30, 0x81, 0x11, 0, 0, 0, 0, 0]), time.time())
     c.cycle(2)
     emcy = [e for e in c.sup.events if e.kind == safety.EMCY]
-    assert [(e.cycle, e.trip) for e in emcy] == [(2, False)] and "EMCY 0x8130" in emcy[0].detail
-    assert "error register 0x11" in emcy[0].detail
+    assert [(e.cycle, e.trip) for e in emcy] == [(2, False)]
+    # CiA 301's error code classes: 0x8xxx is monitoring; 0xAxxx has no class, so no text
+    assert "drive 3: EMCY 0x8130 (Monitoring), error register 0x11" in emcy[0].detail
+    c.network.notify(0x80 + 4, bytes([0x23, 0xA1, 0x01, 0, 0, 0, 0, 0]), time.time())
+    c.cycle(3)
+    assert "drive 4: EMCY 0xA123 (no text), error register 0x01" in c.sup.events[-1].detail
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
