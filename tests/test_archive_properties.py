@@ -91,6 +91,32 @@ def test_the_size_limit_is_on_the_total_of_many_small_members(tmp_path_factory, 
         assert archive.check(many) == total
 
 
+def claiming(path, name, size):
+    """Rewrite the uncompressed size that the central directory gives for member `name`
+    (the field at offset 24 of its header, CRC and data unchanged): an archive whose headers
+    claim any size, without writing it."""
+    data = bytearray(path.read_bytes())
+    at = 0
+    while True:
+        at = data.index(b"PK\x01\x02", at)
+        length = int.from_bytes(data[at + 28:at + 30], "little")
+        if data[at + 46:at + 46 + length] == name.encode():
+            data[at + 24:at + 28] = size.to_bytes(4, "little")
+            path.write_bytes(bytes(data))
+            return path
+        at += 46
+
+
+def test_the_limit_is_512_mib_of_uncompressed_size_as_the_headers_claim_it(tmp_path):
+    """No monkeypatching: headers claiming exactly 512 MiB in all pass, one byte more is
+    refused, before any member is read."""
+    rest = archive.MAX_UNCOMPRESSED - original_size()
+    fmu = with_members(tmp_path / "claims.fmu", {"resources/big": b"x"})
+    assert archive.check(claiming(fmu, "resources/big", rest)) == 512 * 2**20
+    with pytest.raises(ArchiveError, match=r"expands to 512 MiB, above the limit of 512 MiB"):
+        archive.check(claiming(fmu, "resources/big", rest + 1))
+
+
 def test_an_archive_without_a_model_description_is_not_an_fmu(tmp_path):
     bare = tmp_path / "bare.fmu"
     with zipfile.ZipFile(bare, "w") as z:
