@@ -175,6 +175,15 @@ def test_a_lap_counts_the_angle_unwrapped_across_minus_pi():
     assert metrics_b.lap_done_at(t, pts, [0.0, 0.0]) == pytest.approx(1.5, abs=1.5e-3)
 
 
+def test_a_lap_is_done_at_the_sample_where_the_angle_has_advanced_by_exactly_2_pi():
+    """The four cardinal points about a centre, anticlockwise from any of them: the fifth
+    sample is back at the start, 2 pi round exactly (in floating point too: unwrap adds 2 pi)."""
+    for start in range(4):
+        quarter = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)]
+        pts = np.array([quarter[(start + k) % 4] for k in range(5)]) * 0.05 + [0.3, -0.1]
+        assert metrics_b.lap_done_at(np.arange(5.0), pts, [0.3, -0.1]) == 4.0
+
+
 def signed_trace(seed):
     """synthetic_trace with lambda, F_m - F^_m, e1, e2, the tilt and safe mode random and
     signed, so that a mean of a signed quantity and a mean of its size differ."""
