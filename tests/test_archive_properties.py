@@ -132,6 +132,15 @@ def test_a_model_identifier_that_is_no_c_identifier_is_refused(identifier):
         archive.require_binary(fmu_path("target"), identifier)
 
 
+def test_an_archive_that_cannot_be_read_when_its_binary_is_looked_for_is_one_error(tmp_path):
+    """require_binary runs after check, but the file may have gone or changed since."""
+    with pytest.raises(ArchiveError, match=r"gone\.fmu: cannot read"):
+        archive.require_binary(tmp_path / "gone.fmu", "target")
+    (tmp_path / "junk.fmu").write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(ArchiveError, match=r"junk\.fmu: cannot read"):
+        archive.require_binary(tmp_path / "junk.fmu", "target")
+
+
 def test_the_platform_binary_is_found_and_each_way_it_can_be_missing_is_named(tmp_path):
     assert archive.require_binary(fmu_path("target"), "target") == "binaries/linux64/target.so"
     with pytest.raises(ArchiveError, match=r"expected binaries/linux64/other\.so; binaries/linux64/ holds target\.so; "

@@ -231,7 +231,7 @@ def test_paper_b_indices_are_their_definitions_on_signed_signals(seed, lambda_d)
     subject = {"human_left": {"path_centre": [0.0, 0.0]}}
     m = metrics_b.run_metrics(trace, subject, {"path_centre": [-0.08, 0.04]}, lambda_d=lambda_d)
     n = t.size
-    late = [k for k in range(n) if t[k] >= metrics_b.SETTLE]
+    late = [k for k in range(n) if t[k] >= 1.0]     # the force loop's statistics leave out the first second
     last = [k for k in range(n) if t[k] >= t[-1] - 2.0]
     # Table I: D = (1/N) sum |F_m - F^_m|, the Euclidean norm per sample
     assert m["D"] == pytest.approx(sum(norms(s["f_m"] - s["f_hat"])) / n, rel=1e-12)
@@ -249,6 +249,23 @@ def test_paper_b_indices_are_their_definitions_on_signed_signals(seed, lambda_d)
     assert m["safe_mode_at"] == pytest.approx(t[s["start"]], abs=1e-12)
     assert m["K_hat_final"] == s["K"][-1].tolist() and m["B_hat_final"] == s["B"][-1].tolist()
     assert m["K_hat_change"] == pytest.approx((s["K"][-1] - s["K"][0]).tolist(), rel=1e-12)
+
+
+@pytest.mark.parametrize("step", [0.125, 0.25])
+def test_the_force_loop_windows_hold_their_edge_samples(step):
+    """On a time grid that binary floating point holds exactly, the sample at t = 1 s (the
+    first after the start-up left out) and the one exactly 2 s before the end are inside."""
+    trace, _, s = signed_trace(11)
+    trace.step_size = step
+    t = trace.time
+    m = metrics_b.run_metrics(trace, {"human_left": {"path_centre": [0.0, 0.0]}}, {"path_centre": [0.0, 0.0]},
+                              lambda_d=-2.0)
+    lam = s["lam"]
+    late = [k for k in range(t.size) if t[k] >= 1.0]
+    last = [k for k in range(t.size) if t[k] >= t[-1] - 2.0]
+    assert late[0] == round(1.0 / step) and len(last) == round(2.0 / step) + 1
+    assert m["lambda_mean"] == pytest.approx(sum(lam[k] for k in late) / len(late), rel=1e-12)
+    assert m["lambda_error_final"] == pytest.approx(sum(abs(lam[k] + 2.0) for k in last) / len(last), rel=1e-12)
 
 
 def test_a_run_that_never_entered_safe_mode_has_no_safe_mode_time():

@@ -181,6 +181,8 @@ def test_heartbeat_loss_recovery_and_loss_again(events, which):
         ev, d = events[k], c.drives[which[k]]
         assert f"drive {d.id}" in e.detail
         assert ("not operational" in e.detail) == (ev == "preop")
+        if ev == "preop":
+            assert f"drive {d.id} reports NMT state PRE-OPERATIONAL (0x7F), not operational" in e.detail
         if ev == "stale":  # heard 250 ms ago (plus this cycle's own few ms)
             assert 250 <= int(re.search(r"last heartbeat (\d+) ms ago", e.detail)[1]) < 400, e.detail
     assert (c.sup.tripped is None) == (not bad_cycles)
