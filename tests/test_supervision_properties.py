@@ -189,6 +189,17 @@ def test_heartbeat_loss_recovery_and_loss_again(events, which):
     assert not [e for e in c.sup.events if e.kind != safety.HEARTBEAT_LOST]
 
 
+def test_a_lost_heartbeat_says_how_long_ago_in_milliseconds():
+    """Heard 1000 s ago: the trip says 1000000 ms, plus what the cycle itself took (well
+    under half a second), not a scale near it."""
+    c = Cycles(bus(heartbeat_timeout_ms=100))
+    c.heartbeat(c.drives[0], age=1000.0)
+    c.heartbeat(c.drives[1])
+    c.cycle(0)
+    age = int(re.search(r"drive 3: last heartbeat (\d+) ms ago \(timeout 100 ms\)", c.sup.tripped.detail)[1])
+    assert 1_000_000 <= age < 1_000_500
+
+
 def test_a_drive_never_heard_is_lost_and_one_just_inside_the_consumer_time_is_not():
     c = Cycles(bus(heartbeat_timeout_ms=100))
     c.heartbeat(c.drives[0], age=0.09)      # 90 ms old against 100: still alive
