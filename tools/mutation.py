@@ -32,6 +32,7 @@ left out of the score's denominator. The session databases and the summary
     .venv/bin/python tools/mutation.py -k metrics          # modules whose path contains "metrics"
     .venv/bin/python tools/mutation.py --list              # modules, targets and mutant counts, no runs
     .venv/bin/python tools/mutation.py --survivors         # the last survivors again (after adding tests)
+    .venv/bin/python tools/mutation.py --report            # the sessions' table and survivors, no runs
 
 Exit status: 1 if a module's baseline fails or its score is below ``min_score``; 0 otherwise.
 """
@@ -403,6 +404,14 @@ def run_module(target: Target, cfg: dict, tree: Path, survivors_only: bool) -> T
                 worker_outcome=WorkerOutcome.NORMAL, diff=diff, output=by,
                 test_outcome=TestOutcome.KILLED if killed else TestOutcome.SURVIVED))
             print(f"  {'killed  ' if killed else 'SURVIVED'} line {m.start_pos[0]} {m.operator_name}", flush=True)
+    tally = read_tally(target, db_path)
+    tally.seconds = time.monotonic() - start
+    return tally
+
+
+def read_tally(target: Target, db_path: Path) -> Tally:
+    """The module's outcome as its session holds it."""
+    with use_db(str(db_path), WorkDB.Mode.open) as db:
         tally = Tally(not_run=len(db.pending_work_items))
         for item, result in db.completed_work_items:
             (m,) = item.mutations
@@ -416,7 +425,6 @@ def run_module(target: Target, cfg: dict, tree: Path, survivors_only: bool) -> T
                     equivalence(target, m.operator_name, original, mutated)
                 tally.survived.append((m, result.diff, why))
     tally.survived.sort(key=lambda s: s[0].start_pos)
-    tally.seconds = time.monotonic() - start
     return tally
 
 
@@ -440,6 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", type=Path, default=CONFIG, help="the modules' table (tools/mutation.toml)")
     parser.add_argument("--out", type=Path, help="the sessions' and the summary's folder (build/mutation)")
     parser.add_argument("--list", action="store_true", help="list the modules and their mutant counts")
+    parser.add_argument("--report", action="store_true", help="print the sessions' outcome again, no runs")
     parser.add_argument("--survivors", action="store_true",
                         help="run only the last session's survivors again, keeping its kills (after tests were added)")
     args = parser.parse_args(argv)
@@ -456,6 +465,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{t.path}: {len(db.pending_work_items)} mutants, tests {' '.join(t.tests)}")
         return 0
     rows = []
+    if args.report:
+        for t in targets:
+            if (OUT / f"{t.stem}.sqlite").exists():
+                rows.append(report(t, read_tally(t, OUT / f"{t.stem}.sqlite")))
+        return summarise(rows, cfg)
     preload(cfg["preload"])
     tree = scratch_tree()
     try:
@@ -466,6 +480,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['equivalent']} equivalent, {r['not_run']} not run, {r['seconds']} s", flush=True)
     finally:
         shutil.rmtree(tree)
+    return summarise(rows, cfg)
+
+
+def summarise(rows: list[dict], cfg: dict) -> int:
     print("\nmodule                                        killed/total   score  equiv  not run   time")
     for r in rows:
         counted = r["total"] - r["equivalent"]
