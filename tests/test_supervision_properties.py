@@ -16,6 +16,7 @@ import time
 import canopen
 import numpy as np
 import pytest
+from canopen.profiles.p402 import State402
 from hypothesis import given, settings, strategies as st
 
 from hw_bridge.protocol import config as bus_config
@@ -23,7 +24,7 @@ from hw_bridge.protocol.scaling import ForceScaling
 from hw_bridge.runtime import safety
 from hw_bridge.runtime.cycle import Received
 from hw_bridge.runtime.drive import Drive
-from hw_bridge.sim.drive import HeartbeatConsumer
+from hw_bridge.sim.drive import HeartbeatConsumer, statusword as sim_statusword
 
 SETTINGS = settings(max_examples=80, deadline=None)
 OPERATIONAL, PRE_OPERATIONAL = 0x05, 0x7F  # NMT states in a heartbeat (CiA 301)
@@ -115,6 +116,7 @@ def test_a_watchdog_trips_on_consecutive_bad_cycles_and_a_good_one_resets_it(bad
 
 def test_the_first_trip_wins_and_later_ones_are_kept():
     sup = safety.Supervisor("arm", [1.0], 4, H)
+    assert (sup.stopping, sup.stop_left, sup.stop_from) == (False, 0, None)  # nothing to stop yet
     sup.trip(3, safety.EMCY, "first")
     sup.trip(5, safety.DRIVE_FAULT, "second")
     assert (sup.tripped.kind, sup.stop_from, sup.stop_left) == (safety.EMCY, 3, 4)
@@ -250,6 +252,48 @@ def test_the_fault_bit_and_an_emcy_with_a_code_trip_an_emcy_without_one_does_not
     c.network.notify(0x80 + 4, bytes([0x23, 0xA1, 0x01, 0, 0, 0, 0, 0]), time.time())
     c.cycle(3)
     assert "drive 4: EMCY 0xA123 (no text), error register 0x01" in c.sup.events[-1].detail
+
+
+@pytest.mark.parametrize("state", list(State402.SW_MASK))
+def test_only_the_two_fault_states_trip_as_a_drive_fault(state):
+    """CiA 402: FAULT and FAULT REACTION ACTIVE have statusword bit 3; no other state does,
+    with the remote and voltage bits a real drive sets (the simulated drive's statusword)."""
+    c = Cycles(bus())
+    for d in c.drives:
+        c.heartbeat(d)
+    c.drives[0].statusword = sim_statusword(state)
+    c.cycle(0)
+    faulted = [e for e in c.sup.events if e.kind == safety.DRIVE_FAULT]
+    assert bool(faulted) == (state in ("FAULT", "FAULT REACTION ACTIVE"))
+    assert c.sup.events == faulted
+
+
+def test_emcy_frames_of_one_cycle_are_seen_in_the_order_they_came():
+    c = Cycles(bus())
+    for d in c.drives:
+        c.heartbeat(d)
+    for code in (0x8130, 0x5000):
+        c.network.notify(0x80 + 3, code.to_bytes(2, "little") + bytes(6), time.time())
+    c.cycle(0)
+    assert ["EMCY 0x8130" in e.detail for e in c.sup.events] == [True, False]
+    assert "EMCY 0x5000" in c.sup.events[1].detail and c.sup.tripped is c.sup.events[0]
+
+
+def test_a_short_stall_then_a_count_from_where_it_stopped_is_followed():
+    """A sensor whose count sticks for two frames (under stall_cycles) and then counts on
+    from the stuck value: the repeated frames re-learn the counter's offset from the SYNCs,
+    so the frames after them are on time, and nothing trips."""
+    c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset=40)
+    for k in range(5):
+        c.step(k, "ok")
+    for k in range(5, 7):
+        c.step(k, "stalled")
+    c.offset -= 2                      # from now on the count is two behind the SYNCs it missed
+    for k in range(7, 15):
+        c.step(k, "ok")
+    assert c.sup.tripped is None
+    stalled = [e for e in c.sup.events if e.kind == safety.SENSOR_STALLED]
+    assert [e.cycle for e in stalled] == [5] and not [e for e in c.sup.events if e.kind == safety.SENSOR_MISSING]
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
