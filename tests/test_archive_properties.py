@@ -4,7 +4,9 @@ that merely contain dots; a size limit crossed by many small members, not one la
 and met exactly; a symbolic link among ordinary members; the platform binary's folder
 reported for each way it can be missing. Archives are written here with zipfile, members
 added to a real FMU's."""
+import os
 import re
+import shutil
 import stat
 import zipfile
 
@@ -115,6 +117,47 @@ def test_the_limit_is_512_mib_of_uncompressed_size_as_the_headers_claim_it(tmp_p
     assert archive.check(claiming(fmu, "resources/big", rest)) == 512 * 2**20
     with pytest.raises(ArchiveError, match=r"expands to 512 MiB, above the limit of 512 MiB"):
         archive.check(claiming(fmu, "resources/big", rest + 1))
+
+
+def test_the_size_in_the_message_is_rounded_to_the_nearest_mib(tmp_path):
+    """Headers claiming 700.75 MiB in all: the message says 701 MiB, not 700."""
+    fmu = with_members(tmp_path / "claims.fmu", {"resources/big": b"x"})
+    claims = claiming(fmu, "resources/big", int(700.75 * 2**20) - original_size())
+    with pytest.raises(ArchiveError, match=r"expands to 701 MiB, above the limit of 512 MiB"):
+        archive.check(claims)
+
+
+def test_a_path_that_cannot_be_read_is_one_error_naming_it(tmp_path):
+    with pytest.raises(ArchiveError, match=r"gone\.fmu: cannot read"):
+        archive.check(tmp_path / "gone.fmu")
+    with pytest.raises(ArchiveError, match=r"folder\.fmu: cannot read"):
+        (tmp_path / "folder.fmu").mkdir()
+        archive.check(tmp_path / "folder.fmu")
+
+
+def test_a_member_that_cannot_be_written_is_one_error_and_leaves_no_folder(tmp_path):
+    """'resources/a' a file and 'resources/a/b' below it: the second cannot be extracted."""
+    clash = with_members(tmp_path / "clash.fmu", {"resources/a": b"file", "resources/a/b": b"below a file"})
+    extractions = archive._Extractions()
+    with pytest.raises(ArchiveError, match=r"member 'resources/a/b' cannot be extracted to "):
+        extractions.acquire(clash)
+    assert extractions.folders() == []
+
+
+def test_extractions_are_released_and_cleared_even_when_their_folder_is_gone(tmp_path):
+    """A temporary folder a cleaner removed first: releasing or clearing it is no error,
+    and clear() removes every folder it still holds."""
+    extractions = archive._Extractions()
+    first = with_members(tmp_path / "first.fmu", {"resources/x": b"1"})
+    second = with_members(tmp_path / "second.fmu", {"resources/y": b"2"})
+    key, folder = extractions.acquire(first)
+    shutil.rmtree(folder)
+    extractions.release(key)
+    _, folder = extractions.acquire(first)
+    _, other = extractions.acquire(second)
+    shutil.rmtree(folder)
+    extractions.clear()
+    assert not os.path.exists(other) and extractions.folders() == []
 
 
 def test_an_archive_without_a_model_description_is_not_an_fmu(tmp_path):

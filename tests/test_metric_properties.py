@@ -216,12 +216,15 @@ def signed_trace(seed):
     start = int(rng.integers(1, n))
     safe[start:] = rng.choice([1, 3])
     put("ctrl.safe_mode", safe)
+    hand, intention = rng.normal(0, 0.05, (n, 6)), rng.normal(0, 0.05, (n, 2))
+    put("plant.x_hand", hand)
+    put("human_left.intention", intention)
     K = rng.normal(300, 20, (n, 2))
     put("estimator.K_hat", K)
     B = rng.normal(12, 2, (n, 2))
     put("estimator.B_hat", B)
     return trace, t, dict(lam=lam, f_m=f_m, f_hat=f_hat, e1=e1, e2=e2, constraint=constraint, contact=contact,
-                          safe=safe, start=start, K=K, B=B)
+                          safe=safe, start=start, K=K, B=B, hand=hand, intention=intention)
 
 
 @settings(max_examples=25, deadline=None)
@@ -235,6 +238,9 @@ def test_paper_b_indices_are_their_definitions_on_signed_signals(seed, lambda_d)
     last = [k for k in range(n) if t[k] >= t[-1] - 2.0]
     # Table I: D = (1/N) sum |F_m - F^_m|, the Euclidean norm per sample
     assert m["D"] == pytest.approx(sum(norms(s["f_m"] - s["f_hat"])) / n, rel=1e-12)
+    # the drawing hand (world x, y) against the subject's own intention X_e
+    assert m["L2_hand_error"] == pytest.approx(
+        math.sqrt(trapezoid_mean_square(t, norms(s["hand"][:, :2] - s["intention"]))), rel=1e-10)
     assert m["interaction_force_rms"] == pytest.approx(math.sqrt(sum(v * v for v in norms(s["f_m"])) / n), rel=1e-12)
     lam = s["lam"]
     assert m["lambda_mean"] == pytest.approx(sum(lam[k] for k in late) / len(late), rel=1e-12)
