@@ -72,7 +72,11 @@ def test_an_archive_that_expands_past_the_limit_is_refused_from_its_headers(monk
     assert bomb.stat().st_size < 1 << 20  # deflated, the 4 MiB of zeros take a few kB
     monkeypatch.setattr(archive, "MAX_UNCOMPRESSED", 2 << 20)
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*")))
-    with pytest.raises(ArchiveError, match=r"expands to 4 MiB, above the limit of 2 MiB"):
+    import zipfile
+    with zipfile.ZipFile(bomb) as z:  # the FMU's own members count too (its linux64 and win64 binaries)
+        total = sum(info.file_size for info in z.infolist()) / 2**20
+    assert 4 <= total < 6
+    with pytest.raises(ArchiveError, match=rf"expands to {total:.0f} MiB, above the limit of 2 MiB"):
         FmuComponent(bomb, "bomb")
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*"))) == before
 

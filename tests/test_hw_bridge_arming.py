@@ -40,7 +40,7 @@ from hw_bridge.sim.faults import FaultPlan
 
 # the arming's SDO exchanges and heartbeat consumers run on timers:
 # under load a test here may fail without a bug (make mutation reruns such a kill)
-pytestmark = pytest.mark.timing
+pytestmark = pytest.mark.timing_sensitive
 
 
 def armed_rig(faults: FaultPlan | None = None):

@@ -29,7 +29,7 @@ from orchestrator.cosim import load, run_scenario
 
 # paced real-time runs of the bridge against the simulated exoskeleton:
 # under load a test here may fail without a bug (make mutation reruns such a kill)
-pytestmark = pytest.mark.timing
+pytestmark = pytest.mark.timing_sensitive
 
 ROOT = Path(__file__).resolve().parent.parent
 TOLERANCE = 1e-4  # m

@@ -34,7 +34,7 @@ from orchestrator.cosim import CosimError
 
 # real-time HIL runs over a virtual bus: deadlines, heartbeat timers and signals:
 # under load a test here may fail without a bug (make mutation reruns such a kill)
-pytestmark = pytest.mark.timing
+pytestmark = pytest.mark.timing_sensitive
 
 AT = 200  # injection cycle
 

@@ -388,7 +388,7 @@ def test_a_stalled_sensor_trips_after_its_bound_of_repeated_counts():
 
 
 # ---------------------------------------------------------------- the drive's consumer
-@pytest.mark.timing
+@pytest.mark.timing_sensitive
 @settings(max_examples=6, deadline=None)
 @given(pattern=st.lists(st.sampled_from(["alive", "lost"]), min_size=2, max_size=6))
 def test_the_drive_heartbeat_consumer_fires_once_per_loss(pattern):

@@ -15,9 +15,9 @@ counts as killed, so that the run cannot be fooled:
    runs the whole selection. A statement no test executed is a survivor without a run
    (*uncovered*), unless the module is marked ``subprocess = true``: its code also runs in
    processes coverage does not see, and such a mutant runs the whole selection.
-3. **Kills.** The tests not marked ``timing`` run first, stopping at the first failure: a
+3. **Kills.** The tests not marked ``timing_sensitive`` run first, stopping at the first failure: a
    failure, an error or a test module that no longer imports kills the mutant. Then the
-   covering tests marked ``timing`` (they depend on the machine's load) run; if they fail
+   covering tests marked ``timing_sensitive`` (they depend on the machine's load) run; if they fail
    they run again, and only a second failure kills. A run past the timeout (30 s plus four
    times the whole baseline's time) is retried once with twice the time before it counts.
 4. **Budget.** Mutants start until the module's budget (seconds) is spent; those left are
@@ -249,7 +249,7 @@ def baseline(target: Target, tree: Path) -> tuple[dict[int, set[str]], set[str],
     module = str(tree / target.path)
     by_line = {line: {c.rsplit("|", 1)[0] for c in ctxs}
                for line, ctxs in data.contexts_by_lineno(module).items()}
-    code, out, _ = run_pytest(["--collect-only", "-m", "timing"] + target.tests, 600, tree)
+    code, out, _ = run_pytest(["--collect-only", "-m", "timing_sensitive"] + target.tests, 600, tree)
     timing = {line.strip() for line in out.splitlines() if "::" in line} if code == 0 else set()
     return by_line, timing, seconds, None
 
@@ -280,7 +280,7 @@ def judge(ids: list[str], timing: set[str], timeout: float, tree: Path) -> tuple
     for attempt, limit in enumerate((timeout, 2 * timeout)):
         if not steady:
             break
-        code, out = fork_pytest(["-x", "-m", "not timing"] + steady, limit, tree)
+        code, out = fork_pytest(["-x", "-m", "not timing_sensitive"] + steady, limit, tree)
         if code is None:
             if attempt == 1:
                 return True, f"timeout ({limit:.0f} s, twice)"
@@ -292,7 +292,7 @@ def judge(ids: list[str], timing: set[str], timeout: float, tree: Path) -> tuple
         break
     if shaky:
         for attempt in range(2):
-            code, out = fork_pytest(["-m", "timing"] + shaky, 2 * timeout, tree)
+            code, out = fork_pytest(["-m", "timing_sensitive"] + shaky, 2 * timeout, tree)
             if code in (0, 5):
                 return False, ""
         return True, "timing tests, failed twice: " + last_failure(out)
