@@ -249,7 +249,12 @@ dist:
 
 # tests/c/fmu_driver.c twice: natively for the .so, with mingw-w64 for the DLL under Wine,
 # in a Wine prefix of its own under build/ (silent; no Mono or Gecko: nothing is downloaded)
-WINE_ENV := WINEPREFIX=$(abspath $(BUILD))/wine/prefix WINEARCH=win64 WINEDEBUG=-all \
+# The prefix lives outside the source tree: its dosdevices/z: links to /, and setuptools'
+# file list (the editable install's egg_info) follows links, so a prefix under build/ made
+# every later `uv sync` walk the whole file system
+WINE_PREFIX ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/exo-cosim/wine-prefix
+export EXO_COSIM_WINEPREFIX := $(WINE_PREFIX)
+WINE_ENV := WINEPREFIX=$(WINE_PREFIX) WINEARCH=win64 WINEDEBUG=-all \
   WINEDLLOVERRIDES="mscoree,mshtml=" DISPLAY=
 $(BUILD)/wine/fmu_driver: tests/c/fmu_driver.c | $(STAMP)
 	@mkdir -p $(@D)
@@ -257,16 +262,16 @@ $(BUILD)/wine/fmu_driver: tests/c/fmu_driver.c | $(STAMP)
 $(BUILD)/wine/fmu_driver.exe: tests/c/fmu_driver.c | $(STAMP) sysdeps-win
 	@mkdir -p $(@D)
 	$(MINGW_CC) $(WARN) -D__USE_MINGW_ANSI_STDIO=1 -O2 -static-libgcc -I$(FMI_INC) -o $@ $<
-$(BUILD)/wine/prefix/system.reg: | sysdeps-win
-	@mkdir -p $(BUILD)/wine
+$(WINE_PREFIX)/system.reg: | sysdeps-win
+	@mkdir -p $(dir $(WINE_PREFIX))
 	$(WINE_ENV) timeout 300 $(WINE) wineboot --init
 # `make test` ships and checks the Windows binaries as well: the archives get them, and the
 # suite's tests/test_wine.py runs them under Wine against the linux64 ones
 .PHONY: win-fmus
-win-fmus: $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(BUILD)/wine/prefix/system.reg
+win-fmus: $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(WINE_PREFIX)/system.reg
 	$(MAKE) fmus PLATFORMS="linux64 win64"
 .PHONY: wine-test
-wine-test: $(TEST_STAMP) fmus $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(BUILD)/wine/prefix/system.reg
+wine-test: $(TEST_STAMP) fmus $(BUILD)/wine/fmu_driver $(BUILD)/wine/fmu_driver.exe $(WINE_PREFIX)/system.reg
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests/test_wine.py
 ctests: $(VARIANT_NAMES:%=$(BUILD)/ctest/%_misuse) $(VARIANT_NAMES:%=$(BUILD)/ctest/%_fmi3_misuse)
 testlibs: $(ARM_VARIANTS:%=$(BUILD)/testlib/%_chain.so)

@@ -42,10 +42,17 @@ NUMERICAL_ZERO = 1e-9
 NOISE_TOLERANCE = 1.7e-13
 
 
+def wine_prefix() -> Path:
+    """The Makefile's prefix (EXO_COSIM_WINEPREFIX), else its default: outside the source
+    tree, whose file list setuptools walks following links (the prefix's z: is /)."""
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return Path(os.environ.get("EXO_COSIM_WINEPREFIX") or cache / "exo-cosim" / "wine-prefix")
+
+
 def wine_env() -> dict[str, str]:
-    """Wine in its own prefix under build/, silent, with no Mono or Gecko to install
-    (nothing is downloaded)."""
-    return {**os.environ, "WINEPREFIX": str(DRIVER_DIR / "prefix"), "WINEARCH": "win64", "WINEDEBUG": "-all",
+    """Wine in its own prefix, silent, with no Mono or Gecko to install (nothing is
+    downloaded)."""
+    return {**os.environ, "WINEPREFIX": str(wine_prefix()), "WINEARCH": "win64", "WINEDEBUG": "-all",
             "WINEDLLOVERRIDES": "mscoree,mshtml=", "DISPLAY": ""}
 
 
