@@ -1,4 +1,4 @@
-"""The sweep's plan (orchestrator/sweep/spec.py) on random inputs: a value with a ``round``
+"""The sweep's plan (orchestrator/sweep/spec.py and plan.py) on random inputs: a value with a ``round``
 step goes to the *nearest* point of the grid (not merely onto it: rounding down or up
 would also land on the grid), linear setters and Monte Carlo draws take that rounding, a
 draw stays inside its truncation and follows its inverse CDF, and a run's key is the same
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from orchestrator.sweep import spec as plan
+from orchestrator.sweep import plan, spec
 
 SETTINGS = settings(max_examples=100, deadline=None)
 steps = st.sampled_from([1e-3, 0.005, 0.01, 0.25, 0.5, 1.0, 2.0, 10.0])
@@ -34,16 +34,16 @@ def off_tie(x, step):
 def test_rounding_goes_to_the_nearest_grid_point(x, step):
     if not off_tie(x, step):
         return
-    got = plan._rounded(x, step)
+    got = spec.rounded(x, step)
     assert got == pytest.approx(nearest_grid_point(x, step), rel=1e-11, abs=1e-11)
     assert abs(got - x) <= step / 2 * (1 + 1e-9)
     assert round(got / step) == pytest.approx(got / step, abs=1e-6)   # on the grid too
 
 
 def test_rounding_of_values_just_either_side_of_a_half_step():
-    assert plan._rounded(0.1234, 0.001) == 0.123 and plan._rounded(0.1236, 0.001) == 0.124
-    assert plan._rounded(-0.1236, 0.001) == -0.124 and plan._rounded(7.49, 1.0) == 7.0
-    assert plan._rounded(7.51, 1.0) == 8.0 and plan._rounded(0.3, None) == 0.3
+    assert spec.rounded(0.1234, 0.001) == 0.123 and spec.rounded(0.1236, 0.001) == 0.124
+    assert spec.rounded(-0.1236, 0.001) == -0.124 and spec.rounded(7.49, 1.0) == 7.0
+    assert spec.rounded(7.51, 1.0) == 8.0 and spec.rounded(0.3, None) == 0.3
 
 
 @SETTINGS
@@ -53,9 +53,9 @@ def test_a_linear_setter_rounds_base_plus_slope_x_to_the_nearest_point(base, slo
     if step is not None and not off_tie(exact, step):
         return
     want = exact if step is None else nearest_grid_point(exact, step)
-    one = plan.Setter("p", "f", "linear", (base, slope, step))
+    one = spec.Setter("p", "f", "linear", (base, slope, step))
     assert one.value(x) == pytest.approx(want, rel=1e-11, abs=1e-9)
-    vector = plan.Setter("p", "f", "linear", ([base, -base], [slope, 2 * slope], step))
+    vector = spec.Setter("p", "f", "linear", ([base, -base], [slope, 2 * slope], step))
     ex2 = -base + 2 * slope * x
     if step is not None and not off_tie(ex2, step):
         return
@@ -64,8 +64,8 @@ def test_a_linear_setter_rounds_base_plus_slope_x_to_the_nearest_point(base, slo
 
 
 def test_value_and_zip_setters_pass_the_axis_value_and_a_copy_of_the_zipped_one():
-    assert plan.Setter("p", "f", "value").value(0.7) == 0.7
-    zipped = plan.Setter("p", "f", "zip", [[1, 2], [3, 4]])
+    assert spec.Setter("p", "f", "value").value(0.7) == 0.7
+    zipped = spec.Setter("p", "f", "zip", [[1, 2], [3, 4]])
     got = zipped.value(10.0, 1)
     assert got == [3, 4]
     got.append(5)                          # the plan's own data is not shared with a run
@@ -79,7 +79,7 @@ def test_a_uniform_draw_is_its_inverse_cdf_inside_the_bounds_and_rounded_to_the_
     """uniform(lo, hi) truncated to [lo', hi'] inside it: x = lo' + u (hi' - lo'), rounded."""
     hi = lo + width
     t_lo, t_hi = lo + 0.1 * width, hi - 0.2 * width
-    draw = plan.Draw("d", "uniform", {"lo": lo, "hi": hi}, t_lo, t_hi, step, (), "monte_carlo.draws.d")
+    draw = spec.Draw("d", "uniform", {"lo": lo, "hi": hi}, t_lo, t_hi, step, (), "monte_carlo.draws.d")
     u = np.random.default_rng(seed).random(50)
     got = draw.sample(u)
     exact = t_lo + u * (t_hi - t_lo)
@@ -93,7 +93,7 @@ def test_a_uniform_draw_is_its_inverse_cdf_inside_the_bounds_and_rounded_to_the_
 
 
 def test_a_normal_draw_is_truncated_to_its_bounds():
-    draw = plan.Draw("d", "normal", {"mean": 0.0, "sd": 1.0}, -0.5, 2.0, None, (), "f")
+    draw = spec.Draw("d", "normal", {"mean": 0.0, "sd": 1.0}, -0.5, 2.0, None, (), "f")
     got = draw.sample(np.linspace(0.0, 1.0, 201))
     assert got[0] == pytest.approx(-0.5, abs=1e-9) and got[-1] == pytest.approx(2.0, abs=1e-9)
     assert (np.diff(got) > 0).all()                           # monotone in u: an inverse CDF
