@@ -120,7 +120,10 @@ def test_arm_metrics_counts_regions_switches_and_violations_sample_by_sample(see
     assert m["min_barrier_margin"] == min(margin)
     dist = norms(z)
     r_safe = float(np.median(margin + np.array(dist)))
-    assert m["barrier_used"] == pytest.approx(max(dist) / r_safe, rel=1e-12)
+    if r_safe > 0:
+        assert m["barrier_used"] == pytest.approx(max(dist) / r_safe, rel=1e-12)
+    else:  # margins drawn apart from z can give no positive r_safe (seed 724, n = 3): no share of it
+        assert math.isnan(m["barrier_used"])
 
 
 def test_barrier_used_is_nan_when_the_barrier_radius_is_not_positive():
