@@ -132,11 +132,32 @@ def page_text(driver) -> str:
 
 
 def choose(driver, box: int, typed: str, item: str) -> None:
-    """Type `typed` into the `box`-th search box of the page and click the match `item`."""
-    field = driver.execute_script(FIND, "input.choices__input--cloned")[box]
-    field.click()
-    field.send_keys(typed)
-    match = wait_for(lambda: [x for x in driver.execute_script(FIND, ".choices__item--choice") if x.text == item])
+    """Type `typed` into the `box`-th search box of the page and click the match `item`.
+
+    Under load a page can still be laying its widgets out when the first keys arrive, and
+    then Choices.js filters on less than was typed (seen twice in CI, never here). So the
+    box is found afresh and typed into again until its list shows `item`; the error says
+    what the box held and what its list showed."""
+    seen = {}
+
+    def shown():
+        field = driver.execute_script(FIND, "input.choices__input--cloned")[box]
+        if field.get_attribute("value") != typed:
+            field.click()
+            field.clear()
+            field.send_keys(typed)
+        seen["typed"] = field.get_attribute("value")
+        items = driver.execute_script(FIND, ".choices__list--dropdown.is-active .choices__item--choice")
+        for x in items:   # a long list scrolls: an item below its fold has no visible text
+            if x.get_attribute("textContent").strip() == item:
+                driver.execute_script("arguments[0].scrollIntoView({block: 'nearest'})", x)
+        seen["items"] = [x.text for x in items][:12]
+        return [x for x in items if x.text == item]
+    shown.__doc__ = f"box {box}, typed {typed!r} into, lists {item!r}"
+    try:
+        match = wait_for(shown)
+    except AssertionError as error:
+        raise AssertionError(f"{error}: the box held {seen.get('typed')!r}, its list {seen.get('items')}") from None
     match[0].click()
     driver.execute_script(FIND, "h1")[0].click()   # away from the box: its list closes
 
