@@ -67,10 +67,18 @@ def test_malformed_xml_is_one_line(capsys, tmp_path):
     assert f"{bad}: modelDescription.xml:" in one_line_error(capsys, ["describe", str(bad)])
 
 
+def private_tmp(monkeypatch, tmp_path) -> None:
+    """Extractions go to a temporary folder of this test's own: in the shared /tmp, a run in
+    another process that extracts an FMU meanwhile would look like a folder left behind."""
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+
+
 def test_an_archive_that_expands_past_the_limit_is_refused_from_its_headers(monkeypatch, tmp_path):
     bomb = rebuilt(fmu_path("target"), tmp_path / "bomb.fmu", add={"resources/zeros": bytes(4 << 20)})
     assert bomb.stat().st_size < 1 << 20  # deflated, the 4 MiB of zeros take a few kB
     monkeypatch.setattr(archive, "MAX_UNCOMPRESSED", 2 << 20)
+    private_tmp(monkeypatch, tmp_path)
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*")))
     import zipfile
     with zipfile.ZipFile(bomb) as z:  # the FMU's own members count too (its linux64 and win64 binaries)
@@ -186,10 +194,11 @@ def test_instances_of_one_fmu_share_one_extraction_removed_with_the_last(tmp_pat
     assert not os.path.exists(next(iter(shared))) and set(EXTRACTIONS.folders()) == before
 
 
-def test_an_fmu_that_fails_to_instantiate_leaves_no_folder(tmp_path):
+def test_an_fmu_that_fails_to_instantiate_leaves_no_folder(monkeypatch, tmp_path):
     src = fmu_path("target")
     wrong = rebuilt(src, tmp_path / "guid.fmu", replace={
         "modelDescription.xml": lambda d: d.replace(b'guid="{', b'guid="{0', 1)})
+    private_tmp(monkeypatch, tmp_path)
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "exo_cosim_fmu_*")))
     with pytest.raises(CosimError, match="fmi2Instantiate"):
         FmuComponent(wrong, "wrong")
