@@ -43,6 +43,7 @@
 #include "fmi2Functions.h"
 #include "model_vars.h"
 #include "fmu_glue.h"
+#include "fuzz_input.h"
 
 #define MAX_OPS 64
 #define N_INST 2
@@ -52,28 +53,6 @@ int LLVMFuzzerInitialize(int *argc, char ***argv);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 /* ------------------------------------------------------------------ input */
-typedef struct {
-    const uint8_t *p;
-    size_t n;
-} Input;
-
-static unsigned byte(Input *in)
-{
-    if (!in->n) return 0;
-    in->n--;
-    return *in->p++;
-}
-
-static unsigned pick(Input *in, unsigned count) { return count ? byte(in) % count : 0; }
-
-static uint64_t raw64(Input *in)
-{
-    uint64_t x = 0;
-    int k;
-    for (k = 0; k < 8; k++) x = (x << 8) | byte(in);
-    return x;
-}
-
 static double raw_double(Input *in)
 {
     uint64_t bits = raw64(in);

@@ -23,23 +23,12 @@
 #define MODEL_VARS_DEFINE_TABLES
 #define MODEL_VARS_DEFINE_FMI3_TABLE
 #include "fmu_glue.h"
+#include "fuzz_input.h"
 
 #define MAX_OPS 64
 #define MAX_REFS 4
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
-
-typedef struct {
-    const uint8_t *p;
-    size_t n;
-} Input;
-
-static unsigned byte(Input *in)
-{
-    if (!in->n) return 0;
-    in->n--;
-    return *in->p++;
-}
 
 static int messages;
 
