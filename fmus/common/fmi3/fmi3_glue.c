@@ -116,7 +116,8 @@ static fmi3Status refuse(fmi3Instance instance, const char *fmt, ...)
     return (fmi3Status)fmu_refuse(c);
 }
 
-#define NOT_PROVIDED(fn, why) refuse(instance, "%s: not provided (%s)", fn, why)
+/* used in the function that is not provided: its own name (__func__) opens the message */
+#define NOT_PROVIDED(why) refuse(instance, "%s: not provided (%s)", __func__, why)
 
 /* ------------------------------------------------------------------ instance */
 /* resourcePath (a directory) as the file: URI fmi2Instantiate takes, percent-encoded. */
@@ -252,28 +253,28 @@ fmi3Status fmi3Reset(fmi3Instance instance) { return (fmi3Status)fmi2Reset(insta
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 {
-    return NOT_PROVIDED("fmi3EnterEventMode", "hasEventMode = false");
+    return NOT_PROVIDED("hasEventMode = false");
 }
 
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 {
-    return NOT_PROVIDED("fmi3EnterStepMode", "there is no event mode to leave; the FMU is in step mode after "
+    return NOT_PROVIDED("there is no event mode to leave; the FMU is in step mode after "
                         "fmi3ExitInitializationMode");
 }
 
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance)
 {
-    return NOT_PROVIDED("fmi3EnterConfigurationMode", "the FMU has no structural parameters");
+    return NOT_PROVIDED("the FMU has no structural parameters");
 }
 
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance)
 {
-    return NOT_PROVIDED("fmi3ExitConfigurationMode", "the FMU has no structural parameters");
+    return NOT_PROVIDED("the FMU has no structural parameters");
 }
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance)
 {
-    return NOT_PROVIDED("fmi3EvaluateDiscreteStates", "hasEventMode = false");
+    return NOT_PROVIDED("hasEventMode = false");
 }
 
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
@@ -283,7 +284,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 {
     (void)discreteStatesNeedUpdate; (void)terminateSimulation; (void)nominalsOfContinuousStatesChanged;
     (void)valuesOfContinuousStatesChanged; (void)nextEventTimeDefined; (void)nextEventTime;
-    return NOT_PROVIDED("fmi3UpdateDiscreteStates", "hasEventMode = false");
+    return NOT_PROVIDED("hasEventMode = false");
 }
 
 /* ------------------------------------------------------------------ value references */
@@ -517,26 +518,26 @@ fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], s
                          fmi3Binary values[], size_t nValues)
 {
     (void)vr; (void)valueSizes; (void)values; (void)nValues;
-    return no_variables_of_type(instance, "fmi3GetBinary", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                          const size_t valueSizes[], const fmi3Binary values[], size_t nValues)
 {
     (void)vr; (void)valueSizes; (void)values; (void)nValues;
-    return no_variables_of_type(instance, "fmi3SetBinary", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[])
 {
     (void)vr; (void)values;
-    return no_variables_of_type(instance, "fmi3GetClock", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock values[])
 {
     (void)vr; (void)values;
-    return no_variables_of_type(instance, "fmi3SetClock", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 /* ------------------------------------------------------------------ clocks */
@@ -544,55 +545,55 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
                                   fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[])
 {
     (void)vr; (void)intervals; (void)qualifiers;
-    return no_variables_of_type(instance, "fmi3GetIntervalDecimal", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                    fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
 {
     (void)vr; (void)counters; (void)resolutions; (void)qualifiers;
-    return no_variables_of_type(instance, "fmi3GetIntervalFraction", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[])
 {
     (void)vr; (void)shifts;
-    return no_variables_of_type(instance, "fmi3GetShiftDecimal", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                 fmi3UInt64 counters[], fmi3UInt64 resolutions[])
 {
     (void)vr; (void)counters; (void)resolutions;
-    return no_variables_of_type(instance, "fmi3GetShiftFraction", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                   const fmi3Float64 intervals[])
 {
     (void)vr; (void)intervals;
-    return no_variables_of_type(instance, "fmi3SetIntervalDecimal", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                    const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
 {
     (void)vr; (void)counters; (void)resolutions;
-    return no_variables_of_type(instance, "fmi3SetIntervalFraction", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                const fmi3Float64 shifts[])
 {
     (void)vr; (void)shifts;
-    return no_variables_of_type(instance, "fmi3SetShiftDecimal", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                 const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
 {
     (void)vr; (void)counters; (void)resolutions;
-    return no_variables_of_type(instance, "fmi3SetShiftFraction", nvr);
+    return no_variables_of_type(instance, __func__, nvr);
 }
 
 /* ------------------------------------------------------------------ dependencies, derivatives */
@@ -600,7 +601,7 @@ fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueR
                                                size_t *nDependencies)
 {
     (void)valueReference; (void)nDependencies;
-    return NOT_PROVIDED("fmi3GetNumberOfVariableDependencies", "the ModelStructure lists the dependencies");
+    return NOT_PROVIDED("the ModelStructure lists the dependencies");
 }
 
 fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
@@ -610,7 +611,7 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
 {
     (void)dependent; (void)elementIndicesOfDependent; (void)independents; (void)elementIndicesOfIndependents;
     (void)dependencyKinds; (void)nDependencies;
-    return NOT_PROVIDED("fmi3GetVariableDependencies", "the ModelStructure lists the dependencies");
+    return NOT_PROVIDED("the ModelStructure lists the dependencies");
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
@@ -619,7 +620,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
 {
     (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity;
     (void)nSensitivity;
-    return NOT_PROVIDED("fmi3GetDirectionalDerivative", "providesDirectionalDerivatives = false");
+    return NOT_PROVIDED("providesDirectionalDerivatives = false");
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
@@ -628,7 +629,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
 {
     (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity;
     (void)nSensitivity;
-    return NOT_PROVIDED("fmi3GetAdjointDerivative", "providesAdjointDerivatives = false");
+    return NOT_PROVIDED("providesAdjointDerivatives = false");
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
@@ -697,71 +698,71 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 /* ------------------------------------------------------------------ other interfaces */
 /* Model Exchange and Scheduled Execution: never instantiated (see above), so any call
  * comes with an instance of co-simulation, and is refused. */
-#define ME_ONLY(fn) NOT_PROVIDED(fn, "a Model Exchange function; the FMU supports co-simulation only")
+#define ME_ONLY() NOT_PROVIDED("a Model Exchange function; the FMU supports co-simulation only")
 
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) { return ME_ONLY("fmi3EnterContinuousTimeMode"); }
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) { return ME_ONLY(); }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
     (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    return ME_ONLY("fmi3CompletedIntegratorStep");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
 {
     (void)time;
-    return ME_ONLY("fmi3SetTime");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
                                    size_t nContinuousStates)
 {
     (void)continuousStates; (void)nContinuousStates;
-    return ME_ONLY("fmi3SetContinuousStates");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
                                              size_t nContinuousStates)
 {
     (void)derivatives; (void)nContinuousStates;
-    return ME_ONLY("fmi3GetContinuousStateDerivatives");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
 {
     (void)eventIndicators; (void)nEventIndicators;
-    return ME_ONLY("fmi3GetEventIndicators");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
 {
     (void)continuousStates; (void)nContinuousStates;
-    return ME_ONLY("fmi3GetContinuousStates");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
 {
     (void)nominals; (void)nContinuousStates;
-    return ME_ONLY("fmi3GetNominalsOfContinuousStates");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
 {
     (void)nEventIndicators;
-    return ME_ONLY("fmi3GetNumberOfEventIndicators");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
     (void)nContinuousStates;
-    return ME_ONLY("fmi3GetNumberOfContinuousStates");
+    return ME_ONLY();
 }
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
                                       fmi3Float64 activationTime)
 {
     (void)clockReference; (void)activationTime;
-    return NOT_PROVIDED("fmi3ActivateModelPartition", "a Scheduled Execution function; the FMU supports "
+    return NOT_PROVIDED("a Scheduled Execution function; the FMU supports "
                         "co-simulation only");
 }
