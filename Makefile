@@ -296,7 +296,9 @@ TEST_ENV := EXO_COSIM_BUILD_DIR=$(abspath $(BUILD)) EXO_COSIM_FMU_DIR=$(abspath 
   EXO_COSIM_LIB_DIR=$(abspath $(BUILD))/lib
 endif
 
-test: $(TEST_STAMP) lint fmus win-fmus ctests testlibs testfmus fuzz-smoke
+# win-fmus builds the FMUs (every platform's binaries in each archive): `fmus` before it would
+# pack every archive twice
+test: $(TEST_STAMP) lint win-fmus ctests testlibs testfmus fuzz-smoke
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests
 
 run: fmus
@@ -366,12 +368,12 @@ fuzzdeps:
 	  { $(call APT_INSTALL,clang libclang-rt-dev); }
 
 define FUZZ_RULES
-$(BUILD)/fuzz/$(1)_fuzz: tests/c/fuzz_fmi.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) | fuzzdeps
+$(BUILD)/fuzz/$(1)_fuzz: tests/c/fuzz_fmi.c tests/c/fuzz_input.h $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) | fuzzdeps
 	@mkdir -p $$(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $$(wildcard fmus/$(2)/*.c) -lm
 
-$(BUILD)/fuzz/$(1)_fmi3_fuzz: tests/c/fuzz_fmi3.c $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS) | fuzzdeps
+$(BUILD)/fuzz/$(1)_fmi3_fuzz: tests/c/fuzz_fmi3.c tests/c/fuzz_input.h $(BUILD)/gen/$(1)/model_vars.h $$(wildcard fmus/$(2)/*.c fmus/$(2)/*.h) $(COMMON_DEPS) $(FMI3_DEPS) | fuzzdeps
 	@mkdir -p $$(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -I$(FMI_INC) -I$(COMMON_DIR) -Ifmus/$(2) -I$(BUILD)/gen/$(1) -o $$@ \
 	  $$< $(COMMON_SRC) $(FMI3_GLUE) $$(wildcard fmus/$(2)/*.c) -lm
