@@ -286,6 +286,13 @@ print-variants:
 ports-doc: | $(STAMP)
 	$(FMUGEN) ports-doc docs/ports.md
 
+# docs/scenario.schema.json, the scenario file's JSON Schema, written from the engine's
+# fields (orchestrator/cosim/scenario.py: file_schema); tests/test_scenario_schema.py fails
+# while it is stale
+.PHONY: scenario-schema
+scenario-schema: | $(STAMP)
+	$(PY) -m orchestrator schema docs/scenario.schema.json
+
 # ---------------------------------------------------------------- jobs
 lint: | $(STAMP)
 	$(PY) tools/lint.py

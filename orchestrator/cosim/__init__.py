@@ -43,7 +43,7 @@ from .portnames import PortName, base_name, element_index, expand, field_path, p
 from .recorder import atomic_path, fresh_folder, git_revision, pyplot, save_figure, write_csv, write_json
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .scenario import resolve_path as scenario_path
-from .schema import Table, load_toml
+from .schema import Field, Table, load_toml
 from .userpaths import file_problem, input_file, output_file, output_folder
 from .userpaths import reason as os_error_reason
 
@@ -63,3 +63,4 @@ __all__ = [
 __all__ += ["RunContext", "configure", "preview"]  # a run's context for the extensions' hooks
 __all__ += ["ParameterDesign", "registered_extensions"]  # what a sweep asks of the extensions
 __all__ += ["field_path", "resolve"]  # references resolved against a model description
+__all__ += ["Field"]  # a table's keys as data: checked by Table.read, written as JSON Schema

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from .component import Component
 from .fmu import FmuComponent
 from .registry import Registry
-from .schema import Table
+from .schema import Field, Table
 
 if TYPE_CHECKING:
     from .scenario import Instance, Scenario
@@ -27,10 +27,13 @@ class Backend:
     hardware : it drives a physical device; ``run`` refuses such a scenario and names
         ``command`` instead
     command : the command that runs scenarios with this backend (e.g. ``hil``)
+    options : the options table as a ``Field`` (its fields, if declared), for the
+        scenario file's JSON Schema (``scenario.file_schema``)
     """
 
     hardware = False
     command: str | None = None
+    options = Field("table", "the backend's options (its parse_options checks them)")
 
     def parse_options(self, table: Table | None, present: bool) -> object:
         """Validate the instance's options table (``instances.NAME.BACKEND``; empty and

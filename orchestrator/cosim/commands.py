@@ -1,5 +1,5 @@
 """Subcommands of ``exo-cosim``. Each is a ``Command``; the engine's own are here
-(run, list, describe, simulate, export-ssp, export-fmu), plug-ins register theirs under the
+(run, list, describe, simulate, export-ssp, export-fmu, schema), plug-ins register theirs under the
 entry-point group ``exo_cosim.commands`` (the papers' ``reproduce``, the bridge's
 ``hil``), and the CLI composes them all. Commands that load a scenario share
 ``add_scenario_arguments`` / ``load_scenario``: the file, ``--set FIELD=VALUE`` and the
@@ -18,6 +18,7 @@ from pathlib import Path
 from . import execution, extensions, paths, scenario as scenarios
 from .errors import CosimError, NotFoundError, ScenarioError, escape
 from .fmu import FmuComponent
+from .recorder import atomic_path
 from .registry import Registry
 from .simulate import InputProfile, simulate
 from .userpaths import input_file, output_file, output_folder
@@ -270,5 +271,22 @@ class ExportFmu(Command):
         return 0
 
 
-for _command in (Run(), ExportSsp(), Describe(), List(), Simulate(), ExportFmu()):
+class Schema(Command):
+    name, help, order = "schema", "write the scenario file's JSON Schema, for editors (docs/scenario.schema.json)", 49
+
+    def add_arguments(self, parser):
+        parser.add_argument("out", type=Path, nargs="?", help="the .json file to write (default: standard output)")
+
+    def run(self, args):
+        text = scenarios.file_schema_json()
+        if args.out is None:
+            print(text, end="")
+            return 0
+        with atomic_path(output_file(args.out, "JSON Schema")) as tmp:
+            tmp.write_text(text)
+        print(f"JSON Schema written to {escape(args.out)}")
+        return 0
+
+
+for _command in (Run(), ExportSsp(), Describe(), List(), Simulate(), ExportFmu(), Schema()):
     register_command(_command)

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from .graph import System
     from .master import Trace
     from .scenario import Scenario
-    from .schema import Table
+    from .schema import Field, Table
 
 
 @dataclass
@@ -78,6 +78,9 @@ class Extension:
     overrides only the hooks it needs."""
 
     tables: tuple[str, ...] = ()
+    # the tables' fields, table -> Field ("table" or "tables"), for the scenario file's
+    # JSON Schema (``scenario.file_schema``); a table not here is an object the extension checks
+    fields: dict[str, "Field"] = {}
 
     def context_values(self) -> dict[str, tuple]:
         """The values of the run-context options the extension reads, per option, the

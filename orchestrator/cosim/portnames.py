@@ -109,10 +109,14 @@ def split_port_ref(text: str) -> tuple[str, str]:
     return instance, port
 
 
+# an instance name is what a reference splits off at its first dot: no dot, bracket or
+# quote in it (also the scenario's JSON Schema's pattern for the names under [instances])
+INSTANCE_NAME = r"^[^.\[\]']+$"
+
+
 def valid_instance_name(name: str) -> bool:
-    """An instance name is what a reference splits off at its first dot: no dot, bracket
-    or quote in it."""
-    return bool(name) and not any(c in name for c in ".[]'")
+    """Whether `name` can name an instance (``INSTANCE_NAME``)."""
+    return re.fullmatch(INSTANCE_NAME, name) is not None
 
 
 def field_path(text: str) -> tuple[str, ...]:

@@ -18,7 +18,10 @@ checked; an unknown key is an error, not ignored)::
                     the stop time; default every step)
 
 Any other top-level table belongs to a registered extension (``extensions``), which
-validates it. Port references are parsed once, into ``PortRef``.
+validates it. Port references are parsed once, into ``PortRef``. The keys are data
+(``HEAD``, ``INSTANCE``, ``WIRING``, ``RECORD``: ``schema.Field``s), which ``parse`` reads
+and ``file_schema`` writes as JSON Schema with the plug-ins' tables (``exo-cosim schema``,
+docs/scenario.schema.json).
 
 A scenario is immutable; edits give a new, validated scenario: ``with_overrides``
 (dotted paths, as the CLI's ``--set``), ``without`` (an instance and everything that
@@ -29,20 +32,53 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import extensions, paths, ssp_import
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
-from .portnames import field_path, split_port_ref, valid_instance_name
-from .schema import Table, load_toml
+from .portnames import INSTANCE_NAME, field_path, split_port_ref, valid_instance_name
+from .schema import Field, Table, json_schema, load_toml
 from .userpaths import exists, file_problem, reason
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-ENGINE_TABLES = ("scenario", "instances", "wiring", "record")
-INSTANCE_KEYS = ("fmu", "backend", "parameters", "open_inputs")
+# The engine's schema, read by ``parse`` and written as JSON Schema by ``file_schema``
+HEAD = {
+    "name": Field("string", "the scenario's name; results go to results/<name>"),
+    "description": Field("string", "one line on what the scenario is", default=""),
+    "notes": Field("string", "free text", default=""),
+    "stop_time": Field("number", "the run's length, s (a whole number of steps)", positive=True),
+    "step_size": Field("number", "the fixed communication step h, s", default=1e-3, positive=True),
+    "algorithm": Field("string", "the master's algorithm", default="gauss-seidel", choices=ALGORITHMS),
+}
+INSTANCE = {
+    "fmu": Field("string", "a built FMU's name (exo_arm), or a path to a .fmu, relative to this file"),
+    "backend": Field("string", "what runs the instance: fmu (the FMU itself) or a plug-in's backend, e.g. can",
+                     default="fmu"),
+    "parameters": Field("values", "name = value or [values], names as the FMU's model description "
+                        "declares them ('lowpass.T', 'joint.q0', 'joint[1].q0')"),
+    "open_inputs": Field("strings", "inputs left unconnected on purpose, held at their start values", default=[]),
+}
+WIRING = {
+    "connections": Field("pairs", "[\"src.port\", \"dst.port\"] pairs; a vector port connects element-wise",
+                         default=[], what='"src.port", "dst.port"'),
+}
+RECORD = {
+    "signals": Field("strings", "'instance.port' references recorded besides what extensions need", default=[]),
+    "interval": Field("number", "s between recorded rows: a whole number of steps that divides the stop time "
+                      "(default: every step)", optional=True, positive=True),
+}
+ENGINE = {
+    "scenario": Field("table", "the run", fields=HEAD, required=True),
+    "instances": Field("tables", "the instances, by name (no dot, bracket or quote in it)", fields=INSTANCE,
+                       names=INSTANCE_NAME, required=True, nonempty=True),
+    "wiring": Field("table", "the connections", fields=WIRING),
+    "record": Field("table", "what the results hold", fields=RECORD),
+}
+ENGINE_TABLES = tuple(ENGINE)
+INSTANCE_KEYS = tuple(INSTANCE)
 
 
 @dataclass(frozen=True)
@@ -241,6 +277,30 @@ def list_scenarios() -> list[Path]:
     return out
 
 
+def file_schema() -> dict:
+    """The scenario file as JSON Schema (draft 7), for editors that complete and check
+    TOML against one (``exo-cosim schema``, docs/scenario.schema.json): the engine's
+    fields above, the registered backends' names and options tables and the registered
+    extensions' tables, each as far as its owner declares fields (``Backend.options``,
+    ``Extension.fields``). What only ``parse`` and the run check: that stop_time and
+    record.interval are whole numbers of steps, references (instances, ports, FMU files,
+    the backend whose table an instance has), and values against the FMU's model
+    description."""
+    backends = BACKENDS.all()
+    instance = {name: json_schema(backend.options) for name, backend in backends.items() if name != "fmu"}
+    instance["backend"] = {**json_schema(INSTANCE["backend"]), "enum": list(backends)}
+    owned = {table: json_schema(ext.fields.get(table, Field("table", f"the {name} extension's; it checks it")))
+             for table, (name, ext) in extensions.owners().items()}
+    top = json_schema(Field("table", "an exo-cosim scenario file (TOML)", fields=ENGINE), owned)
+    top["properties"]["instances"]["additionalProperties"]["properties"].update(instance)
+    return {"$schema": "http://json-schema.org/draft-07/schema#", "title": "exo-cosim scenario", **top}
+
+
+def file_schema_json() -> str:
+    """``file_schema`` as the text of docs/scenario.schema.json."""
+    return json.dumps(file_schema(), indent=2, ensure_ascii=False) + "\n"
+
+
 # ---------------------------------------------------------------------- validation
 def _fmu_path(src: Path, text: str, where: str) -> Path:
     """The FMU file an instance names; any path that is no readable regular file (the
@@ -268,21 +328,6 @@ def _fmu_path(src: Path, text: str, where: str) -> Path:
     return path
 
 
-def _parameters(table: Table) -> dict:
-    params = {}
-    for key, value in table.value.items():
-        values = value if isinstance(value, list) else [value]
-        if not values:
-            raise table.error(key, "empty list")
-        for v in values:
-            if not isinstance(v, (bool, int, float, str)):
-                raise table.error(key, f"must be a number, boolean, string or a list of them, got {v!r}")
-            if isinstance(v, float) and not math.isfinite(v):
-                raise table.error(key, f"must be finite, got {v}")
-        params[key] = value
-    return params
-
-
 def _instance(src: Path, name: str, spec: Table) -> Instance:
     backend_name = spec.string("backend", default="fmu")
     backend = get_backend(backend_name)
@@ -292,10 +337,9 @@ def _instance(src: Path, name: str, spec: Table) -> Instance:
     for key in spec.keys():
         if key not in INSTANCE_KEYS and key != backend_name and get_backend(key) is not None:
             raise spec.error(key, f"only an instance with backend = {key!r} takes a {key} table")
-    spec.only(*INSTANCE_KEYS, *options_key)
-    fmu = _fmu_path(src, spec.string("fmu"), spec.field("fmu"))
-    params = _parameters(spec.table("parameters"))
-    open_inputs = spec.strings("open_inputs", default=[])
+    fields = spec.read(INSTANCE, also=tuple(options_key))
+    fmu = _fmu_path(src, fields["fmu"], spec.field("fmu"))
+    params, open_inputs = fields["parameters"], fields["open_inputs"]
     options_raw = spec.value.get(backend_name) if backend_name != "fmu" else None
     options = backend.parse_options(spec.table(backend_name) if options_key else None, options_raw is not None)
     return Instance(name, fmu, backend_name, params, tuple(open_inputs), options, dict(options_raw or {}))
@@ -315,36 +359,23 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
     for key in top.keys():
         if key not in ENGINE_TABLES and key not in owned:
             raise top.error(key, f"unknown key (allowed: {', '.join([*ENGINE_TABLES, *owned])})")
-    head = top.table("scenario", required=True)
-    head.only("name", "description", "stop_time", "step_size", "algorithm", "notes")
-    name = head.string("name")
-    description = head.string("description", default="")
-    head.string("notes", default="")
-    stop_time = head.number("stop_time", positive=True)
-    step_size = head.number("step_size", default=1e-3, positive=True)
+    head = top.table("scenario", **ENGINE["scenario"].args)
+    run = head.read(HEAD)
+    name, description, stop_time, step_size = run["name"], run["description"], run["stop_time"], run["step_size"]
     if not _whole(stop_time, step_size):
         raise head.error("stop_time", f"{stop_time} s is not a whole number of {step_size} s steps")
-    algorithm = head.string("algorithm", default="gauss-seidel", choices=ALGORITHMS)
+    algorithm = run["algorithm"]
 
-    inst_table = top.table("instances", required=True)
-    if not inst_table.value:
-        raise top.error("instances", "no instances")
+    inst_table = top.table("instances", **ENGINE["instances"].args)
     for iname in inst_table.keys():
         if not valid_instance_name(iname):
             raise inst_table.error(iname, f"{iname!r} cannot name an instance: a reference instance.port is split "
                                    "at its first dot, so the name holds no dot, bracket or quote")
     instances = {iname: _instance(src, iname, inst_table.table(iname)) for iname in inst_table.keys()}
 
-    wiring = top.table("wiring")
-    wiring.only("connections")
-    conn_list = wiring.value.get("connections", [])
-    if not isinstance(conn_list, list):
-        raise wiring.error("connections", "must be a list of [\"src.port\", \"dst.port\"] pairs")
     connections = []
-    for i, pair in enumerate(conn_list):
+    for i, pair in enumerate(top.table("wiring").read(WIRING)["connections"]):
         where = f"wiring.connections[{i}]"
-        if not (isinstance(pair, list) and len(pair) == 2):
-            raise ScenarioError(src, where, f"must be a pair [\"src.port\", \"dst.port\"], got {pair!r}")
         a, b = (PortRef.parse(p, src, where) for p in pair)
         for ref in (a, b):
             if ref.instance not in instances:
@@ -352,16 +383,13 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
         connections.append((a, b))
 
     rec = top.table("record")
-    rec.only("signals", "interval")
-    interval = rec.number("interval", positive=True) if "interval" in rec else None
+    recorded = rec.read(RECORD)
+    interval = recorded["interval"]
     if interval is not None and not _whole(interval, step_size):
         raise rec.error("interval", f"{interval} s is not a whole number of {step_size} s steps")
     if interval is not None and not _whole(stop_time, interval):
         raise rec.error("interval", f"the stop time {stop_time} s is not a whole number of {interval} s intervals")
-    signals = rec.value.get("signals", [])
-    if not isinstance(signals, list):
-        raise rec.error("signals", "must be a list of 'instance.port'")
-    record = tuple(PortRef.parse(s, src, f"record.signals[{i}]") for i, s in enumerate(signals))
+    record = tuple(PortRef.parse(s, src, f"record.signals[{i}]") for i, s in enumerate(recorded["signals"]))
     for i, ref in enumerate(record):
         if ref.instance not in instances:
             raise ScenarioError(src, f"record.signals[{i}]", f"unknown instance {ref.instance!r} in {str(ref)!r}")

@@ -5,6 +5,10 @@ that raise ``ScenarioError`` naming the file and the dotted field.
     t = Table(raw, source, "instances.arm_a.can")
     t.only("interface", "channel", "bitrate")
     bitrate = t.integer("bitrate", default=1_000_000, lo=10_000, hi=1_000_000)
+
+A table whose keys are data, ``Field``s read by those getters, is checked with
+``Table.read`` and written as JSON Schema by ``json_schema``: one description serves
+the loader and the editors (docs/scenario.schema.json).
 """
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import math
 import os
 import tomllib
 from pathlib import Path
+from typing import Callable
 
 from .errors import ScenarioError
 from .userpaths import file_problem, reason
@@ -49,6 +54,26 @@ def load_toml(path: str | Path, what: str = "file") -> dict:
         raise ScenarioError(path, "TOML", f"not UTF-8 text: {e}") from None
 
 
+class Field:
+    """One key of a table: the ``Table`` getter that reads it, the getter's keyword
+    arguments (``default``, ``lo``, ``choices``, ...), and what the key means. `optional`:
+    a key without a default that may be left out (read only when present). A ``table``
+    field holds `fields`, and a ``tables`` field a table of such tables, under any name
+    that `names` (a regular expression) allows; either without `fields` is a table that
+    its owner checks by code alone."""
+
+    def __init__(self, getter: str, description: str, *, optional: bool = False,
+                 fields: dict[str, "Field"] | None = None, names: str | None = None, **args):
+        self.getter, self.description, self.optional = getter, description, optional
+        self.fields, self.names, self.args = fields, names, args
+
+    @property
+    def required(self) -> bool:
+        if self.getter in ("table", "tables", "values"):  # an absent table is an empty one
+            return self.args.get("required", False)
+        return not self.optional and "default" not in self.args
+
+
 class Table:
     """A parsed TOML table at `where` in `source`."""
 
@@ -77,6 +102,21 @@ class Table:
             if key not in allowed:
                 raise self.error(key, f"unknown key (allowed: {', '.join(allowed)})")
 
+    def read(self, fields: dict[str, Field], *, also: tuple[str, ...] = ()) -> dict:
+        """Check the table against `fields` (no other key but those `also` names, which
+        the caller reads) and return the fields' values, each read by its getter: a
+        missing key gives its default, an optional one None."""
+        self.only(*fields, *also)
+        out = {}
+        for key, f in fields.items():
+            if f.optional and key not in self:
+                out[key] = None
+            elif f.getter in ("table", "tables"):
+                out[key] = self.table(key, **f.args)
+            else:
+                out[key] = getattr(self, f.getter)(key, **f.args)
+        return out
+
     def _get(self, key, default):
         value = self.value.get(key, default)
         if value is _MISSING:
@@ -84,7 +124,7 @@ class Table:
         return value
 
     # ------------------------------------------------------------------ getters
-    def table(self, key: str, *, required: bool = False) -> "Table":
+    def table(self, key: str, *, required: bool = False, nonempty: bool = False) -> "Table":
         value = self.value.get(key)
         if value is None:
             if required:
@@ -92,6 +132,8 @@ class Table:
             value = {}
         if not isinstance(value, dict):
             raise self.error(key, f"must be a table, got {type(value).__name__}")
+        if nonempty and not value:
+            raise self.error(key, f"no {key}")
         return Table(value, self.source, self.field(key))
 
     def number(self, key: str, *, default=_MISSING, lo: float = -math.inf, hi: float = math.inf,
@@ -152,6 +194,32 @@ class Table:
             raise self.error(key, f"must be a non-empty list of integers in [{lo}, {hi}], got {value!r}")
         return tuple(value)
 
+    def pairs(self, key: str, *, default=_MISSING, what: str) -> list[tuple[str, str]]:
+        """A list of pairs of strings, such as connections ``[a, b]``; `what` names a pair's
+        members in the messages (``"src.port", "dst.port"``)."""
+        value = self._get(key, default)
+        if not isinstance(value, list):
+            raise self.error(key, f"must be a list of [{what}] pairs")
+        for i, pair in enumerate(value):
+            if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(p, str) for p in pair)):
+                raise ScenarioError(self.source, f"{self.field(key)}[{i}]", f"must be a pair [{what}], got {pair!r}")
+        return [tuple(pair) for pair in value]
+
+    def values(self, key: str) -> dict:
+        """A table of settings ``name = value | [values]``, each value a finite number, a
+        boolean or a string (a list not empty)."""
+        table = self.table(key)
+        for name, value in table.value.items():
+            values = value if isinstance(value, list) else [value]
+            if not values:
+                raise table.error(name, "empty list")
+            for v in values:
+                if not isinstance(v, (bool, int, float, str)):
+                    raise table.error(name, f"must be a number, boolean, string or a list of them, got {v!r}")
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise table.error(name, f"must be finite, got {v}")
+        return dict(table.value)
+
     def path(self, key: str, *, default=_MISSING, must_exist: bool = True) -> Path:
         """A path, relative to the file's folder unless absolute."""
         value = self._get(key, default)
@@ -170,3 +238,68 @@ class Table:
         if problem is not None:
             raise self.error(key, f"{path} {problem}")
         return path
+
+
+# ---------------------------------------------------------------------- JSON Schema
+def _number(a: dict) -> dict:
+    out = {"type": "number"}
+    if a.get("positive"):
+        out["exclusiveMinimum"] = 0
+    if a.get("lo", -math.inf) > -math.inf:
+        out["exclusiveMinimum" if a.get("lo_open") else "minimum"] = a["lo"]
+    if a.get("hi", math.inf) < math.inf:
+        out["maximum"] = a["hi"]
+    return out
+
+
+def _sized(a: dict, items: dict, *, nonempty: bool) -> dict:
+    out = {"type": "array", "items": items}
+    if a.get("length") is not None:
+        out["minItems"] = out["maxItems"] = a["length"]
+    elif nonempty:
+        out["minItems"] = 1
+    return out
+
+
+_SCALAR = {"type": ["number", "boolean", "string"]}
+# What each getter accepts, as JSON Schema, from its keyword arguments. Finiteness is the
+# getters' alone: TOML writes inf and nan, JSON Schema has no word for them.
+_GETTERS: dict[str, Callable[[dict], dict]] = {
+    "number": _number,
+    "integer": lambda a: {"type": "integer", "minimum": a["lo"], "maximum": a["hi"]},
+    "string": lambda a: {"type": "string", **({"enum": list(a["choices"])} if a.get("choices") else {}),
+                         **({"minLength": 1} if a.get("nonempty") else {})},
+    "strings": lambda a: _sized(a, {"type": "string"}, nonempty=False),
+    "numbers": lambda a: _sized(a, _number(a), nonempty=True),
+    "integers": lambda a: _sized(a, {"type": "integer", "minimum": a["lo"], "maximum": a["hi"]}, nonempty=True),
+    "pairs": lambda a: {"type": "array", "items": {"type": "array", "items": {"type": "string"},
+                                                   "minItems": 2, "maxItems": 2}},
+    "values": lambda a: {"type": "object", "additionalProperties": {
+        "anyOf": [_SCALAR, {"type": "array", "items": _SCALAR, "minItems": 1}]}},
+    "path": lambda a: {"type": "string", "minLength": 1},
+}
+
+
+def json_schema(f: Field, extra: dict[str, dict] | None = None) -> dict:
+    """`f` as JSON Schema: what its getter accepts, its default and its description; a
+    table's own fields (plus `extra`, key -> schema, for keys others own) with every
+    other key refused, as ``Table.only`` refuses them."""
+    if f.getter in ("table", "tables"):
+        out = {"type": "object"}
+        if f.fields is not None:
+            out.update(properties={k: json_schema(v) for k, v in f.fields.items()} | (extra or {}),
+                       additionalProperties=False)
+            required = [k for k, v in f.fields.items() if v.required]
+            if required:
+                out["required"] = required
+        if f.getter == "tables":
+            out = {"type": "object", "additionalProperties": out}
+            if f.names is not None:
+                out["propertyNames"] = {"pattern": f.names}
+        if f.args.get("nonempty"):
+            out["minProperties"] = 1
+    else:
+        out = _GETTERS[f.getter](f.args)
+    if "default" in f.args:
+        out["default"] = f.args["default"]
+    return {"description": f.description, **out}

@@ -24,7 +24,8 @@ HUMAN_GAINS = ParameterDesign(HUMAN_FMU, gains.DEPENDS_ON, gains.GAINS, gains.su
 
 
 class PaperExperiments(Extension):
-    tables = ("subjects", "arms", "metrics")
+    fields = tables.FIELDS  # the module's: [subjects], [arms], [metrics]
+    tables = tuple(fields)
 
     def context_values(self) -> dict[str, tuple]:
         return {"regime": REGIME_NAMES}  # a context's variant is an object: no file names it

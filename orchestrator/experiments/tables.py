@@ -13,10 +13,30 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..cosim import PortRef, Scenario, ScenarioError, Table, expand, file_problem, resolve, scenario_path, split_port_ref
+from ..cosim import (Field, PortRef, Scenario, ScenarioError, Table, expand, file_problem, resolve, scenario_path,
+                     split_port_ref)
 from .subjects import ROLE_MODES, Subjects
 
-ARM_KEYS = ("arm", "controller", "human", "estimator")
+ARM = {
+    "arm": Field("string", "the arm instance"),
+    "controller": Field("string", "its controller instance"),
+    "human": Field("string", "the human instance on it", optional=True),
+    "estimator": Field("string", "the intention estimator reading it", optional=True),
+}
+SUBJECTS = {
+    "group": Field("integer", "the subject group of scenarios/subjects.toml", lo=1, hi=3),
+    "roles": Field("string", "who is master: none, fixed (humans' order) or auto (the better in EX2)",
+                   default="none", choices=ROLE_MODES),
+    "humans": Field("strings", "the two human_hand instances, in role order: master first", length=2),
+    "calibration": Field("string", "the scenario run alone first when roles = \"auto\"", optional=True),
+    "calibration_time": Field("number", "the calibration run's length, s", optional=True, positive=True),
+}
+METRICS = {"target": Field("string", "'instance.port' of the true target", optional=True)}
+FIELDS = {
+    "subjects": Field("table", "the subjects and their roles", fields=SUBJECTS),
+    "arms": Field("tables", "the arms the metrics read, by role", fields=ARM),
+    "metrics": Field("table", "what the metrics compare", fields=METRICS),
+}
 
 
 @dataclass(frozen=True)
@@ -32,19 +52,15 @@ def parse(tables: dict[str, Table], scenario: Scenario) -> ExperimentTables:
     if "arms" in tables:
         for role in tables["arms"].keys():
             spec = tables["arms"].table(role)
-            spec.only(*ARM_KEYS)
-            for key in ("arm", "controller"):
-                spec.string(key)
-            for key in spec.keys():
-                if spec.string(key) not in instances:
-                    raise spec.error(key, f"unknown instance {spec.value[key]!r}")
+            for key, name in spec.read(ARM).items():
+                if name is not None and name not in instances:
+                    raise spec.error(key, f"unknown instance {name!r}")
             arms[role] = dict(spec.value)
 
     target = None
     if "metrics" in tables:
         metrics = tables["metrics"]
-        metrics.only("target")
-        if "target" in metrics:
+        if metrics.read(METRICS)["target"] is not None:
             ref = PortRef.parse(metrics.value["target"], scenario.source, metrics.field("target"))
             if ref.instance not in instances:
                 raise metrics.error("target", f"unknown instance in {str(ref)!r}")
@@ -53,20 +69,19 @@ def parse(tables: dict[str, Table], scenario: Scenario) -> ExperimentTables:
     subjects = None
     if "subjects" in tables:
         sub = tables["subjects"]
-        sub.only("group", "roles", "humans", "calibration", "calibration_time")
-        group = sub.integer("group", lo=1, hi=3)
-        roles = sub.string("roles", default="none", choices=ROLE_MODES)
+        sub.only(*SUBJECTS)
         humans = sub.value.get("humans")
         if not (isinstance(humans, list) and len(humans) == 2 and all(isinstance(h, str) and h in instances
                                                                         for h in humans)):
             raise sub.error("humans", f"must name two human_hand instances, got {humans!r}")
+        read = sub.read(SUBJECTS)
+        group, roles, ctime = read["group"], read["roles"], read["calibration_time"]
         calibration = None
         if roles == "auto":
             calibration = scenario_path(scenario.source.parent / sub.string("calibration"))
             problem = file_problem(calibration)
             if problem is not None:
                 raise sub.error("calibration", f"{calibration} {problem}")
-        ctime = sub.number("calibration_time", positive=True) if "calibration_time" in sub else None
         subjects = Subjects(group, roles, tuple(humans), calibration, ctime)
     return ExperimentTables(subjects, arms, target)
 

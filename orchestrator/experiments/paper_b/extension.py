@@ -13,12 +13,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ...cosim import Extension, Preparation, RunContext, Scenario, Trace, start_values
+from ...cosim import Extension, Field, Preparation, RunContext, Scenario, Trace, start_values
 from . import metrics
 from .roles import Roles, RoleTrace
 from .subjects import load_subjects, parameters_of, subjects_file
 
 NAME = "paper_b"
+FIELDS = {"subject": Field("string", "a subject of scenarios/subjects_paperB.toml")}
 
 
 class Subject(NamedTuple):
@@ -29,12 +30,12 @@ class Subject(NamedTuple):
 
 class PaperBSubject(Extension):
     tables = (NAME,)
+    fields = {NAME: Field("table", "paper B's subject", fields=FIELDS)}
 
     def parse(self, raw_tables, scenario: Scenario):
         table = raw_tables[NAME]
-        table.only("subject")
+        name = table.read(FIELDS)["subject"]
         subjects = load_subjects()
-        name = table.string("subject")
         if name not in subjects:
             raise table.error("subject", f"{name!r} is not in {subjects_file().name} (have {', '.join(subjects)})")
         return Subject(name, subjects[name])
