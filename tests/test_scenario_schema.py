@@ -2,12 +2,14 @@
 engine's fields write now (``scenario.file_schema``, from the same ``Field``s that
 ``scenario.parse`` reads), every shipped scenario passes it, and what it can say it says
 as the loader does: a file the schema refuses the loader refuses too, field for field.
-Some checks only the loader can make, and the schema lets those files pass."""
+Some checks only the loader can make, and the schema lets those files pass. And
+docs/scenarios.md's scenario passes it, and its typos give the lines it shows."""
 from __future__ import annotations
 
 import copy
 import json
 import re
+import shlex
 import tomllib
 from pathlib import Path
 
@@ -15,7 +17,7 @@ import jsonschema
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.cosim import ScenarioError, parse
+from orchestrator.cosim import ScenarioError, load, parse
 from orchestrator.cosim.scenario import file_schema_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,3 +167,45 @@ def test_instance_names_follow_the_loaders_rule(validator):
             by_loader = False
         assert by_schema == by_loader == bool(re.search(pattern, name)), name
 
+
+# ---------------------------------------------------------------------- docs/scenarios.md
+GUIDE = ROOT / "docs" / "scenarios.md"
+TEST_FMUS = ROOT / "build" / "testfmus"
+
+
+def guide_scenario(folder: Path) -> Path:
+    """The guide's byo.toml, written to `folder` with its FMU path made absolute."""
+    blocks = re.findall(r"```toml\n(.*?)```", GUIDE.read_text(), re.S)
+    assert len(blocks) == 1, "the guide writes one scenario file"
+    fmu = TEST_FMUS / "modelica_filter.fmu"
+    if not fmu.is_file():
+        pytest.fail(f"{fmu} is missing: run `make testfmus` first")
+    assert blocks[0].count('"build/testfmus/modelica_filter.fmu"') == 1
+    path = folder / "byo.toml"
+    path.write_text(blocks[0].replace('"build/testfmus/modelica_filter.fmu"', f'"{fmu}"'))
+    return path
+
+
+def guide_errors() -> list[tuple[list[str], str]]:
+    """The guide's commands on byo.toml that it shows failing, with the line they print."""
+    lines = GUIDE.read_text().splitlines()
+    return [(shlex.split(cmd.removeprefix("$ exo-cosim ")), out) for cmd, out in zip(lines, lines[1:])
+            if cmd.startswith("$ exo-cosim run byo.toml") and out.startswith("exo-cosim: error:")]
+
+
+def test_the_guides_scenario_passes_the_schema_and_loads(validator, tmp_path):
+    path = guide_scenario(tmp_path)
+    assert not list(validator.iter_errors(tomllib.loads(path.read_text())))
+    scenario = load(path)
+    assert scenario.instances["filt"].parameters["lowpass.T"] == 0.02
+    assert [str(r) for r in scenario.record][-1] == "filt.monitor.'u.norm'"
+
+
+def test_the_guides_typos_give_the_lines_it_shows(tmp_path, monkeypatch, capsys):
+    cases = guide_errors()
+    assert len(cases) == 3, cases  # --record, --set on a parameter, --set on an instance
+    guide_scenario(tmp_path)
+    monkeypatch.chdir(tmp_path)  # the guide runs `byo.toml` from where it is
+    for args, line in cases:
+        assert main(args) == 2, args
+        assert capsys.readouterr().err.strip() == line
