@@ -179,3 +179,14 @@ def test_ecos_runs_the_exported_ex4_like_the_orchestrator(ex4_ssp, ours):
         print(f"{a}: ecos vs our Jacobi {jacobi:.2e} m, vs our Gauss-Seidel {gs:.2e} m")
         assert jacobi <= 1e-9  # ecos steps all, then transfers: Jacobi too
         assert gs <= 1e-4
+
+
+def test_text_xml_cannot_hold_is_one_line_at_export_not_an_ssd_the_import_refuses(tmp_path, capsys):
+    """The string templates wrote a control character into the SSD as it was; the import
+    of that archive then refused it as malformed XML."""
+    out = tmp_path / "EX4.ssp"
+    code = main(["export-ssp", "EX4", str(out), "--set", 'scenario.description="a\\u0001b"'])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "scenario.description: 'a\\x01b' cannot be written to an SSD: XML 1.0 holds no control characters" in err
+    assert not out.exists()

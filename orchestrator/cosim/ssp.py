@@ -10,7 +10,9 @@ reads the system's type and step from ``ssd:System/ssd:Annotations``
 ``com.opensimulationplatform`` annotation of ``ssd:DefaultExperiment``
 (``osp:Algorithm/osp:FixedStepAlgorithm``). The root system is named apart from the
 model (``ROOT_SYSTEM``), so that tools that prefix signals with both read
-``EX4.root.arm_m.x[1]``. The SSD is valid against the SSP 1.0 schema.
+``EX4.root.arm_m.x[1]``. The SSD is built with lxml, the library ``ssp_import`` reads
+it with, and checked against fmpy's SSP 1.0 schema before anything is written, by the
+check the import makes (``ssp_import.schema_problem``).
 Other runners do not propagate initial values through connections the way our master
 does inside initialization mode, so every connected input also gets, as its start
 value, the value our master propagates to it at t = 0; without that a component whose
@@ -20,36 +22,52 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
+
+from lxml import etree
 
 from . import graph, master
+from .errors import ScenarioError
 from .execution import prepare, require_simulation
 from .recorder import atomic_path
 from .scenario import Scenario
+from .ssp_import import FMU_TYPE, NS, SSD_MEMBER, schema_problem
 
-SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
-SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 ROOT_SYSTEM = "root"
 # every component's values are one parameter set of this name: libcosim applies a
 # component's first set, ecos the set named at initialization (init(parameter_set=...))
 PARAMETER_SET = "scenario"
+_TEXT = {"Boolean": lambda v: "true" if v else "false", "Integer": lambda v: str(int(v)), "String": str}
 
 
-def _value(type_name: str, value) -> str:
-    if type_name == "Boolean":
-        return f'<ssv:Boolean value="{"true" if value else "false"}"/>'
-    if type_name == "Integer":
-        return f'<ssv:Integer value="{int(value)}"/>'
-    if type_name == "String":
-        return f"<ssv:String value={quoteattr(str(value))}/>"
-    return f'<ssv:Real value="{float(value)!r}"/>'
+def _element(parent, tag: str, **attributes):
+    """A child `tag` ("prefix:name", a prefix of ``ssp_import.NS``) with `attributes` in
+    the order given."""
+    prefix, _, name = tag.partition(":")
+    return etree.SubElement(parent, f"{{{NS[prefix]}}}{name}", attributes)
 
 
-def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
-    """The SSD text, and the FMU files it references by their archive names."""
+def _text(scenario: Scenario, field: str, text: str) -> str:
+    """`text` as an attribute value; XML 1.0 holds no control characters (lxml refuses
+    them, where a template wrote an SSD no reader accepts)."""
+    try:
+        etree.Element("probe", value=text)
+    except ValueError:
+        raise ScenarioError(scenario.source, field, f"{text!r} cannot be written to an SSD: XML 1.0 holds no "
+                            "control characters") from None
+    return text
+
+
+def _value(parent, scenario: Scenario, field: str, type_name: str, value) -> None:
+    """An ``ssv`` value element; Real (and any other type) as Python's repr, which reads
+    back to the same double."""
+    if type_name in _TEXT:
+        _element(parent, f"ssv:{type_name}", value=_text(scenario, field, _TEXT[type_name](value)))
+    else:
+        _element(parent, "ssv:Real", value=repr(float(value)))
+
+
+def system_structure(scenario: Scenario) -> tuple[bytes, dict[str, Path]]:
+    """The SSD document, and the FMU files it references by their archive names."""
     system = graph.build(scenario, prepare(scenario).parameters)
     try:
         parameters = system.parameters
@@ -57,60 +75,45 @@ def system_structure(scenario: Scenario) -> tuple[str, dict[str, Path]]:
         ports = system.ports
     finally:
         system.terminate()
-    h = scenario.step_size
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             f'<ssd:SystemStructureDescription xmlns:ssd="{SSD}" xmlns:ssc="{SSC}" xmlns:ssv="{SSV}" '
-             f'xmlns:osp="{OSP}" xmlns:oms="{OMS}" version="1.0" name={quoteattr(scenario.name)}>',
-             f'  <ssd:System name="{ROOT_SYSTEM}" description={quoteattr(scenario.description)}>',
-             "    <ssd:Elements>"]
+    h = repr(scenario.step_size)
+    root = etree.Element(f"{{{NS['ssd']}}}SystemStructureDescription",
+                         {"version": "1.0", "name": _text(scenario, "scenario.name", scenario.name)},
+                         nsmap={p: NS[p] for p in ("ssd", "ssc", "ssv", "osp", "oms")})
+    ssd_system = _element(root, "ssd:System", name=ROOT_SYSTEM,
+                          description=_text(scenario, "scenario.description", scenario.description))
+    elements = _element(ssd_system, "ssd:Elements")
     files = {}
     for name, inst in scenario.instances.items():
         archive_name = f"resources/{inst.fmu.name}"
         files[archive_name] = inst.fmu
-        lines.append(f'      <ssd:Component name={quoteattr(name)} type="application/x-fmu-sharedlibrary" '
-                     f'source={quoteattr(archive_name)}>')
-        lines.append("        <ssd:Connectors>")
+        component = _element(elements, "ssd:Component", name=name, type=FMU_TYPE, source=archive_name)
+        connectors = _element(component, "ssd:Connectors")
         for port, info in ports[name].items():
             if info.causality in ("input", "output") and info.type == "Real":
-                lines.append(f"          <ssd:Connector name={quoteattr(port)} kind=\"{info.causality}\"><ssc:Real/>"
-                             "</ssd:Connector>")
-        lines.append("        </ssd:Connectors>")
+                _element(_element(connectors, "ssd:Connector", name=port, kind=info.causality), "ssc:Real")
         values = dict(parameters[name])
         values.update({i: v for (d, i), v in starts.items() if d == name})
         if values:
-            lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
-                      "            <ssd:ParameterValues>",
-                      f'              <ssv:ParameterSet version="1.0" name="{PARAMETER_SET}">',
-                      "                <ssv:Parameters>"]
+            binding = _element(_element(component, "ssd:ParameterBindings"), "ssd:ParameterBinding")
+            parameter_set = _element(_element(binding, "ssd:ParameterValues"), "ssv:ParameterSet", version="1.0",
+                                     name=PARAMETER_SET)
+            listed = _element(parameter_set, "ssv:Parameters")
             for pname, v in values.items():
-                lines.append(f"                  <ssv:Parameter name={quoteattr(pname)}>"
-                             f"{_value(ports[name][pname].type, v)}</ssv:Parameter>")
-            lines += ["                </ssv:Parameters>", "              </ssv:ParameterSet>",
-                      "            </ssd:ParameterValues>", "          </ssd:ParameterBinding>",
-                      "        </ssd:ParameterBindings>"]
-        lines.append("      </ssd:Component>")
-    lines += ["    </ssd:Elements>", "    <ssd:Connections>"]
+                _value(_element(listed, "ssv:Parameter", name=pname), scenario,
+                       f"instances.{name}.parameters.{pname}", ports[name][pname].type, v)
+    connections = _element(ssd_system, "ssd:Connections")
     for s, o, d, i in system.connections:
-        lines.append(f"      <ssd:Connection startElement={quoteattr(s)} startConnector={quoteattr(o)} "
-                     f"endElement={quoteattr(d)} endConnector={quoteattr(i)}/>")
-    lines += ["    </ssd:Connections>",
-              "    <ssd:Annotations>",
-              '      <ssc:Annotation type="org.openmodelica">',
-              "        <oms:Annotations><oms:SimulationInformation>",
-              f'          <oms:FixedStepMaster description="oms-ma" stepSize="{h!r}"/>',
-              "        </oms:SimulationInformation></oms:Annotations>",
-              "      </ssc:Annotation>",
-              "    </ssd:Annotations>",
-              "  </ssd:System>",
-              f'  <ssd:DefaultExperiment startTime="0" stopTime="{scenario.stop_time!r}">',
-              "    <ssd:Annotations>",
-              '      <ssc:Annotation type="com.opensimulationplatform">',
-              f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{h!r}"/></osp:Algorithm>',
-              "      </ssc:Annotation>",
-              "    </ssd:Annotations>",
-              "  </ssd:DefaultExperiment>",
-              "</ssd:SystemStructureDescription>"]
-    return "\n".join(lines) + "\n", files
+        _element(connections, "ssd:Connection", startElement=s, startConnector=o, endElement=d, endConnector=i)
+    annotation = _element(_element(ssd_system, "ssd:Annotations"), "ssc:Annotation", type="org.openmodelica")
+    _element(_element(_element(annotation, "oms:Annotations"), "oms:SimulationInformation"), "oms:FixedStepMaster",
+             description="oms-ma", stepSize=h)
+    experiment = _element(root, "ssd:DefaultExperiment", startTime="0", stopTime=repr(scenario.stop_time))
+    annotation = _element(_element(experiment, "ssd:Annotations"), "ssc:Annotation", type="com.opensimulationplatform")
+    _element(_element(annotation, "osp:Algorithm"), "osp:FixedStepAlgorithm", baseStepSize=h)
+    problem = schema_problem(root)
+    if problem is not None:  # a defect of this export, not of the scenario: nothing is written
+        raise ScenarioError(scenario.source, "export-ssp", f"the {SSD_MEMBER} written would be {problem}")
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True), files
 
 
 def export(scenario: Scenario, out: Path) -> Path:
@@ -120,7 +123,7 @@ def export(scenario: Scenario, out: Path) -> Path:
     out = Path(out)
     with atomic_path(out) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("SystemStructure.ssd", ssd)
+            z.writestr(SSD_MEMBER, ssd)
             for archive_name, path in files.items():
                 z.write(path, archive_name)
     return out

@@ -43,6 +43,7 @@ from .userpaths import reason
 SSD_MEMBER = "SystemStructure.ssd"
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
       "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
 FMU_TYPE = "application/x-fmu-sharedlibrary"  # SSP 1.0's default component type
@@ -71,8 +72,11 @@ def read(path: Path) -> dict:
         return ScenarioError(path, f"{SSD_MEMBER}: {element}" if element else SSD_MEMBER, why)
 
     root = _root(path, fail)
-    try:
-        description = fmpy_ssd.read_ssd(str(path), validate=True)
+    problem = schema_problem(root)
+    if problem is not None:
+        raise fail("", problem)
+    try:  # the SSD is valid; fmpy's reader validates each .ssv file it reads
+        description = fmpy_ssd.read_ssd(str(path), validate=False)
     except (OSError, KeyError, etree.LxmlError, zipfile.BadZipFile) as e:
         raise fail("", _one_line(e)) from None
     except Exception as e:  # fmpy's schema validation raises a bare Exception, one entry a line
@@ -143,6 +147,17 @@ def read(path: Path) -> dict:
         head["step_size"] = step_size
     return {"scenario": head, "instances": instances, "wiring": {"connections": wiring},
             "record": {"signals": list(dict.fromkeys(record))}}
+
+
+def schema_problem(root, schema: str = "SystemStructureDescription.xsd") -> str | None:
+    """Why the XML tree `root` is not valid against fmpy's SSP 1.0 schema `schema` (its
+    first error, one line), or None when it is: the one check of an SSD, read
+    (``read``) or written (``ssp.export``)."""
+    try:
+        fmpy_ssd.validate_tree(root, schema)
+    except Exception as e:  # fmpy's validation raises a bare Exception, one entry a line
+        return _one_line(e)
+    return None
 
 
 def _one_line(e: BaseException) -> str:
