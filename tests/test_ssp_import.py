@@ -288,3 +288,30 @@ def test_a_sweep_runs_an_ssp_and_sets_its_bindings(tmp_path, capsys, ex4_ssp):
             np.testing.assert_array_equal(swept[column], alone[column], err_msg=column)
     first, second = (read_csv(tmp_path / f"run{i}" / "results.csv")["target.t[1]"] for i in (0, 1))
     assert not np.array_equal(first, second)
+
+
+# ---------------------------------------------------------------------- the other commands on an SSP
+def stdout(capsys, *args) -> str:
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return out
+
+
+@pytest.mark.parametrize("name", ["EX4", "paperB/proposed"])
+def test_describe_lists_an_exported_ssp_as_its_toml(tmp_path, capsys, name):
+    ssp = tmp_path / "system.ssp"
+    assert cli(capsys, "export-ssp", name, ssp) == (0, "")
+    toml, imported = stdout(capsys, "describe", name), stdout(capsys, "describe", ssp)
+    assert imported == toml
+    with zipfile.ZipFile(ssp) as z:
+        root = etree.fromstring(z.read(SSD))
+    lines = toml.splitlines()
+    for c in root.iterfind(".//ssd:Component", NS):  # each component with its FMU's variables, as describe FMU lists them
+        fmu = Path(c.get("source")).name
+        [head] = [i for i, line in enumerate(lines) if line.startswith(f"{c.get('name')}: {fmu} (")]
+        alone = stdout(capsys, "describe", load(name).instances[c.get("name")].fmu).splitlines()[2:]
+        assert lines[head + 1:head + 1 + len(alone)] == alone
+    connections = [f"  {c.get('startElement')}.{c.get('startConnector')} -> {c.get('endElement')}.{c.get('endConnector')}"
+                   for c in root.iterfind(".//ssd:Connection", NS)]
+    assert lines[lines.index(f"connections ({len(connections)}):") + 1:] == connections

@@ -2,8 +2,9 @@
 (run, list, describe, simulate, export-ssp, export-fmu, schema), plug-ins register theirs under the
 entry-point group ``exo_cosim.commands`` (the papers' ``reproduce``, the bridge's
 ``hil``), and the CLI composes them all. Commands that load a scenario share
-``add_scenario_arguments`` / ``load_scenario``: the file, ``--set FIELD=VALUE`` and the
-options that extensions add (e.g. ``--group``).
+``add_scenario_arguments`` / ``load_scenario``: the file (TOML or an SSP archive, read by
+the one loader, ``scenario.load``; ``describe`` loads one through it too), ``--set
+FIELD=VALUE`` and the options that extensions add (e.g. ``--group``).
 
 Every path a command is given is checked before any work (``userpaths``): an output's
 folder is made and probed up front, so ``--out /dev/null/x`` or a name longer than the
@@ -15,13 +16,15 @@ import argparse
 import tomllib
 from pathlib import Path
 
-from . import execution, extensions, paths, scenario as scenarios
+from . import execution, extensions, graph, paths, scenario as scenarios
+from .archive import model_description
 from .errors import CosimError, NotFoundError, ScenarioError, escape
 from .fmu import FmuComponent
 from .recorder import atomic_path
 from .registry import Registry
 from .simulate import InputProfile, simulate
-from .userpaths import input_file, output_file, output_folder
+from .ssp_import import is_ssp
+from .userpaths import file_problem, input_file, output_file, output_folder
 
 
 class Command:
@@ -157,15 +160,21 @@ class ExportSsp(Command):
 
 
 class Describe(Command):
-    name, help, order = "describe", "list an FMU's variables: causality, variability, type, unit, declared bounds, "\
-        "start and description", 40
+    name, help, order = "describe", "list an FMU's variables (causality, variability, type, unit, declared bounds, "\
+        "start and description), or a scenario's: each instance's FMU and variables, the open inputs, the connections", 40
 
     def add_arguments(self, parser):
-        parser.add_argument("fmu", type=Path, help="an FMU file (.fmu)")
+        parser.add_argument("scenario", metavar="FMU_OR_SCENARIO", help="an FMU file (.fmu), or a scenario: a TOML "
+                            "file, an SSP archive (.ssp) or a name in the scenario folder (e.g. EX4)")
 
     def run(self, args):
-        input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
-        fmu = FmuComponent(args.fmu, escape(args.fmu.stem))
+        if _names_a_scenario(args.scenario):
+            for line in scenario_lines(load_scenario(args)):
+                print(line)
+            return 0
+        path = input_file(Path(args.scenario), "FMU", " (build the FMUs with `make fmus`; a scenario is a .toml or "
+                          ".ssp file, or a name in the scenario folder: see `exo-cosim list`)")
+        fmu = FmuComponent(path, escape(path.stem))
         try:
             md = fmu.model_description
             print(f"{escape(md.modelName)}: {escape(md.description or '')}\nGUID {escape(md.guid)}")
@@ -174,6 +183,14 @@ class Describe(Command):
         finally:
             fmu.terminate()
         return 0
+
+
+def _names_a_scenario(text: str) -> bool:
+    """Whether `describe` reads `text` as a scenario: an SSP archive, or a readable TOML
+    file (a name resolved in the scenario folder, as ``run`` resolves it). Anything else
+    is an FMU, and a path the OS refuses is reported as the FMU's."""
+    path = scenarios.resolve_path(text)
+    return is_ssp(path) or (path.suffix.lower() == ".toml" and file_problem(path) is None)
 
 
 def describe_lines(md) -> list[str]:
@@ -193,9 +210,49 @@ def describe_lines(md) -> list[str]:
             start = f"start {v.start!r}"
         else:
             start = f"start {v.start}"
-        lines.append(escape(f"  {v.causality:15s} {v.variability or '':10s} {v.type:8s} {v.name:28s} "
-                            f"{getattr(v, 'unit', None) or '':8s} {bounds:18s} {start:16s} {v.description or ''}"
-                            .rstrip()))
+        lines.append(_variable_line(v.causality, v.variability, v.type, v.name, getattr(v, "unit", None), bounds,
+                                    start, v.description))
+    return lines
+
+
+def _variable_line(causality, variability, type_name, name, unit, bounds, start, description) -> str:
+    return escape(f"  {causality:15s} {variability or '':10s} {type_name:8s} {name:28s} {unit or '':8s} {bounds:18s} "
+                  f"{start:16s} {description or ''}".rstrip())
+
+
+def scenario_lines(scenario: scenarios.Scenario) -> list[str]:
+    """A scenario's system as its files declare it, checked as a run checks it
+    (``graph.declared``; nothing instantiated): the run; each instance's FMU with its
+    variables as ``describe FMU`` lists them (an instance of another backend, its
+    ports); the inputs no connection drives; every scalar connection. A TOML scenario
+    and its SSP export list the same (the values a scenario binds are not listed: the
+    export binds the extensions' preparation and the propagated start values too)."""
+    system = graph.declared(scenario)
+    try:
+        ports, connections = system.ports, system.connections
+        order = ", ".join(system.order) + (f" ({system.order_note})" if system.order_note else "")
+    finally:
+        system.terminate()
+    lines = [escape(f"{scenario.name}: {scenario.description}"),
+             escape(f"stop time {scenario.stop_time!r} s, step {scenario.step_size!r} s, {scenario.algorithm} "
+                    f"in the order {order}")]
+    for name, inst in scenario.instances.items():
+        if inst.backend == "fmu":
+            md = model_description(inst.fmu)
+            lines.append(escape(f"{name}: {inst.fmu.name} ({md.modelName}, GUID {md.guid})"))
+            lines += describe_lines(md)
+        else:
+            lines.append(escape(f"{name}: backend {inst.backend}"))
+            lines += [_variable_line(p.causality, "", p.type, p.name, p.unit,
+                                     "" if p.min is None and p.max is None else f"[{p.min}, {p.max}]",
+                                     "" if p.start is None else f"start {p.start}", "")
+                      for p in ports[name].values()]
+    driven = {(d, i) for _, _, d, i in connections}
+    held = [f"{n}.{p}" for n, table in ports.items() for p, info in table.items()
+            if info.causality == "input" and (n, p) not in driven]
+    lines.append(escape(f"open inputs (held at their start values): {', '.join(held) or 'none'}"))
+    lines.append(f"connections ({len(connections)}):")
+    lines += [escape(f"  {s}.{o} -> {d}.{i}") for s, o, d, i in connections]
     return lines
 
 

@@ -94,17 +94,23 @@ def build(scenario: Scenario, extra_parameters: dict[str, dict] | None = None,
         raise
 
 
-def check_scenario(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -> None:
-    """The checks a run makes before its first step, without running: the wiring and
-    the parameters (with `extra_parameters` as ``build`` applies them, e.g. an
-    extension's preparation) against the components' declared ports, then each active
-    extension's ``check`` on the wired system. An FMU instance is checked on its
-    model description's ports (``fmu.declared_ports``): nothing is extracted,
-    instantiated or stepped; an instance of another backend is made by its backend, as a
-    run makes it. Raises the ``ScenarioError`` that the run would raise."""
+def declared(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -> System:
+    """The scenario wired as ``build`` wires it (with `extra_parameters` as it applies
+    them), with each FMU instance on its model description's ports
+    (``fmu.declared_ports``): nothing is extracted, instantiated or stepped; an instance
+    of another backend is made by its backend, as a run makes it. The caller terminates
+    the system. Raises the ``ScenarioError`` that the run would raise."""
     stand_ins = {name: _Declared(name, declared_ports(inst.fmu), inst.fmu.name)
                  for name, inst in scenario.instances.items() if inst.backend == "fmu"}
-    system = build(scenario, extra_parameters, stand_ins)
+    return build(scenario, extra_parameters, stand_ins)
+
+
+def check_scenario(scenario: Scenario, extra_parameters: dict[str, dict] | None = None) -> None:
+    """The checks a run makes before its first step, without running: the wiring and
+    the parameters (with `extra_parameters`, e.g. an extension's preparation) against
+    the components' declared ports (``declared``), then each active extension's
+    ``check`` on the wired system. Raises the ``ScenarioError`` that the run would raise."""
+    system = declared(scenario, extra_parameters)
     try:
         for ext in active_extensions(scenario):
             ext.check(scenario, system)
