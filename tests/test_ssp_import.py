@@ -223,18 +223,45 @@ MALFORMED = {
 }
 
 
+def on_ssp(command: str, ssp: Path, out: Path) -> tuple[list, str]:
+    """The arguments of `command` on the SSP `ssp` (writing to `out`, if it writes), and
+    how its error line starts: with the SSP, or for a sweep with the sweep file's field
+    that names it."""
+    if command == "sweep":
+        spec = out.parent / "sweep.toml"
+        spec.write_text(f'[sweep]\nname = "bad"\nscenario = "{ssp}"\n\n[[axes]]\nname = "fade"\nvalues = [1.0, 2.0]\n'
+                        'path = "instances.target.parameters.fade_in"\n')
+        return ["sweep", spec, "--out", out, "--workers", "1", "--no-progress"], \
+            f"exo-cosim: error: {spec}: sweep.scenario: {ssp}: "
+    args = {"run": ["run", ssp, "--out", out, "--no-progress"], "describe": ["describe", ssp],
+            "export-fmu": ["export-fmu", ssp, out]}[command]
+    return args, f"exo-cosim: error: {ssp}: "
+
+
+COMMANDS = ["run", "describe", "export-fmu", "sweep"]  # every command that takes a scenario, on an SSP
+
+
+def nothing_written(command: str, out: Path) -> bool:
+    """A run's folder or an export's file does not exist; a sweep's folder, made and
+    probed before any work (it is resumed, not replaced), is empty."""
+    return not out.exists() or (command == "sweep" and not any(out.iterdir()))
+
+
+@pytest.mark.parametrize("command", COMMANDS)
 @pytest.mark.parametrize("case", list(MALFORMED))
-def test_a_malformed_ssp_is_one_line_naming_the_element(tmp_path, capsys, ex4_ssp, case):
+def test_a_malformed_ssp_is_one_line_naming_the_element(tmp_path, capsys, ex4_ssp, case, command):
     edit, expected = MALFORMED[case]
     ssp = rewrite(ex4_ssp, tmp_path / "bad.ssp", edit)
-    code, err = cli(capsys, "run", ssp, "--out", tmp_path / "out", "--no-progress")
+    args, start = on_ssp(command, ssp, tmp_path / "out")
+    code, err = cli(capsys, *args)
     assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert err.startswith(f"exo-cosim: error: {ssp}: ")
+    assert err.startswith(start), err
     assert re.search(expected, err), err
-    assert not (tmp_path / "out").exists()
+    assert nothing_written(command, tmp_path / "out")
 
 
-def test_bad_xml_and_a_non_zip_are_one_line(tmp_path, capsys, ex4_ssp):
+@pytest.mark.parametrize("command", COMMANDS)
+def test_bad_xml_and_a_non_zip_are_one_line(tmp_path, capsys, ex4_ssp, command):
     with zipfile.ZipFile(ex4_ssp) as z:
         members = {n: z.read(n) for n in z.namelist()}
     members[SSD] = members[SSD].replace(b"</ssd:Elements>", b"</ssd:Element>")
@@ -242,20 +269,32 @@ def test_bad_xml_and_a_non_zip_are_one_line(tmp_path, capsys, ex4_ssp):
     with zipfile.ZipFile(broken, "w") as z:
         for name, data in members.items():
             z.writestr(name, data)
-    code, err = cli(capsys, "run", broken, "--no-progress")
+    args, start = on_ssp(command, broken, tmp_path / "out")
+    code, err = cli(capsys, *args)
     assert code == 2 and len(err.strip().splitlines()) == 1
-    assert re.search(rf"{re.escape(str(broken))}: SystemStructure\.ssd: malformed XML: .*line \d+", err), err
+    assert err.startswith(start) and re.search(r"SystemStructure\.ssd: malformed XML: .*line \d+", err), err
     not_zip = tmp_path / "text.ssp"
     not_zip.write_text("[scenario]\n")
-    code, err = cli(capsys, "run", not_zip, "--no-progress")
-    assert (code, err) == (2, f"exo-cosim: error: {not_zip}: file: not an SSP archive (not a zip file)\n")
+    args, start = on_ssp(command, not_zip, tmp_path / "out")
+    code, err = cli(capsys, *args)
+    assert (code, err) == (2, f"{start}file: not an SSP archive (not a zip file)\n")
     no_ssd = tmp_path / "empty.ssp"
     with zipfile.ZipFile(no_ssd, "w") as z:
         z.writestr("resources/x.txt", "")
-    code, err = cli(capsys, "run", no_ssd, "--no-progress")
-    assert code == 2 and "SystemStructure.ssd: not in the archive" in err
-    code, err = cli(capsys, "run", tmp_path / "absent.ssp", "--no-progress")
-    assert (code, err) == (2, f"exo-cosim: error: {tmp_path / 'absent.ssp'}: file: does not exist (an SSP archive)\n")
+    args, start = on_ssp(command, no_ssd, tmp_path / "out")
+    code, err = cli(capsys, *args)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith(start), err
+    assert "SystemStructure.ssd: not in the archive" in err
+    absent = tmp_path / "absent.ssp"
+    args, start = on_ssp(command, absent, tmp_path / "out")
+    code, err = cli(capsys, *args)
+    if command == "sweep":  # the sweep file's check of its scenario's path
+        assert (code, err) == (2, f"exo-cosim: error: {args[1]}: sweep.scenario: scenario '{absent}' not found (a "
+                               "file relative to the sweep file, or a name in the scenario folder; see `exo-cosim "
+                               "list`)\n")
+    else:
+        assert (code, err) == (2, f"{start}file: does not exist (an SSP archive)\n")
+    assert nothing_written(command, tmp_path / "out")
 
 
 def test_an_fmu_is_extracted_once_per_archive_content(tmp_path, ex4_ssp):
@@ -315,3 +354,38 @@ def test_describe_lists_an_exported_ssp_as_its_toml(tmp_path, capsys, name):
     connections = [f"  {c.get('startElement')}.{c.get('startConnector')} -> {c.get('endElement')}.{c.get('endConnector')}"
                    for c in root.iterfind(".//ssd:Connection", NS)]
     assert lines[lines.index(f"connections ({len(connections)}):") + 1:] == connections
+
+
+def test_export_fmu_of_an_ssp_runs_to_the_bit_like_export_fmu_of_its_toml(tmp_path, capsys, ex4_ssp):
+    from fmpy import read_model_description, simulate_fmu
+    from_toml, from_ssp = tmp_path / "toml.fmu", tmp_path / "ssp.fmu"
+    assert cli(capsys, "export-fmu", "EX4", from_toml) == (0, "")
+    outputs = [v.name for v in read_model_description(str(from_toml)).modelVariables if v.causality == "output"]
+    assert cli(capsys, "export-fmu", ex4_ssp, from_ssp, *[a for o in outputs for a in ("--output", o)]) == (0, "")
+    assert [v.name for v in read_model_description(str(from_ssp)).modelVariables if v.causality == "output"] == outputs
+    toml, imported = (simulate_fmu(str(fmu), stop_time=SECONDS, step_size=1e-3, output_interval=1e-3, output=outputs)
+                      for fmu in (from_toml, from_ssp))
+    assert len(toml) == round(SECONDS / 1e-3) + 1 and len(outputs) > 10
+    for column in ("time", *outputs):
+        np.testing.assert_array_equal(imported[column], toml[column], err_msg=column)
+    assert np.ptp(toml["arm_m.x[1]"]) > 1e-3  # the arms moved
+
+
+def test_a_sweep_of_an_ssp_gives_the_toml_sweeps_runs(tmp_path, ex4_ssp):
+    from orchestrator.sweep import table
+    from orchestrator.sweep.run import run_sweep
+    traces = {}
+    for kind, scenario in (("toml", "EX4"), ("ssp", ex4_ssp)):
+        spec = tmp_path / f"{kind}.toml"
+        spec.write_text(f'[sweep]\nname = "{kind}"\nscenario = "{scenario}"\nrecord = [0, 1]\n\n[set]\n'
+                        '"scenario.stop_time" = 0.5\n\n[[axes]]\nname = "fade"\nvalues = [1.0, 2.0]\n'
+                        'path = "instances.target.parameters.fade_in"\n')
+        run_sweep(spec, out=tmp_path / kind, workers=1, progress=False, timeout=300, echo=lambda *_: None)
+        rows = table.read(tmp_path / kind)
+        assert [(r["status"], r["fade"]) for r in rows] == [("ok", 1.0), ("ok", 2.0)], rows
+        traces[kind] = [read_csv(tmp_path / kind / "runs" / f"{i:05d}" / "results.csv") for i in (0, 1)]
+    for toml, imported in zip(traces["toml"], traces["ssp"]):
+        assert len(toml["time"]) == 501
+        assert_same_trace(toml, imported, input_sources(ex4_ssp))
+    assert not np.array_equal(traces["ssp"][0]["target.t[1]"], traces["ssp"][1]["target.t[1]"])  # the axis mattered
+

@@ -5,7 +5,8 @@ anything runs.
 Schema (every key is checked; an unknown key is an error)::
 
     [sweep]         name (default: the file's stem), description, scenario (a scenario
-                    file or name, or a list of them: then "scenario" is the first axis),
+                    file, TOML or an SSP archive, or a name, or a list of them: then
+                    "scenario" is the first axis),
                     regime (the runs' context, ``plan.run_context``: one of the values
                     the registered extensions read, ``Extension.context_values``, the
                     first by default), design_gains (true: the parameters an extension
