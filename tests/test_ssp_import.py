@@ -97,12 +97,29 @@ def test_the_export_imported_runs_to_the_bit_like_the_toml(tmp_path, capsys, nam
     assert_same_trace(toml, imported, input_sources(ssp))
 
 
+def test_a_jacobi_scenario_comes_back_jacobi(tmp_path, capsys):
+    """The SSD had no place for the master's algorithm: a Jacobi scenario, exported and
+    imported, ran Gauss-Seidel."""
+    stop = ["--set", f"scenario.stop_time={SECONDS}"]
+    jacobi = ["--set", 'scenario.algorithm="jacobi"']
+    ssp = tmp_path / "system.ssp"
+    assert cli(capsys, "export-ssp", "EX1", ssp, *stop, *jacobi) == (0, "")
+    assert load(ssp).algorithm == "jacobi"
+    for out, args in (("ssp", [ssp]), ("jacobi", ["EX1", *stop, *jacobi]), ("gauss-seidel", ["EX1", *stop])):
+        code, err = cli(capsys, "run", *args, "--out", tmp_path / out, "--no-progress")
+        assert code == 0, err
+    imported, toml, other = (read_csv(tmp_path / out / "results.csv") for out in ("ssp", "jacobi", "gauss-seidel"))
+    assert_same_trace(toml, imported, input_sources(ssp))
+    assert not np.array_equal(other["arm_a.x[1]"], imported["arm_a.x[1]"])  # the algorithm matters
+
+
 def test_the_imported_scenario_is_the_ssds_system(tmp_path, capsys):
     ssp = tmp_path / "EX4.ssp"
     assert cli(capsys, "export-ssp", "EX4", ssp) == (0, "")
     scenario, original = load(ssp), load("EX4")
     assert list(scenario.instances) == list(original.instances)
-    assert (scenario.name, scenario.stop_time, scenario.step_size) == ("EX4", 20.0, 0.001)
+    assert (scenario.name, scenario.stop_time, scenario.step_size, scenario.algorithm) == \
+        ("EX4", 20.0, 0.001, "gauss-seidel")
     assert scenario.instances["ctrl_m"].parameters["r"] == 0.04
     assert {i.fmu.name for i in scenario.instances.values()} == {i.fmu.name for i in original.instances.values()}
     assert {(str(a), str(b)) for a, b in scenario.connections} >= {("arm_m.x[1]", "estimator.x[1]")}

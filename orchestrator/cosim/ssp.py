@@ -8,7 +8,9 @@ experiment and the fixed step, each annotation where its tool reads it: OMSimula
 reads the system's type and step from ``ssd:System/ssd:Annotations``
 (``oms:SimulationInformation/oms:FixedStepMaster``), libcosim its algorithm from the
 ``com.opensimulationplatform`` annotation of ``ssd:DefaultExperiment``
-(``osp:Algorithm/osp:FixedStepAlgorithm``). The root system is named apart from the
+(``osp:Algorithm/osp:FixedStepAlgorithm``), and our import the master's algorithm
+from an annotation of its own there (``exo:Master``: without it a Jacobi scenario
+came back Gauss-Seidel). The root system is named apart from the
 model (``ROOT_SYSTEM``), so that tools that prefix signals with both read
 ``EX4.root.arm_m.x[1]``. The SSD is built with lxml, the library ``ssp_import`` reads
 it with, and checked against fmpy's SSP 1.0 schema before anything is written, by the
@@ -30,7 +32,7 @@ from .errors import ScenarioError
 from .execution import prepare, require_simulation
 from .recorder import atomic_path
 from .scenario import Scenario
-from .ssp_import import FMU_TYPE, NS, SSD_MEMBER, schema_problem
+from .ssp_import import ANNOTATION, FMU_TYPE, NS, SSD_MEMBER, schema_problem
 
 ROOT_SYSTEM = "root"
 # every component's values are one parameter set of this name: libcosim applies a
@@ -78,7 +80,7 @@ def system_structure(scenario: Scenario) -> tuple[bytes, dict[str, Path]]:
     h = repr(scenario.step_size)
     root = etree.Element(f"{{{NS['ssd']}}}SystemStructureDescription",
                          {"version": "1.0", "name": _text(scenario, "scenario.name", scenario.name)},
-                         nsmap={p: NS[p] for p in ("ssd", "ssc", "ssv", "osp", "oms")})
+                         nsmap=NS)
     ssd_system = _element(root, "ssd:System", name=ROOT_SYSTEM,
                           description=_text(scenario, "scenario.description", scenario.description))
     elements = _element(ssd_system, "ssd:Elements")
@@ -108,8 +110,10 @@ def system_structure(scenario: Scenario) -> tuple[bytes, dict[str, Path]]:
     _element(_element(_element(annotation, "oms:Annotations"), "oms:SimulationInformation"), "oms:FixedStepMaster",
              description="oms-ma", stepSize=h)
     experiment = _element(root, "ssd:DefaultExperiment", startTime="0", stopTime=repr(scenario.stop_time))
-    annotation = _element(_element(experiment, "ssd:Annotations"), "ssc:Annotation", type="com.opensimulationplatform")
+    annotations = _element(experiment, "ssd:Annotations")
+    annotation = _element(annotations, "ssc:Annotation", type="com.opensimulationplatform")
     _element(_element(annotation, "osp:Algorithm"), "osp:FixedStepAlgorithm", baseStepSize=h)
+    _element(_element(annotations, "ssc:Annotation", type=ANNOTATION), "exo:Master", algorithm=scenario.algorithm)
     problem = schema_problem(root)
     if problem is not None:  # a defect of this export, not of the scenario: nothing is written
         raise ScenarioError(scenario.source, "export-ssp", f"the {SSD_MEMBER} written would be {problem}")

@@ -17,7 +17,10 @@ the step, which that reader leaves out, are read from the same XML. What becomes
 - every output connector is recorded;
 - ``ssd:DefaultExperiment`` ``stopTime`` the stop time; the step from libcosim's
   ``osp:FixedStepAlgorithm baseStepSize`` or OMSimulator's ``oms:FixedStepMaster
-  stepSize`` (the annotations our export writes), else the engine's default.
+  stepSize`` (the annotations our export writes), else the engine's default; our
+  master's algorithm from the ``exo:Master algorithm`` annotation of the default
+  experiment (``ANNOTATION``, which our export writes; no other tool names ours), else
+  the engine's default.
 
 What the engine cannot run (nested systems, system connectors, parameter mappings,
 linear transformations on connections, a component that is no FMU) is refused. Every
@@ -45,7 +48,9 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
+      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
+      "exo": "urn:exo-cosim:ssp"}
+ANNOTATION = "exo-cosim"  # the ssc:Annotation type of what only this engine reads (the master's algorithm)
 FMU_TYPE = "application/x-fmu-sharedlibrary"  # SSP 1.0's default component type
 _VALUE = {"Real": float, "Integer": int, "String": str,
           "Boolean": lambda text: {"true": True, "false": False, "1": True, "0": False}[text]}
@@ -140,11 +145,8 @@ def read(path: Path) -> dict:
         ports = declared_ports(spec["fmu"])
         spec["open_inputs"] = [p for p, info in ports.items() if info.causality == "input" and (name, p) not in driven]
 
-    stop_time, step_size = _experiment(root, fail)
     head = {"name": description.name or path.stem, "description": system.description or "",
-            "stop_time": stop_time}
-    if step_size is not None:
-        head["step_size"] = step_size
+            **_experiment(root, fail)}
     return {"scenario": head, "instances": instances, "wiring": {"connections": wiring},
             "record": {"signals": list(dict.fromkeys(record))}}
 
@@ -192,7 +194,8 @@ def _root(path: Path, fail):
         raise fail("", f"malformed XML: {e}") from None
 
 
-def _experiment(root, fail) -> tuple[float, float | None]:
+def _experiment(root, fail) -> dict:
+    """The scenario table's stop time, and its step and algorithm where the SSD names them."""
     experiment = root.find("ssd:DefaultExperiment", NS)
     if experiment is None or experiment.get("stopTime") is None:
         raise fail("DefaultExperiment", "no stopTime: the scenario's stop time comes from it")
@@ -202,7 +205,14 @@ def _experiment(root, fail) -> tuple[float, float | None]:
     steps = [e.get("baseStepSize") for e in experiment.iterfind(".//osp:FixedStepAlgorithm", NS)]
     steps += [e.get("stepSize") for e in root.iterfind("ssd:System/ssd:Annotations//oms:FixedStepMaster", NS)]
     steps = [s for s in steps if s is not None]
-    return float(experiment.get("stopTime")), float(steps[0]) if steps else None
+    head = {"stop_time": float(experiment.get("stopTime"))}
+    if steps:
+        head["step_size"] = float(steps[0])
+    masters = [e.get("algorithm") for e in experiment.iterfind(
+        f"ssd:Annotations/ssc:Annotation[@type='{ANNOTATION}']/exo:Master", NS)]
+    if masters:
+        head["algorithm"] = masters[0]  # scenario.parse checks it as a TOML file's
+    return head
 
 
 def _fmu(ssp: Path, sha: str, source: str | None, fail) -> Path:
