@@ -42,11 +42,12 @@ class Cluster:
         its workers get the FMUs, scenario files and native library shipped
     ship : ship the files to a local cluster too (a test of the remote path)
     folders : scenario folders to ship besides the scenario folder
+    fmus : FMU files to ship besides the FMU folder's (those a sweep's scenarios name by path)
     quiet : keep Dask's log below errors
     """
 
     def __init__(self, *, workers: int | None = None, scheduler: str | None = None, ship: bool | None = None,
-                 folders=(), quiet: bool = True):
+                 folders=(), fmus=(), quiet: bool = True):
         if workers is not None and scheduler is not None:
             raise CosimError("--workers starts a local cluster; an existing cluster (--scheduler) has its own workers")
         if workers is not None and workers < 1:
@@ -55,6 +56,7 @@ class Cluster:
         self.scheduler = scheduler
         self.ship = scheduler is not None if ship is None else ship
         self.folders = [Path(f) for f in folders]
+        self.fmus = [Path(f) for f in fmus]
         self.quiet = quiet
         self.client = self.cluster = None
         self.bundle_bytes = 0
@@ -106,9 +108,23 @@ class Cluster:
             self.cluster = None
 
     def _bundle(self) -> Bundle:
-        bundle = Bundle.collect(fmu_dir(), self.folders, scenario_dir(), native_library(), native_source())
+        try:
+            folder = fmu_dir()
+        except CosimError:  # no FMU folder: the scenarios name their FMUs by path, and those are shipped
+            folder = None
+        bundle = Bundle.collect(folder, self.folders, scenario_dir(), native_library(), native_source(), self.fmus)
         self.bundle_bytes = bundle.size()
         return bundle
+
+    def ship_fmus(self, paths) -> None:
+        """Ship these FMU files too, to a cluster entered before they were known (a
+        sweep on a caller's cluster): the workers' setup runs again with them."""
+        new = [Path(p) for p in paths if Path(p) not in self.fmus]
+        if not new:
+            return
+        self.fmus += new
+        if self.ship and self.client is not None:
+            self.client.register_plugin(WorkerSetup(self._bundle()), name=PLUGIN_NAME)
 
     # ------------------------------------------------------------------ what it is
     @property

@@ -38,6 +38,7 @@ class RunSpec:
     regime: str                         # the sweep's (spec.Spec.regime), for the run's context
     record: bool
     guids: dict = field(repr=False)
+    fmus: dict = field(repr=False)      # instance -> (its FMU file on the client, the file's SHA-256)
 
 
 @dataclass
@@ -55,11 +56,19 @@ class _Fmus:
 
     def __init__(self):
         self._info: dict[Path, tuple[dict, str, str]] = {}
+        self._sha256: dict[Path, str] = {}
 
     def info(self, path: Path) -> tuple[dict, str, str]:
         if path not in self._info:
-            self._info[path] = (declared_ports(path), fmu_guid(path), hashlib.sha256(path.read_bytes()).hexdigest())
+            self._info[path] = (declared_ports(path), fmu_guid(path), self.sha256(path))
         return self._info[path]
+
+    def sha256(self, path: Path) -> str:
+        """The file's hash, for any instance's FMU (a non-FMU backend's too: the worker
+        needs the file to parse the scenario)."""
+        if path not in self._sha256:
+            self._sha256[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return self._sha256[path]
 
     def catalogue(self) -> dict:
         return {p.stem: {"path": str(p), "guid": g, "sha256": h} for p, (_, g, h) in sorted(self._info.items())}
@@ -115,8 +124,9 @@ def expand(spec: Spec, *, revision: str | None = None) -> Plan:
                                             f"({describe(labels)}): the axes do not change it")
                     seen[key] = index
                     wanted = record is True or (isinstance(record, tuple) and index in record)
+                    files = {n: (i.fmu, fmus.sha256(i.fmu)) for n, i in scenario.instances.items()}
                     runs.append(RunSpec(index, key, scenario.name, labels, scenario.raw, scenario.source, spec.regime,
-                                        wanted, guids))
+                                        wanted, guids, files))
                     index += 1
     if isinstance(record, tuple) and record and max(record) >= len(runs):
         raise ScenarioError(spec.source, "sweep.record", f"run {max(record)} does not exist (runs 0-{len(runs) - 1})")

@@ -25,7 +25,7 @@ from . import figures, table
 from .engine import Cluster, batch_size
 from .plan import Plan, RunSpec, canonical, expand, run_context
 from .spec import MAX_RUNS, Spec, load_spec
-from .worker import POOL, check_setup, local_folder, worker_name
+from .worker import POOL, check_setup, local_folder, shipped_fmus, worker_name
 
 RESULTS = Path("results") / "sweeps"
 
@@ -40,10 +40,12 @@ class Task:
     filename: str
     regime: str
     record: bool
+    fmus: dict      # instance -> (its FMU's SHA-256, file name): the worker's cached copy (worker.shipped_fmus)
 
 
 def task_of(run: RunSpec) -> Task:
-    return Task(run.index, run.key, run.raw, str(run.source.parent), run.source.name, run.regime, run.record)
+    return Task(run.index, run.key, run.raw, str(run.source.parent), run.source.name, run.regime, run.record,
+                {name: (digest, path.name) for name, (path, digest) in run.fmus.items()})
 
 
 def one_line(e: BaseException) -> str:
@@ -57,7 +59,7 @@ def run_task(task: Task):
     out = {"status": "ok", "error": None, "metrics": {}, "seed": None}
     try:
         check_setup()
-        scenario = parse(task.raw, local_folder(task.folder) / task.filename)
+        scenario = parse(shipped_fmus(task.raw, task.fmus), local_folder(task.folder) / task.filename)
         require_simulation(scenario)
         # the raw table is the scenario configured in the sweep's context (plan.expand); every
         # extension prepares the run in that context
@@ -169,9 +171,12 @@ def run_sweep(spec: Spec | str | Path, *, out: Path | None = None, workers: int 
             "git_revision": plan.revision, "fmus": plan.fmus, "runs": len(plan.runs), "regime": spec.regime,
             "scenarios": [str(p) for p in spec.scenarios], "labels": spec.label_names, "started": started}
     folders = sorted({str(r.source.parent) for r in plan.runs})
+    fmu_files = sorted({path for r in todo for path, _ in r.fmus.values()})
     failed = sum(1 for r in results.rows.values() if r.get("status") != "ok")
     if todo:
-        with cluster or Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders) as cluster:
+        with cluster or Cluster(workers=workers, scheduler=scheduler, ship=ship, folders=folders,
+                                fmus=fmu_files) as cluster:
+            cluster.ship_fmus(fmu_files)  # a caller's cluster, entered before this sweep's FMUs were known
             cluster.wait_for_workers(1)  # the runs per task count the workers there are
             info = cluster.describe()
             batch = runs_per_task or batch_size(len(todo), info["workers"])

@@ -1,13 +1,16 @@
 """What a Dask worker holds between runs: the files it needs, and FMU instances.
 
 **Files.** Workers may not share the client's filesystem. ``Bundle`` carries the bytes
-of every FMU, of the scenario folders (scenario files, subject profiles, regimes) and of
-the native stepper (the built library and its C source). ``WorkerSetup``, a Dask worker
-plugin, arrives once on every worker (and on every worker that joins later), writes the
-bytes into the worker's cache, by GUID and hash (``EXO_COSIM_WORKER_CACHE``, default
-``~/.cache/exo-cosim/worker``), and points the engine's search paths there
-(``EXO_COSIM_FMU_DIR``, ``EXO_COSIM_SCENARIO_DIR``, ``EXO_COSIM_LIB_DIR``). A cached file
-is not written again. A library that does not load on the worker (another platform) is
+of every FMU (those of the client's FMU folder, found by name, and those a sweep's
+scenarios name by path, anywhere on the client), of the scenario folders (scenario
+files, subject profiles, regimes) and of the native stepper (the built library and its
+C source). ``WorkerSetup``, a Dask worker plugin, arrives once on every worker (and on
+every worker that joins later), writes the bytes into the worker's cache, by GUID and
+hash (``EXO_COSIM_WORKER_CACHE``, default ``~/.cache/exo-cosim/worker``), and points the
+engine's search paths there (``EXO_COSIM_FMU_DIR``, ``EXO_COSIM_SCENARIO_DIR``,
+``EXO_COSIM_LIB_DIR``). A run names each instance's FMU by its hash and file name
+(``shipped_fmus``), so a path of the client's is never looked up on the worker. A cached
+file is not written again. A library that does not load on the worker (another platform) is
 built there from its source with the C compiler, or the worker's runs fail with an error
 that says why. On a ``LocalCluster`` the workers share the client's files and nothing
 is shipped.
@@ -132,7 +135,8 @@ def sha256(data: bytes) -> str:
 @dataclass
 class Bundle:
     """What a worker without the client's filesystem needs."""
-    fmus: dict = field(default_factory=dict)      # name -> (guid, bytes)
+    fmus: dict = field(default_factory=dict)      # name -> (guid, bytes): the client's FMU folder
+    fmu_files: dict = field(default_factory=dict)  # (sha256, file name) -> (guid, bytes): FMUs named by path
     folders: dict = field(default_factory=dict)   # client folder -> {file name: bytes}
     scenario_folder: str | None = None            # the client's scenario folder (a key of folders)
     library: bytes | None = None                  # the client's libstepper.so
@@ -140,19 +144,29 @@ class Bundle:
     client_platform: str = ""
 
     @classmethod
-    def collect(cls, fmu_dir: Path, folders: list[Path], scenario_folder: Path, library: Path | None,
-                library_source: Path | None) -> "Bundle":
-        fmus = {p.stem: (fmu_guid(p), p.read_bytes()) for p in sorted(fmu_dir.glob("*.fmu"))}
+    def collect(cls, fmu_dir: Path | None, folders: list[Path], scenario_folder: Path, library: Path | None,
+                library_source: Path | None, fmu_files=()) -> "Bundle":
+        """The files to ship; `fmu_dir` is None when the client has no FMU folder (its
+        scenarios name every FMU by path), `fmu_files` are FMUs named by path."""
+        fmus = {p.stem: (fmu_guid(p), p.read_bytes()) for p in sorted(fmu_dir.glob("*.fmu"))} if fmu_dir else {}
+        shipped = {(sha256(data), f"{name}.fmu") for name, (_, data) in fmus.items()}
+        by_path = {}
+        for path in map(Path, fmu_files):
+            data = path.read_bytes()
+            key = (sha256(data), path.name)
+            if key not in shipped:  # not a path into the FMU folder
+                by_path[key] = (fmu_guid(path), data)
         files = {}
         for folder in dict.fromkeys([scenario_folder, *folders]):
             files[str(folder)] = {p.name: p.read_bytes() for p in sorted(folder.glob("*.toml"))}
-        return cls(fmus, files, str(scenario_folder), library.read_bytes() if library else None,
+        return cls(fmus, by_path, files, str(scenario_folder), library.read_bytes() if library else None,
                    library_source.read_bytes() if library_source and library_source.is_file() else None,
                    _platform())
 
     def size(self) -> int:
-        return sum(len(b) for _, b in self.fmus.values()) + sum(len(b) for f in self.folders.values()
-                                                               for b in f.values()) + len(self.library or b"")
+        fmus = [*self.fmus.values(), *self.fmu_files.values()]
+        return sum(len(b) for _, b in fmus) + sum(len(b) for f in self.folders.values()
+                                                  for b in f.values()) + len(self.library or b"")
 
 
 def _platform() -> str:
@@ -185,14 +199,20 @@ def _link(target: Path, link: Path) -> None:
             shutil.copyfile(target, tmp)
 
 
-def install(bundle: Bundle, root: Path) -> dict[str, str]:
-    """Write the bundle into the cache at `root`; the engine's search paths for it, and
-    the map from the client's folders to the cached ones."""
+def install(bundle: Bundle, root: Path) -> dict:
+    """Write the bundle into the cache at `root`; the engine's search paths for it, the
+    map from the client's folders to the cached ones, and the cached FMUs by (hash, file
+    name)."""
     fmu_set = sha256("".join(f"{n}:{g}:{sha256(b)};" for n, (g, b) in sorted(bundle.fmus.items())).encode())[:16]
     fmu_dir = root / "fmu-sets" / fmu_set
+    fmu_dir.mkdir(parents=True, exist_ok=True)  # the engine's FMU folder, even with no FMU in it
+    fmus = {}
     for name, (guid, data) in bundle.fmus.items():
-        blob = _store(root / "fmus" / _safe(guid) / sha256(data)[:16] / f"{name}.fmu", data)
+        digest = sha256(data)
+        fmus[(digest, f"{name}.fmu")] = blob = _store_fmu(root, guid, digest, f"{name}.fmu", data)
         _link(blob, fmu_dir / f"{name}.fmu")
+    for (digest, file_name), (guid, data) in bundle.fmu_files.items():
+        fmus[(digest, file_name)] = _store_fmu(root, guid, digest, file_name, data)
     folders = {}
     for client_folder, files in bundle.folders.items():
         digest = sha256("".join(f"{n}:{sha256(b)};" for n, b in sorted(files.items())).encode())[:16]
@@ -201,7 +221,13 @@ def install(bundle: Bundle, root: Path) -> dict[str, str]:
             _store(local / name, data)
         folders[client_folder] = str(local)
     env = search_environment(fmus=fmu_dir, scenarios=folders[bundle.scenario_folder], library=_library(bundle, root))
-    return {"env": env, "folders": folders}
+    return {"env": env, "folders": folders, "fmus": {key: str(path) for key, path in fmus.items()}}
+
+
+def _store_fmu(root: Path, guid: str, digest: str, file_name: str, data: bytes) -> Path:
+    """An FMU's place in the cache: by GUID and hash, under the client's file name (the
+    extensions know an FMU by its file's stem)."""
+    return _store(root / "fmus" / _safe(guid) / digest[:16] / file_name, data)
 
 
 def _safe(text: str) -> str:
@@ -243,7 +269,7 @@ def _library(bundle: Bundle, root: Path) -> Path | None:
 
 
 # ---------------------------------------------------------------------- the plugin
-STATE = {"folders": {}, "error": None, "installed": None}
+STATE = {"folders": {}, "fmus": None, "error": None, "installed": None}   # "fmus": None when nothing was shipped
 
 
 class WorkerSetup(WorkerPlugin):
@@ -256,14 +282,14 @@ class WorkerSetup(WorkerPlugin):
         self.env = dict(env or {})   # without a bundle: the client's own folders, as it resolved them
 
     def setup(self, worker=None):
-        STATE["error"] = None
+        STATE.update(error=None, folders={}, fmus=None)
         os.environ.update(self.env)
         if self.bundle is not None:
             try:
                 started = time.perf_counter()
                 found = install(self.bundle, cache_root())
                 os.environ.update(found["env"])
-                STATE["folders"] = found["folders"]
+                STATE.update(folders=found["folders"], fmus=found["fmus"])
                 STATE["installed"] = {"seconds": time.perf_counter() - started, **found["env"]}
             except Exception as e:  # reported with every run of this worker
                 STATE["error"] = f"worker setup: {e}"
@@ -276,6 +302,22 @@ class WorkerSetup(WorkerPlugin):
 def local_folder(client_folder: str) -> Path:
     """Where a client folder is on this worker: its cached copy, or itself."""
     return Path(STATE["folders"].get(client_folder, client_folder))
+
+
+def shipped_fmus(raw: dict, fmus: dict) -> dict:
+    """A scenario table with each instance in `fmus` (instance -> (the SHA-256 of its FMU,
+    the FMU's file name), from the client) at its FMU's copy in this worker's cache; the
+    table itself on a worker that shares the client's files (nothing was shipped)."""
+    if STATE["fmus"] is None:
+        return raw
+    instances = {name: dict(spec) for name, spec in raw["instances"].items()}
+    for name, (digest, file_name) in fmus.items():
+        local = STATE["fmus"].get((digest, file_name))
+        if local is None:
+            raise RuntimeError(f"instance {name}: its FMU {file_name} (sha256 {digest[:16]}) was not shipped to "
+                               "this worker (was the file changed after the sweep was planned?)")
+        instances[name]["fmu"] = local
+    return {**raw, "instances": instances}
 
 
 def check_setup() -> None:
