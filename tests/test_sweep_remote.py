@@ -8,7 +8,6 @@ table without redoing what was finished."""
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import signal
 import subprocess
@@ -21,6 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import BUILD, ROOT
+from dask_support import Processes
 from orchestrator import experiments
 from orchestrator.cosim import parse
 from orchestrator.cosim.paths import FMU_DIR_ENV, LIB_DIR_ENV, SCENARIO_DIR_ENV
@@ -28,62 +28,7 @@ from orchestrator.sweep import table
 from orchestrator.sweep.plan import expand
 from orchestrator.sweep.spec import load_spec
 
-DASK = Path(sys.executable).with_name("dask")
 TIMEOUT = 120
-
-
-class Processes:
-    """The scheduler and workers this module starts; each ended by its own PID."""
-
-    def __init__(self, root: Path):
-        self.root = root
-        self.scheduler_file = root / "scheduler.json"
-        self.env = {**os.environ, FMU_DIR_ENV: str(root / "no-fmus"), SCENARIO_DIR_ENV: str(root / "no-scenarios"),
-                    LIB_DIR_ENV: str(root / "no-lib"), "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
-        self.procs: list[subprocess.Popen] = []
-        self.workers: dict[str, subprocess.Popen] = {}
-
-    def start(self, *args, log: str) -> subprocess.Popen:
-        out = open(self.root / f"{log}.log", "w")
-        proc = subprocess.Popen([str(DASK), *args], cwd=self.root, env=self.env, stdout=out, stderr=subprocess.STDOUT)
-        self.procs.append(proc)
-        return proc
-
-    def scheduler(self) -> str:
-        self.start("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
-                   str(self.scheduler_file), log="scheduler")
-        deadline = time.monotonic() + 60
-        while not self.scheduler_file.is_file():
-            assert time.monotonic() < deadline, (self.root / "scheduler.log").read_text()
-            time.sleep(0.1)
-        time.sleep(0.2)
-        return json.loads(self.scheduler_file.read_text())["address"]
-
-    def worker(self, name: str) -> subprocess.Popen:
-        env_cache = self.root / f"cache-{name}"
-        self.env["EXO_COSIM_WORKER_CACHE"] = str(env_cache)
-        proc = self.start("worker", "--scheduler-file", str(self.scheduler_file), "--nthreads", "1", "--no-nanny",
-                          "--no-dashboard", "--host", "127.0.0.1", "--name", name, "--local-directory",
-                          str(self.root / f"scratch-{name}"), log=f"worker-{name}")
-        self.workers[name] = proc
-        return proc
-
-    def wait_for_workers(self, n: int) -> dict:
-        from distributed import Client
-        with Client(scheduler_file=str(self.scheduler_file), timeout=30) as client:
-            client.wait_for_workers(n, timeout=60)
-            return {w["name"]: address for address, w in client.scheduler_info(n_workers=-1)["workers"].items()}
-
-    def end(self) -> None:
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                os.kill(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
 
 
 @pytest.fixture(scope="module")
