@@ -18,7 +18,7 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.cosim import Observer, graph, load, master, record_list, run_scenario, write_csv
-from orchestrator.cosim.execution import prepare
+from orchestrator.cosim.execution import FIGURE_STEPS, figures_for, prepare
 
 
 def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
@@ -42,6 +42,22 @@ def test_an_output_interval_keeps_every_nth_row_to_the_bit(tmp_path, capsys):
     np.testing.assert_array_equal(thin, full[::10])
     meta = json.loads((tmp_path / "thin" / "metadata.json").read_text())
     assert meta["steps"] == 1500 and meta["record_interval"] == 0.01 and meta["step_size"] == 0.001
+
+
+def test_a_run_of_more_than_figure_steps_draws_its_figure_only_when_asked(tmp_path, capsys):
+    ex1 = load("EX1")
+    assert figures_for(ex1.with_overrides({"scenario.stop_time": FIGURE_STEPS * ex1.step_size}))
+    assert not figures_for(ex1.with_overrides({"scenario.stop_time": (FIGURE_STEPS + 1) * ex1.step_size}))
+    steps = FIGURE_STEPS + 100
+    long = ("run", "EX1", "--no-progress", "--set", f"scenario.stop_time={steps * ex1.step_size}",
+            "--output-interval", "0.1")
+    assert main([*long, "--out", str(tmp_path / "default")]) == 0
+    assert f"no figures: {steps} steps is more than {FIGURE_STEPS}; `--figures` draws them" in capsys.readouterr().out
+    assert main([*long, "--out", str(tmp_path / "asked"), "--figures"]) == 0
+    assert "no figures" not in capsys.readouterr().out
+    default, asked = ({p.name: p.read_bytes() for p in (tmp_path / run).iterdir()} for run in ("default", "asked"))
+    assert set(asked) - set(default) == {"figure.png"} and asked["figure.png"].startswith(b"\x89PNG")
+    assert all(default[name] == asked[name] for name in ("results.csv", "metrics.json"))
 
 
 @pytest.mark.parametrize("stride", [3, 7, 500, 501])

@@ -130,15 +130,22 @@ class Run(Command):
         parser.add_argument("--output-interval", type=_positive, metavar="DT",
                             help="s between recorded rows, a whole number of steps ([record] interval; default "
                             "every step)")
+        parser.add_argument("--figures", action="store_true",
+                            help=f"draw the extensions' figures also for a run of more than "
+                            f"{execution.FIGURE_STEPS} steps (they cost seconds at any length)")
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
         scenario = load_scenario(args)
         execution.require_simulation(scenario)
         out = results_folder(args.out, scenario)
-        result = execution.run_scenario(scenario, out_dir=out, progress=not args.no_progress)
+        result = execution.run_scenario(scenario, out_dir=out, progress=not args.no_progress,
+                                        figures=True if args.figures else None)
         for line in execution.summary(result):
             print(line)
+        if not result.figures and extensions.active_extensions(scenario):
+            print(f"no figures: {scenario.steps} steps is more than {execution.FIGURE_STEPS}; "
+                  "`--figures` draws them")
         print(f"results written to {escape(out)}/ (results.csv, metadata.json, metrics.json and the extensions' "
               "files)")
         return 0

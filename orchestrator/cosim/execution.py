@@ -32,6 +32,7 @@ class RunResult:
     metrics: dict                       # what the extensions evaluated (metrics.json)
     metadata: dict = field(repr=False, default_factory=dict)
     files: dict = field(repr=False, default_factory=dict)  # observers' extra JSON files
+    figures: bool = True                # whether saving it draws the extensions' figures (``figures_for``)
 
 
 def configure(scenario: Scenario, context: RunContext = NO_CONTEXT) -> Scenario:
@@ -85,9 +86,24 @@ def require_simulation(scenario: Scenario) -> None:
                                 f"run this scenario with `exo-cosim {backend.command}`")
 
 
+# A run of more steps draws its figures only when asked (``figures=True``, `run --figures`).
+# The figure costs the same at any length (every line through at most 5000 rows), ~2-3 s
+# of CPU for matplotlib's import and drawing: a third of the stepping of 600 s of EX4, the
+# case issue 26 asks to stay within twice its stepping, and it draws under one step in
+# 100 of such a run. The shipped scenarios run at most 40 000 steps (paper B, 40 s at 1 ms).
+FIGURE_STEPS = 100_000
+
+
+def figures_for(scenario: Scenario, figures: bool | None = None) -> bool:
+    """Whether a run of `scenario` draws the extensions' figures: as `figures` says, or
+    (None) if it has at most FIGURE_STEPS steps."""
+    return scenario.steps <= FIGURE_STEPS if figures is None else figures
+
+
 def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
                  prepared: Preparation | None = None, components: dict | None = None, observers=(),
-                 engine: str = "auto", label: str | None = None, context: RunContext = NO_CONTEXT) -> RunResult:
+                 engine: str = "auto", label: str | None = None, context: RunContext = NO_CONTEXT,
+                 figures: bool | None = None) -> RunResult:
     """Run one scenario and, with `out_dir`, write its results there.
 
     Parameters
@@ -103,11 +119,13 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     label : the progress bar's label (default: the scenario's name)
     context : what the caller says about the run (``RunContext``), for the extensions'
         ``prepare``; `scenario` is as ``configure`` gave it in that context
+    figures : draw the extensions' figures (True), not (False), or only for a run of at
+        most FIGURE_STEPS steps (None); ``RunResult.figures`` says which
     """
     prepared = prepare(scenario, progress=progress, context=context) if prepared is None else prepared
     system = graph.build(scenario, prepared.parameters, components)
     if out_dir is None:
-        return _run(scenario, system, prepared, observers, progress, label, engine, None)
+        return _run(scenario, system, prepared, observers, progress, label, engine, None, figures)
     try:
         _check_disk(system, record_list(scenario), Path(out_dir))
     except BaseException:
@@ -115,13 +133,13 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
         raise
     with fresh_folder(Path(out_dir)) as folder:  # filled during the run: results.csv streams into it
         stream = CsvStream(folder / "results.csv", scenario.step_size)
-        result = _run(scenario, system, prepared, observers, progress, label, engine, stream)
+        result = _run(scenario, system, prepared, observers, progress, label, engine, stream, figures)
         _write(result, folder, csv_written=True)
     return result
 
 
 def _run(scenario: Scenario, system: graph.System, prepared: Preparation, observers, progress: bool,
-         label: str | None, engine: str, stream: CsvStream | None) -> RunResult:
+         label: str | None, engine: str, stream: CsvStream | None, figures: bool | None) -> RunResult:
     """Run a built system (terminated at the end) and evaluate it; with `stream`, its
     results.csv is written as it runs, and complete when this returns."""
     try:
@@ -138,7 +156,7 @@ def _run(scenario: Scenario, system: graph.System, prepared: Preparation, observ
     for ext in extensions.active_extensions(scenario):
         metrics.update(ext.evaluate(scenario, trace))
     files = {name: payload for o in observers for name, payload in o.files().items()}
-    return RunResult(scenario, trace, metrics, metadata, files)
+    return RunResult(scenario, trace, metrics, metadata, files, figures_for(scenario, figures))
 
 
 CSV_BYTES_PER_VALUE = 24  # "%.17g" and a comma: at most 24 characters per value

@@ -156,7 +156,8 @@ class Extension:
         return {}
 
     def save(self, result: "RunResult", out_dir: Path) -> None:
-        """Extra files of one run (e.g. a figure), written atomically."""
+        """Extra files of one run (e.g. a figure, only if ``result.figures``), written
+        atomically."""
 
     def summary(self, result: "RunResult") -> list[str]:
         """Lines the ``run`` command prints."""

@@ -68,7 +68,8 @@ class PaperExperiments(Extension):
         return experiment.compute_metrics(scenario, trace)
 
     def save(self, result: RunResult, out_dir: Path) -> None:
-        run_figure(out_dir / "figure.png", experiment.tables_of(result.scenario), result)
+        if result.figures:
+            run_figure(out_dir / "figure.png", experiment.tables_of(result.scenario), result)
 
     def summary(self, result: RunResult) -> list[str]:
         return [f"{role:10s} L2[e] {m['L2_e'] * 1e3:8.3f} mm (vs own reference {m['L2_e_ref'] * 1e3:.3f} mm)  "
