@@ -509,3 +509,15 @@ def test_a_trace_finds_a_record_arrays_columns_by_their_base_name():
     np.testing.assert_array_equal(trace["ctrl.P"], data[:, 4])
     with pytest.raises(KeyError, match="arm.joint.q0"):
         trace["arm.joint"]
+
+
+def test_a_traces_vector_is_a_view_of_its_rows_and_columns_apart_still_come_in_order():
+    """Adjacent columns (as recorded) come back without a copy: a 600 s run at 1 ms copied
+    10 MB per two-element signal for its metrics; columns that are not adjacent still work."""
+    from orchestrator.cosim import Trace
+    data = np.arange(12.0).reshape(3, 4)
+    adjacent = Trace(["arm.x[1]", "arm.x[2]", "ctrl.P", "ctrl.Q"], data, 1e-3, [], "")
+    assert np.shares_memory(adjacent["arm.x"], data)
+    np.testing.assert_array_equal(adjacent["arm.x"], data[:, :2])
+    apart = Trace(["arm.x[1]", "ctrl.P", "arm.x[2]", "ctrl.Q"], data, 1e-3, [], "")
+    np.testing.assert_array_equal(apart["arm.x"], data[:, [0, 2]])

@@ -59,12 +59,15 @@ class Trace:
         return np.arange(self.data.shape[0]) * self.stride * self.step_size
 
     def __getitem__(self, ref: str) -> np.ndarray:
-        """``trace["arm.x"]`` -> (rows, 2); ``trace["ctrl.P"]`` or ``trace["arm.x[1]"]`` -> (rows,)."""
+        """``trace["arm.x"]`` -> (rows, 2); ``trace["ctrl.P"]`` or ``trace["arm.x[1]"]`` -> (rows,).
+        A view of the trace's data where the columns are adjacent (they are, as recorded)."""
         if ref in self._index:
             return self.data[:, self._index[ref]]
         cols = [i for c, i in self._index.items() if _column_base(c) == ref]
         if not cols:
             raise KeyError(f"{ref!r} was not recorded (recorded: {', '.join(sorted(self._base))})")
+        if cols == list(range(cols[0], cols[-1] + 1)):  # a vector's elements side by side: a view, as
+            return self.data[:, cols[0]:cols[-1] + 1]    # a scalar's is (a copy of 600 001 rows is 10 MB)
         return self.data[:, cols]
 
     def __post_init__(self):
