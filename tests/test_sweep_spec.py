@@ -3,6 +3,7 @@ whole before anything runs, every error names the sweep file and its field, and 
 drawn subject's designed gains put the FMU's closed loop where the LQR design says."""
 from __future__ import annotations
 
+import shutil
 import textwrap
 
 import numpy as np
@@ -12,7 +13,7 @@ from conftest import fmu_path
 from orchestrator.cli import main
 from orchestrator.cosim import FmuComponent, ScenarioError
 from orchestrator.experiments import gains
-from orchestrator.sweep.plan import expand, run_key
+from orchestrator.sweep.plan import _Fmus, expand, run_key
 from orchestrator.sweep.spec import load_spec
 
 STEP = 1e-3
@@ -246,3 +247,19 @@ def test_a_batch_key_names_every_run_of_the_batch():
     one, other = _batch_key(["run-a", "run-b", "run-c"]), _batch_key(["run-a", "run-x", "run-y"])
     assert one != other  # two sweeps on one scheduler may share a first run, never a task
     assert one == _batch_key(["run-a", "run-b", "run-c"]) and one.startswith("run-a+2-")
+
+
+def test_two_fmu_files_of_one_name_both_stay_in_the_sweeps_fmu_list(tmp_path):
+    """sweep.json's FMU list is keyed by FMU name; two files of one name (a build's and a
+    user's copy elsewhere) are keyed by their paths, so neither entry replaces the other."""
+    ours = fmu_path("target")
+    theirs = tmp_path / "elsewhere" / "target.fmu"
+    theirs.parent.mkdir()
+    shutil.copy(ours, theirs)
+    fmus = _Fmus()
+    fmus.info(ours)
+    assert list(fmus.catalogue()) == ["target"]   # one file: its name, as sweep.json always had it
+    fmus.info(theirs)
+    catalogue = fmus.catalogue()
+    assert sorted(catalogue) == sorted([str(ours), str(theirs)])
+    assert {e["path"] for e in catalogue.values()} == {str(ours), str(theirs)}

@@ -11,6 +11,7 @@ import hashlib
 import itertools
 import json
 import warnings
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,7 +72,11 @@ class _Fmus:
         return self._sha256[path]
 
     def catalogue(self) -> dict:
-        return {p.stem: {"path": str(p), "guid": g, "sha256": h} for p, (_, g, h) in sorted(self._info.items())}
+        """FMU name -> its file, GUID and hash; two files of one name are each keyed by
+        their whole path instead, so that neither hides the other."""
+        stems = Counter(p.stem for p in self._info)
+        return {(p.stem if stems[p.stem] == 1 else str(p)): {"path": str(p), "guid": g, "sha256": h}
+                for p, (_, g, h) in sorted(self._info.items())}
 
 
 def canonical(obj) -> str:
