@@ -242,6 +242,37 @@ def test_a_wrong_state_is_refused_before_any_drive_is_enabled(prepare, message):
         device.stop()
 
 
+def test_a_drive_found_enabled_that_falls_silent_is_reported_as_never_monitored():
+    # issue 24: a drive never confirmed watched is reported as such, never as stopped by its
+    # consumer. Drive 1 is found enabled; its SDO server falls silent at the zero target torque
+    # (its check's last request), so the bridge never confirms its consumer and cannot disable it
+    # by SDO: the line must say it may still be enabled, and no event may leave it to a consumer.
+    arm, device, _ = armed_rig(FaultPlan(sdo_timeout=(1, clean_arming()[1].index("download 0x6071:0") + 1)))
+    try:
+        for cw in (0x06, 0x07, 0x0F):
+            device.drives[0].controlword(cw)
+        with pytest.raises(safety.ArmingError) as failure:
+            arm.arm()
+        error = str(failure.value)
+        assert device.injected[0]["sdo"] == "download 0x6071:0"
+        assert arm.drives[0].monitored is None
+        assert "drive 1 NOT confirmed disabled (No SDO response received; disable voltage sent by PDO) and never " \
+               "monitored by a heartbeat consumer: it may still be enabled; drive 2 never enabled" in error, error
+        assert "left to its heartbeat consumer" not in error and "stops it" not in error, error
+        kinds = [e.kind for e in arm.supervisor.events]
+        assert safety.NOT_MONITORED in kinds and safety.LEFT_TO_CONSUMER not in kinds, kinds
+        assert device.drives[1].state == "SWITCH ON DISABLED" and enabling(device.drives[1:])[0] == []
+        # the PDO's disable voltage reaches it on the virtual bus's thread (before the fix it stayed
+        # enabled, the line saying "no drive had been enabled")
+        give_up = time.monotonic() + 1.0
+        while device.drives[0].state == "OPERATION ENABLED" and time.monotonic() < give_up:
+            time.sleep(1e-3)
+        assert device.drives[0].state != "OPERATION ENABLED"
+    finally:
+        arm.terminate()
+        device.stop()
+
+
 def test_an_exception_while_arming_rolls_it_back(monkeypatch):
     enable = Drive.enable
 

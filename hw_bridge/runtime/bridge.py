@@ -283,9 +283,11 @@ class CanArm(Component):
                 for drive in self.drives:
                     step = f"drive {drive.id}: checking it before any drive is enabled"
                     _check(held)
-                    drive.check()
-                    if drive.touched:  # found with torque
-                        self._touched.append(drive)
+                    try:
+                        drive.check()
+                    finally:  # found with torque, even if its check then failed: the roll-back disables it
+                        if drive.touched:
+                            self._touched.append(drive)
                 for drive in self.drives:
                     step = f"drive {drive.id}: walking it to OPERATION ENABLED"
                     _check(held)
