@@ -62,7 +62,7 @@ def test_prediction_extrapolates_over_the_delay():
 
 # The spread of the Riccati solve, measured on this machine kind over four library sets
 # (numpy 1.26-2.4, scipy 1.11-1.17, python-control 0.10.0-0.10.2) and five OpenBLAS kernels
-# (OPENBLAS_CORETYPE; docs/setup.md): at most 4.7e-15 relative from the analytic Butterworth
+# (OPENBLAS_CORETYPE; docs/setup.md): at most 4.8e-15 relative from the analytic Butterworth
 # gains. The bound keeps a factor of 10 on it; the table's 12-digit rounding is exact while
 # the solve is within 5e-13.
 LQR_SPREAD_RTOL = 5e-14
