@@ -371,5 +371,10 @@ def format_report(report: dict) -> str:
                      f"p99 {b['latency_p99_ms']:.3f} ms, max {b['latency_max_ms']:.3f} ms")
         if b["tripped"]:
             tr = b["tripped"]
-            lines.append(f"{name}: SAFE STOP at cycle {tr['cycle']} ({tr['kind']}: {tr['detail']})")
+            line = f"{name}: SAFE STOP at cycle {tr['cycle']} ({tr['kind']}: {tr['detail']})"
+            # a stop that never reached the drives (a dead bus) is said here, not only in events.json
+            unconfirmed = [e["detail"] for e in b["events"] if e["kind"] == "stop_unconfirmed"]
+            if unconfirmed:
+                line += f"; NOT confirmed: {unconfirmed[0]}"
+            lines.append(line)
     return "\n".join(lines)

@@ -189,6 +189,8 @@ def test_heartbeat_loss(tmp_path):
 def test_send_errors(tmp_path):
     result, out = run_with(tmp_path, FaultPlan(send_errors=(AT, 10)))
     check(result, out, safety.SEND_ERROR, AT, 2)
+    # the bus came back within the stop's 50 cycles: the stop was confirmed, and the line does not say otherwise
+    assert "NOT confirmed" not in hil.format_report(result.metadata["hil"])
 
 
 @pytest.mark.parametrize("bad_cycles", [1, 2, 3])
@@ -262,6 +264,10 @@ def test_a_dead_bus_from_the_first_cycles_is_caught_by_the_consumers(tmp_path, d
     unconfirmed = [e["detail"] for e in events if e["kind"] == "stop_unconfirmed"]
     assert len(unconfirmed) == 1 and "the heartbeat consumers of drives 1, 2, confirmed watching at the arming, " \
         "stop them 100 ms after it" in unconfirmed[0] and "inf ms" not in unconfirmed[0], unconfirmed
+    # the console's line of the stop says so too, not only events.json
+    stop_line = [line for line in hil.format_report(result.metadata["hil"]).splitlines() if "SAFE STOP" in line]
+    assert stop_line == [f"arm_a: SAFE STOP at cycle {dead + 2} (send_error: {bridge['tripped']['detail']}); "
+                         f"NOT confirmed: {unconfirmed[0]}"], stop_line
 
 
 @pytest.mark.parametrize("faults, kind, bound", [
