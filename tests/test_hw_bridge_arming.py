@@ -107,10 +107,15 @@ def check_left_to_consumer(arm, device, node: int) -> None:
     sc = arm.config.safety
     timeout, period = sc.heartbeat_timeout_ms * 1e-3, sc.heartbeat_ms * 1e-3
     expired = [e for e in device.drive_events if e["node"] == node]
-    assert len(expired) == 1 and expired[0]["state"] == "FAULT" and expired[0]["permille"] == 0, device.drive_events
+    # Each expiry faults it with the torque off. Under load a heartbeat of the roll-back can
+    # come later than the consumer time (seen in a loaded run): the consumer then fires
+    # early, hears the next heartbeat, and fires again after the last one, from FAULT, as
+    # CiA 301's consumer does once per loss; never again from an enabled state.
+    assert expired and all(e["state"] == "FAULT" and e["permille"] == 0 for e in expired), device.drive_events
+    assert all(e["state_before"] == "FAULT" for e in expired[1:]), device.drive_events
     # from the heartbeat as the drive received it, its consumer's reference (as in the dead-bus tests)
-    assert timeout <= expired[0]["t"] - expired[0]["last_heartbeat"] <= timeout + period, expired
-    assert expired[0]["last_heartbeat"] >= arm.cycle.heartbeat_sent  # the bridge's last one
+    assert all(timeout <= e["t"] - e["last_heartbeat"] <= timeout + period for e in expired), expired
+    assert expired[-1]["last_heartbeat"] >= arm.cycle.heartbeat_sent  # the bridge's last one
     assert device.drives[[d.id for d in device.drives].index(node)].state == "FAULT"
 
 
