@@ -12,10 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..cosim import atomic_path, load, write_json
+from ..cosim import atomic_path, load, start_values, write_json
 from ..cosim import save
 from . import experiment
-from .experiment import Variant, paper_data, subjects_of
+from .experiment import Variant, paper_data, subjects_of, tables_of
 from .figures import bar_figure
 from .regimes import NOMINAL, Regime, all_regimes
 from .report import EXPERIMENTS, PAPER_TABLE_III, report
@@ -43,7 +43,22 @@ def run_job(job: Job):
     entry = dict(result.metrics["mean"])
     entry["arms"] = result.metrics["arms"]
     entry["subjects"] = subjects_of(result)
+    for name in ("K_s", "r", "r_safe"):  # what the report names the variants and regions by
+        entry[name] = controller_parameter(result.scenario, name)
     return entry, (result if job.keep else None)
+
+
+def controller_parameter(scenario, name: str):
+    """The value of a controller parameter the run's arms ran with (the scenario's after
+    the regime and variant, else the FMU's default), so that the report names a variant
+    by what it set; refused if the arms' controllers differ."""
+    values = []
+    for arm in tables_of(scenario).arms.values():
+        inst = scenario.instances[arm["controller"]]
+        values.append(inst.parameters.get(name, start_values(inst.fmu, name)))
+    if any(v != values[0] for v in values):
+        raise ValueError(f"the arms' controllers run with different {name}: {values}")
+    return values[0]
 
 
 def run_tables(tables: list, *, progress: bool, cluster=None, workers: int | None = None,
