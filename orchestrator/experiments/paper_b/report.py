@@ -12,7 +12,9 @@ section, every number computed from this run beside the paper's.
      "paper": {paper B's Tables I, II and Fig. 10, as data/paper_b.toml}}
 
 Table II's entries are means over the five subjects (e in rad; U in N.m here, A in the
-paper)."""
+paper). Every row of the report's tables says whether it was predicted or matches the
+paper by construction (Fig. 10: the subjects file sets each lap from the paper's
+completion time), with its ratio to the paper."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,7 +24,9 @@ import numpy as np
 from ...cosim import atomic_path, write_json
 from ..experiment import paper_data
 from . import metrics
+from .intention import lap_duration
 from .runs import FIG10_SUBJECTS, SERIES, run_all
+from .subjects import load_subjects
 
 CONTROLLERS = ("proposed", "conventional", "paper_gains")
 LAMBDA_CONVERGED = 0.05  # the force loop converged: mean |lambda - lambda_d| over the last 2 s below 5 % of |lambda_d|
@@ -68,13 +72,26 @@ def claims(t: dict) -> dict:
     if len(fig) >= 2:
         order = sorted(fig, key=lambda s: fig[s]["F_d_mean"])
         times = [fig[s]["completion_time"] for s in order]
+        laps = intended_laps()
         out["completion_time_falls_with_F_d"] = {
             "holds": bool(all(a > b for a, b in zip(times, times[1:]))),
-            "why": ", ".join(f"{s}: |F_d| {fig[s]['F_d_mean']:.3f} N -> {fig[s]['completion_time']:.1f} s" for s in order)
-            + " (the pen's lap; the subject's own follows |F_d| by the human model's construction)"}
+            "why": ", ".join(f"{s}: |F_d| {fig[s]['F_d_mean']:.3f} N -> {fig[s]['completion_time']:.1f} s (the "
+                             f"subjects file's lap {laps[s]:.1f} s)" for s in order)}
     else:
-        out["completion_time_falls_with_F_d"] = {"holds": False, "why": "fewer than two runs finished the drawing"}
+        out["completion_time_falls_with_F_d"] = {
+            "holds": False, "why": f"{len(fig)} of {len(t['fig_10'])} Fig. 10 runs finished the drawing"}
     return out
+
+
+def intended_laps() -> dict[str, float]:
+    """The lap the subjects file gives each subject's intention under Fig. 10's F_d(t) (s):
+    its path_lap_time was set from the paper's completion time, so the pen's lap matches
+    the paper by construction as far as it follows the intention."""
+    return {s: lap_duration(subject["human_left"], True) for s, subject in load_subjects().items()}
+
+
+def _ratio(ours, paper) -> str:
+    return "n/a" if ours is None or paper is None else f"{ours / paper:.2f}"
 
 
 def figures(folder: Path, series: dict, runs: dict) -> list[str]:
@@ -158,20 +175,23 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
              "Dual-Arm Exoskeletons for Human-Cooperative Manipulations\", IEEE Transactions on Robotics 34(1), "
              "264-271, 2018. Scenario choices: scenarios/paperB/proposed.toml's header; the controller: "
              "docs/paperB-control.md.", "",
-             "## Table I: force estimation, D [N]", "", "| subject | this run | paper |", "|---|---|---|"]
+             "## Table I: force estimation, D [N]", "",
+             "Nothing in paper B's runs is fitted to Tables I or II: every row is a prediction.", "",
+             "| subject | row | this run | paper | ours / paper |", "|---|---|---|---|---|"]
     for s, d in t["table_i"].items():
-        lines.append(f"| {s} | {d:.4f} | {paper['table_i'].get(s, float('nan')):.4f} |")
+        p = paper["table_i"].get(s)
+        lines.append(f"| {s} | predicted | {d:.4f} | {'n/a' if p is None else f'{p:.4f}'} | {_ratio(d, p)} |")
     lines += ["", "## Table II: per joint of the drawing arm, mean over the five subjects", "",
               "e: rad, against the desired trajectory X_1d (each controller's own, the estimated intention); "
               "U: N.m here, A in the paper.", "",
-              "| joint | controller | L2(e) | e_F | L2(U) | U_m | paper L2(e) | paper e_F | paper L2(U) "
-              "| paper U_m |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "Each cell: this run / paper, ratio (the U ratios are N.m over A: only orderings compare).", "",
+              "| joint | controller | row | L2(e) | e_F | L2(U) | U_m |", "|---|---|---|---|---|---|---|"]
     for joint, per in t["table_ii"].items():
         for c, v in per.items():
             p = paper["table_ii"][joint].get(c, {})
-            lines.append(f"| {joint} | {c} | {v['L2_e']:.4f} | {v['e_F']:.4f} | {v['L2_U']:.3f} | {v['U_m']:.3f} | "
-                         + " | ".join(f"{p[k]:.4f}" if k in p else "" for k in
-                                                                 ("L2_e", "e_F", "L2_U", "U_m")) + " |")
+            cells = [f"{v[k]:.4f} / " + (f"{p[k]:.4f}, {_ratio(v[k], p[k])}" if k in p else "n/a")
+                     for k in ("L2_e", "e_F", "L2_U", "U_m")]
+            lines.append(f"| {joint} | {c} | predicted | " + " | ".join(cells) + " |")
     lines += ["", "## Per run", "", "| run | D [N] | RMS F_m [N] | L2 hand vs X_e [mm] | mean lambda [N] | final lambda err [N] | max |e1| [mm] "
               "| max |e2| [rad/s] | max tilt [rad] | safe mode at [s] | completion [s] |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -181,11 +201,16 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
                      f"{m['lambda_error_final']:.4f} | {1e3 * m['e1_max']:.2f} | {m['e2_max']:.3f} | {m['tilt_max']:.4f} | "
                      f"{'-' if m['safe_mode_at'] is None else round(m['safe_mode_at'], 3)} | "
                      f"{'-' if m['completion_time'] is None else round(m['completion_time'], 2)} |")
-    lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | mean |F_d| [N] | this run [s] "
-              "| paper [s] |", "|---|---|---|---|"]
+    laps = intended_laps()
+    lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | row | mean |F_d| [N] "
+              "| this run [s] | paper [s] | ours / paper | the subjects file's lap [s] |", "|---|---|---|---|---|---|---|"]
     for s, v in t["fig_10"].items():
         ct = "n/a" if v["completion_time"] is None else f"{v['completion_time']:.2f}"
-        lines.append(f"| {s} | {v['F_d_mean']:.3f} | {ct} | {paper['fig_10'].get(s, float('nan'))} |")
+        p = paper["fig_10"].get(s)
+        row = (f"by construction: the subjects file sets the lap to {laps[s]:.2f} s from the paper's {p} s"
+               if p is not None and abs(laps[s] - p) < 0.01 * p else "predicted")
+        lines.append(f"| {s} | {row} | {v['F_d_mean']:.3f} | {ct} | {'n/a' if p is None else p} "
+                     f"| {_ratio(v['completion_time'], p)} | {laps[s]:.2f} |")
     lines += ["", "## Paper B's claims, from this run's numbers", ""]
     for name, c in claim.items():
         lines.append(f"- **{name.replace('_', ' ')}**: {'holds' if c['holds'] else 'does not hold'} ({c['why']})")
