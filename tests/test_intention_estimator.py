@@ -3,6 +3,7 @@ goal integration on synthetic data (convergence, the bias of mis-set impedances)
 sign convention shared with exo_arm and human_hand, and the adaptive mode's force
 estimate on a synthetic limb."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -252,3 +253,37 @@ def test_non_finite_input_is_discarded_and_the_estimate_held():
     assert np.all(np.isfinite(after))
     np.testing.assert_array_equal(after, twin.get_outputs(out_h))
     fmu.terminate(), twin.terminate()
+
+
+@pytest.mark.parametrize("name", ["paperB/proposed", "paperB/conventional"])
+def test_the_paper_b_headers_time_constant_is_the_measured_step_response(name):
+    """The scenario's header states X^_r's time constant with its gamma_e: a 1 N force step on
+    the FMU alone, held inputs, gives it as the time to 63 % of the move, and the rate the
+    header states, gamma_e K^ / (K^ + B^ + gamma_e B^), agrees with the measurement."""
+    from orchestrator.cosim import load, start_values
+    scenario = load(name)
+    inst = next(i for i in scenario.instances.values() if i.fmu.stem == "intention_estimator")
+    header = scenario.source.read_text()
+    stated = float(re.search(r"a time constant of ([\d.]+) s", header).group(1))
+    gamma_e = inst.parameters["gamma_e"]
+    K, B = start_values(inst.fmu, "K_e")[0], start_values(inst.fmu, "B_e")[0]
+    assert "K_e" not in inst.parameters and "B_e" not in inst.parameters  # the header's "the FMU's defaults"
+    p = dict(DEFAULTS, mode=1, K_e=[K, K], B_e=[B, B], gamma_e=gamma_e)
+    x0 = np.array([0.4, 0.06])
+    fmu = estimator(p, x0)
+    in_h, out_h = fmu.resolve(IN), fmu.resolve(["t_hat[1]"])
+    t_step, t_hat = 0.2, []
+    for k in range(2000):
+        t = k * STEP
+        fmu.set_inputs(in_h, np.concatenate([x0, [0.0, 0.0], [-1.0 if t >= t_step else 0.0, 0.0]]))
+        fmu.step(t, STEP)
+        t_hat.append(fmu.get_outputs(out_h)[0])
+    fmu.terminate()
+    t_hat = np.array(t_hat)
+    moved = (t_hat - x0[0]) / (t_hat[-1] - x0[0])
+    measured = (np.argmax(moved >= 1 - math.exp(-1)) + 1) * STEP - t_step  # sample k holds the state at (k+1) STEP
+    rate = gamma_e * K / (K + B + gamma_e * B)
+    print(f"{name}: measured {measured:.4f} s, 1/rate {1 / rate:.4f} s, header {stated} s")
+    assert abs(measured - stated) <= 1.5 * STEP  # the header rounds to the sample
+    assert measured == pytest.approx(1 / rate, abs=1.5 * STEP)
+    assert abs(t_hat[-1] - (x0[0] - 1.0 / K)) < 0.01 / K  # it settles on x - F / K^
