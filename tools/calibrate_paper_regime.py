@@ -11,15 +11,17 @@ EX1's L2[e], averaged over the groups, equals the paper's average. It then write
 file again with the knob's value and the per-group result, atomically. EX2-EX4 are
 never run here: they stay predictions.
 
-    .venv/bin/python tools/calibrate_paper_regime.py [--check]
+    .venv/bin/python tools/calibrate_paper_regime.py [--check | --header]
 
 --check recomputes EX1 with the file's values and fails if a group is more than 10 %
-from Table IV (what the tests run).
+from Table IV (what the tests run). --header writes the file again from the result and
+steps it records, without running: after a change to the header's wording.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -34,6 +36,7 @@ from orchestrator.experiments.subjects import subject_groups  # noqa: E402
 
 GROUPS = subject_groups()
 TOLERANCE = 0.10  # the issue's bound on each group's EX1 against Table IV
+ARM_REACH = 0.32 + 0.28  # m, paper A's l1 + l2 (Sec. V-B), exo_arm's defaults
 
 
 def ex1_errors(regime: Regime) -> dict[str, float]:
@@ -95,28 +98,41 @@ def default_knob_errors(regime: Regime) -> tuple[float, dict]:
 def render(regime: Regime, value: float, errors: dict, history: list, default: tuple[float, dict]) -> str:
     cal = regime.calibration
     knob = cal["knob"]
+    goal = sum(PAPER_TABLE_IV[f'group{g}']['EX1'] for g in GROUPS) / len(GROUPS)
+    target = regime.fmu_parameters.get("target", {})
+    fmu = next(i.fmu for i in load("EX1").instances.values() if i.fmu.stem == "target")
+    centre, amplitude = start_values(fmu, "centre"), target.get("amplitude", start_values(fmu, "amplitude"))
+    corner = [c + amplitude for c in centre]  # the farthest point of the target's box from the shoulder
+    nominal = {k: start_values(fmu, k) for k in ("components", "f_min", "f_max")}
     lines = [
-        "# Paper A's regime: the choices the paper leaves open, set so that EX1 (the robot alone)",
-        "# lands on the paper's Table IV, with errors of centimetres in which the human region",
-        "# (r = 0.04 m), the robot region and the barrier at r_safe = 0.08 m are all reached.",
-        "# WRITTEN BY tools/calibrate_paper_regime.py: edit the fixed choices or [calibration],",
-        "# then run the tool again; it rewrites this file.",
+        "# Paper A's regime: the choices paper A leaves open, set for every experiment",
+        "# (orchestrator/experiments/regimes.py). One knob, [calibration]'s, is fitted on EX1 alone:",
+        f"# the mean over the groups of EX1's L2[e] to paper A's Table IV ({goal * 1e3:.2f} mm). This tool",
+        "# never runs EX2-EX4. WRITTEN BY tools/calibrate_paper_regime.py: edit the fixed choices or",
+        "# [calibration], then run the tool again; it rewrites this file.",
         "#",
-        "# Fixed choices (not calibrated; chosen on EX1 only, before EX2-EX4 were run in this regime):",
-        "# - target: amplitude 0.10 m per axis (the reachable workspace about the centre (0.15, 0.40) m",
-        "#   stays 0.04 m short of the stretched arm), 8 sinusoids per axis between 0.2 and 1.0 Hz",
-        "#   (the nominal spectrum x4), a different seed per group (seed_base + group);",
-        "# - theta0 = zero: the adaptive estimate starts at 0, as in paper A (the nominal regime",
-        "#   starts at the controller model's parameters; the variant 'theta0 flipped' swaps them);",
-        "# - joint friction, beta, K_i, N and the subjects as in the nominal scenarios.",
+        "# Fixed choices (not calibrated):",
+        f"# - target: |t - centre| <= {amplitude:g} m per axis about the centre ({centre[0]:g}, {centre[1]:g}) m, "
+        f"whose farthest",
+        f"#   corner ({corner[0]:g}, {corner[1]:g}) m is {math.hypot(*corner):.3f} m from the shoulder, "
+        f"{ARM_REACH - math.hypot(*corner):.3f} m inside the reach l1 + l2 =",
+        f"#   {ARM_REACH:g} m (paper A); {target.get('components')} sinusoids per axis between {target.get('f_min')} "
+        f"and {target.get('f_max')} Hz (the target FMU's",
+        f"#   default: {nominal['components']:g} between {nominal['f_min']} and {nominal['f_max']} Hz); "
+        + ("a different seed per group (seed_base + group);" if regime.target_seeds == "per_group"
+           else "the scenario's seed for every group;"),
+        "# - theta0 = zero: the adaptive estimate starts at 0, as paper A's theta^(0) = 0 (the nominal"
+        if regime.theta0 == "zero" else "# - theta0 = model: the adaptive estimate starts at the controller model's",
+        "#   regime starts at the controller model's parameters; the variant 'theta0 flipped' swaps them);"
+        if regime.theta0 == "zero" else "#   parameters (the variant 'theta0 flipped' swaps them);",
+        "# - everything else (joint friction, beta, K_i, N, r, r_safe, the subjects): not set here, the",
+        "#   scenarios' own.",
         f"# With the knob at its FMU default ({default[0]:g}) these give EX1 at "
-        + " / ".join(f"{e * 1e3:.1f}" for e in default[1].values()) + " mm (groups 1-3): the",
-        "# controller is too stiff for the paper's errors, whose gains act on motor current (K_s = 0.1).",
+        + " / ".join(f"{e * 1e3:.1f}" for e in default[1].values()) + " mm (groups 1-3).",
         "#",
         f"# Calibrated: {knob['fmu']}.{knob['parameter']} (both axes alike), bisection on its logarithm in "
         f"[{cal['lo']}, {cal['hi']}],",
-        f"# {cal['iterations']} steps, to the paper's EX1 average over groups "
-        f"({sum(PAPER_TABLE_IV[f'group{g}']['EX1'] for g in GROUPS) / len(GROUPS) * 1e3:.2f} mm).",
+        f"# {cal['iterations']} steps, to the paper's EX1 average over groups ({goal * 1e3:.2f} mm).",
         "# Steps: " + ", ".join(f"{v:.3g} -> {e * 1e3:.1f} mm" for v, e in history),
         f"# Result: {knob['parameter']} = {value:g}; EX1 L2[e] per group, ours / paper A Table IV (mm):",
         "#   " + ", ".join(f"{g} {errors[g] * 1e3:.2f} / {PAPER_TABLE_IV[g]['EX1'] * 1e3:.2f}" for g in errors),
@@ -142,6 +158,19 @@ def render(regime: Regime, value: float, errors: dict, history: list, default: t
     return "\n".join(lines) + "\n"
 
 
+def recorded(regime: Regime) -> tuple[list, tuple[float, dict]]:
+    """The bisection's steps and the knob's default with its EX1 errors, as the file's
+    header records them (rounded as render prints them): what ``--header`` renders again."""
+    text = regime.source.read_text()
+    steps = re.search(r"^# Steps: (.*)$", text, re.M)
+    default = re.search(r"FMU default \(([-\d.e+]+)\) these give EX1 at ([\d. /]+) mm", text)
+    if steps is None or default is None:
+        raise SystemExit(f"{regime.source}: no recorded steps or default in the header; run the calibration")
+    history = [(float(v), float(e) / 1e3) for v, e in re.findall(r"([-\d.e+]+) -> ([\d.]+) mm", steps.group(1))]
+    errors = {f"group{g}": float(x) / 1e3 for g, x in zip(GROUPS, default.group(2).split(" / "))}
+    return history, (float(default.group(1)), errors)
+
+
 def check(regime: Regime) -> dict[str, float]:
     """Each group's relative deviation from Table IV, in the file's regime."""
     errors = ex1_errors(regime)
@@ -151,8 +180,17 @@ def check(regime: Regime) -> dict[str, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="recompute EX1 in the file's regime and compare")
+    ap.add_argument("--header", action="store_true", help="write the file again from its recorded result, "
+                    "without running (after a change to the header's wording)")
     args = ap.parse_args(argv)
     regime = paper_regime()
+    if args.header:
+        result = regime.calibration["result"]
+        history, default = recorded(regime)
+        errors = {k.removeprefix("EX1_"): v for k, v in result.items() if k.startswith("EX1_")}
+        with atomic_path(regime.source) as tmp:
+            tmp.write_text(render(regime, result["value"], errors, history, default))
+        return 0
     if args.check:
         deviations = check(regime)
         for g, d in deviations.items():
