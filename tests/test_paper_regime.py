@@ -141,6 +141,9 @@ def test_the_report_prints_the_run_files_numbers_with_their_ratio_and_role(repro
         assert all(table[ex][g]["K_s"] == expected for ex in table for g in table[ex])
         meta = json.loads((folder / "runs" / "EX1" / "metadata.json").read_text())
         assert meta["parameters"]["ctrl_a"].get("K_s", expected) == expected
+    total = sum(run["barrier_violations"] for folder in (out, out / "paper_regime")
+                for groups in json.loads((folder / "metrics.json").read_text()).values() for run in groups.values())
+    assert f"Barrier violations over every run of every variant and regime: {total} samples" in report
     # paper A's Table III is its Table IV's group 1 row (the data say so): the report names the row
     assert all(PAPER_A["table_iii"][ex]["error"] == iv["group1"][ex] for ex in EXPERIMENTS)
     assert "are its Table IV's group1 row, not the mean of Table IV over the groups" in report

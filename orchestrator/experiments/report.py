@@ -235,16 +235,20 @@ def report(tables: dict, variants, regimes) -> str:
         out += [f"### {r.name} regime\n", format_table_iv(tables[r.name]["baseline"], r), ""]
     out += ["## Does paper A's shape hold?\n"]
     for r in regimes:
-        out += [f"### {r.name} regime\n", *format_shape(tables[r.name]["baseline"]), ""]
+        fitted = sorted(calibrated_experiments(r))
+        note = f"{', '.join(fitted)} calibrated, the others predicted" if fitted else "every experiment predicted"
+        out += [f"### {r.name} regime\n", *format_shape(tables[r.name]["baseline"]), "", f"({note}.)", ""]
     out += ["## Is paper A's region mechanism exercised?\n",
             "Per run of EX2-EX4 (r and r_safe as the run's controllers had them): the share of time inside the "
             "human region, in the robot region (omega = 1) and past r_safe, how often omega switches, and the largest share of the "
             "barrier's radius the tracking error reached.\n"]
     for r in regimes:
         out += [f"### {r.name} regime\n", format_mechanism(tables[r.name]["baseline"]), ""]
-    viol = sum(t[ex][g]["barrier_violations"] for reg in tables.values() for t in reg.values() for ex in t
-               for g in t[ex])
-    out += [f"Barrier violations over every run of every variant and regime: {viol} samples.\n",
+    violated = {f"{name}, {variant}, {ex} {g}": t[ex][g]["barrier_violations"] for name, reg in tables.items()
+                for variant, t in reg.items() for ex in t for g in t[ex] if t[ex][g]["barrier_violations"]}
+    where = (": " + "; ".join(f"{run} {n}" for run, n in violated.items())) if violated else ""
+    out += [f"Barrier violations over every run of every variant and regime: {sum(violated.values())} samples, "
+            f"in {len(violated)} runs{where}.\n",
             "## Sensitivity: what the shape depends on\n"]
     for r in regimes:
         out += [f"### {r.name} regime\n", *format_sensitivity(tables[r.name], variants)]
