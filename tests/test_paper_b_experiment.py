@@ -145,6 +145,40 @@ def test_reproduce_writes_tables_i_and_ii_beside_the_papers(section):
     assert payload["table_ii"]["elbow"]["proposed"]["L2_e"] == pytest.approx(mean, rel=1e-12)
 
 
+def test_the_report_gives_each_number_its_ratio_and_says_which_match_by_construction(section):
+    """Every number of Tables I, II and Fig. 10 in the report, recomputed from metrics.json
+    and the paper's data file, with its ratio; Fig. 10's completion times are marked as
+    set by the subjects file, whose lap is recomputed here from its F_d and path_lap_time."""
+    import tomllib
+    out, b = section
+    payload = json.loads((out / "paperB" / "metrics.json").read_text())
+    paper = tomllib.loads((ROOT / "orchestrator" / "experiments" / "data" / "paper_b.toml").read_text())
+    text = b["markdown"]
+    assert "nan" not in text
+    for s in payload["table_i"]:
+        d = payload["runs"][f"proposed/{s}"]["D"]
+        p = paper["table_i"].get(s)
+        cells = f"{p:.4f} | {d / p:.2f}" if p is not None else "n/a | n/a"
+        assert f"| {s} | predicted | {d:.4f} | {cells} |" in text
+    for joint, per in payload["table_ii"].items():
+        for c, v in per.items():
+            ref = paper["table_ii"][joint].get(c, {})
+            cells = " | ".join(f"{v[k]:.4f} | " + (f"{ref[k]:.4f} | {v[k] / ref[k]:.2f}" if k in ref else "n/a | n/a")
+                               for k in ("L2_e", "e_F", "L2_U", "U_m"))
+            assert f"| {joint} | {c} | predicted | {cells} |" in text
+    subjects = load_subjects()
+    for s, v in payload["fig_10"].items():
+        human = subjects[s]["human_left"]
+        fd_a, fd_b = np.array(human["fd_a"]), np.array(human["fd_b"])
+        t = np.arange(0.0, 60.0, 1e-4)  # the lap: where the integral of |F_d(t)| / (1 N) reaches path_lap_time
+        covered = np.cumsum(np.hypot(*(fd_a[:, None] + fd_b[:, None] * t))) * 1e-4
+        lap = t[np.searchsorted(covered, human["path_lap_time"])]
+        p = paper["fig_10"][s]
+        assert abs(lap - p) < 0.01 * p  # the subjects file sets the lap from the paper's time
+        assert (f"| {s} | by construction: the subjects file sets the lap to {lap:.2f} s from the paper's {p} s "
+                f"| {v['F_d_mean']:.3f} | {v['completion_time']:.2f} | {p} | {v['completion_time'] / p:.2f} |") in text
+
+
 def test_the_claims_follow_the_numbers_both_ways(section):
     # each claim is decided by the run's numbers: swap the controllers' numbers and it flips
     from orchestrator.experiments.paper_b.report import claims, tables
@@ -159,6 +193,11 @@ def test_the_claims_follow_the_numbers_both_ways(section):
     flipped = claims(tables(swapped))
     for name in ("tracks_better", "follows_the_subjects_intention_better", "less_interaction_force"):
         assert flipped[name]["holds"] == (not given[name]["holds"]), name
+        assert flipped[name]["why"] != given[name]["why"], name  # the explanation is the numbers, not fixed text
+    slower = {k: (dict(m, completion_time=2.0 * m["completion_time"], F_d_mean=0.5 * m["F_d_mean"])
+                  if k == "fd_varying/subject5" else m) for k, m in runs_.items()}
+    assert claims(tables(slower))["completion_time_falls_with_F_d"]["why"] != \
+        given["completion_time_falls_with_F_d"]["why"]
     # lambda's criterion: 5 % of |lambda_d| over the last 2 s, in every proposed run
     worst = max(m["lambda_error_final"] for k, m in runs_.items() if k.startswith("proposed/"))
     assert given["lambda_converges"]["holds"] == (worst < 0.05 * 2.0)

@@ -132,9 +132,11 @@ def test_the_report_prints_the_run_files_numbers_with_their_ratio_and_role(repro
             assert row in part, row
         table_iv = report.split("## Table IV")[1].split(f"### {name} regime")[1].split("###")[0]
         for g in iv:
-            cells = " | ".join(f"{table[ex][g]['L2_e'] * 1e3:.3f} / {iv[g][ex] * 1e3:.2f}, "
+            cells = " | ".join(f"{table[ex][g]['L2_e'] * 1e3:.3f} / {iv[g][ex] * 1e3:.2f} | "
                                f"{table[ex][g]['L2_e'] / iv[g][ex]:.2f}" for ex in EXPERIMENTS)
             assert f"| {g} | {cells} |" in table_iv
+        assert ("(EX1: the mean over the groups calibrated, each group predicted" if name == "paper"
+                else "(Every number predicted.)") in table_iv
         # the K_s each run recorded is the one its controllers had: the regime's, else the FMU's default
         expected = (regime.fmu_parameters["blf_controller"]["K_s"] if name == "paper"
                     else start_values(load("EX1").instances["ctrl_a"].fmu, "K_s"))

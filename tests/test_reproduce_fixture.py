@@ -1,7 +1,9 @@
 """The restructuring changes no result: reproduce's metrics.json, bit for bit.
 
 The fixture is the metrics.json that ``exo-cosim reproduce`` wrote before the engine
-and the papers' experiments were separated (git 66ec36f). A change that moves code
+and the papers' experiments were separated (git 66ec36f), with the K_s, r and r_safe each
+run's controllers had added later (every other number unchanged, checked bit for bit
+when they were added). A change that moves code
 must leave every number of every run identical; a change that means to alter results
 replaces the fixture in the same commit and says why."""
 from __future__ import annotations

@@ -13,7 +13,7 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.cosim import pyplot
 from orchestrator.experiments.paper_b.report import markdown as paper_b_markdown
-from orchestrator.experiments.report import PAPER_TABLE_III, PAPER_TABLE_IV, format_table_iii, format_table_iv
+from orchestrator.experiments.report import PAPER_TABLE_IV, format_table_iii, format_table_iv
 from orchestrator.view import decimate
 from orchestrator.view.results import ResultError, open_result, read_reproduce
 
@@ -75,15 +75,16 @@ def test_reproduce_tables_put_ours_beside_the_papers_with_the_ratio(tmp_path):
     col = iii.columns.index("L2[e] vs target (mm): ours / paper")
     mean = np.mean([table["EX1"][g]["L2_e"] for g in table["EX1"]])
     assert ex1[0] == "EX1"
-    assert ex1[col] == pytest.approx(mean / PAPER_TABLE_III["EX1"][0], rel=2e-3)  # the report prints 3 digits
+    paper_mean = np.mean([PAPER_TABLE_IV[g]["EX1"] for g in PAPER_TABLE_IV])  # Table III is group 1's row
+    assert ex1[col] == pytest.approx(mean / paper_mean, rel=2e-3)  # the report prints 3 digits
     iv = rep.tables[1]
     g2 = next(r for r in iv.rows if r[0] == "group2")
     col = iv.columns.index("EX3 (mm): ours / paper")
     assert g2[col] == pytest.approx(table["EX3"]["group2"]["L2_e"] / PAPER_TABLE_IV["group2"]["EX3"], rel=2e-3)
     table_i = next(t for t in rep.tables if t.title.startswith("Paper B") and "Table I:" in t.title)
-    assert table_i.columns == ["subject", "ours", "paper", "ours / paper"]
+    assert table_i.columns == ["subject", "row", "ours", "paper", "ours / paper"]
     s1 = next(r for r in table_i.rows if r[0] == "subject1")
-    assert s1[1:] == [pytest.approx(0.2), pytest.approx(0.1738), pytest.approx(0.2 / 0.1738, rel=1e-3)]
+    assert s1[1:] == ["predicted", pytest.approx(0.2), pytest.approx(0.1738), pytest.approx(0.2 / 0.1738, rel=1e-3)]
     table_ii = next(t for t in rep.tables if t.title.startswith("Paper B") and "Table II:" in t.title)
     assert table_ii.rows[0][table_ii.columns.index("L2(e): ours / paper")] == pytest.approx(0.03 / 0.0219,
                                                                                                rel=1e-3)

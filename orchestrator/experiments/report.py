@@ -92,9 +92,9 @@ def format_table_iii(table: dict, regime=None) -> str:
     compare), and whether each row was calibrated or predicted."""
     e, er, tau = averaged(table, "L2_e"), averaged(table, "L2_e_ref"), averaged(table, "L2_tau")
     um = averaged(table, "U_m")
-    rows = ["| experiment | row | L2[e] vs target (mm) | paper A Table IV, mean of groups (mm) | ours / paper "
+    rows = ["| experiment | row | L2[e] vs target (mm) | paper A Table IV, mean of groups (mm) | ratio "
             "| paper A Table III as printed (mm) | L2[e] vs own reference (mm) | L2[tau] (N.m) | paper A input (A) "
-            "| L2[tau] / EX1's, ours / paper | U_m (N.m) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| L2[tau] relative to EX1 ours / paper | U_m (N.m) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for ex in table:
         paper = paper_group_mean(ex)
         rows.append(f"| {ex} | {role(regime, ex)} | {e[ex] * 1e3:.3f} | {paper * 1e3:.2f} | {ratio(e[ex], paper)} "
@@ -105,16 +105,17 @@ def format_table_iii(table: dict, regime=None) -> str:
 
 
 def format_table_iv(table: dict, regime=None) -> str:
-    """Each group's error beside paper A's Table IV, with the ratio; a calibrated
-    experiment's column says so (its mean over the groups was fitted, not each group)."""
-    def head(ex):
-        kind = "calibrated mean, groups predicted" if ex in calibrated_experiments(regime) else "predicted"
-        return f"{ex} ours / paper (mm), ratio ({kind})"
-    rows = ["| group | " + " | ".join(head(ex) for ex in table) + " |", "|---|" + "---|" * len(table)]
+    """Each group's error beside paper A's Table IV, with the ratio, and under the table
+    which experiments were calibrated (on their mean over the groups, not on each group)."""
+    rows = ["| group | " + " | ".join(f"{ex} ours / paper (mm) | {ex} ratio" for ex in table) + " |",
+            "|---|" + "---|---|" * len(table)]
     for g in PAPER_TABLE_IV:
-        cells = [f"{table[ex][g]['L2_e'] * 1e3:.3f} / {PAPER_TABLE_IV[g][ex] * 1e3:.2f}, "
+        cells = [f"{table[ex][g]['L2_e'] * 1e3:.3f} / {PAPER_TABLE_IV[g][ex] * 1e3:.2f} | "
                  f"{ratio(table[ex][g]['L2_e'], PAPER_TABLE_IV[g][ex])}" for ex in table]
         rows.append(f"| {g} | " + " | ".join(cells) + " |")
+    fitted = sorted(calibrated_experiments(regime) & set(table))
+    rows += ["", f"({', '.join(fitted)}: the mean over the groups calibrated, each group predicted; the others "
+             "predicted.)" if fitted else "(Every number predicted.)"]
     return "\n".join(rows)
 
 

@@ -204,8 +204,9 @@ def read_sweep(path: Path) -> Sweep:
 
 # ---------------------------------------------------------------------- reproduce
 # Our column beside a column of the paper's values, where the report does not name them
-# alike (paper A's Table III); the rest pair by name (below, ``_pairs``).
-NAMED_PAIRS = {"paper A error (mm)": "L2[e] vs target (mm)", "paper A input (A)": "L2[tau] (N.m)"}
+# alike (paper A's Table III: our means over the groups beside the mean of its Table IV);
+# the rest pair by name (below, ``_pairs``).
+NAMED_PAIRS = {"paper A Table IV, mean of groups (mm)": "L2[e] vs target (mm)", "paper A input (A)": "L2[tau] (N.m)"}
 
 
 @dataclass

@@ -29,6 +29,7 @@ from .runs import FIG10_SUBJECTS, SERIES, run_all
 from .subjects import load_subjects
 
 CONTROLLERS = ("proposed", "conventional", "paper_gains")
+TABLE_II_NAMES = {"L2_e": "L2(e)", "e_F": "e_F", "L2_U": "L2(U)", "U_m": "U_m"}  # metrics.json key -> column
 LAMBDA_CONVERGED = 0.05  # the force loop converged: mean |lambda - lambda_d| over the last 2 s below 5 % of |lambda_d|
 
 
@@ -177,20 +178,21 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
              "docs/paperB-control.md.", "",
              "## Table I: force estimation, D [N]", "",
              "Nothing in paper B's runs is fitted to Tables I or II: every row is a prediction.", "",
-             "| subject | row | this run | paper | ours / paper |", "|---|---|---|---|---|"]
+             "| subject | row | this run | paper | ratio |", "|---|---|---|---|---|"]
     for s, d in t["table_i"].items():
         p = paper["table_i"].get(s)
         lines.append(f"| {s} | predicted | {d:.4f} | {'n/a' if p is None else f'{p:.4f}'} | {_ratio(d, p)} |")
     lines += ["", "## Table II: per joint of the drawing arm, mean over the five subjects", "",
               "e: rad, against the desired trajectory X_1d (each controller's own, the estimated intention); "
               "U: N.m here, A in the paper.", "",
-              "Each cell: this run / paper, ratio (the U ratios are N.m over A: only orderings compare).", "",
-              "| joint | controller | row | L2(e) | e_F | L2(U) | U_m |", "|---|---|---|---|---|---|---|"]
+              "The U ratios are N.m over A: only orderings compare.", "",
+              "| joint | controller | row | " + " | ".join(f"{k} | paper {k} | {k} ratio" for k in TABLE_II_NAMES.values())
+              + " |", "|---|---|---|" + "---|---|---|" * len(TABLE_II_NAMES)]
     for joint, per in t["table_ii"].items():
         for c, v in per.items():
             p = paper["table_ii"][joint].get(c, {})
-            cells = [f"{v[k]:.4f} / " + (f"{p[k]:.4f}, {_ratio(v[k], p[k])}" if k in p else "n/a")
-                     for k in ("L2_e", "e_F", "L2_U", "U_m")]
+            cells = [f"{v[k]:.4f} | " + (f"{p[k]:.4f} | {_ratio(v[k], p[k])}" if k in p else "n/a | n/a")
+                     for k in TABLE_II_NAMES]
             lines.append(f"| {joint} | {c} | predicted | " + " | ".join(cells) + " |")
     lines += ["", "## Per run", "", "| run | D [N] | RMS F_m [N] | L2 hand vs X_e [mm] | mean lambda [N] | final lambda err [N] | max |e1| [mm] "
               "| max |e2| [rad/s] | max tilt [rad] | safe mode at [s] | completion [s] |",
@@ -203,7 +205,7 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
                      f"{'-' if m['completion_time'] is None else round(m['completion_time'], 2)} |")
     laps = intended_laps()
     lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | row | mean |F_d| [N] "
-              "| this run [s] | paper [s] | ours / paper | the subjects file's lap [s] |", "|---|---|---|---|---|---|---|"]
+              "| this run [s] | paper [s] | ratio | the subjects file's lap [s] |", "|---|---|---|---|---|---|---|"]
     for s, v in t["fig_10"].items():
         ct = "n/a" if v["completion_time"] is None else f"{v['completion_time']:.2f}"
         p = paper["fig_10"].get(s)
