@@ -204,7 +204,7 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
                      f"{'-' if m['safe_mode_at'] is None else round(m['safe_mode_at'], 3)} | "
                      f"{'-' if m['completion_time'] is None else round(m['completion_time'], 2)} |")
     laps = intended_laps()
-    lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | row | mean |F_d| [N] "
+    lines += ["", "## Fig. 10: completion time against the intention", "", "| subject | row | mean norm of F_d [N] "
               "| this run [s] | paper [s] | ratio | the subjects file's lap [s] |", "|---|---|---|---|---|---|---|"]
     for s, v in t["fig_10"].items():
         ct = "n/a" if v["completion_time"] is None else f"{v['completion_time']:.2f}"
