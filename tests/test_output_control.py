@@ -1,6 +1,7 @@
-"""Output control: which signals a run records (`--record`, `[record] signals`) and how
-often (`--output-interval`, `[record] interval`), and output files that respect the
-umask (they were 0600 whatever it was: mkstemp's mode in the atomic writer).
+"""Output control: which signals a run records (`--record`, `[record] signals`), how
+often (`--output-interval`, `[record] interval`) and in which file (`--format`, `[record]
+format`: results.csv or results.parquet), and output files that respect the umask
+(they were 0600 whatever it was: mkstemp's mode in the atomic writer).
 
 A decimated trace is the full-rate trace's every n-th row, to the bit, in the native
 loop and in the Python loop alike; its buffer holds only the recorded rows."""
@@ -15,10 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fmu_path
 
 from orchestrator.cli import main
 from orchestrator.cosim import Observer, graph, load, master, record_list, run_scenario, write_csv
 from orchestrator.cosim.execution import FIGURE_STEPS, figures_for, prepare
+from orchestrator.view.results import open_result
 
 
 def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
@@ -125,13 +128,13 @@ def test_output_files_respect_the_umask(tmp_path, capsys, mask):
 
 # ---------------------------------------------------------------------- results.csv streamed during the run
 class _Watcher(Observer):
-    """Reads the size of the results.csv in the run's partial folder after each chunk."""
+    """Reads the size of the results file in the run's partial folder after each chunk."""
 
-    def __init__(self, out: Path):
-        self.out, self.sizes = out, []
+    def __init__(self, out: Path, name: str = "results.csv"):
+        self.out, self.name, self.sizes = out, name, []
 
     def step_complete(self, step, time):
-        files = list(self.out.parent.glob(f".{self.out.name}.partial-*/results.csv"))
+        files = list(self.out.parent.glob(f".{self.out.name}.partial-*/{self.name}"))
         self.sizes.append(files[0].stat().st_size if files else None)
 
 
@@ -170,3 +173,86 @@ def test_a_run_that_fails_leaves_no_partial_results_and_the_old_ones_whole(tmp_p
                      observers=[Fails()])
     assert (out / "results.csv").read_bytes() == before
     assert not list(tmp_path.glob(".out.partial-*"))
+
+
+# ---------------------------------------------------------------------- results.parquet (--format, [record] format)
+def bits(columns: dict[str, np.ndarray]) -> dict[str, list[int]]:
+    """Each column's float64 bit patterns: equal bits are equal values, NaN payloads and -0.0 included."""
+    return {name: np.asarray(values, dtype=np.float64).view(np.uint64).tolist() for name, values in columns.items()}
+
+
+def test_a_parquet_run_holds_the_csv_runs_columns_to_the_bit(tmp_path, capsys):
+    stop = ("--set", "scenario.stop_time=1.5", "--output-interval", "0.003", "--no-progress")
+    assert cli(capsys, "run", "EX4", "--out", tmp_path / "csv", *stop)[0] == 0
+    code, err = cli(capsys, "run", "EX4", "--out", tmp_path / "parquet", "--format", "parquet", *stop)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "parquet").iterdir()) == \
+        sorted(p.name.replace("results.csv", "results.parquet") for p in (tmp_path / "csv").iterdir())
+    csv_run, parquet_run = open_result(tmp_path / "csv"), open_result(tmp_path / "parquet")
+    header, _ = read_csv(tmp_path / "csv" / "results.csv")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    schema = pq.read_schema(tmp_path / "parquet" / "results.parquet")
+    assert schema.names == header and header[0] == "time"  # named as the CSV header, time first
+    assert all(f.type == pa.float64() for f in schema)
+    assert bits(parquet_run.signals(header)) == bits(csv_run.signals(header))
+    assert len(parquet_run.time) == 501
+
+
+def test_results_parquet_is_written_in_row_groups_during_the_run(tmp_path):
+    """More rows than two row groups: the first is on disk ~16 000 steps before the run
+    ends, and the file holds the finished trace's values."""
+    from orchestrator.cosim.recorder import ROW_GROUP_ROWS, write_results
+    import pyarrow.parquet as pq
+    steps = 2 * ROW_GROUP_ROWS + 1116  # two whole groups and part of one
+    scenario = load("EX1").with_overrides({"scenario.stop_time": steps / 1000, "record.format": "parquet"})
+    out = tmp_path / "out"
+    watcher = _Watcher(out, "results.parquet")
+    result = run_scenario(scenario, out_dir=out, progress=False, observers=[watcher])
+    streamed = pq.ParquetFile(out / "results.parquet")
+    assert [streamed.metadata.row_group(i).num_rows for i in range(streamed.num_row_groups)] == \
+        [ROW_GROUP_ROWS, ROW_GROUP_ROWS, steps + 1 - 2 * ROW_GROUP_ROWS]
+    # a row group's megabytes on disk while the run went on (the footer comes last): written as it ran
+    during = [s for s in watcher.sizes[:-1] if s is not None]
+    assert during and max(during) > 100_000, watcher.sizes[::10]
+    columns = ["time"] + result.trace.columns
+    write_results(tmp_path, "parquet", columns, np.column_stack([result.trace.time, result.trace.data]))
+    finished, streamed = pq.read_table(tmp_path / "results.parquet"), streamed.read()
+    assert bits({n: streamed.column(n) for n in columns}) == bits({n: finished.column(n) for n in columns})
+    assert not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_parquet_keeps_every_float64_bit_pattern(tmp_path):
+    """The values the runs here never make (a NaN's payload and sign, -0.0, infinities,
+    subnormals), written and read back through the project's writer and reader."""
+    from orchestrator.cosim.recorder import write_results
+    from orchestrator.view.results import read_columns
+    odd = np.array([0x7FF8000000000001, 0xFFF8000000000000, 0x7FF0000000000001, 0x8000000000000000,
+                    0x7FF0000000000000, 0xFFF0000000000000, 0x0000000000000001], dtype=np.uint64).view(np.float64)
+    data = np.column_stack([np.arange(len(odd)) * 0.001, odd, odd[::-1]])
+    columns = ["time", "a.y", "J[1,2]"]
+    write_results(tmp_path, "parquet", columns, data)
+    back = read_columns(tmp_path / "results.parquet", columns, len(columns))
+    assert bits(back) == bits(dict(zip(columns, data.T)))
+
+
+def test_simulate_writes_parquet_with_the_csv_columns(tmp_path, capsys):
+    args = ("simulate", fmu_path("target"), "--stop-time", "0.2", "--no-progress")
+    assert cli(capsys, *args, "--out", tmp_path / "csv")[0] == 0
+    assert cli(capsys, *args, "--out", tmp_path / "parquet", "--format", "parquet")[0] == 0
+    header, _ = read_csv(tmp_path / "csv" / "results.csv")
+    csv_run, parquet_run = open_result(tmp_path / "csv"), open_result(tmp_path / "parquet")
+    assert parquet_run.columns == header
+    assert bits(parquet_run.signals(header)) == bits(csv_run.signals(header))
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("run", "EX1", "--format", "xml"), "exo-cosim: error: --format 'xml': not one of csv, parquet"),
+    (("simulate", fmu_path("target"), "--format", "CSV"), "exo-cosim: error: --format 'CSV': not one of csv, "
+     "parquet"),
+    (("run", "EX1", "--set", "record.format=xml"), "record.format: 'xml' is not one of csv, parquet"),
+])
+def test_a_bad_format_is_one_line(tmp_path, capsys, args, expected):
+    code, err = cli(capsys, *args, "--out", tmp_path / "out", "--no-progress")
+    assert code == 2 and len(err.splitlines()) == 1 and expected in err, err
+    assert not (tmp_path / "out").exists()

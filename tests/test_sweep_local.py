@@ -2,13 +2,14 @@
 same, to the bit, as the same runs done one after another in this process through the
 papers' own pipeline (fresh FMU instances, no pool); a run that fails inside the grid is
 a row with its error while the others succeed, also when it shares its Dask task with
-another run (two runs per task); the table, metadata, a recorded trace and the figures
-are written."""
+another run (two runs per task); the table, metadata, a recorded trace (results.csv or,
+with [record] format, results.parquet) and the figures are written."""
 from __future__ import annotations
 
 import json
 import textwrap
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -16,6 +17,7 @@ from orchestrator import experiments
 from orchestrator.cosim import parse
 from orchestrator.sweep import table
 from orchestrator.sweep.run import run_sweep
+from orchestrator.view.results import open_result
 
 SPEC = """
 [sweep]
@@ -105,3 +107,33 @@ def test_a_sweep_whose_runs_all_fail_exits_with_the_first_runs_error(tmp_path, c
         "visual_delay" in err[0] and "samples" in err[0] and f"{out / 'runs.parquet'}" in err[0], err
     rows = table.read(out)
     assert [r["status"] for r in rows] == ["error", "error"] and rows[0]["error"] in err[0]
+
+
+def test_a_sweep_of_parquet_runs_keeps_their_results_parquet_and_view_opens_them(tmp_path):
+    path = tmp_path / "parquet.toml"
+    path.write_text(textwrap.dedent("""
+        [sweep]
+        name = "parquet"
+        scenario = "EX1"
+        record = [1]
+
+        [set]
+        "scenario.stop_time" = 0.2
+        "record.format" = "parquet"
+
+        [[axes]]
+        name = "r"
+        path = "instances.ctrl_*.parameters.r"
+        values = [0.0, 0.02]
+        """))
+    outcome = run_sweep(path, out=tmp_path / "out", workers=1, progress=False, timeout=120, echo=lambda *_: None)
+    assert outcome.failed == 0
+    kept = tmp_path / "out" / "runs" / "00001"
+    assert sorted(p.name for p in kept.glob("results.*")) == ["results.parquet"]
+    sweep = open_result(tmp_path / "out")
+    assert list(sweep.kept) == [1]
+    serial = experiments.run(parse(outcome.plan.runs[1].raw, outcome.plan.runs[1].source), progress=False)
+    recorded = sweep.run(1).signals(["time", *serial.trace.columns])
+    np.testing.assert_array_equal(recorded["time"], serial.trace.time)
+    for k, name in enumerate(serial.trace.columns):
+        np.testing.assert_array_equal(recorded[name], serial.trace.data[:, k], err_msg=name)

@@ -128,6 +128,41 @@ def long_run(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def parquet_run(tmp_path_factory) -> Path:
+    """`long_run` written as results.parquet (`--format parquet`)."""
+    out = tmp_path_factory.mktemp("view_run") / "EX2_parquet"
+    assert main(["run", "EX2", "--set", "scenario.stop_time=3", "--format", "parquet", "--out", str(out),
+                 "--no-progress"]) == 0
+    return out
+
+
+def test_a_parquet_run_opens_as_its_csv_run_does(long_run, parquet_run, tmp_path):
+    csv_run, run = open_result(long_run), open_result(parquet_run)
+    assert (run.path.name, csv_run.path.name) == ("results.parquet", "results.csv")
+    assert run.columns == csv_run.columns and run.summary() == csv_run.summary()
+    signals = ["arm_a.x[1]", "ctrl_a.violation"]
+    for name, values in run.signals(signals).items():
+        np.testing.assert_array_equal(values, csv_run.signals(signals)[name], err_msg=name)
+    doc, said = served_document([parquet_run], ["arm_a.x[1]"])
+    [plot] = doc.get_model_by_name("plots").children
+    [line] = [r for r in plot.renderers if r.name == "line:0:arm_a.x[1]"]
+    assert said == [] and line.data_source.data["time"][-1] == pytest.approx(3.0)
+    page = tmp_path / "page.html"
+    assert main(["view", str(parquet_run), "--static", str(page)]) == 0 and "EX2_parquet" in page.read_text()
+
+
+def test_a_truncated_results_parquet_is_one_line(parquet_run, tmp_path, capsys):
+    run = tmp_path / "truncated"
+    shutil.copytree(parquet_run, run)
+    data = (run / "results.parquet").read_bytes()
+    (run / "results.parquet").write_bytes(data[: len(data) // 2])
+    capsys.readouterr()
+    assert main(["view", str(run), "--static", str(tmp_path / "page.html")]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"exo-cosim: error: {run / 'results.parquet'}: not a readable Parquet file"), line
+
+
 def test_bad_input_is_one_line_on_the_terminal_and_on_the_page(tmp_path, long_run, capsys):
     cases = bad_inputs(tmp_path, long_run)
     page = tmp_path / "page.html"

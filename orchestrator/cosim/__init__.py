@@ -40,7 +40,8 @@ from .master import Stepper, Trace, initial_inputs, run
 from .observers import Execution, Observer, ProgressBar, TimeSeriesRecorder
 from .paths import NATIVE_LIBRARY, fmu_dir, native_library, native_source, scenario_dir, search_environment
 from .portnames import PortName, base_name, element_index, expand, field_path, port_name, resolve, split_port_ref
-from .recorder import atomic_path, fresh_folder, git_revision, pyplot, save_figure, write_csv, write_json
+from .recorder import (RESULT_FILES, atomic_path, fresh_folder, git_revision, pyplot, results_file, save_figure,
+                       write_csv, write_json)
 from .scenario import Instance, PortRef, Scenario, load, parse
 from .scenario import resolve_path as scenario_path
 from .schema import Field, Table, load_toml
@@ -62,5 +63,6 @@ __all__ = [
 ]
 __all__ += ["RunContext", "configure", "preview"]  # a run's context for the extensions' hooks
 __all__ += ["ParameterDesign", "registered_extensions"]  # what a sweep asks of the extensions
+__all__ += ["RESULT_FILES", "results_file"]  # a run's results file, CSV or Parquet
 __all__ += ["field_path", "resolve"]  # references resolved against a model description
 __all__ += ["Field"]  # a table's keys as data: checked by Table.read, written as JSON Schema

@@ -20,7 +20,7 @@ from . import execution, extensions, graph, paths, scenario as scenarios
 from .archive import model_description
 from .errors import CosimError, NotFoundError, ScenarioError, escape
 from .fmu import FmuComponent
-from .recorder import atomic_path
+from .recorder import RESULT_FILES, atomic_path
 from .registry import Registry
 from .simulate import InputProfile, simulate
 from .ssp_import import is_ssp
@@ -73,6 +73,7 @@ def parse_override(text: str, flag: str = "--set") -> tuple[str, object]:
 
 def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
     """The scenario of `args` with its overrides (``--set`` and the extensions' options)."""
+    file_format = result_format(args.format) if getattr(args, "format", None) is not None else None
     scenario = scenarios.load(args.scenario)
     args._scenario_source = scenario.source  # the CLI names it in any later error
     overrides = dict(parse_override(t) for t in getattr(args, "overrides", []))
@@ -80,6 +81,8 @@ def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:
         overrides["record.signals"] = args.record
     if getattr(args, "output_interval", None) is not None:
         overrides["record.interval"] = args.output_interval
+    if file_format is not None:
+        overrides["record.format"] = file_format
     for ext in extensions.EXTENSIONS.all().values():
         overrides.update(ext.overrides(args, scenario))
     return scenario.with_overrides(overrides) if overrides else scenario
@@ -107,6 +110,20 @@ def _positive(text: str) -> float:
     return value
 
 
+def result_format(text: str) -> str:
+    """`--format`'s value, checked here rather than by argparse, whose errors take
+    several lines (the usage first)."""
+    if text not in RESULT_FILES:
+        raise CosimError(f"--format {text!r}: not one of {', '.join(RESULT_FILES)}")
+    return text
+
+
+def add_format_argument(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument("--format", metavar="|".join(RESULT_FILES),
+                        help=f"the results file: {RESULT_FILES['csv']} or {RESULT_FILES['parquet']} (float64 "
+                        f"columns, written in row groups during the run; {default})")
+
+
 def _parameter(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep:
@@ -130,6 +147,7 @@ class Run(Command):
         parser.add_argument("--output-interval", type=_positive, metavar="DT",
                             help="s between recorded rows, a whole number of steps ([record] interval; default "
                             "every step)")
+        add_format_argument(parser, "[record] format; default csv")
         parser.add_argument("--figures", action="store_true",
                             help=f"draw the extensions' figures also for a run of more than "
                             f"{execution.FIGURE_STEPS} steps (they cost seconds at any length)")
@@ -146,8 +164,8 @@ class Run(Command):
         if not result.figures and extensions.active_extensions(scenario):
             print(f"no figures: {scenario.steps} steps is more than {execution.FIGURE_STEPS}; "
                   "`--figures` draws them")
-        print(f"results written to {escape(out)}/ (results.csv, metadata.json, metrics.json and the extensions' "
-              "files)")
+        print(f"results written to {escape(out)}/ ({RESULT_FILES[scenario.record_format]}, metadata.json, "
+              "metrics.json and the extensions' files)")
         return 0
 
 
@@ -304,15 +322,18 @@ class Simulate(Command):
         parser.add_argument("--record", nargs="+", action="extend", metavar="OUTPUT",
                             help="record these outputs (a vector's base name is its elements; default every output)")
         parser.add_argument("--out", type=Path, default=Path("results/simulate"), help="results folder")
+        add_format_argument(parser, "default csv")
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(self, args):
+        file_format = result_format(args.format or "csv")
         inputs = [InputProfile.parse(text) for text in args.input]
         input_file(args.fmu, "FMU", " (build the FMUs with `make fmus`)")
         output_folder(args.out, "--out", replaced=False)
         simulate(args.fmu, stop_time=args.stop_time, step_size=args.step_size, inputs=inputs,
-                 parameters=dict(args.param), record=args.record, out_dir=args.out, progress=not args.no_progress)
-        print(f"results written to {escape(args.out)}/ (results.csv, metadata.json, outputs.png)")
+                 parameters=dict(args.param), record=args.record, out_dir=args.out, progress=not args.no_progress,
+                 result_format=file_format)
+        print(f"results written to {escape(args.out)}/ ({RESULT_FILES[file_format]}, metadata.json, outputs.png)")
         return 0
 
 

@@ -6,8 +6,9 @@ revision, FMU GUIDs, step, order, seeds) and the same files.
     observers -> metadata -> evaluate (extensions: metrics) -> files
 
 With a results folder, the run fills a fresh partial folder beside it (``fresh_folder``)
-that replaces it whole at the end: results.csv is written into it while the run records
-(``recorder.CsvStream``), the other files after.
+that replaces it whole at the end: the results file ([record] format: results.csv or
+results.parquet) is written into it while the run records (``recorder.result_stream``),
+the other files after.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from . import extensions, graph, master
 from .backends import get_backend
 from .errors import CosimError, ScenarioError
 from .extensions import NO_CONTEXT, Preparation, RunContext
-from .recorder import CsvStream, fresh_folder, git_revision, write_csv, write_json
+from .recorder import RESULT_FILES, ResultStream, fresh_folder, git_revision, result_stream, write_json, write_results
 from .scenario import Scenario
 
 
@@ -109,7 +110,7 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     Parameters
     ----------
     scenario : the validated scenario
-    out_dir : where results.csv, metadata.json, metrics.json, the extensions' files and
+    out_dir : where the results file, metadata.json, metrics.json, the extensions' files and
         the observers' files go (each atomically)
     progress : show progress bars
     prepared : the extensions' preparation, if done already (``prepare``, every hook's)
@@ -131,17 +132,17 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     except BaseException:
         system.terminate()
         raise
-    with fresh_folder(Path(out_dir)) as folder:  # filled during the run: results.csv streams into it
-        stream = CsvStream(folder / "results.csv", scenario.step_size)
+    with fresh_folder(Path(out_dir)) as folder:  # filled during the run: the results file streams into it
+        stream = result_stream(folder, scenario.record_format, scenario.step_size)
         result = _run(scenario, system, prepared, observers, progress, label, engine, stream, figures)
-        _write(result, folder, csv_written=True)
+        _write(result, folder, results_written=True)
     return result
 
 
 def _run(scenario: Scenario, system: graph.System, prepared: Preparation, observers, progress: bool,
-         label: str | None, engine: str, stream: CsvStream | None, figures: bool | None) -> RunResult:
+         label: str | None, engine: str, stream: ResultStream | None, figures: bool | None) -> RunResult:
     """Run a built system (terminated at the end) and evaluate it; with `stream`, its
-    results.csv is written as it runs, and complete when this returns."""
+    results file is written as it runs, and complete when this returns."""
     try:
         for ext in extensions.active_extensions(scenario):
             ext.check(scenario, system)
@@ -159,18 +160,21 @@ def _run(scenario: Scenario, system: graph.System, prepared: Preparation, observ
     return RunResult(scenario, trace, metrics, metadata, files, figures_for(scenario, figures))
 
 
-CSV_BYTES_PER_VALUE = 24  # "%.17g" and a comma: at most 24 characters per value
+# The most bytes a value takes in a results file, by format. CSV: "%.17g" and a comma, at
+# most 24 characters. Parquet: 8 bytes, which Snappy's worst case grows by a sixth.
+BYTES_PER_VALUE = {"csv": 24, "parquet": 10}
 
 
 def _check_disk(system: graph.System, record: list[str], out_dir: Path) -> None:
-    """Refuse a run whose results.csv would not fit the disk, before it starts."""
+    """Refuse a run whose results file would not fit the disk, before it starts."""
     columns = 1 + sum(len(system.signal(ref)) for ref in record)
     rows = system.scenario.steps // system.scenario.record_stride + 1
-    need = rows * columns * CSV_BYTES_PER_VALUE
+    need = rows * columns * BYTES_PER_VALUE[system.scenario.record_format]
     folder = next(p for p in (out_dir, *out_dir.parents) if p.exists())
     free = shutil.disk_usage(folder).free
     if need > 0.9 * free:
-        raise CosimError(f"{system.scenario.source}: scenario.stop_time: results.csv would take up to "
+        raise CosimError(f"{system.scenario.source}: scenario.stop_time: "
+                         f"{RESULT_FILES[system.scenario.record_format]} would take up to "
                          f"{need / 2**30:.1f} GiB ({rows} rows x {columns} columns), more than "
                          f"the {free / 2**30:.1f} GiB free at {folder}")
 
@@ -196,16 +200,17 @@ def _metadata(scenario: Scenario, system: graph.System, trace: master.Trace, pre
 
 
 def save(result: RunResult, out_dir: Path) -> None:
-    """results.csv, metadata.json, metrics.json, the observers' files and each
+    """The results file, metadata.json, metrics.json, the observers' files and each
     extension's files, written into a fresh folder that then replaces `out_dir` whole."""
     with fresh_folder(out_dir) as folder:
         _write(result, folder)
 
 
-def _write(result: RunResult, out_dir: Path, csv_written: bool = False) -> None:
+def _write(result: RunResult, out_dir: Path, results_written: bool = False) -> None:
     trace = result.trace
-    if not csv_written:
-        write_csv(out_dir / "results.csv", ["time"] + trace.columns, np.column_stack([trace.time, trace.data]))
+    if not results_written:
+        write_results(out_dir, result.scenario.record_format, ["time"] + trace.columns,
+                      np.column_stack([trace.time, trace.data]))
     write_json(out_dir / "metadata.json", result.metadata)
     write_json(out_dir / "metrics.json", result.metrics)
     for name, payload in result.files.items():

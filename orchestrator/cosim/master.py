@@ -99,7 +99,7 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
         observers told once per chunk), "python" (any component, observers told every
         step: FMUs only, the same C one step at a time; otherwise, or without the native
         library, the Python copy below), or "auto" (native when it can)
-    sink : given the recorded rows as they are finished (``recorder.CsvStream``)
+    sink : given the recorded rows as they are finished (``recorder.ResultStream``)
 
     Returns
     -------

@@ -98,7 +98,7 @@ class TimeSeriesRecorder(Observer):
     def __init__(self, refs, stride: int = 1, sink=None):
         self.refs = list(refs)
         self.stride = stride
-        self.sink = sink  # gets the finished rows as they come (recorder.CsvStream: results.csv during the run)
+        self.sink = sink  # gets the finished rows as they come (recorder.ResultStream: the results file during the run)
         self._handed = 0
         self.columns: list[str] = []
         self.data = np.zeros((1, 0))

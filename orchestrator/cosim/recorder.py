@@ -1,4 +1,4 @@
-"""Results on disk: CSV of the recorded signals, JSON, figures, each written to a
+"""Results on disk: the recorded signals (CSV or Parquet), JSON, figures, each written to a
 temporary file and renamed into place (``atomic_path``, the one atomic-write helper),
 so a run killed midway leaves no partial results file."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -97,17 +97,58 @@ def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
         np.savetxt(tmp, data, delimiter=",", header=_csv_header(columns), comments="", fmt="%.17g")
 
 
-class CsvStream:
-    """results.csv written while the run records it, the same bytes ``write_csv`` writes
-    for the finished trace: the recorder hands over its finished rows (``write``) and a
-    thread formats and writes them, while the master's C loop steps without the GIL.
-    The file lives in the run's partial results folder (``fresh_folder``), so a run that
-    fails leaves none; ``close`` waits for the last row."""
+# A run's results file, by its format ([record] format, --format). Every reader finds it
+# through ``results_file``.
+RESULT_FILES = {"csv": "results.csv", "parquet": "results.parquet"}
 
-    # rows formatted per write: one formatting call holds the GIL throughout, and a
-    # paced run's loop (hil) must not wait for it (4096 rows held it for ~0.2 s here, and a
-    # simulated drive missed its 100 ms heartbeat); 64 rows take ~2 ms
-    BLOCK = 64
+# Rows per Parquet row group: the stream holds at most this many rows before it writes
+# them (16384 rows x 40 columns is 5 MB), and a reader of one column reads ~37 groups
+# of a 600 000-row run
+ROW_GROUP_ROWS = 16384
+
+
+def results_file(folder: Path) -> Path | None:
+    """The results file of the run in `folder` (``RESULT_FILES``, whichever is there), or None."""
+    return next((Path(folder) / name for name in RESULT_FILES.values() if (Path(folder) / name).exists()), None)
+
+
+def write_results(folder: Path, result_format: str, columns: list[str], data: np.ndarray) -> None:
+    """The finished trace (`columns`, time first, and its rows) as `folder`'s results file."""
+    if result_format == "csv":
+        write_csv(folder / RESULT_FILES["csv"], columns, data)
+        return
+    with atomic_path(folder / RESULT_FILES["parquet"]) as tmp:
+        writer = _parquet_writer(tmp, columns)
+        for i in range(0, len(data), ROW_GROUP_ROWS):
+            writer.write_table(_row_group(writer.schema, data[i:i + ROW_GROUP_ROWS]))
+        writer.close()
+
+
+def _parquet_writer(path: Path, columns: list[str]):
+    """A writer of float64 columns named as the CSV header, into the file at `path`, which
+    exists already with its mode (Arrow writes through its own file, without the GIL). No
+    dictionary encoding: it keys floats by value, and would give every NaN of a column
+    one bit pattern."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    return pq.ParquetWriter(str(path), pa.schema([(name, pa.float64()) for name in columns]), use_dictionary=False)
+
+
+def _row_group(schema, table: np.ndarray):
+    """The rows of `table` (a column per field of `schema`) as one Arrow table."""
+    import pyarrow as pa
+    columns = np.ascontiguousarray(table.T)  # each column contiguous: Arrow takes it without a copy
+    return pa.Table.from_arrays([pa.array(c) for c in columns], schema=schema)
+
+
+class ResultStream:
+    """The results file written while the run records it, the same values the finished
+    trace's ``write_results`` writes: the recorder hands over its finished rows
+    (``write``) and a thread writes them, while the master's C loop steps without the
+    GIL. The file lives in the run's partial results folder (``fresh_folder``), so a run
+    that fails leaves none; ``close`` waits for the last row. A format's subclass opens
+    the file (``_open``), writes rows with their times (``_append``) and ends it
+    (``_end``)."""
 
     def __init__(self, path: Path, step_size: float):
         self.path, self.step_size = Path(path), step_size
@@ -117,11 +158,11 @@ class CsvStream:
         self._file = None
 
     def start(self, columns: list[str], stride: int) -> None:
-        self._file = open(self.path, "w", encoding="utf-8")
+        self._file = open(self.path, "wb")
         os.fchmod(self._file.fileno(), 0o666 & ~umask())
-        self._file.write(_csv_header(["time", *columns]) + "\n")
         self._stride = stride
-        self._thread = threading.Thread(target=self._drain, name="results.csv", daemon=True)
+        self._open(["time", *columns])
+        self._thread = threading.Thread(target=self._drain, name=self.path.name, daemon=True)
         self._thread.start()
 
     def write(self, rows: np.ndarray, first: int) -> None:
@@ -130,16 +171,16 @@ class CsvStream:
             raise self._error
         self._queue.put((rows, first))
 
+    def _with_time(self, rows: np.ndarray, first: int) -> np.ndarray:
+        """`rows` with the time column before them: row k is at ``k * stride * step_size``."""
+        time = np.arange(first, first + len(rows)) * self._stride * self.step_size
+        return np.column_stack([time, rows])
+
     def _drain(self) -> None:
         try:
             while (item := self._queue.get()) is not None:
-                rows, first = item
-                line = ",".join(["%.17g"] * (rows.shape[1] + 1)) + "\n"
-                for i in range(0, len(rows), self.BLOCK):
-                    block = rows[i:i + self.BLOCK]
-                    time = np.arange(first + i, first + i + len(block)) * self._stride * self.step_size
-                    table = np.column_stack([time, block])
-                    self._file.write((line * len(block)) % tuple(table.ravel().tolist()))
+                self._append(*item)
+            self._end()
         except BaseException as e:  # noqa: BLE001 - raised in the run's thread by write or close
             if isinstance(e, OSError) and e.filename is None:
                 e.filename = str(self.path)  # a full disk names the file it was writing
@@ -154,8 +195,85 @@ class CsvStream:
         if self._file is not None:
             self._file.close()
             self._file = None
+        self._release()
         if self._error is not None:
             raise self._error
+
+    def _open(self, columns: list[str]) -> None:
+        raise NotImplementedError
+
+    def _append(self, rows: np.ndarray, first: int) -> None:
+        raise NotImplementedError
+
+    def _end(self) -> None:
+        """After the last row (in the writer's thread)."""
+
+    def _release(self) -> None:
+        """What a failed write left open."""
+
+
+class CsvStream(ResultStream):
+    """results.csv, the same bytes ``write_csv`` writes."""
+
+    # rows formatted per write: one formatting call holds the GIL throughout, and a
+    # paced run's loop (hil) must not wait for it (4096 rows held it for ~0.2 s here, and a
+    # simulated drive missed its 100 ms heartbeat); 64 rows take ~2 ms
+    BLOCK = 64
+
+    def _open(self, columns: list[str]) -> None:
+        self._file.write((_csv_header(columns) + "\n").encode())
+        self._line = ",".join(["%.17g"] * len(columns)) + "\n"
+
+    def _append(self, rows: np.ndarray, first: int) -> None:
+        for i in range(0, len(rows), self.BLOCK):
+            table = self._with_time(rows[i:i + self.BLOCK], first + i)
+            self._file.write(((self._line * len(table)) % tuple(table.ravel().tolist())).encode())
+
+
+class ParquetStream(ResultStream):
+    """results.parquet, a row group each ``ROW_GROUP_ROWS`` rows: the rows handed over
+    are kept, with their times, until they fill one. Building a group holds the GIL for
+    ~10 ms (40 columns, here, on a loaded machine), well inside a paced run's 100 ms
+    heartbeat; Arrow writes it without the GIL."""
+
+    _writer = None  # until ``start``
+
+    def _open(self, columns: list[str]) -> None:
+        self._file.close()  # made with its mode; Arrow opens it again
+        self._file = None
+        self._writer = _parquet_writer(self.path, columns)
+        self._pending: list[np.ndarray] = []
+        self._pending_rows = 0
+
+    def _append(self, rows: np.ndarray, first: int) -> None:
+        self._pending.append(self._with_time(rows, first))
+        self._pending_rows += len(rows)
+        if self._pending_rows >= ROW_GROUP_ROWS:
+            self._write_groups(full_only=True)
+
+    def _write_groups(self, full_only: bool) -> None:
+        table = np.concatenate(self._pending)
+        whole = len(table) - len(table) % ROW_GROUP_ROWS if full_only else len(table)
+        for i in range(0, whole, ROW_GROUP_ROWS):
+            self._writer.write_table(_row_group(self._writer.schema, table[i:i + ROW_GROUP_ROWS]))
+        self._pending = [table[whole:]]
+        self._pending_rows = len(table) - whole
+
+    def _end(self) -> None:
+        if self._pending_rows:
+            self._write_groups(full_only=False)
+        self._writer.close()
+
+    def _release(self) -> None:
+        if self._writer is not None and self._writer.is_open:  # the run fails with the writer's first error
+            with suppress(Exception):
+                self._writer.close()
+
+
+def result_stream(folder: Path, result_format: str, step_size: float) -> ResultStream:
+    """The stream that writes `folder`'s results file in `result_format` during the run."""
+    stream = CsvStream if result_format == "csv" else ParquetStream
+    return stream(Path(folder) / RESULT_FILES[result_format], step_size)
 
 
 def write_json(path: Path, payload: dict) -> None:

@@ -15,7 +15,8 @@ checked; an unknown key is an error, not ignored)::
                     element-wise
     [record]        signals = ["instance.port", ...] recorded besides what extensions need;
                     interval (s between recorded rows, a whole number of steps that divides
-                    the stop time; default every step)
+                    the stop time; default every step); format ("csv" | "parquet": the
+                    results file, results.csv or results.parquet)
 
 Any other top-level table belongs to a registered extension (``extensions``), which
 validates it. Port references are parsed once, into ``PortRef``. The keys are data
@@ -40,6 +41,7 @@ from . import extensions, paths, ssp_import
 from .backends import get_backend, BACKENDS
 from .errors import NotFoundError, ScenarioError
 from .portnames import INSTANCE_NAME, field_path, split_port_ref, valid_instance_name
+from .recorder import RESULT_FILES
 from .schema import Field, Table, json_schema, load_toml
 from .userpaths import exists, file_problem, reason
 
@@ -69,6 +71,9 @@ RECORD = {
     "signals": Field("strings", "'instance.port' references recorded besides what extensions need", default=[]),
     "interval": Field("number", "s between recorded rows: a whole number of steps that divides the stop time "
                       "(default: every step)", optional=True, positive=True),
+    "format": Field("string", "the results file: csv (results.csv) or parquet (results.parquet: float64 columns "
+                    "named as the CSV header, written in row groups while the run records)", default="csv",
+                    choices=tuple(RESULT_FILES)),
 }
 ENGINE = {
     "scenario": Field("table", "the run", fields=HEAD, required=True),
@@ -127,6 +132,7 @@ class Scenario:
     extensions: dict[str, object] = field(default_factory=dict)
     raw: dict = field(repr=False, default_factory=dict)
     record_interval: float | None = None  # [record] interval: s between recorded rows (None: every step)
+    record_format: str = "csv"          # [record] format: the results file (recorder.RESULT_FILES)
 
     @property
     def steps(self) -> int:
@@ -395,7 +401,8 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
             raise ScenarioError(src, f"record.signals[{i}]", f"unknown instance {ref.instance!r} in {str(ref)!r}")
 
     scenario = Scenario(src, name, description, stop_time, step_size, algorithm, instances, tuple(connections),
-                        record, {}, raw=copy.deepcopy(raw), record_interval=interval)
+                        record, {}, raw=copy.deepcopy(raw), record_interval=interval,
+                        record_format=recorded["format"])
     by_extension: dict[str, dict[str, Table]] = {}
     for key in top.keys():
         if key in owned:

@@ -15,7 +15,7 @@ from tqdm import tqdm
 from .errors import CosimError
 from .fmu import FmuComponent
 from .portnames import base_name, resolve
-from .recorder import git_revision, pyplot, save_figure, write_csv, write_json
+from .recorder import git_revision, pyplot, save_figure, write_json, write_results
 
 _SAFE = {name: getattr(np, name) for name in ("sin", "cos", "tan", "exp", "sqrt", "abs", "tanh", "sign",
                                                "minimum", "maximum", "clip", "where")}
@@ -60,7 +60,8 @@ class InputProfile:
 
 def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, inputs: list[InputProfile] = (),
              parameters: dict[str, float] | None = None, record: list[str] | None = None,
-             out_dir: Path | None = None, progress: bool = True) -> tuple[list[str], np.ndarray]:
+             out_dir: Path | None = None, progress: bool = True,
+             result_format: str = "csv") -> tuple[list[str], np.ndarray]:
     """Simulate one FMU from 0 to `stop_time`.
 
     Parameters
@@ -71,8 +72,10 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
     inputs : input profiles, sampled at the start of every step
     parameters : start values of parameters or inputs
     record : outputs to record (default: every output)
-    out_dir : where to write results.csv, metadata.json and outputs.png (None: nowhere)
+    out_dir : where to write the results file, metadata.json and outputs.png (None: nowhere)
     progress : show a progress bar
+    result_format : the results file's format (``recorder.RESULT_FILES``: results.csv or
+        results.parquet)
 
     Returns
     -------
@@ -111,7 +114,7 @@ def simulate(fmu_path: Path, *, stop_time: float, step_size: float = 1e-3, input
     columns = ["time"] + record
     if out_dir is not None:
         out_dir = Path(out_dir)
-        write_csv(out_dir / "results.csv", columns, data)
+        write_results(out_dir, result_format, columns, data)
         write_json(out_dir / "metadata.json", {
             "fmu": str(fmu_path), "guid": fmu.guid, "step_size": step_size, "stop_time": stop_time,
             "steps": steps, "master": "single component, zero-order-hold inputs",

@@ -172,9 +172,9 @@ def prepare_run(scenario: Scenario, *, progress: bool = False, context: RunConte
 def run(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
         variant: Variant | None = None, regime: Regime = NOMINAL) -> RunResult:
     """Run one scenario in a `regime` (``regimes``; nominal: the files as they are) under
-    an optional sensitivity `variant`; write results.csv, metadata.json, metrics.json and
-    figure.png to `out_dir` if given. Every extension prepares the run, in the context of
-    the regime and variant."""
+    an optional sensitivity `variant`; write the results file ([record] format),
+    metadata.json, metrics.json and figure.png to `out_dir` if given. Every extension
+    prepares the run, in the context of the regime and variant."""
     require_simulation(scenario)
     context = RunContext({"regime": regime, "variant": variant})
     return run_scenario(configure(scenario, regime, variant), out_dir=out_dir, progress=progress, context=context)

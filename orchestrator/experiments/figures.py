@@ -17,7 +17,7 @@ def run_figure(path: Path, tables: ExperimentTables, result) -> None:
     """Three panels for one run: (a) paths of the target, the references and the end
     effectors; (b) tracking errors |x - t| (solid) and |x - x_ref| (dashed); (c) the
     cuff force-sensor magnitude of each arm. Every line is drawn through at most
-    MAX_POINTS rows, evenly spaced (results.csv holds them all), so a long run's figure
+    MAX_POINTS rows, evenly spaced (the results file holds them all), so a long run's figure
     costs what a short one's does."""
     plt = pyplot()
     sc, tr = tables, result.trace

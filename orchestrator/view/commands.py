@@ -14,8 +14,8 @@ ADDRESS = "127.0.0.1"   # loopback only: the page reads the user's files
 class View(Command):
     name, order = "view", 40
     help = "look at runs, sweeps and reproduce reports in a browser (bokeh)"
-    description = ("Serve a page over result folders (a run's results.csv, a sweep's runs.parquet, a reproduce "
-                   "report.md): choose signals, overlay runs, see their events on the time axis; filter a sweep's "
+    description = ("Serve a page over result folders (a run's results.csv or results.parquet, a sweep's "
+                   "runs.parquet, a reproduce report.md): choose signals, overlay runs, see their events on the time axis; filter a sweep's "
                    "table and plot a metric against its axes; the papers' tables beside ours. Served on 127.0.0.1 "
                    "at a free port; --static writes the page as one HTML file instead.")
 

@@ -1,12 +1,13 @@
 """The one reader of the results ``exo-cosim view`` shows: a new result format changes
 this module only.
 
-- **a run folder** (``run_scenario``'s files): ``results.csv`` (a ``time`` column, then
-  one column per recorded signal), ``metadata.json``, ``metrics.json`` and, after a
-  hardware-in-the-loop run, ``events.json`` (the supervisor's events). Only the header is
-  read when the folder opens; a signal's column is read when it is asked for
-  (``Run.signals``, pyarrow's multi-threaded CSV reader, only the columns asked for) and
-  kept;
+- **a run folder** (``run_scenario``'s files): ``results.csv`` or ``results.parquet``
+  (``[record] format``; a ``time`` column, then one column per recorded signal, found by
+  ``cosim.results_file``), ``metadata.json``, ``metrics.json`` and, after a
+  hardware-in-the-loop run, ``events.json`` (the supervisor's events). Only the header
+  (Parquet: the schema) is read when the folder opens; a signal's column is read when it
+  is asked for (``Run.signals``, pyarrow's CSV or Parquet reader, only the columns asked
+  for) and kept;
 - **a sweep folder**: ``runs.parquet`` (a row per run) and ``sweep.json``, read with the
   sweep's own reader (``orchestrator.sweep.table``), and the runs it kept in ``runs/NNNNN``;
 - **a reproduce folder**: ``report.md`` (paper A's, and paper B's section) and the figures
@@ -27,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim import CosimError, file_problem
+from ..cosim import RESULT_FILES, CosimError, file_problem, results_file
 from ..sweep import table as sweep_table
 
-RESULTS, METADATA, METRICS, EVENTS = "results.csv", "metadata.json", "metrics.json", "events.json"
+METADATA, METRICS, EVENTS = "metadata.json", "metrics.json", "events.json"
+RESULTS = " or ".join(RESULT_FILES.values())  # as a message names a run's results file
 REPORT = "report.md"
 # recorded signals whose rise is an event of the run: the controllers' barrier violation,
 # paper B's safe mode, the torque saturation (blf_controller, blf_dual)
@@ -59,12 +61,14 @@ class Run:
     def __init__(self, folder: Path, name: str | None = None):
         self.folder = Path(folder)
         self.name = name or self.folder.name
-        self.csv = self.folder / RESULTS
-        if (why := file_problem(self.csv)) is not None:
-            raise ResultError(self.folder, f"not a run's results folder: {RESULTS} {why}")
-        self.columns = _csv_header(self.csv)
+        self.path = results_file(self.folder)
+        if self.path is None:
+            raise ResultError(self.folder, f"not a run's results folder: no {RESULTS}")
+        if (why := file_problem(self.path)) is not None:
+            raise ResultError(self.folder, f"not a run's results folder: {self.path.name} {why}")
+        self.columns = _header(self.path)
         if not self.columns or self.columns[0] != "time":
-            raise ResultError(self.csv, f"its first column is {self.columns[:1] or 'missing'}, not 'time': "
+            raise ResultError(self.path, f"its first column is {self.columns[:1] or 'missing'}, not 'time': "
                               "not a run's results")
         self.signal_names = self.columns[1:]
         self.metadata = _json(self.folder / METADATA)
@@ -81,10 +85,10 @@ class Run:
         the file (only they are converted), so ask for every column needed at once."""
         unknown = [n for n in names if n not in self.columns]
         if unknown:
-            raise ResultError(self.csv, f"no signal {unknown[0]!r}")
+            raise ResultError(self.path, f"no signal {unknown[0]!r}")
         missing = [n for n in dict.fromkeys(["time", *names]) if n not in self._columns]
         if missing:
-            self._columns.update(_read_columns(self.csv, missing, len(self.columns)))
+            self._columns.update(read_columns(self.path, missing, len(self.columns)))
         return {n: self._columns[n] for n in names}
 
     @property
@@ -120,7 +124,15 @@ class Run:
         return out
 
 
-def _csv_header(path: Path) -> list[str]:
+def _header(path: Path) -> list[str]:
+    """The column names of a results file."""
+    if path.suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        try:
+            return pq.read_schema(path).names
+        except (pa.ArrowException, OSError) as e:
+            raise ResultError(path, f"not a readable Parquet file ({_first_line(e)[:200]})") from None
     try:
         with open(path, newline="") as f:
             return next(csv.reader([f.readline()]), [])
@@ -128,7 +140,32 @@ def _csv_header(path: Path) -> list[str]:
         raise ResultError(path, f"cannot be read ({_first_line(e)})") from None
 
 
-def _read_columns(path: Path, names: list[str], width: int) -> dict[str, np.ndarray]:
+def read_columns(path: Path, names: list[str], width: int) -> dict[str, np.ndarray]:
+    """The columns `names` of a run's results file (CSV or Parquet, of `width` columns),
+    each float64."""
+    if path.suffix == ".parquet":
+        out = _parquet_columns(path, names)
+    else:
+        out = _csv_columns(path, names, width)
+    if len(out["time"] if "time" in out else next(iter(out.values()))) == 0:
+        raise ResultError(path, "has a header and no rows")
+    return out
+
+
+def _parquet_columns(path: Path, names: list[str]) -> dict[str, np.ndarray]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    try:
+        table = pq.read_table(path, columns=names)
+    except (pa.ArrowException, OSError) as e:
+        raise ResultError(path, f"not a readable Parquet file ({_first_line(e)[:200]})") from None
+    wrong = [f for f in table.schema if f.type != pa.float64()]
+    if wrong:
+        raise ResultError(path, f"column {wrong[0].name!r} is {wrong[0].type}, not float64: not a run's results")
+    return {n: table.column(n).to_numpy() for n in names}
+
+
+def _csv_columns(path: Path, names: list[str], width: int) -> dict[str, np.ndarray]:
     import pyarrow as pa
     import pyarrow.csv as pacsv
     try:
@@ -141,10 +178,7 @@ def _read_columns(path: Path, names: list[str], width: int) -> dict[str, np.ndar
             raise ResultError(path, f"a row has {got.group(1) if got else 'another number of'} fields, the header "
                               f"{width}: the file is truncated or a column is missing") from None
         raise ResultError(path, f"not a readable CSV of numbers ({text[:200]})") from None
-    out = {n: table.column(n).to_numpy() for n in names}
-    if len(out["time"] if "time" in out else next(iter(out.values()))) == 0:
-        raise ResultError(path, "has a header and no rows")
-    return out
+    return {n: table.column(n).to_numpy() for n in names}
 
 
 def _json(path: Path) -> dict:
@@ -198,7 +232,7 @@ def read_sweep(path: Path) -> Sweep:
     fixed = {*sweep_table.HEAD, *sweep_table.TAIL, *labels}
     metrics = [n for n in columns if n not in fixed]
     kept = {r["run"]: folder / "runs" / f"{r['run']:05d}" for r in rows
-            if (folder / "runs" / f"{r['run']:05d}" / RESULTS).is_file()}
+            if results_file(folder / "runs" / f"{r['run']:05d}") is not None}
     return Sweep(folder, meta.get("sweep", folder.name), labels, rows, metrics, kept)
 
 
@@ -335,11 +369,11 @@ def open_result(path: Path):
     if path.is_file():
         if path.name == sweep_table.TABLE:
             return read_sweep(path)
-        if path.name == RESULTS:
+        if path.name in RESULT_FILES.values():
             return Run(path.parent)
         raise ResultError(path, f"is a file, not a result: give a run's folder ({RESULTS}), a sweep's folder "
                           f"({sweep_table.TABLE}) or a reproduce folder ({REPORT})")
-    if (path / RESULTS).exists():
+    if results_file(path) is not None:
         return Run(path)
     if (path / sweep_table.TABLE).exists():
         return read_sweep(path)
@@ -350,7 +384,7 @@ def open_result(path: Path):
 
 
 def is_result(path: Path) -> bool:
-    return any((path / name).is_file() for name in (RESULTS, sweep_table.TABLE, REPORT))
+    return any((path / name).is_file() for name in (*RESULT_FILES.values(), sweep_table.TABLE, REPORT))
 
 
 def found_under(folder: Path) -> list[Path]:
