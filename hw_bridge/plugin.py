@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from orchestrator.cosim import Backend, CosimError, ScenarioError, summary
+from orchestrator.cosim import RESULT_FILES, Backend, CosimError, ScenarioError, summary
 from orchestrator.cosim.commands import Command, add_scenario_arguments, load_scenario, parse_override, results_folder
 
 SAFE_STOP_EXIT = 3
@@ -84,8 +84,8 @@ class Hil(Command):
         print(hil.format_report(result.metadata["hil"]))
         for line in summary(result):
             print(line)
-        print(f"results written to {out}/ (results.csv, metadata.json with the HIL report, metrics.json, "
-              f"{', '.join(result.files)} and the extensions' files)")
+        print(f"results written to {out}/ ({RESULT_FILES[scenario.record_format]}, metadata.json with the HIL report, "
+              f"metrics.json, {', '.join(result.files)} and the extensions' files)")
         return SAFE_STOP_EXIT if hil.tripped(result.metadata["hil"]) else 0
 
 
