@@ -120,7 +120,7 @@ def write_results(folder: Path, result_format: str, columns: list[str], data: np
     with atomic_path(folder / RESULT_FILES["parquet"]) as tmp:
         writer = _parquet_writer(tmp, columns)
         for i in range(0, len(data), ROW_GROUP_ROWS):
-            writer.write_table(_row_group(writer.schema, data[i:i + ROW_GROUP_ROWS]))
+            writer.write_table(_row_group(writer.schema, data[i:i + ROW_GROUP_ROWS].T))
         writer.close()
 
 
@@ -134,11 +134,11 @@ def _parquet_writer(path: Path, columns: list[str]):
     return pq.ParquetWriter(str(path), pa.schema([(name, pa.float64()) for name in columns]), use_dictionary=False)
 
 
-def _row_group(schema, table: np.ndarray):
-    """The rows of `table` (a column per field of `schema`) as one Arrow table."""
+def _row_group(schema, columns):
+    """One Arrow table of `columns` (float64, one per field of `schema`), each made
+    contiguous: Arrow then takes it without another copy."""
     import pyarrow as pa
-    columns = np.ascontiguousarray(table.T)  # each column contiguous: Arrow takes it without a copy
-    return pa.Table.from_arrays([pa.array(c) for c in columns], schema=schema)
+    return pa.Table.from_arrays([pa.array(np.ascontiguousarray(c)) for c in columns], schema=schema)
 
 
 class ResultStream:
@@ -232,9 +232,9 @@ class CsvStream(ResultStream):
 
 class ParquetStream(ResultStream):
     """results.parquet, a row group each ``ROW_GROUP_ROWS`` rows: the rows handed over
-    are kept, with their times, until they fill one. Building a group holds the GIL for
-    ~10 ms (40 columns, here, on a loaded machine), well inside a paced run's 100 ms
-    heartbeat; Arrow writes it without the GIL."""
+    (views of the trace, final) are kept until they fill one, which is then built column
+    by column, the one copy of its rows. Building a group holds the GIL for a few ms;
+    Arrow encodes and writes it without the GIL."""
 
     _writer = None  # until ``start``
 
@@ -244,24 +244,31 @@ class ParquetStream(ResultStream):
         self._writer = _parquet_writer(self.path, columns)
         self._pending: list[np.ndarray] = []
         self._pending_rows = 0
+        self._first = 0  # the trace's row of the first pending row
 
     def _append(self, rows: np.ndarray, first: int) -> None:
-        self._pending.append(self._with_time(rows, first))
+        self._pending.append(rows)
         self._pending_rows += len(rows)
-        if self._pending_rows >= ROW_GROUP_ROWS:
-            self._write_groups(full_only=True)
+        while self._pending_rows >= ROW_GROUP_ROWS:
+            self._write_group(ROW_GROUP_ROWS)
 
-    def _write_groups(self, full_only: bool) -> None:
-        table = np.concatenate(self._pending)
-        whole = len(table) - len(table) % ROW_GROUP_ROWS if full_only else len(table)
-        for i in range(0, whole, ROW_GROUP_ROWS):
-            self._writer.write_table(_row_group(self._writer.schema, table[i:i + ROW_GROUP_ROWS]))
-        self._pending = [table[whole:]]
-        self._pending_rows = len(table) - whole
+    def _write_group(self, count: int) -> None:
+        """The first `count` pending rows as a row group."""
+        taken, rest, left = [], [], count
+        for rows in self._pending:
+            taken.append(rows[:left])
+            if len(rows) > left:
+                rest.append(rows[left:])
+            left -= len(taken[-1])
+        time = np.arange(self._first, self._first + count) * self._stride * self.step_size
+        width = len(self._writer.schema) - 1
+        columns = [time, *(np.concatenate([rows[:, j] for rows in taken]) for j in range(width))]
+        self._writer.write_table(_row_group(self._writer.schema, columns))
+        self._pending, self._pending_rows, self._first = rest, self._pending_rows - count, self._first + count
 
     def _end(self) -> None:
         if self._pending_rows:
-            self._write_groups(full_only=False)
+            self._write_group(self._pending_rows)
         self._writer.close()
 
     def _release(self) -> None:
