@@ -1,12 +1,14 @@
 """A long run through the command line: 600 s of EX4 by `exo-cosim run`, at
-`--output-interval 0.01` and at full rate (every 1 ms step), against the stepping alone.
+`--output-interval 0.01` and at full rate (every 1 ms step), each with results.csv and
+with results.parquet (`--format`), against the stepping alone.
 
 For each: the wall time of the whole command (imports, the calibration run, stepping,
-metrics, results.csv; no figure: 600 000 steps is more than execution.FIGURE_STEPS) and
+metrics, the results file; no figure: 600 000 steps is more than execution.FIGURE_STEPS) and
 its maximum resident set size (the child's rusage), beside the wall time of the stepping
 alone (master.run recording nothing, in this process). The CPU seconds of each (user +
 system) are printed too: on a loaded machine they vary less than the wall time. The
 targets (issue 26): at 0.01 s, max RSS <= 150 MB and wall <= 2x the stepping."""
+import itertools
 import os
 import subprocess
 import sys
@@ -32,10 +34,10 @@ def stepping_alone() -> tuple[float, float]:
         system.terminate()
 
 
-def command(interval: str | None, out: Path) -> tuple[float, float, float]:
+def command(interval: str | None, file_format: str, out: Path) -> tuple[float, float, float]:
     """Wall seconds, CPU seconds and max RSS (MB) of `exo-cosim run`."""
     args = [sys.executable, "-m", "orchestrator", "run", "EX4", "--set", f"scenario.stop_time={SECONDS}",
-            "--no-progress", "--out", str(out)]
+            "--format", file_format, "--no-progress", "--out", str(out)]
     if interval:
         args += ["--output-interval", interval]
     start = time.perf_counter()
@@ -52,9 +54,10 @@ def main() -> None:
     print(f"EX4 {SECONDS:g} s, stepping alone (master.run, nothing recorded): {stepping:.1f} s "
           f"(CPU {stepping_cpu:.1f} s)")
     with tempfile.TemporaryDirectory() as folder:
-        for interval, label in (("0.01", "--output-interval 0.01"), (None, "full rate (1 ms)")):
-            wall, cpu, rss = command(interval, Path(folder) / "out")
-            print(f"EX4 {SECONDS:g} s through exo-cosim run, {label}: wall {wall:.1f} s "
+        for (interval, label), file_format in itertools.product(
+                (("0.01", "--output-interval 0.01"), (None, "full rate (1 ms)")), ("csv", "parquet")):
+            wall, cpu, rss = command(interval, file_format, Path(folder) / "out")
+            print(f"EX4 {SECONDS:g} s through exo-cosim run, {label}, {file_format}: wall {wall:.1f} s "
                   f"({wall / stepping:.1f}x the stepping; CPU {cpu:.1f} s, {cpu / stepping_cpu:.1f}x), "
                   f"max RSS {rss:.0f} MB")
 
