@@ -246,6 +246,19 @@ def test_simulate_writes_parquet_with_the_csv_columns(tmp_path, capsys):
     assert bits(parquet_run.signals(header)) == bits(csv_run.signals(header))
 
 
+@pytest.mark.parametrize("first, second", [("csv", "parquet"), ("parquet", "csv")])
+def test_simulate_into_a_folder_of_the_other_format_leaves_only_its_own_results(tmp_path, capsys, first, second):
+    # simulate writes into its folder as it is: a results file of the other format left
+    # there was read first by the view and the sweep, with the new run's metadata beside it
+    out = tmp_path / "sim"
+    args = ("simulate", fmu_path("target"), "--no-progress", "--out", out)
+    assert cli(capsys, *args, "--stop-time", "0.5", "--format", first)[0] == 0
+    assert cli(capsys, *args, "--stop-time", "1.0", "--format", second)[0] == 0
+    assert sorted(p.name for p in out.glob("results.*")) == [f"results.{second}"]
+    run = open_result(out)
+    assert run.time[-1] == 1.0 and len(run.time) == 1001   # the second run's 1 s at 1 ms
+
+
 @pytest.mark.parametrize("args, expected", [
     (("run", "EX1", "--format", "xml"), "exo-cosim: error: --format 'xml': not one of csv, parquet"),
     (("simulate", fmu_path("target"), "--format", "CSV"), "exo-cosim: error: --format 'CSV': not one of csv, "

@@ -113,15 +113,18 @@ def results_file(folder: Path) -> Path | None:
 
 
 def write_results(folder: Path, result_format: str, columns: list[str], data: np.ndarray) -> None:
-    """The finished trace (`columns`, time first, and its rows) as `folder`'s results file."""
+    """The finished trace (`columns`, time first, and its rows) as `folder`'s results file.
+    A results file of the other format that an earlier run left there is removed once this
+    one is written: ``results_file`` would otherwise find the old one first."""
     if result_format == "csv":
         write_csv(folder / RESULT_FILES["csv"], columns, data)
-        return
-    with atomic_path(folder / RESULT_FILES["parquet"]) as tmp:
-        writer = _parquet_writer(tmp, columns)
-        for i in range(0, len(data), ROW_GROUP_ROWS):
-            writer.write_table(_row_group(writer.schema, data[i:i + ROW_GROUP_ROWS].T))
-        writer.close()
+    else:
+        with atomic_path(folder / RESULT_FILES["parquet"]) as tmp, _parquet_writer(tmp, columns) as writer:
+            for i in range(0, len(data), ROW_GROUP_ROWS):
+                writer.write_table(_row_group(writer.schema, data[i:i + ROW_GROUP_ROWS].T))
+    for other, name in RESULT_FILES.items():
+        if other != result_format:
+            (folder / name).unlink(missing_ok=True)
 
 
 def _parquet_writer(path: Path, columns: list[str]):
