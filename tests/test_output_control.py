@@ -20,6 +20,7 @@ from conftest import fmu_path
 
 from orchestrator.cli import main
 from orchestrator.cosim import Observer, graph, load, master, record_list, run_scenario, write_csv
+from orchestrator.cosim import execution
 from orchestrator.cosim.execution import FIGURE_STEPS, figures_for, prepare
 from orchestrator.view.results import open_result
 
@@ -61,6 +62,22 @@ def test_a_run_of_more_than_figure_steps_draws_its_figure_only_when_asked(tmp_pa
     default, asked = ({p.name: p.read_bytes() for p in (tmp_path / run).iterdir()} for run in ("default", "asked"))
     assert set(asked) - set(default) == {"figure.png"} and asked["figure.png"].startswith(b"\x89PNG")
     assert all(default[name] == asked[name] for name in ("results.csv", "metrics.json"))
+
+
+def test_only_the_run_command_leaves_out_the_figures_of_a_long_run(tmp_path, capsys, monkeypatch):
+    # hil, reproduce and sweeps call run_scenario without `figures`: they draw at any
+    # length, as before the threshold (a HIL session of more than 100 s lost its figure)
+    monkeypatch.setattr(execution, "FIGURE_STEPS", 10)
+    ex1 = load("EX1").with_overrides({"scenario.stop_time": 0.05})
+    result = run_scenario(ex1, out_dir=tmp_path / "library", progress=False)
+    assert result.figures and (tmp_path / "library" / "figure.png").exists()
+    # the note names --figures only where an active extension draws: paper B's subject
+    # extension writes no figure, so --figures would draw nothing there
+    assert main(["run", "EX1", "--no-progress", "--set", "scenario.stop_time=0.05", "--out", str(tmp_path / "a")]) == 0
+    assert "no figures: 50 steps is more than 10" in capsys.readouterr().out
+    assert main(["run", "paperB/proposed", "--no-progress", "--set", "scenario.stop_time=0.05",
+                 "--out", str(tmp_path / "b")]) == 0
+    assert "no figures" not in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("stride", [3, 7, 500, 501])

@@ -161,7 +161,8 @@ class Run(Command):
                                         figures=True if args.figures else None)
         for line in execution.summary(result):
             print(line)
-        if not result.figures and extensions.active_extensions(scenario):
+        if not result.figures and any(type(e).save is not extensions.Extension.save
+                                      for e in extensions.active_extensions(scenario)):  # one that draws
             print(f"no figures: {scenario.steps} steps is more than {execution.FIGURE_STEPS}; "
                   "`--figures` draws them")
         print(f"results written to {escape(out)}/ ({RESULT_FILES[scenario.record_format]}, metadata.json, "

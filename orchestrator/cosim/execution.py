@@ -104,7 +104,7 @@ def figures_for(scenario: Scenario, figures: bool | None = None) -> bool:
 def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: bool = True,
                  prepared: Preparation | None = None, components: dict | None = None, observers=(),
                  engine: str = "auto", label: str | None = None, context: RunContext = NO_CONTEXT,
-                 figures: bool | None = None) -> RunResult:
+                 figures: bool | None = True) -> RunResult:
     """Run one scenario and, with `out_dir`, write its results there.
 
     Parameters
@@ -120,8 +120,9 @@ def run_scenario(scenario: Scenario, *, out_dir: Path | None = None, progress: b
     label : the progress bar's label (default: the scenario's name)
     context : what the caller says about the run (``RunContext``), for the extensions'
         ``prepare``; `scenario` is as ``configure`` gave it in that context
-    figures : draw the extensions' figures (True), not (False), or only for a run of at
-        most FIGURE_STEPS steps (None); ``RunResult.figures`` says which
+    figures : draw the extensions' figures (True, the default: hil, reproduce and sweeps
+        always draw), not (False), or only for a run of at most FIGURE_STEPS steps (None,
+        the ``run`` command's choice); ``RunResult.figures`` says which
     """
     prepared = prepare(scenario, progress=progress, context=context) if prepared is None else prepared
     system = graph.build(scenario, prepared.parameters, components)
