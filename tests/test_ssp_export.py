@@ -7,12 +7,14 @@ binaries from build.openmodelica.org while it installs, which this machine canno
 reach. What it reads (ssd:System/ssd:Annotations for the system type, the step) is
 checked on the SSD instead."""
 import os
+import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 
 import fmpy
 import numpy as np
 import pytest
+from conftest import fmu_path
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
@@ -190,3 +192,29 @@ def test_text_xml_cannot_hold_is_one_line_at_export_not_an_ssd_the_import_refuse
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "scenario.description: 'a\\x01b' cannot be written to an SSD: XML 1.0 holds no control characters" in err
     assert not out.exists()
+
+
+def test_a_control_character_anywhere_in_the_ssd_is_one_line_at_export(tmp_path, capsys):
+    """Not only the scenario's own strings: an FMU's file name goes into the SSD too (a
+    Component's source), and lxml refused it with a bare ValueError (found in review)."""
+    odd = tmp_path / "tar\x01get.fmu"
+    shutil.copy(fmu_path("target"), odd)
+    scenario = tmp_path / "odd.toml"
+    scenario.write_text(f'[scenario]\nname = "odd"\nstop_time = 0.01\n[instances.t]\nfmu = "{odd.as_posix()}"\n'
+                        .replace("\x01", "\\u0001"))
+    out = tmp_path / "odd.ssp"
+    code = main(["export-ssp", str(scenario), str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and err.strip().isprintable(), err
+    assert "export-ssp: 'resources/tar\\x01get.fmu', the ssd:Component element's source, cannot be written to " \
+           "an SSD: XML 1.0 holds no control characters" in err
+    assert not out.exists()
+
+
+def test_an_instance_name_with_a_control_character_is_refused_where_it_is_declared(tmp_path, capsys):
+    # a name is a column of results.csv and an SSD attribute: refused when loaded, for every command
+    scenario = tmp_path / "odd.toml"
+    scenario.write_text('[scenario]\nname = "odd"\nstop_time = 0.01\n[instances."t\\u0001"]\nfmu = "target"\n')
+    code = main(["export-ssp", str(scenario), str(tmp_path / "odd.ssp")])
+    err = capsys.readouterr().err
+    assert code == 2 and "instances.t\\x01: 't\\x01' cannot name an instance" in err and "no control character" in err

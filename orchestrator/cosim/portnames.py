@@ -110,8 +110,9 @@ def split_port_ref(text: str) -> tuple[str, str]:
 
 
 # an instance name is what a reference splits off at its first dot: no dot, bracket or
-# quote in it (also the scenario's JSON Schema's pattern for the names under [instances])
-INSTANCE_NAME = r"^[^.\[\]']+$"
+# quote in it; and no control character, since a name is a column of results.csv and an
+# attribute of an SSD (also the scenario's JSON Schema's pattern for the names under [instances])
+INSTANCE_NAME = r"^[^.\[\]'\x00-\x1f\x7f]+$"
 
 
 def valid_instance_name(name: str) -> bool:

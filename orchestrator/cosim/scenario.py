@@ -376,7 +376,8 @@ def parse(raw: dict, source: str | Path = "<scenario>") -> Scenario:
     for iname in inst_table.keys():
         if not valid_instance_name(iname):
             raise inst_table.error(iname, f"{iname!r} cannot name an instance: a reference instance.port is split "
-                                   "at its first dot, so the name holds no dot, bracket or quote")
+                                   "at its first dot, so the name holds no dot, bracket or quote, and it is a column of "
+                                   "results.csv, so no control character")
     instances = {iname: _instance(src, iname, inst_table.table(iname)) for iname in inst_table.keys()}
 
     connections = []

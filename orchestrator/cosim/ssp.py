@@ -41,21 +41,38 @@ PARAMETER_SET = "scenario"
 _TEXT = {"Boolean": lambda v: "true" if v else "false", "Integer": lambda v: str(int(v)), "String": str}
 
 
+class _NotXml(ValueError):
+    """An attribute value XML 1.0 cannot hold (a control character), for a field the
+    export does not check by name (``_text`` does for the scenario's own strings)."""
+
+
 def _element(parent, tag: str, **attributes):
     """A child `tag` ("prefix:name", a prefix of ``ssp_import.NS``) with `attributes` in
     the order given."""
     prefix, _, name = tag.partition(":")
-    return etree.SubElement(parent, f"{{{NS[prefix]}}}{name}", attributes)
+    try:
+        return etree.SubElement(parent, f"{{{NS[prefix]}}}{name}", attributes)
+    except ValueError:
+        attribute, value = next((k, v) for k, v in attributes.items() if not _holds(v))
+        raise _NotXml(f"{value!r}, the {tag} element's {attribute}, cannot be written to an SSD: XML 1.0 holds "
+                      "no control characters") from None
+
+
+def _holds(text: str) -> bool:
+    """Whether XML 1.0 can hold `text` as an attribute value."""
+    try:
+        etree.Element("probe", value=text)
+    except ValueError:
+        return False
+    return True
 
 
 def _text(scenario: Scenario, field: str, text: str) -> str:
     """`text` as an attribute value; XML 1.0 holds no control characters (lxml refuses
     them, where a template wrote an SSD no reader accepts)."""
-    try:
-        etree.Element("probe", value=text)
-    except ValueError:
+    if not _holds(text):
         raise ScenarioError(scenario.source, field, f"{text!r} cannot be written to an SSD: XML 1.0 holds no "
-                            "control characters") from None
+                            "control characters")
     return text
 
 
@@ -123,7 +140,10 @@ def system_structure(scenario: Scenario) -> tuple[bytes, dict[str, Path]]:
 def export(scenario: Scenario, out: Path) -> Path:
     """Write `scenario` as an SSP archive at `out` (atomically). FMU instances only."""
     require_simulation(scenario)
-    ssd, files = system_structure(scenario)
+    try:
+        ssd, files = system_structure(scenario)
+    except _NotXml as e:
+        raise ScenarioError(scenario.source, "export-ssp", str(e)) from None
     out = Path(out)
     with atomic_path(out) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
