@@ -60,8 +60,9 @@ def role(regime, ex: str) -> str:
             f"{ex} mean over groups ({paper_group_mean(ex) * 1e3:.2f} mm), matches by construction")
 
 
-def ratio(ours: float, paper: float) -> str:
-    return f"{ours / paper:.2f}"
+def ratio(ours: float | None, paper: float | None) -> str:
+    """Ours over the paper's, as the reports print it ("n/a" where either is missing)."""
+    return "n/a" if ours is None or paper is None else f"{ours / paper:.2f}"
 
 
 def averaged(table: dict, key: str) -> dict[str, float]:

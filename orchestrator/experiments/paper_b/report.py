@@ -23,6 +23,7 @@ import numpy as np
 
 from ...cosim import atomic_path, write_json
 from ..experiment import paper_data
+from ..report import ratio
 from . import metrics
 from .intention import lap_duration
 from .runs import FIG10_SUBJECTS, SERIES, run_all
@@ -89,10 +90,6 @@ def intended_laps() -> dict[str, float]:
     its path_lap_time was set from the paper's completion time, so the pen's lap matches
     the paper by construction as far as it follows the intention."""
     return {s: lap_duration(subject["human_left"], True) for s, subject in load_subjects().items()}
-
-
-def _ratio(ours, paper) -> str:
-    return "n/a" if ours is None or paper is None else f"{ours / paper:.2f}"
 
 
 def figures(folder: Path, series: dict, runs: dict) -> list[str]:
@@ -181,7 +178,7 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
              "| subject | row | this run | paper | ratio |", "|---|---|---|---|---|"]
     for s, d in t["table_i"].items():
         p = paper["table_i"].get(s)
-        lines.append(f"| {s} | predicted | {d:.4f} | {'n/a' if p is None else f'{p:.4f}'} | {_ratio(d, p)} |")
+        lines.append(f"| {s} | predicted | {d:.4f} | {'n/a' if p is None else f'{p:.4f}'} | {ratio(d, p)} |")
     lines += ["", "## Table II: per joint of the drawing arm, mean over the five subjects", "",
               "e: rad, against the desired trajectory X_1d (each controller's own, the estimated intention); "
               "U: N.m here, A in the paper.", "",
@@ -191,7 +188,7 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
     for joint, per in t["table_ii"].items():
         for c, v in per.items():
             p = paper["table_ii"][joint].get(c, {})
-            cells = [f"{v[k]:.4f} | " + (f"{p[k]:.4f} | {_ratio(v[k], p[k])}" if k in p else "n/a | n/a")
+            cells = [f"{v[k]:.4f} | " + (f"{p[k]:.4f} | {ratio(v[k], p[k])}" if k in p else "n/a | n/a")
                      for k in TABLE_II_NAMES]
             lines.append(f"| {joint} | {c} | predicted | " + " | ".join(cells) + " |")
     lines += ["", "## Per run", "", "| run | D [N] | RMS F_m [N] | L2 hand vs X_e [mm] | mean lambda [N] | final lambda err [N] | max |e1| [mm] "
@@ -212,7 +209,7 @@ def markdown(t: dict, claim: dict, runs: dict, figs: list[str], prefix: str) -> 
         row = (f"by construction: the subjects file sets the lap to {laps[s]:.2f} s from the paper's {p} s"
                if p is not None and abs(laps[s] - p) < 0.01 * p else "predicted")
         lines.append(f"| {s} | {row} | {v['F_d_mean']:.3f} | {ct} | {'n/a' if p is None else p} "
-                     f"| {_ratio(v['completion_time'], p)} | {laps[s]:.2f} |")
+                     f"| {ratio(v['completion_time'], p)} | {laps[s]:.2f} |")
     lines += ["", "## Paper B's claims, from this run's numbers", ""]
     for name, c in claim.items():
         lines.append(f"- **{name.replace('_', ' ')}**: {'holds' if c['holds'] else 'does not hold'} ({c['why']})")
