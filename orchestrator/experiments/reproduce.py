@@ -55,7 +55,9 @@ def controller_parameter(scenario, name: str):
     values = []
     for arm in tables_of(scenario).arms.values():
         inst = scenario.instances[arm["controller"]]
-        values.append(inst.parameters.get(name, start_values(inst.fmu, name)))
+        values.append(inst.parameters[name] if name in inst.parameters else start_values(inst.fmu, name))
+    if not values:
+        raise ValueError(f"{scenario.source}: no [arms] table names a controller whose {name} the report could give")
     if any(v != values[0] for v in values):
         raise ValueError(f"the arms' controllers run with different {name}: {values}")
     return values[0]
