@@ -10,6 +10,8 @@ import copy
 import json
 import re
 import shlex
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -36,17 +38,26 @@ def raw(name: str) -> dict:
     return tomllib.loads((ROOT / "scenarios" / f"{name}.toml").read_text())
 
 
+def written_by_the_engine(*args: str) -> str:
+    """What `exo-cosim schema` writes in a process of its own, as `make scenario-schema`
+    runs it: the schema lists the backends and extensions registered in the process, and
+    this test process holds the test files' own (test_engine registers two backends)."""
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "schema", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
 def test_the_tracked_schema_is_what_the_engine_writes_now():
-    assert TRACKED.read_text() == file_schema_json(), \
+    assert TRACKED.read_text() == written_by_the_engine(), \
         "docs/scenario.schema.json is stale: run `make scenario-schema` and commit it"
 
 
 def test_the_command_writes_the_same_file(tmp_path, capsys):
-    assert main(["schema", str(tmp_path / "s.json")]) == 0
+    written_by_the_engine(str(tmp_path / "s.json"))
     assert (tmp_path / "s.json").read_text() == TRACKED.read_text()
-    capsys.readouterr()
-    assert main(["schema"]) == 0
-    assert capsys.readouterr().out == TRACKED.read_text()
+    # in-process, the command prints what the function returns (whatever is registered)
+    assert main(["schema"]) == 0 and json.loads(capsys.readouterr().out) == json.loads(file_schema_json())
 
 
 def test_there_are_shipped_scenarios_to_check():
