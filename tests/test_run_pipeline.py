@@ -11,7 +11,7 @@ import shutil
 import pytest
 
 from orchestrator.cosim import CosimError, Observer, ScenarioError, load, run_scenario
-from orchestrator.cosim.execution import _merged, figures_for, require_simulation, save
+from orchestrator.cosim.execution import _merged, figures_for, prepare, require_simulation, save
 from orchestrator.cosim.extensions import Preparation
 
 SHORT = {"scenario.stop_time": 0.05}  # 50 steps of 1 ms
@@ -43,11 +43,12 @@ class RefuseToStart(Observer):
 
 
 def test_observers_metadata_and_files_and_the_extensions_metrics_reach_the_results(tmp_path):
-    scenario = load("EX2").with_overrides(SHORT)
+    scenario = load("EX2").with_overrides({**SHORT, "record.interval": 0.002})
     counter = StepCounter()
     result = run_scenario(scenario, out_dir=tmp_path / "r", progress=False, observers=[counter])
     meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
-    assert counter.steps == 50 and meta["counted_steps"] == 50
+    assert counter.steps == 50 and meta["counted_steps"] == 50 and meta["record_interval"] == 0.002
+    assert (tmp_path / "r" / "figure.png").read_bytes().startswith(b"\x89PNG")  # paper A's extension saved it
     assert json.loads((tmp_path / "r" / "counted.json").read_text()) == {"steps": 50}
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert set(metrics["arms"]) == {"a", "b"} and metrics == json.loads(json.dumps(result.metrics))
@@ -122,3 +123,31 @@ def test_the_extensions_check_the_built_system_before_the_run_starts(tmp_path):
     with pytest.raises(ScenarioError, match=r"metrics\.target: target\.t\[1\] has 1 element\(s\) but arms\.a's"):
         run_scenario(scenario, out_dir=tmp_path / "r", progress=False, observers=[RefuseToStart()])
     assert not (tmp_path / "r").exists()
+
+
+def test_a_run_shows_its_progress_by_default_under_the_scenarios_name_or_its_label(capsys):
+    scenario = load("EX2").with_overrides(SHORT)
+    run_scenario(scenario)
+    assert "EX2" in capsys.readouterr().err
+    run_scenario(scenario, label="second arm")
+    assert "second arm" in capsys.readouterr().err
+    run_scenario(scenario, progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_preparing_a_run_shows_the_calibration_runs_progress_only_when_asked(capsys):
+    """EX3's roles are "auto": its preparation runs the calibration scenario (EX2)."""
+    scenario = load("EX3").with_overrides({"subjects.calibration_time": 0.05})
+    prepare(scenario)
+    assert capsys.readouterr().err == ""
+    prepare(scenario, progress=True)
+    assert "EX2" in capsys.readouterr().err
+
+
+def test_the_runs_options_are_keyword_only():
+    """A bare True or a path in second place could be any of them."""
+    scenario = load("EX2").with_overrides(SHORT)
+    with pytest.raises(TypeError, match="positional"):
+        prepare(scenario, True)
+    with pytest.raises(TypeError, match="positional"):
+        run_scenario(scenario, None)
