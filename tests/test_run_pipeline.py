@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import re
 import shutil
 
@@ -95,24 +96,28 @@ def test_run_refuses_a_scenario_that_drives_hardware_and_names_its_command():
     ("parquet", "results.parquet", 10),  # a float64, grown by Snappy's worst case of a sixth
 ])
 def test_the_disk_check_counts_every_recorded_row_and_column(tmp_path, record_format, results_file, bytes_per_value):
-    """A run whose results file would take 1.2 times the free disk is refused, and the
-    message's size is the recorded rows x (time + signals) x the format's bytes per value."""
+    """A run whose results file would take 1.2 times the free disk and half a GiB more
+    (so that the message's GiB have a fraction) is refused, and the message's size is the
+    recorded rows x (time + signals) x the format's bytes per value."""
     interval = 0.002
     scenario = load("EX2").with_overrides({**SHORT, "record.interval": interval})
     run_scenario(scenario, out_dir=tmp_path / "short", progress=False)
     with open(tmp_path / "short" / "results.csv", newline="") as f:
         columns = len(next(csv.reader(f)))
-    free = shutil.disk_usage(tmp_path).free
-    intervals = int(1.2 * free / (columns * bytes_per_value))  # rows - 1: need is 1.2 x free, between the
-    long = scenario.with_overrides({"scenario.stop_time": intervals * interval,   # check's 0.9 and a careless 1.9
-                                    "record.format": record_format})
+    free_before = shutil.disk_usage(tmp_path).free
+    need = (math.ceil(1.2 * free_before / 2**30) + 0.5) * 2**30  # between the check's 0.9 x free and a careless 1.9
+    intervals = int(need / (columns * bytes_per_value))  # rows - 1
+    long = scenario.with_overrides({"scenario.stop_time": intervals * interval, "record.format": record_format})
     with pytest.raises(CosimError, match=f"{results_file} would take up to") as refused:
         run_scenario(long, out_dir=tmp_path / "r", progress=False, observers=[RefuseToStart()])
+    free_after = shutil.disk_usage(tmp_path).free
     message = str(refused.value)
     rows = intervals + 1
     assert f" {rows * columns * bytes_per_value / 2**30:.1f} GiB ({rows} rows x {columns} columns), more than" in message
     said_free = float(re.search(r"the ([\d.]+) GiB free at (.*)$", message).group(1))
-    assert abs(said_free - free / 2**30) < 0.5  # other processes write to this disk meanwhile
+    # the check read the free space between the two readings here (other processes write to
+    # this disk meanwhile), and prints it to 0.1 GiB
+    assert abs(said_free - free_before / 2**30) <= 0.05 + abs(free_after - free_before) / 2**30 + 1e-9
     assert message.endswith(f"GiB free at {tmp_path}") and not (tmp_path / "r").exists()
 
 
