@@ -271,6 +271,7 @@ def test_partial_folders_of_dead_processes_are_removed_by_the_next_run(tmp_path)
     assert (out / "results.csv").is_file()
 
 
+@pytest.mark.timing_sensitive  # catches the run between its first results and its end, against a wall-clock deadline
 def test_a_run_killed_while_it_publishes_leaves_a_partial_folder_the_next_run_removes(tmp_path):
     """SIGKILL runs no cleanup: the folder the run was filling stays, named with its PID."""
     out = tmp_path / "r"
