@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from orchestrator import experiments
 from orchestrator.cli import main
-from orchestrator.cosim import load
+from orchestrator.cosim import ScenarioError, load
 from orchestrator.sweep import run as sweep_run, spec as sweep_spec, table
 from orchestrator.sweep.run import label_types, row_of
 from orchestrator.sweep.plan import expand
@@ -272,6 +272,47 @@ def test_a_row_of_another_revision_is_dropped_and_counted(capsys, done):
     with pytest.raises(AssertionError, match="a cluster was started"):  # run 1 is to do again
         main(resume(path, out))
     assert "resume: 1 of 2 runs already done; 1 rows of another matrix or revision dropped" in capsys.readouterr().out
+
+
+def _reader(path: Path, out: Path) -> table.ResultsTable:
+    spec = load_spec(path)
+    return table.ResultsTable(out, spec.label_names, label_types(spec))
+
+
+def test_a_table_of_as_many_rows_as_the_limit_is_read_and_one_row_more_is_refused(done):
+    path, out, _ = done
+    assert len(_reader(path, out).read_previous("small", max_rows=2)) == 2
+    with pytest.raises(ScenarioError, match="file: has 2 rows, more than a sweep's 1 runs"):
+        _reader(path, out).read_previous("small", max_rows=1)
+
+
+def test_loaded_rows_keep_their_labels_and_metrics_and_only_a_drop_makes_the_table_due(done):
+    """The fixture's run i has mean.L2_e = 0.001 (i + 1); a resume that kept every row has
+    nothing to write, one that dropped a row (even one) must write the table without it."""
+    path, out, plan = done
+    spec = load_spec(path)
+    expected = {r.key: sweep_run.expected_row(r, spec) for r in plan.runs}
+    reader = _reader(path, out)
+    assert reader.load(reader.read_previous("small", max_rows=2), expected) == (2, 0)
+    for i, r in enumerate(plan.runs):
+        row = reader.rows[r.key]
+        assert row["mean.L2_e"] == pytest.approx(0.001 * (i + 1), rel=1e-15) and row["arms.a.L2_e"] == 0.002
+        assert row["r"] == r.labels["r"]
+    assert not reader.write_if_due()
+    _rewrite(out, lambda rows: rows[1].update({"key": "0" * 24}))
+    reader = _reader(path, out)
+    assert reader.load(reader.read_previous("small", max_rows=2), expected) == (1, 1)
+    assert reader.write_if_due()
+
+
+@pytest.mark.parametrize("folder, reason", [("a_file", "Not a directory (ENOTDIR)"),
+                                            ("nul\0byte", "contains a NUL character")], ids=["under-a-file", "nul"])
+def test_a_table_path_the_os_refuses_to_look_up_is_a_scenario_error_naming_the_file(tmp_path, folder, reason):
+    (tmp_path / "a_file").write_text("not a folder")
+    results = table.ResultsTable(tmp_path / folder, ["r"], {"r": "float"})
+    with pytest.raises(ScenarioError) as refused:
+        results.read_previous("small", max_rows=2)
+    assert str(refused.value).endswith(f"/{table.TABLE}: file: {reason}; move it away, or run without --resume")
 
 
 @pytest.mark.parametrize("meta, reason", [
