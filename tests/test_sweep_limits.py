@@ -279,11 +279,14 @@ def _reader(path: Path, out: Path) -> table.ResultsTable:
     return table.ResultsTable(out, spec.label_names, label_types(spec))
 
 
-def test_a_table_of_as_many_rows_as_the_limit_is_read_and_one_row_more_is_refused(done):
+def test_a_table_of_as_many_rows_as_the_limit_is_read_and_one_row_more_is_refused(done, tmp_path):
     path, out, _ = done
     assert len(_reader(path, out).read_previous("small", max_rows=2)) == 2
     with pytest.raises(ScenarioError, match="file: has 2 rows, more than a sweep's 1 runs"):
         _reader(path, out).read_previous("small", max_rows=1)
+    with pytest.raises(TypeError, match="positional"):  # a bare number could be mistaken for a run count
+        _reader(path, out).read_previous("small", 2)
+    assert _reader(path, tmp_path / "no_sweep_yet").read_previous("small", max_rows=2) == []
 
 
 def test_loaded_rows_keep_their_labels_and_metrics_and_only_a_drop_makes_the_table_due(done):
@@ -299,10 +302,10 @@ def test_loaded_rows_keep_their_labels_and_metrics_and_only_a_drop_makes_the_tab
         assert row["mean.L2_e"] == pytest.approx(0.001 * (i + 1), rel=1e-15) and row["arms.a.L2_e"] == 0.002
         assert row["r"] == r.labels["r"]
     assert not reader.write_if_due()
-    _rewrite(out, lambda rows: rows[1].update({"key": "0" * 24}))
+    _rewrite(out, lambda rows: rows[0].update({"key": "0" * 24}))  # the first: the rows after it are still read
     reader = _reader(path, out)
     assert reader.load(reader.read_previous("small", max_rows=2), expected) == (1, 1)
-    assert reader.write_if_due()
+    assert set(reader.rows) == {plan.runs[1].key} and reader.write_if_due()
 
 
 @pytest.mark.parametrize("folder, reason", [("a_file", "Not a directory (ENOTDIR)"),
