@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import textwrap
 import time
 from pathlib import Path
@@ -300,12 +301,26 @@ def test_loaded_rows_keep_their_labels_and_metrics_and_only_a_drop_makes_the_tab
     for i, r in enumerate(plan.runs):
         row = reader.rows[r.key]
         assert row["mean.L2_e"] == pytest.approx(0.001 * (i + 1), rel=1e-15) and row["arms.a.L2_e"] == 0.002
-        assert row["r"] == r.labels["r"]
+        assert row["r"] == r.labels["r"] and set(table.TAIL) <= set(row) and row["error"] is None
     assert not reader.write_if_due()
     _rewrite(out, lambda rows: rows[0].update({"key": "0" * 24}))  # the first: the rows after it are still read
     reader = _reader(path, out)
     assert reader.load(reader.read_previous("small", max_rows=2), expected) == (1, 1)
     assert set(reader.rows) == {plan.runs[1].key} and reader.write_if_due()
+
+
+def test_a_bit_flipped_in_a_metrics_value_is_caught_by_the_page_checksum(done):
+    """The flip leaves a valid float (0.001 one ulp off): only the data page's CRC tells."""
+    path, out, _ = done
+    data = bytearray((out / table.TABLE).read_bytes())
+    value = struct.pack("<d", 0.001)  # run 0's mean.L2_e, as the table stores it (and its statistics)
+    at = [i for i in range(len(data)) if data[i:i + 8] == value]
+    assert at, "the value is not stored as a plain float64"
+    for i in at:
+        data[i] ^= 0x01
+    (out / table.TABLE).write_bytes(bytes(data))
+    with pytest.raises(ScenarioError, match="file: not a readable Parquet table"):
+        _reader(path, out).read_previous("small", max_rows=2)
 
 
 @pytest.mark.parametrize("folder, reason", [("a_file", "Not a directory (ENOTDIR)"),
