@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -29,6 +30,7 @@ from conftest import ROOT
 from hil_support import hil_scenario
 from hw_bridge import hil
 from hw_bridge.runtime import safety
+from hw_bridge.runtime.observers import Interrupts, SafeStop
 from hw_bridge.sim.faults import FaultPlan
 from orchestrator.cosim import CosimError
 
@@ -96,6 +98,37 @@ def test_no_fault_runs_to_the_end_and_stops_safely(tmp_path):
     assert stop and all(row["tau"] == [0.0, 0.0] for row in stop)
     assert stop[0]["states"] == ["QUICK STOP ACTIVE"] * 2  # then, with quick stop option 2, switch on disabled
     assert log[-1]["states"] == ["SWITCH ON DISABLED"] * 2
+
+
+class _RecordedStop:
+    """What ``stop_safely`` asks of an armed arm's stop sequence first: how it began."""
+    armed = True
+
+    def begin(self, kind, detail, fault):
+        self.began = (kind, detail, fault)
+
+    def due(self):
+        return False
+
+    def end(self):
+        pass
+
+    def consumer_deadline(self):
+        return 0.0
+
+
+@pytest.mark.parametrize("unwound_by", [KeyboardInterrupt("SIGTERM"), RuntimeError("release unlocked lock")])
+def test_a_run_a_signal_interrupted_stops_as_interrupted_whatever_exception_the_unwinding_raised(unwound_by):
+    # seen once in CI: SIGTERM's exception landed inside a queue's lock and the run unwound
+    # with "RuntimeError: release unlocked lock"; the stop was safe, but recorded as an
+    # exception of the bridge instead of the interruption it was
+    interrupts = Interrupts()
+    interrupts.received = "SIGTERM"
+    stop = _RecordedStop()
+    SafeStop([SimpleNamespace(stop=stop, stopped=False)], interrupts).finished(unwound_by)
+    assert stop.began == (safety.INTERRUPTED, "SIGTERM", True)
+    SafeStop([SimpleNamespace(stop=stop, stopped=False)], Interrupts()).finished(RuntimeError("a fault"))
+    assert stop.began == (safety.EXCEPTION, "RuntimeError: a fault", True)   # no signal: the exception it is
 
 
 STREAMS = {0x181: "tpdo_missing:1", 0x182: "tpdo_missing:2", 0x190: "sensor_missing"}  # counted every SYNC

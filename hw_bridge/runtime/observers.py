@@ -127,7 +127,10 @@ class SafeStop(Observer):
     def finished(self, error: BaseException | None) -> None:
         if error is None:
             kind, detail, fault = safety.END, "the run is complete", False
-        elif isinstance(error, KeyboardInterrupt):
+        elif isinstance(error, KeyboardInterrupt) or (self.interrupts and self.interrupts.received):
+            # the signal's exception is raised wherever the main thread is; inside a lock of
+            # the threading module it can come out as another one (seen: "RuntimeError:
+            # release unlocked lock" from a queue), and the run was still interrupted
             detail = self.interrupts.detail() if self.interrupts else "KeyboardInterrupt"
             kind, fault = safety.INTERRUPTED, True
         else:
