@@ -220,6 +220,14 @@ $(STEPPER): orchestrator/cosim/native/stepper.c Makefile
 	@mkdir -p $(@D)
 	$(CC) $(FMU_CFLAGS) -o $@ $<
 
+# The HIL cycle core (hw_bridge/core: the bus cycle and its watchdogs in C), loaded through ctypes.
+HILCORE := $(BUILD)/lib/libhilcore.so
+HILCORE_SRC := $(wildcard hw_bridge/core/*.c)
+$(HILCORE): $(HILCORE_SRC) hw_bridge/core/hilcore.h Makefile
+	@mkdir -p $(@D)
+	$(CC) -std=c11 -D_GNU_SOURCE -Wall -Wextra -Wpedantic -Werror -O2 -fPIC -shared -fvisibility=hidden \
+	  -o $@ $(HILCORE_SRC) -lm
+
 # A scenario as one FMU, our master over its FMUs, for PLATFORMS: make build/scenario_fmus/EX4.fmu
 # (FMI 2.0) or build/scenario_fmus/fmi3/EX4.fmu (FMI 3.0; both over the FMI 2.0 FMUs)
 SYSTEM_FMU_SRC := $(wildcard orchestrator/cosim/native/system/*) orchestrator/cosim/native/stepper.c \
@@ -244,7 +252,7 @@ $(BUILD)/testfmus/assist_gain.fmu: tests/fmus/assist_gain/assist_gain.py Makefil
 testfmus: $(TEST_FMUS)
 
 FMU3_FILES := $(VARIANT_NAMES:%=$(BUILD)/fmus/fmi3/%.fmu)
-fmus: $(FMU_FILES) $(FMU3_FILES) $(STEPPER)
+fmus: $(FMU_FILES) $(FMU3_FILES) $(STEPPER) $(HILCORE)
 
 # the multi-platform archives, their Windows binaries checked under Wine
 dist:

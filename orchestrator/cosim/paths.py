@@ -66,11 +66,12 @@ def fmu_search_note() -> str:
     return f"{FMU_DIR_ENV} or {' then '.join(map(str, _candidates(FMU_DIR_ENV, 'build/fmus')))}"
 
 
-def native_library() -> Path | None:
-    """The C stepping loop, or None when it is not built (the Python loop is used)."""
+def native_library(name: str = NATIVE_LIBRARY) -> Path | None:
+    """A built C library of the project's (by default the C stepping loop), or None when
+    it is not built (for the stepping loop: the Python loop is used)."""
     for place in _candidates(LIB_DIR_ENV, "build/lib"):
-        if _is(place / NATIVE_LIBRARY, "is_file"):
-            return place / NATIVE_LIBRARY
+        if _is(place / name, "is_file"):
+            return place / name
     return None
 
 

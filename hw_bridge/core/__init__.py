@@ -1,0 +1,27 @@
+"""ctypes front of the HIL cycle core (``hilcore.h``): the bus cycle and the watchdogs
+that act within it, in C, outside the interpreter. ``make fmus`` builds it into
+``build/lib/libhilcore.so``; without it the bridge runs its cycle in Python."""
+from __future__ import annotations
+
+import ctypes
+from functools import lru_cache
+
+from orchestrator.cosim.paths import native_library
+
+LIBRARY = "libhilcore.so"
+
+
+def available() -> bool:
+    return native_library(LIBRARY) is not None
+
+
+@lru_cache(maxsize=1)
+def library() -> ctypes.CDLL:
+    """The loaded core; each module of this package declares the prototypes it uses."""
+    path = native_library(LIBRARY)
+    if path is None:
+        raise FileNotFoundError(f"{LIBRARY} is not built (make fmus)")
+    lib = ctypes.CDLL(str(path))
+    lib.hc_now.restype = ctypes.c_double
+    lib.hc_now.argtypes = []
+    return lib
