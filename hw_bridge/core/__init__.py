@@ -6,7 +6,7 @@ from __future__ import annotations
 import ctypes
 from functools import lru_cache
 
-from orchestrator.cosim.paths import native_library
+from orchestrator.cosim import native_library
 
 LIBRARY = "libhilcore.so"
 
