@@ -117,11 +117,11 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
     observed = {pair for o in watchers for pair in o.observed(system)}
     bindings, signals, slot, loop = _initialize(system, observed, t_end)
     every_step = any(o.every_step for o in watchers)
-    all_fmus = all(isinstance(b, FmuBinding) for b in bindings)
+    all_native = all(_native(b) for b in bindings)
     if engine == "auto":
-        engine = "native" if all_fmus and loop is not None and not every_step else "python"
-    if engine == "native" and not all_fmus:
-        raise ValueError("the native engine drives FMU components only")
+        engine = "native" if all_native and loop is not None and not every_step else "python"
+    if engine == "native" and not all_native:
+        raise ValueError("the native engine drives FMU components (and the HIL core's arms) only")
     if engine == "native" and every_step:
         raise ValueError("an observer needs every step; the native engine reports once per chunk")
     if engine == "native" and loop is None:
@@ -134,7 +134,8 @@ def run(system: System, record=(), *, observers=(), stop_time: float | None = No
         for o in watchers:
             o.initialized(execution)
         if loop is not None:  # the Python loop over FMUs: stepper.c's steps one at a time
-            _native_steps(loop, recorder, watchers, steps, h, CHUNK if engine == "native" else 1)
+            chunk = min([CHUNK] + [o.chunk_steps for o in watchers if o.chunk_steps]) if engine == "native" else 1
+            _native_steps(loop, recorder, watchers, steps, h, chunk)
         else:
             _python_steps(bindings, watchers, steps, h, scenario.algorithm == "jacobi")
     except BaseException as e:
@@ -163,14 +164,15 @@ CHUNK = 500  # steps the native loop takes between two calls to the observers
 
 
 def _native_steps(loop, recorder: TimeSeriesRecorder, watchers, steps: int, h: float, chunk: int = CHUNK) -> None:
-    """`chunk` steps of ``stepper_run`` between two calls to the observers."""
+    """`chunk` steps of ``stepper_run`` between two calls to the observers (fewer when a
+    slot ends the run: the observers are told the steps done, and asked to stop)."""
     for k0 in range(0, steps, chunk):
         n = min(chunk, steps - k0)
-        loop.run(k0, n, h, recorder.rows(k0, n))
-        recorder.filled_native(k0 + n)
+        done = loop.run(k0, n, h, recorder.rows(k0, n))
+        recorder.filled_native(k0 + done)
         for o in watchers:
-            o.step_complete(k0 + n, (k0 + n) * h)
-        if any(o.should_stop() for o in watchers):
+            o.step_complete(k0 + done, (k0 + done) * h)
+        if any(o.should_stop() for o in watchers) or done < n:
             return
 
 
@@ -214,8 +216,11 @@ def _initialize(system: System, observed: set, t_end: float):
         offset, outs = layout[name]
         bindings.append(system.components[name].bind([i for i, _ in ins], [k for _, k in ins], outs,
                                                       signals, offset))
-    loop = native.NativeLoop(bindings, signals, jacobi=system.scenario.algorithm == "jacobi") \
-        if native.available() and all(isinstance(b, FmuBinding) for b in bindings) else None
+    jacobi = system.scenario.algorithm == "jacobi"
+    needs = _deferred_needs(bindings)
+    loop = native.NativeLoop(bindings, signals, jacobi=jacobi,
+                             schedule=None if needs is None or jacobi else needs.schedule) \
+        if native.available() and all(_native(b) for b in bindings) else None
     if loop is not None:
         loop.initialize()  # inside initialization mode, to a fixed point (stepper.c)
     else:
@@ -254,13 +259,9 @@ def _python_initialize(bindings, signals) -> None:
 
 
 def _macro_step(bindings, t, h, jacobi, needs: DeferredNeeds | None = None):
-    """One macro step. In Gauss-Seidel, a deferred binding (one that waits on something
-    outside the process, like a bus) begins its step at the step's start when nothing
-    before it in the order drives its inputs or reads its outputs (``DeferredNeeds.early``:
-    every bus's cycle begins before any other component's work), else in order, and
-    finishes it only when a later component reads its outputs, or at the end of the
-    step: the same values reach the same readers, and the wait overlaps the other
-    components' work."""
+    """One macro step. In Gauss-Seidel with deferred bindings (one that waits on
+    something outside the process, like a bus), in the order ``gauss_seidel_schedule``
+    gives, the one stepper.c's scheduled_step runs too."""
     if jacobi:
         for b in bindings:
             b.push()
@@ -274,25 +275,42 @@ def _macro_step(bindings, t, h, jacobi, needs: DeferredNeeds | None = None):
             b.step(t, h)
             b.pull()
     else:
-        pending = list(needs.early)
-        for i in pending:
-            bindings[i].push()
-            bindings[i].begin(t, h)
-        for i, b in enumerate(bindings):
-            if i in needs.early:
-                continue
-            for p in [p for p in pending if p in needs.reads[i]]:
-                bindings[p].finish()
-                pending.remove(p)
-            b.push()
-            if b.deferred:
-                b.begin(t, h)
-                pending.append(i)
+        for call, i in needs.schedule:
+            b = bindings[i]
+            if call == SET:
+                b.push()
+            elif call == STEP:
+                b.begin(t, h) if b.deferred else b.step(t, h)
             else:
-                b.step(t, h)
-                b.pull()
-        for p in pending:
-            bindings[p].finish()
+                b.finish() if b.deferred else b.pull()
+
+
+SET, STEP, GET = 0, 1, 2  # stepper.c's CALL_SET, CALL_STEP, CALL_GET
+
+
+def gauss_seidel_schedule(bindings, needs: DeferredNeeds) -> list[tuple[int, int]]:
+    """One Gauss-Seidel step's calls, (call, binding index) in order, for a system with
+    deferred bindings: a deferred binding begins its step (``STEP``: its SYNC) at the
+    step's start when nothing before it in the order drives its inputs or reads its
+    outputs (``DeferredNeeds.early``: every bus's cycle begins before any other
+    component's work), else in order, and finishes it (``GET``: waits for its answers)
+    only when a later binding reads its outputs, or at the end of the step: the same
+    values reach the same readers, and the wait overlaps the other components' work."""
+    ops, pending = [], list(needs.early)
+    for i in pending:
+        ops += [(SET, i), (STEP, i)]
+    for i, b in enumerate(bindings):
+        if i in needs.early:
+            continue
+        for p in [p for p in pending if p in needs.reads[i]]:
+            ops.append((GET, p))
+            pending.remove(p)
+        ops += [(SET, i), (STEP, i)]
+        if b.deferred:
+            pending.append(i)
+        else:
+            ops.append((GET, i))
+    return ops + [(GET, p) for p in pending]
 
 
 @dataclass(frozen=True)
@@ -304,6 +322,7 @@ class DeferredNeeds:
     controller, docs/hardware.md)."""
     reads: list[set[int]]
     early: tuple[int, ...]  # in the order
+    schedule: tuple[tuple[int, int], ...] = ()  # gauss_seidel_schedule's
 
 
 def _deferred_needs(bindings) -> DeferredNeeds | None:
@@ -321,7 +340,13 @@ def _deferred_needs(bindings) -> DeferredNeeds | None:
             early.append(i)
         written.update(b.out_slots)
         read.update(int(s) for s in b.in_index)
-    return DeferredNeeds(reads, tuple(early))
+    needs = DeferredNeeds(reads, tuple(early))
+    return DeferredNeeds(reads, needs.early, tuple(gauss_seidel_schedule(bindings, needs)))
+
+
+def _native(binding) -> bool:
+    """stepper.c can drive it: an FMU's binding, or one that fills its own slot."""
+    return isinstance(binding, FmuBinding) or native.is_slot(binding)
 
 
 class Stepper:

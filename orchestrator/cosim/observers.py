@@ -6,7 +6,8 @@ Call sequence: ``initialized(execution)`` once, after the initial values are
 propagated and before the first step; ``step_complete(step, time)`` after steps (each
 step when any observer sets ``every_step``, which also makes the master step in
 Python; otherwise at least once per chunk of steps of the native loop, with the last
-step done); ``should_stop()`` after each ``step_complete``; ``finished(error)`` once,
+step done: ``master.CHUNK`` steps, or fewer when an observer's ``chunk_steps`` asks,
+e.g. to react to a signal sooner); ``should_stop()`` after each ``step_complete``; ``finished(error)`` once,
 also when the run fails (`error` is the exception, or None).
 """
 from __future__ import annotations
@@ -39,6 +40,7 @@ class Observer:
     """Base of every observer; each hook does nothing by default."""
 
     every_step = False
+    chunk_steps: int | None = None  # at most this many native steps between two step_complete
 
     def observed(self, system: "System") -> list[tuple[str, str]]:
         """(instance, output) pairs this observer reads from ``Execution.signals``."""

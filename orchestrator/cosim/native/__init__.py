@@ -13,6 +13,7 @@ import numpy as np
 from ..paths import native_library
 
 CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")  # stepper.c's CALL_* of an FMI 2.0 slot (profile's columns)
+STOP_REQUESTED = 8  # stepper_run: a slot's stop_request ended the run (not a failure)
 
 
 class Slot(Structure):
@@ -25,7 +26,7 @@ class Slot(Structure):
                 ("in_vr3", POINTER(c_uint)), ("n_in_vr3", c_size_t), ("in_values", POINTER(c_double)),
                 ("n_in_values", c_size_t), ("in_pos", POINTER(c_long)),
                 ("out_vr3", POINTER(c_uint)), ("n_out_vr3", c_size_t), ("out_values", POINTER(c_double)),
-                ("n_out_values", c_size_t), ("out_pos", POINTER(c_long))]
+                ("n_out_values", c_size_t), ("out_pos", POINTER(c_long)), ("stop_request", c_void_p)]
 
 
 class Failure(Structure):
@@ -44,7 +45,8 @@ def _library():
     if _lib is None:
         lib = ctypes.CDLL(str(native_library()))
         lib.stepper_run.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, c_long, c_double, c_int,
-                                    POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure), POINTER(c_double)]
+                                    POINTER(c_long), c_int, POINTER(c_double), POINTER(Failure), POINTER(c_double),
+                                    POINTER(c_int), c_int]
         lib.stepper_run.restype = c_int
         lib.stepper_initialize.argtypes = [POINTER(Slot), c_int, POINTER(c_double), c_long, POINTER(c_double),
                                            POINTER(c_int), POINTER(c_int), POINTER(Failure)]
@@ -55,11 +57,20 @@ def _library():
     return _lib
 
 
-class NativeLoop:
-    """The slots of a list of ``FmuBinding`` objects, in stepping order, over one signal
-    vector (`rec_index`: the slots ``run`` records; ``record`` sets them later)."""
+def is_slot(binding) -> bool:
+    """A binding stepper.c can drive that is not an FMU's: it fills its own ``Slot``
+    (``fill_slot``) with C functions of FMI 2.0's signatures (the HIL core's arm)."""
+    return hasattr(binding, "fill_slot")
 
-    def __init__(self, bindings, signals: np.ndarray, rec_index=(), jacobi: bool = False):
+
+class NativeLoop:
+    """The slots of a list of ``FmuBinding`` objects (or bindings that fill their own
+    slot, ``is_slot``), in stepping order, over one signal vector (`rec_index`: the
+    slots ``run`` records; ``record`` sets them later). `schedule`: the Gauss-Seidel
+    step's (call, slot) pairs for a system with deferred slots (``stepper.c``'s
+    scheduled_step), else None."""
+
+    def __init__(self, bindings, signals: np.ndarray, rec_index=(), jacobi: bool = False, schedule=None):
         self._lib = _library()
         self.bindings = bindings
         self._keep = []
@@ -69,6 +80,9 @@ class NativeLoop:
             self._keep.append(in_index)
             slot.instance = b.instance
             slot.in_index = in_index.ctypes.data_as(POINTER(c_long))
+            if is_slot(b):
+                b.fill_slot(slot)
+                continue
             slot.n_in, slot.n_out, slot.out = b.n_in, b.n_out, b.out_ptr
             if b.fmi3:
                 slot.fmi3 = 1
@@ -89,6 +103,8 @@ class NativeLoop:
         self._before = np.empty_like(signals)  # stepper_initialize's scratch
         self.record(rec_index)
         self.jacobi = int(jacobi)
+        self._ops = None if schedule is None else np.ascontiguousarray(schedule, dtype=np.intc).reshape(-1)
+        self._ops_ptr = None if self._ops is None else self._ops.ctypes.data_as(POINTER(c_int))
         self.failure = Failure()
         self.busy = None  # profile(): seconds per slot and call (set, step, get)
         self.passes, self.converged = 0, False  # what initialize() did
@@ -119,18 +135,26 @@ class NativeLoop:
         """After initialization mode: every FMU's outputs read, in order."""
         self._check(self._lib.stepper_read_outputs(self.slots, len(self.bindings), ctypes.byref(self.failure)), 0.0)
 
-    def run(self, k0: int, n_steps: int, h: float, rows: np.ndarray) -> None:
-        """Steps k0 .. k0 + n_steps - 1, recording into `rows` (n_steps x n_rec, C order)."""
+    def run(self, k0: int, n_steps: int, h: float, rows: np.ndarray) -> int:
+        """Steps k0 .. k0 + n_steps - 1, recording into `rows` (n_steps x n_rec, C order).
+        Returns the steps done: fewer once a slot asked to end the run (``STOP_REQUESTED``)."""
         assert rows.flags.c_contiguous and rows.shape == (n_steps, self.rec_index.size)
         status = self._lib.stepper_run(self.slots, len(self.bindings), self._signals_ptr, k0, n_steps, h,
                                        self.jacobi, self._rec_ptr, int(self.rec_index.size),
                                        rows.ctypes.data_as(POINTER(c_double)), ctypes.byref(self.failure),
-                                       None if self.busy is None else self.busy.ctypes.data_as(POINTER(c_double)))
+                                       None if self.busy is None else self.busy.ctypes.data_as(POINTER(c_double)),
+                                       self._ops_ptr, 0 if self._ops is None else self._ops.size // 2)
+        if status == STOP_REQUESTED:
+            return self.failure.step - k0
         if status:
             self._check(status, self.failure.step * h)
+        return n_steps
 
     def _check(self, status: int, time: float) -> None:
         if status:
             f = self.failure
             binding = self.bindings[f.slot]
-            binding.fmu.fail(binding.calls[f.call], f.status, time)
+            if is_slot(binding):  # raises, as FmuComponent.fail does
+                binding.failed(f.call, f.status, time)
+            else:
+                binding.fmu.fail(binding.calls[f.call], f.status, time)

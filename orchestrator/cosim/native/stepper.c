@@ -70,6 +70,10 @@ typedef struct {
     double *out_values;           /* their values end to end: n_out_values */
     size_t n_out_values;
     const long *out_pos;          /* out[i] = out_values[out_pos[i]] */
+    /* A slot that is no FMU (the HIL core's arm, hw_bridge/core/armslot.c) may end the
+     * run: once *stop_request is set, stepper_run returns STOP_REQUESTED after the step
+     * that set it (that step done and recorded). NULL for an FMU. */
+    const volatile int *stop_request;
 } Slot;
 
 enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
@@ -78,6 +82,8 @@ enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
  * (fmu.py's TERMINATE_REQUESTED, EARLY_RETURN). No event can be pending: the FMUs are
  * instantiated without event mode, so eventHandlingNeeded is not acted on. */
 enum { STEP_TERMINATE_REQUESTED = 6, STEP_EARLY_RETURN = 7 };
+/* stepper_run's return when a slot's stop_request ended the run; not a failure. */
+enum { STOP_REQUESTED = 8 };
 
 typedef struct { int slot, call, status; long step; } Failure;
 
@@ -149,6 +155,35 @@ static int macro_step(const Slot *slots, int n_slots, double *signals, double t,
     return 0;
 }
 
+/* One Gauss-Seidel step in the order of `ops`: n_ops pairs (call, slot), each slot's
+ * CALL_SET, CALL_STEP and CALL_GET once, its set before its step before its get. A
+ * system with deferred slots (one that waits on something outside the process, the HIL
+ * core's arm on its bus) has one: each such slot's step (its SYNC) begins as early as
+ * no value changes by it, and its get (the wait for its answers) comes only when a later
+ * slot reads it (master.py's gauss_seidel_schedule computes it; its Python copy runs the
+ * same list). Without deferred slots the list is macro_step's own order. */
+static int scheduled_step(const Slot *slots, double *signals, double t, long k, double h, const int *ops, int n_ops,
+                          Failure *fail, double *busy)
+{
+    int op;
+    for (op = 0; op < n_ops; op++) {
+        int call = ops[2 * op], j = ops[2 * op + 1];
+        const Slot *s = &slots[j];
+        if (call == CALL_SET) CHECK(push(s, signals), CALL_SET);
+        else if (call == CALL_STEP) CHECK(step_slot(s, t, h), CALL_STEP);
+        else CHECK(pull(s), CALL_GET);
+    }
+    return 0;
+}
+
+static int stop_requested(const Slot *slots, int n_slots)
+{
+    int j;
+    for (j = 0; j < n_slots; j++)
+        if (slots[j].stop_request && *slots[j].stop_request) return 1;
+    return 0;
+}
+
 /* ------------------------------------------------------------------ initialization */
 /* One FMI call of slot j outside the steps: a failure names step 0. */
 #define TRY(expr, which) do { int st_ = (expr); \
@@ -210,19 +245,28 @@ int stepper_read_outputs(const Slot *slots, int n_slots, Failure *fail)
 
 /* ------------------------------------------------------------------ stepping */
 /* Steps k0 .. k0 + n_steps - 1; after each, copies signals[rec_index] into the next row
- * of rec. Returns 0, or the FMI status of the first failing call (described in fail).
- * busy is NULL, or 3 x n_slots seconds (set, step, get per slot) that the calls' wall
- * times are added to: a profile for `make bench`, at two clock reads per call. */
+ * of rec. Returns 0, or the FMI status of the first failing call (described in fail),
+ * or STOP_REQUESTED once a slot asked to end the run (fail->step: the steps done, from
+ * 0). busy is NULL, or 3 x n_slots seconds (set, step, get per slot) that the calls'
+ * wall times are added to: a profile for `make bench`, at two clock reads per call.
+ * ops: NULL, or the Gauss-Seidel step's schedule (scheduled_step; not with jacobi). */
 STEPPER_API
 int stepper_run(const Slot *slots, int n_slots, double *signals, long k0, long n_steps, double h,
-                int jacobi, const long *rec_index, int n_rec, double *rec, Failure *fail, double *busy)
+                int jacobi, const long *rec_index, int n_rec, double *rec, Failure *fail, double *busy,
+                const int *ops, int n_ops)
 {
     long k;
     int r;
     for (k = k0; k < k0 + n_steps; k++) {
-        int status = macro_step(slots, n_slots, signals, (double)k * h, k, h, jacobi, fail, busy);
+        int status = ops ? scheduled_step(slots, signals, (double)k * h, k, h, ops, n_ops, fail, busy)
+                         : macro_step(slots, n_slots, signals, (double)k * h, k, h, jacobi, fail, busy);
         if (status) return status;
         for (r = 0; r < n_rec; r++) rec[(k - k0) * n_rec + r] = signals[rec_index[r]];
+        if (stop_requested(slots, n_slots)) {
+            fail->slot = -1;
+            fail->step = k + 1;
+            return STOP_REQUESTED;
+        }
     }
     return 0;
 }
