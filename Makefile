@@ -314,9 +314,15 @@ TEST_ENV := EXO_COSIM_BUILD_DIR=$(abspath $(BUILD)) EXO_COSIM_FMU_DIR=$(abspath 
   EXO_COSIM_LIB_DIR=$(abspath $(BUILD))/lib
 endif
 
+# the machine's floor for the 1 kHz HIL cycle, run by bench/bench_hil.py and tests/test_bench_bare_loop.py
+BARE_LOOP := $(BUILD)/bench/bare_loop
+$(BARE_LOOP): bench/bare_loop.c Makefile
+	@mkdir -p $(@D)
+	$(CC) $(BENCH_CFLAGS) -o $@ $<
+
 # win-fmus builds the FMUs (every platform's binaries in each archive): `fmus` before it would
 # pack every archive twice
-test: $(TEST_STAMP) lint win-fmus ctests testlibs testfmus fuzz-smoke
+test: $(TEST_STAMP) lint win-fmus ctests testlibs testfmus fuzz-smoke $(BARE_LOOP)
 	$(TEST_ENV) $(PY) -m pytest -q -rs tests
 
 run: fmus
@@ -324,7 +330,7 @@ run: fmus
 	@echo "open results/reproduce/report.md"
 
 BENCH_VARIANTS := $(foreach v,$(FMU_VARIANTS),$(if $(wildcard bench/bench_$(call folder,$(v)).c),$(call variant,$(v))))
-bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench)
+bench: fmus $(BENCH_VARIANTS:%=$(BUILD)/bench/%_bench) $(BARE_LOOP)
 	@for v in $(BENCH_VARIANTS); do $(BUILD)/bench/$${v}_bench; done
 	$(PY) bench/bench_cosim.py
 	$(PY) bench/bench_hil.py
