@@ -1,14 +1,21 @@
-"""HIL benchmark: 60 s of EX2 paced at 1 kHz against the simulated exoskeleton in another
-process, on udp_multicast in a private network namespace; one arm on one bus, then two
-arms on two buses. Prints the SYNC rate, SYNC-to-TPDO latency p50/p99/max and the
-deadline misses.
+"""HIL benchmark (issue 28): EX2 paced at 1 kHz against the simulated exoskeleton in
+another process, on udp_multicast in a private network namespace; one arm on one bus,
+then two arms on two buses, HIL_BENCH_RUNS runs each. Before each case's runs the bare
+absolute-deadline C loop (bench/bare_loop.c, build/bench/bare_loop) runs for the same
+seconds, so that every figure is read against the machine's floor measured in the same
+bench run. Prints one table (per case and run: rate, period jitter p50/p99/max, late
+cycles, each bus's cycles with a frame past its deadline, the cycle core's CPU time per
+cycle), then the ratios the issue's goal names.
 
-The frame watchdogs are widened here so that the run lasts its 60 s: this measures the
+The frame watchdogs are widened here so that the run lasts its seconds: this measures the
 cycle, and the watchdogs have their own tests. Run by `make bench` (re-executes itself
-inside `unshare -n`). HIL_BENCH_SECONDS shortens the runs."""
+inside `unshare -n`). HIL_BENCH_SECONDS (default 60) shortens the runs, HIL_BENCH_RUNS
+(default 3) sets their number."""
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -16,12 +23,93 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 SECONDS = float(os.environ.get("HIL_BENCH_SECONDS", 60))
+RUNS = int(os.environ.get("HIL_BENCH_RUNS", 3))
+BARE_LOOP = ROOT / "build" / "bench" / "bare_loop"
+# the issue's goal for two arms
+LATE_RATIO_GOAL = 2.0      # late cycles within this factor of the bare loop's
+JITTER_P99_GOAL_MS = 0.1
+CORE_CPU_P99_GOAL_US = 50.0  # per arm-cycle
 
 
 def bus(arm: str, group: str) -> dict:
     wide = {f"instances.{arm}.can.safety.{k}": 100_000
             for k in ("tpdo_missing_cycles", "sensor_missing_cycles", "stall_cycles", "overrun_cycles")}
     return {f"instances.{arm}.can.interface": "udp_multicast", f"instances.{arm}.can.channel": group, **wide}
+
+
+def bare_loop() -> dict:
+    """The bare loop's figures for SECONDS (its --json output)."""
+    if not BARE_LOOP.exists():
+        sys.exit(f"{BARE_LOOP} is missing: run `make {BARE_LOOP.relative_to(ROOT)}` (or `make bench`)")
+    out = subprocess.run([str(BARE_LOOP), f"{SECONDS:g}", "--json"], capture_output=True, text=True, check=True)
+    if out.stderr:
+        print(out.stderr.strip())
+    return json.loads(out.stdout)
+
+
+def hil_row(report: dict) -> dict:
+    """A table row from a HIL report (``metadata["hil"]``): the run's figures, and per bus
+    its cycles with a frame past the deadline and its core's CPU per cycle (p50, p99 us;
+    None where the bridge report has none: the cycle runs in Python)."""
+    t = report["timing"]
+    buses = {name: {"late": b["missed_cycles"], "cycles": b["cycles"],
+                    "cpu": (b["core_cpu_p50_us"], b["core_cpu_p99_us"]) if "core_cpu_p99_us" in b else None}
+             for name, b in report["bridges"].items()}
+    return {"rate_hz": t["rate_hz"], "jitter_p50_ms": t["jitter_p50_ms"], "jitter_p99_ms": t["jitter_p99_ms"],
+            "jitter_max_ms": t["jitter_max_ms"], "late": t["deadline_misses"], "cycles": t["cycles"],
+            "buses": buses, "scheduling": report["scheduling"],
+            "trips": {n: b["tripped"] for n, b in report["bridges"].items() if b["tripped"]}}
+
+
+def bare_row(floor: dict) -> dict:
+    """A table row from the bare loop's JSON; its CPU per cycle stands in the bus column."""
+    return {"rate_hz": floor["rate_hz"], "jitter_p50_ms": floor["jitter_p50_ms"],
+            "jitter_p99_ms": floor["jitter_p99_ms"], "jitter_max_ms": floor["jitter_max_ms"],
+            "late": floor["late_cycles"], "cycles": floor["cycles"],
+            "cpu": (floor["cpu_p50_us"], floor["cpu_p99_us"]), "scheduling": floor["scheduling"], "trips": {}}
+
+
+def cpu_text(cpu: tuple[float, float] | None) -> str:
+    return f"CPU/cycle p50 {cpu[0]:.1f} p99 {cpu[1]:.1f} us" if cpu else "python cycle"
+
+
+def table(results: list[tuple[str, dict, list[dict]]]) -> str:
+    """The benchmark table: per case its bare loop, then its runs."""
+    head = (f"{'case':<16} {'run':<9} {'cycles':>6} {'rate Hz':>8} {'jitter p50/p99/max ms':>23} {'late cycles':>15}  "
+            "per bus: cycles with a late frame; the core's CPU per cycle")
+    lines = [head, "-" * len(head)]
+    for label, floor, runs in results:
+        for name, row in [("bare loop", floor)] + [(f"run {i + 1}", r) for i, r in enumerate(runs)]:
+            jitter = f"{row['jitter_p50_ms']:.4f}/{row['jitter_p99_ms']:.4f}/{row['jitter_max_ms']:.3f}"
+            late = f"{row['late']} ({row['late'] / max(row['cycles'], 1):.2%})"
+            if "buses" in row:
+                detail = "; ".join(f"{n}: {b['late']} ({b['late'] / max(b['cycles'], 1):.2%}), {cpu_text(b['cpu'])}"
+                                   for n, b in row["buses"].items())
+            else:
+                detail = f"(no bus) {cpu_text(row['cpu'])}"
+            lines.append(f"{label:<16} {name:<9} {row['cycles']:>6} {row['rate_hz']:>8.1f} {jitter:>23} {late:>15}  "
+                         f"{detail}")
+            lines += [f"{'':<26} safe stop of {arm} at cycle {tr['cycle']}: {tr['kind']}: {tr['detail']}"
+                      for arm, tr in row["trips"].items()]
+    return "\n".join(lines)
+
+
+def goals(results: list[tuple[str, dict, list[dict]]]) -> str:
+    """The issue's goal figures per run (the goal is stated for two arms), from the rows."""
+    lines = [f"Goal (two arms): late cycles <= {LATE_RATIO_GOAL:g}x the bare loop's, p99 jitter <= "
+             f"{JITTER_P99_GOAL_MS:g} ms, core CPU p99 <= {CORE_CPU_P99_GOAL_US:g} us per arm-cycle"]
+    for label, floor, runs in results:
+        for i, row in enumerate(runs):
+            late = f"late cycles {row['late']}, the bare loop's {floor['late']}" + (
+                f": {row['late'] / floor['late']:.2f}x" if floor["late"] else " (no ratio)")
+            cpus = [b["cpu"][1] for b in row["buses"].values() if b["cpu"]]
+            cpu = (f"{max(cpus):.1f} us (worst bus) / {CORE_CPU_P99_GOAL_US:g} us = "
+                   f"{max(cpus) / CORE_CPU_P99_GOAL_US:.2f}" if len(cpus) == len(row["buses"])
+                   else "python cycle (no core CPU figure)")
+            lines.append(f"  {label}, run {i + 1}: {late}; p99 jitter "
+                         f"{row['jitter_p99_ms']:.4f} ms / {JITTER_P99_GOAL_MS:g} ms = "
+                         f"{row['jitter_p99_ms'] / JITTER_P99_GOAL_MS:.2f}; core CPU p99 {cpu}")
+    return "\n".join(lines)
 
 
 def main() -> int:
@@ -32,23 +120,19 @@ def main() -> int:
     cases = [("1 arm, 1 bus", base.with_overrides(bus("arm_a", "239.74.163.2"))),
              ("2 arms, 2 buses", base.with_overrides({"instances.arm_b.backend": "can", "instances.arm_b.can": can_b})
               .with_overrides({**bus("arm_a", "239.74.163.2"), **bus("arm_b", "239.74.163.3:43114")}))]
+    results = []
     for label, scenario in cases:
         scenario = scenario.with_overrides({"scenario.stop_time": SECONDS})
-        report = hil.run(scenario, simulate=True, paced=True, progress=False).metadata["hil"]
-        t = report["timing"]
-        print(f"HIL {label}, {SECONDS:g} s paced at 1 kHz ({report['scheduling']}):")
-        print(f"  SYNC rate {t['rate_hz']:.1f} Hz over {t['cycles']} cycles; period jitter p50 {t['jitter_p50_ms']:.3f} "
-              f"ms, p99 {t['jitter_p99_ms']:.3f} ms, max {t['jitter_max_ms']:.3f} ms; deadline misses "
-              f"{t['deadline_misses']} ({t['deadline_misses'] / max(t['cycles'], 1):.1%})")
-        for name, b in report["bridges"].items():
-            if b["tripped"]:
-                print(f"  {name}: safe stop at cycle {b['tripped']['cycle']}: {b['tripped']['kind']}: "
-                      f"{b['tripped']['detail']}")
-            missing = sum(1 for e in b["events"] if e["kind"].startswith("tpdo_missing"))
-            print(f"  {name}: SYNC->TPDO latency p50 {b['latency_p50_ms']:.3f} ms, p99 {b['latency_p99_ms']:.3f} ms, "
-                  f"max {b['latency_max_ms']:.3f} ms; cycles with a frame missing the deadline {b['missed_cycles']} "
-                  f"({b['missed_cycles'] / max(b['cycles'], 1):.1%}), TPDO episodes {missing}; "
-                  f"bus load {b['bus_load']:.1%}")
+        floor = bare_row(bare_loop())
+        runs = [hil_row(hil.run(scenario, simulate=True, paced=True, progress=False).metadata["hil"])
+                for _ in range(RUNS)]
+        results.append((label, floor, runs))
+    schedulings = sorted({row["scheduling"] for _, floor, runs in results for row in [floor, *runs]})
+    print(f"HIL at 1 kHz, {SECONDS:g} s paced per run, {RUNS} run(s) per case, bare loop before each case "
+          f"({'; '.join(schedulings)}); late cycles start > 0.8 period past their target; late frames are a bus's "
+          "cycles with a frame past its deadline")
+    print(table(results))
+    print(goals(results))
     return 0
 
 
