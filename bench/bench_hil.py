@@ -100,8 +100,10 @@ def goals(results: list[tuple[str, dict, list[dict]]]) -> str:
              f"{JITTER_P99_GOAL_MS:g} ms, core CPU p99 <= {CORE_CPU_P99_GOAL_US:g} us per arm-cycle"]
     for label, floor, runs in results:
         for i, row in enumerate(runs):
-            late = f"late cycles {row['late']}, the bare loop's {floor['late']}" + (
-                f": {row['late'] / floor['late']:.2f}x" if floor["late"] else " (no ratio)")
+            # as fractions of the cycles run: a run cut short by a safe stop ran fewer than the bare loop
+            share, floor_share = row["late"] / max(row["cycles"], 1), floor["late"] / floor["cycles"]
+            late = f"late cycles {share:.2%} against the bare loop's {floor_share:.2%}" + (
+                f": {share / floor_share:.2f}x" if floor["late"] else " (no ratio)")
             cpus = [b["cpu"][1] for b in row["buses"].values() if b["cpu"]]
             cpu = (f"{max(cpus):.1f} us (worst bus) / {CORE_CPU_P99_GOAL_US:g} us = "
                    f"{max(cpus) / CORE_CPU_P99_GOAL_US:.2f}" if len(cpus) == len(row["buses"])
