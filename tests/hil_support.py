@@ -1,14 +1,17 @@
 """Shared set-up for the hw_bridge tests: the EX2_hil scenario shortened, its hardware
 plan, a bridge + simulated exoskeleton pair on one python-can virtual channel, and what
-the simulated drives' histories say about an arming (``enabling``)."""
+the simulated drives' histories say about an arming (``enabling``), and the private
+network namespace that udp_multicast across processes needs (``private_network``)."""
 from __future__ import annotations
 
 import itertools
+import os
 import time
 
 import can
+import pytest
 
-from hw_bridge import hil
+from hw_bridge import hil, netns
 from hw_bridge.protocol.transport import open_bus
 from hw_bridge.runtime.bridge import CanArm
 from hw_bridge.runtime.rt import Pacer
@@ -100,3 +103,16 @@ def watched_before_enabled(history: list[dict]) -> bool:
         elif h.get("state") == "OPERATION ENABLED" and not watching:
             return False
     return True
+
+
+@pytest.fixture(scope="module")
+def private_network():
+    """A private network namespace for the cross-process runs. Without one the test is
+    skipped, with the reason in the summary (make test runs pytest -rs), except as root,
+    where one can always be made: there (CI) its absence is a failure, not a skip."""
+    why = netns.available()
+    if why is None:
+        return
+    if os.geteuid() == 0:
+        pytest.fail(f"running as root, yet no private network namespace can be made: {why}")
+    pytest.skip(f"no private network namespace (not root): {why}")

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil_support import private_network  # noqa: F401 (a fixture)
 from hw_bridge import netns
 from orchestrator.cosim import load, run_scenario
 
@@ -46,19 +47,6 @@ def _hil(out, interface, channel, extra_args=()):
     return [sys.executable, "-m", "orchestrator", "hil", "EX2_hil", "--simulate", "--arm", "--no-progress",
             "--out", str(out), "--set", f'instances.arm_a.can.interface="{interface}"',
             "--set", f'instances.arm_a.can.channel="{channel}"', "--set", "scenario.stop_time=10.0", *extra_args]
-
-
-@pytest.fixture
-def private_network():
-    """A private network namespace for the cross-process runs. Without one the test is
-    skipped, with the reason in the summary (make test runs pytest -rs), except as root,
-    where one can always be made: there (CI) its absence is a failure, not a skip."""
-    why = netns.available()
-    if why is None:
-        return
-    if os.geteuid() == 0:
-        pytest.fail(f"running as root, yet no private network namespace can be made: {why}")
-    pytest.skip(f"no private network namespace (not root): {why}")
 
 
 def test_ex2_with_the_bridge_across_processes_matches_the_fmu(tmp_path, private_network):
@@ -152,6 +140,7 @@ def _armed(cmd):
 
 ENTER = """
 import subprocess, threading, time
+from hil_support import private_network  # noqa: F401 (a fixture)
 from hw_bridge import netns
 sleeper = threading.Thread(target=time.sleep, args=(0.5,))
 sleeper.start()
