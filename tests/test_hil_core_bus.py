@@ -58,12 +58,13 @@ while True:
     if msg.arbitration_id != 0x080:
         continue
     n_sync += 1
-    if n_sync in cfg["mute"]:
+    if n_sync in cfg["mute"]:  # the drives and the sensor do not answer this SYNC
         continue
     for i, n in enumerate(nodes):
         motion = struct.pack("<ii", n_sync * 1000 + i, -n_sync - 7 * i)
         send(0x180 + n, motion[:7] if (n_sync, i) == (cfg["wrong_at"], 1) else motion)
-        send(0x280 + n, struct.pack("<Hh", (n_sync * 16 + i) & 0xFFFF, -n_sync - i))  # every SYNC: due or not
+        if cfg["status_every_sync"] or cfg["status_start"][i] in (0, msg.data[0]):  # as a drive: only when due
+            send(0x280 + n, struct.pack("<Hh", (n_sync * 16 + i) & 0xFFFF, -n_sync - i))
     if n_sync == cfg["emcy_at"]:
         send(0x080 + nodes[1], struct.pack("<HB5s", 0x2310, 0x02, bytes(5)))
     if n_sync == cfg["foreign_at"]:
@@ -81,8 +82,9 @@ while True:
 print(json.dumps({"seen": seen, "beats": beats}))
 """
 
-CYCLE = r"""
-import errno, json, socket, subprocess, sys, time
+# the driver's start, in the namespace: the peer started and ready, the bus's configuration and COB-IDs
+SETUP = r"""
+import ctypes, errno, json, socket, subprocess, sys, time
 from hw_bridge.core import bus as hcbus
 from hw_bridge.protocol import pdo
 from hw_bridge.protocol.config import BusConfig
@@ -93,6 +95,9 @@ assert peer.stdout.readline() == "ready\n"
 config = BusConfig(interface="udp_multicast", channel=f"{cfg['group']}:{cfg['port']}", node_ids=tuple(cfg["nodes"]),
                    gear_ratio=(1.0, 1.0), rated_torque=(1.0, 1.0), max_torque=(1.0, 1.0), status_every=cfg["status_every"])
 cob_ids = [{layout: layout.cob_base + n for layout in pdo.COMPACT} for n in config.node_ids]
+"""
+
+CYCLE = SETUP + r"""
 bus = hcbus.CoreBus(hcbus.layout(config, tuple(cfg["sensor"]), cob_ids), hcbus.open_udp(cfg["group"], cfg["port"], UDP_RECEIVE_BUFFER))
 lib = hcbus.core()
 def as_dict(s):
@@ -147,7 +152,7 @@ def run(private_network):  # noqa: F811 (the fixture)
     arg = dict(group="239.74.163.9", port=43131, nodes=list(NODES), master=127, sensor=list(SENSOR),
                status_every=STATUS_EVERY, cycles=CYCLES, wait=WAIT, mute=list(MUTE), mute_wait=MUTE_WAIT,
                wrong_at=WRONG_AT, late_at=LATE_AT, late_delay=LATE_DELAY, emcy_at=EMCY_AT, foreign_at=FOREIGN_AT,
-               beat_every=HEARTBEAT_EVERY, beat_skip=HEARTBEAT_SKIP, idle=1.0, peer=PEER,
+               beat_every=HEARTBEAT_EVERY, beat_skip=HEARTBEAT_SKIP, idle=1.0, peer=PEER, status_every_sync=True,
                controlword=controlword, permille=permille)
     return _in_namespace(CYCLE, arg)
 
@@ -403,3 +408,62 @@ def test_socketcan_open_names_the_interface_and_the_reason():
     assert "socketcan:can7" in text and "SocketCAN can7" in text
     # no AF_CAN here: the kernel's own words for it; with AF_CAN and no such interface, those
     assert ("Address family not supported by protocol" in text) or ("no such interface" in text), text
+
+
+CPU = SETUP + r"""
+from hw_bridge.runtime.cycle import BusCycle
+from hw_bridge.runtime.rt import Pacer
+# the reference: the same cycle in Python (runtime/cycle.py's BusCycle), its loop's own thread receiving
+python = BusCycle(config, Pacer(period=1e-3, paced=False, unpaced_timeout=cfg["wait"]), tuple(cfg["sensor"]))
+python.connect()
+for i, cobs in enumerate(cob_ids):
+    python.watch(i, cobs)
+python.start_pumping()
+python_cpu = []
+for k in range(cfg["python_cycles"]):
+    t0 = time.thread_time_ns()
+    python.run(k, (0x000F, [100, -100]))
+    python_cpu.append(time.thread_time_ns() - t0)
+python_missed = python.missed_cycles
+python.disconnect()
+bus = hcbus.CoreBus(hcbus.layout(config, tuple(cfg["sensor"]), cob_ids), hcbus.open_udp(cfg["group"], cfg["port"], UDP_RECEIVE_BUFFER))
+lib, handle, rx = hcbus.core(), bus.handle, hcbus.HcCycleRx()
+permille, rx_ref, cpu = (ctypes.c_int16 * 8)(100, -100), ctypes.byref(rx), []
+calls = []  # the measurement's own floor: two ctypes calls and the clock reads
+for k in range(cfg["python_cycles"], cfg["python_cycles"] + cfg["cycles"]):  # the SYNC counter goes on
+    t0 = time.thread_time_ns()
+    lib.hc_bus_send(handle, k, 0x000F, permille)
+    lib.hc_bus_collect(handle, lib.hc_now() + cfg["wait"], rx_ref)
+    t1 = time.thread_time_ns()
+    lib.hc_now()
+    lib.hc_now()
+    t2 = time.thread_time_ns()
+    cpu.append(t1 - t0)
+    calls.append(t2 - t1)
+stats = hcbus.HcBusStats.from_buffer_copy(bus.stats())
+bus.close()
+peer.communicate(timeout=60)
+print(json.dumps({"cpu_ns": cpu, "floor_ns": calls, "missed": stats.missed_cycles, "syncs": stats.syncs_sent,
+                  "python_cpu_ns": python_cpu, "python_missed": python_missed}))
+"""
+CPU_CYCLES, PYTHON_CYCLES = 10_000, 3000
+
+
+@pytest.mark.timing_sensitive
+def test_cpu_time_of_one_send_and_collect_two_drives_and_a_sensor(private_network):  # noqa: F811
+    arg = dict(group="239.74.163.11", port=43133, nodes=list(NODES), master=127, sensor=list(SENSOR),
+               status_every=10, cycles=CPU_CYCLES, python_cycles=PYTHON_CYCLES, wait=0.02, mute=[], wrong_at=-1, late_at=-1, late_delay=0,
+               emcy_at=-1, foreign_at=-1, beat_every=20, beat_skip=-1, idle=1.0, peer=PEER, status_every_sync=False,
+               status_start=[pdo.status_start(i, 10) for i in range(len(NODES))])
+    out = _in_namespace(CPU, arg, timeout=900)
+    def p(values, q):
+        return sorted(values)[int(len(values) * q)] * 1e-3
+    cpu, floor, python = out["cpu_ns"], out["floor_ns"], out["python_cpu_ns"]
+    print(f"\nCPU per cycle (send + collect, 2 drives + sensor), us: core p50 {p(cpu, 0.5):.1f} p99 {p(cpu, 0.99):.1f} "
+          f"max {max(cpu) * 1e-3:.1f} over {len(cpu)} cycles (missed {out['missed']}; the measurement's own floor "
+          f"p50 {p(floor, 0.5):.1f}); BusCycle in Python p50 {p(python, 0.5):.1f} p99 {p(python, 0.99):.1f} "
+          f"over {len(python)} (missed {out['python_missed']})")
+    assert out["syncs"] == CPU_CYCLES
+    # measured here (2 shared cores, load 2): core p50 69 us, p99 130 us, 70 % of it in the kernel's UDP and
+    # poll paths (perf); BusCycle p50 238 us, p99 451 us. The core's worst percent beats Python's median.
+    assert p(cpu, 0.99) < p(python, 0.5)

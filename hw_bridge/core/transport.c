@@ -22,9 +22,12 @@
 
 #include "hilcore.h"
 
-/* python-can's GeneralPurposeUdpMulticastBus receives up to 4096 bytes a datagram; a
- * frame's map is about 200, so a longer datagram is no frame of ours. */
-#define UDP_DATAGRAM_MAX 4096
+/* A classic frame's map is under 200 bytes (python-can receives up to 4096): a longer
+ * datagram is no frame of ours. */
+#define DATAGRAM_MAX 1024
+/* Datagrams taken per receive call (recvmmsg): a cycle's echoes and answers mostly come
+ * together, and each system call costs the cycle CPU time. */
+#define RX_BATCH 16
 
 enum { KIND_UDP, KIND_SOCKETCAN };
 
@@ -32,7 +35,12 @@ struct HcTransport {
     int kind;
     int fd;
     struct sockaddr_in group;   /* udp: where frames go */
-    uint8_t buf[UDP_DATAGRAM_MAX];
+    uint8_t tx[DATAGRAM_MAX];
+    uint8_t rx[RX_BATCH][DATAGRAM_MAX];
+    struct iovec rx_iov[RX_BATCH];
+    struct mmsghdr rx_msg[RX_BATCH];
+    int rx_count, rx_next;      /* datagrams of the last batch, and the next one to hand out */
+    double rx_t;                /* when the batch was read */
 };
 
 static void set_error(char *err, size_t n_err, const char *fmt, ...)
@@ -48,9 +56,13 @@ static void set_error(char *err, size_t n_err, const char *fmt, ...)
 static HcTransport *transport_new(int kind, int fd)
 {
     HcTransport *tr = calloc(1, sizeof *tr);
-    if (tr != NULL) {
-        tr->kind = kind;
-        tr->fd = fd;
+    if (tr == NULL)
+        return NULL;
+    tr->kind = kind;
+    tr->fd = fd;
+    for (int i = 0; i < RX_BATCH; i++) {
+        tr->rx_iov[i] = (struct iovec){.iov_base = tr->rx[i], .iov_len = sizeof tr->rx[i]};
+        tr->rx_msg[i].msg_hdr = (struct msghdr){.msg_iov = &tr->rx_iov[i], .msg_iovlen = 1};
     }
     return tr;
 }
@@ -419,15 +431,15 @@ HC_API HcTransport *hc_open_socketcan(const char *ifname, char *err, size_t n_er
 /* ------------------------------------------------------------------ both */
 HC_API int hc_send(HcTransport *tr, const HcFrame *frame)
 {
-    long n = tr->kind == KIND_UDP ? udp_pack(frame, tr->buf, sizeof tr->buf)
-                                  : hc_socketcan_pack(frame, tr->buf, sizeof tr->buf);
+    long n = tr->kind == KIND_UDP ? udp_pack(frame, tr->tx, sizeof tr->tx)
+                                  : hc_socketcan_pack(frame, tr->tx, sizeof tr->tx);
     if (n < 0)
         return -EINVAL;
     ssize_t sent;
     do  /* never blocks the cycle: a full send queue is a failed send */
         sent = tr->kind == KIND_UDP
-            ? sendto(tr->fd, tr->buf, (size_t)n, MSG_DONTWAIT, (struct sockaddr *)&tr->group, sizeof tr->group)
-            : send(tr->fd, tr->buf, (size_t)n, MSG_DONTWAIT);
+            ? sendto(tr->fd, tr->tx, (size_t)n, MSG_DONTWAIT, (struct sockaddr *)&tr->group, sizeof tr->group)
+            : send(tr->fd, tr->tx, (size_t)n, MSG_DONTWAIT);
     while (sent < 0 && errno == EINTR);
     if (sent < 0)
         return -errno;
@@ -444,17 +456,28 @@ static struct timespec remaining(double deadline)
     return (struct timespec){(time_t)whole, (long)((left - whole) * 1e9)};
 }
 
+/* The next datagram of the batch as a frame: 1, or -EBADMSG. */
+static int next_frame(HcTransport *tr, HcFrame *frame)
+{
+    const struct mmsghdr *m = &tr->rx_msg[tr->rx_next++];
+    int rc = (m->msg_hdr.msg_flags & MSG_TRUNC) ? -EBADMSG  /* longer than any frame's map */
+        : tr->kind == KIND_UDP ? udp_unpack(tr->rx[tr->rx_next - 1], m->msg_len, frame)
+        : hc_socketcan_unpack(tr->rx[tr->rx_next - 1], m->msg_len, frame);
+    frame->t = tr->rx_t;
+    return rc == 0 ? 1 : rc;
+}
+
 HC_API int hc_recv(HcTransport *tr, HcFrame *frame, double deadline)
 {
     for (;;) {
-        ssize_t got = recv(tr->fd, tr->buf, sizeof tr->buf, MSG_DONTWAIT | MSG_TRUNC);
-        if (got >= 0) {
-            double t = hc_now();
-            int rc = (size_t)got > sizeof tr->buf ? -EBADMSG  /* truncated: longer than any frame's map */
-                : tr->kind == KIND_UDP ? udp_unpack(tr->buf, (size_t)got, frame)
-                : hc_socketcan_unpack(tr->buf, (size_t)got, frame);
-            frame->t = t;
-            return rc == 0 ? 1 : rc;
+        if (tr->rx_next < tr->rx_count)
+            return next_frame(tr, frame);
+        int got = recvmmsg(tr->fd, tr->rx_msg, RX_BATCH, MSG_DONTWAIT, NULL);
+        if (got > 0) {
+            tr->rx_t = hc_now();
+            tr->rx_count = got;
+            tr->rx_next = 0;
+            continue;
         }
         if (errno == EINTR)
             continue;
