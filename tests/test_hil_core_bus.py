@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 NODES, SENSOR, STATUS_EVERY = (3, 5), (0x1F0, 6), 4
 CYCLES, WAIT = 40, 0.05        # run cycles; each cycle's deadline after its SYNC, s (nothing missed but on purpose)
 WRONG_AT, LATE_AT, EMCY_AT, FOREIGN_AT = 7, 12, 15, 18  # the peer's SYNC number of each deviation
-MUTE = range(25, 31)           # SYNCs the peer does not answer: those cycles wait for their deadline
+MUTE = (1, *range(25, 31))     # SYNCs the peer does not answer: those cycles wait for their deadline
+PAST_AT = 33                   # the cycle collected only after its deadline
 MUTE_WAIT = 0.01
 LATE_DELAY = 0.08              # s the late force frame comes after its SYNC, past WAIT
 HEARTBEAT_EVERY, HEARTBEAT_SKIP = 3, 21  # the peer's drive heartbeats: every 3rd SYNC, none at the 21st
@@ -102,16 +103,19 @@ bus = hcbus.CoreBus(hcbus.layout(config, tuple(cfg["sensor"]), cob_ids), hcbus.o
 lib = hcbus.core()
 def as_dict(s):
     return {f: (list(v) if hasattr(v, "__len__") else v) for f in [g for g, _ in s._fields_] for v in [getattr(s, f)]}
-def cycle(k, wait):
-    command = (cfg["controlword"][k], cfg["permille"][k])
-    bus.send(k, command)
+def cycle(k, wait, pause=0.0):
+    bus.send(k, (cfg["controlword"][k], cfg["permille"][k]) if k >= 0 else None)
     deadline = lib.hc_now() + wait
+    time.sleep(pause)
     rx = as_dict(bus.collect(deadline))
     rx["returned"], rx["deadline"] = lib.hc_now(), deadline
     return rx
 rxs = []
 for k in range(cfg["cycles"]):
-    rxs.append(cycle(k, cfg["mute_wait"] if k + 1 in cfg["mute"] else cfg["wait"]))
+    if k + 1 == cfg["past_at"]:  # collected after its deadline: the answers queued by then are late
+        rxs.append(cycle(k, 0.001, pause=0.03))
+    else:
+        rxs.append(cycle(k, cfg["mute_wait"] if k + 1 in cfg["mute"] else cfg["wait"]))
     if k + 1 == cfg["late_at"]:
         time.sleep(2 * cfg["late_delay"])  # the late frame is queued before the next SYNC
 run_stats = as_dict(bus.stats())
@@ -127,9 +131,12 @@ with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as plain:
 t0 = lib.hc_now()
 dead = [cycle(cfg["cycles"] + j, 0.5) for j in range(3)]
 dead_stats = as_dict(bus.stats())
+initializing = cycle(-1, 0.05)  # before the run (SYNC alone): it waits its deadline even with its SYNC failed
+initializing_stats = as_dict(bus.stats())
 bus.close()
 print(json.dumps({"rx": rxs, "stats": run_stats, "peer": peer_log, "dead": dead, "dead_stats": dead_stats,
-                  "reference_errno": reference, "t_dead": t0}))
+                  "reference_errno": reference, "t_dead": t0, "initializing": initializing,
+                  "initializing_stats": initializing_stats}))
 """
 
 
@@ -150,7 +157,7 @@ def _commands(n: int) -> tuple[list[int], list[list[int]]]:
 def run(private_network):  # noqa: F811 (the fixture)
     controlword, permille = _commands(CYCLES + 3)
     arg = dict(group="239.74.163.9", port=43131, nodes=list(NODES), master=127, sensor=list(SENSOR),
-               status_every=STATUS_EVERY, cycles=CYCLES, wait=WAIT, mute=list(MUTE), mute_wait=MUTE_WAIT,
+               status_every=STATUS_EVERY, cycles=CYCLES, wait=WAIT, mute=list(MUTE), mute_wait=MUTE_WAIT, past_at=PAST_AT,
                wrong_at=WRONG_AT, late_at=LATE_AT, late_delay=LATE_DELAY, emcy_at=EMCY_AT, foreign_at=FOREIGN_AT,
                beat_every=HEARTBEAT_EVERY, beat_skip=HEARTBEAT_SKIP, idle=1.0, peer=PEER, status_every_sync=True,
                controlword=controlword, permille=permille)
@@ -181,7 +188,7 @@ def test_rpdos_carry_pdo_command_codec_bytes(run):
 def test_motion_and_due_status_are_the_current_cycles_and_status_only_when_due(run):
     for k, rx in enumerate(run["rx"]):
         n_sync, counter = k + 1, k % pdo.sync_overflow(STATUS_EVERY) + 1
-        if n_sync in MUTE:
+        if n_sync in (*MUTE, PAST_AT):
             continue
         for i in range(len(NODES)):
             due = pdo.status_start(i, STATUS_EVERY) in (0, counter)
@@ -209,8 +216,15 @@ def test_a_late_frame_misses_its_cycle_and_is_dropped_at_the_next_send(run):
     assert not late["sensor_ok"] and late["missed"]
     assert after["sensor_ok"] and bytes(after["sensor"][:4]) == (LATE_AT + 1).to_bytes(4, "little")
     missed = [k + 1 for k, rx in enumerate(run["rx"]) if rx["missed"]]
-    assert missed == sorted({WRONG_AT, LATE_AT, *MUTE})
+    assert missed == sorted({WRONG_AT, LATE_AT, PAST_AT, *MUTE})
     assert run["stats"]["missed_cycles"] == len(missed)
+
+
+def test_a_cycle_collected_after_its_deadline_takes_nothing_and_its_answers_are_dropped(run):
+    past, after = run["rx"][PAST_AT - 1], run["rx"][PAST_AT]
+    assert past["missed"] and not any(past["motion_ok"]) and not past["sensor_ok"] and past["latency"] == -1
+    assert past["returned"] - past["t_sync"] >= 0.03  # its answers were queued by then (the peer's ~1 ms)
+    assert after["position"][:2] == [(PAST_AT + 1) * 1000, (PAST_AT + 1) * 1000 + 1]
 
 
 def test_emcy_is_parsed_in_its_cycle(run):
@@ -265,10 +279,10 @@ def test_collect_waits_for_its_deadline_and_not_past_it(run):
     assert len(over) == len(MUTE)
     # measured here: 0.06-0.2 ms past under load; bound 2 ms (10x margin)
     assert all(0 <= o < 2e-3 for o in over), over
-    done = [rx["returned"] - rx["t_sync"] for k, rx in enumerate(run["rx"]) if k + 1 not in MUTE and not rx["missed"]]
+    done = [rx["returned"] - rx["t_sync"] for rx in run["rx"] if not rx["missed"]]
     assert max(done) < WAIT  # a complete cycle returns when all is in, not at its deadline
     for k, rx in enumerate(run["rx"]):
-        assert rx["latency"] == -1 if k + 1 in MUTE else 0 < rx["latency"] <= rx["returned"] - rx["t_sync"], k
+        assert rx["latency"] == -1 if k + 1 in (*MUTE, PAST_AT) else 0 < rx["latency"] <= rx["returned"] - rx["t_sync"], k
 
 
 def test_a_failed_send_is_reported_with_its_errno_and_the_cycle_returns_at_once(run):
@@ -281,6 +295,13 @@ def test_a_failed_send_is_reported_with_its_errno_and_the_cycle_returns_at_once(
     assert after["failed_sends"] - before["failed_sends"] == 3 * (1 + len(NODES))  # SYNC and RPDOs, no heartbeat
     assert after["syncs_sent"] == before["syncs_sent"]
     assert after["heartbeat_sent"] < run["t_dead"]
+
+
+def test_an_initializing_cycle_waits_its_deadline_and_is_not_counted_missed(run):
+    rx, before, after = run["initializing"], run["dead_stats"], run["initializing_stats"]
+    assert rx["sync"] == -1 and rx["missed"] and rx["returned"] - rx["t_sync"] >= 0.05
+    assert after["missed_cycles"] == before["missed_cycles"]
+    assert after["failed_sends"] - before["failed_sends"] == 1  # SYNC alone
 
 
 TRANSPORT = r"""
