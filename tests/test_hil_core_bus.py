@@ -305,7 +305,7 @@ def test_an_initializing_cycle_waits_its_deadline_and_is_not_counted_missed(run)
 
 
 TRANSPORT = r"""
-import ctypes, errno, json, socket, sys, time
+import ctypes, errno, json, re, socket, subprocess, sys, time
 import can
 from hw_bridge.core import bus as hcbus
 cfg = json.loads(sys.argv[1])
@@ -346,6 +346,13 @@ py.send(can.Message(arbitration_id=0x124, data=b"", is_extended_id=False))
 time.sleep(0.05)
 rc, f = core_recv(-1.0)
 out["past_queued"] = [rc, f.id]
+# SO_RCVBUF as the kernel reports it (ss), against a plain socket given the same value; python-can's is the default
+listing = subprocess.run(["ss", "-uamnH", "sport", "=", f":{cfg['port']}"], capture_output=True, text=True).stdout
+out["rb"] = sorted(int(rb) for rb in re.findall(r"rb(\d+)", listing))
+with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as plain:
+    out["rb_default"] = plain.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    plain.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    out["rb_reference"] = plain.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 lib.hc_close(tr)
 py.shutdown()
 print(json.dumps(out))
@@ -383,6 +390,11 @@ def test_a_datagram_that_is_no_frame_is_an_error_not_a_crash(transport):
 def test_recv_with_a_past_deadline_takes_only_what_is_queued(transport):
     assert transport["past_empty"] == 0 and transport["past_empty_s"] < 0.01
     assert transport["past_queued"] == [1, 0x124]
+
+
+def test_the_receive_buffer_is_set(transport):
+    assert transport["rb_reference"] != transport["rb_default"]
+    assert transport["rb"] == sorted([transport["rb_default"], transport["rb_reference"]])  # python-can's, the core's
 
 
 # struct can_frame (linux/can.h): can_id u32 with EFF/RTR/ERR flags in bits 31/30/29, len u8, 3 pad, data[8]
