@@ -7,6 +7,7 @@ checked against struct can_frame as linux/can.h lays it out, and its open error.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import errno
 import json
 import math
@@ -500,3 +501,18 @@ def test_cpu_time_of_one_send_and_collect_two_drives_and_a_sensor(private_networ
     # measured here (2 shared cores, load 2): core p50 69 us, p99 130 us, 70 % of it in the kernel's UDP and
     # poll paths (perf); BusCycle p50 238 us, p99 451 us. The core's worst percent beats Python's median.
     assert p(cpu, 0.99) < p(python, 0.5)
+
+
+def test_layout_refuses_more_drives_than_the_core_holds_and_takes_the_own_ids_of_the_config():
+    from hw_bridge.core import bus as hcbus
+    from hw_bridge.protocol.config import BusConfig
+    nodes = tuple(range(1, hcbus.MAX_DRIVES + 2))
+    config = BusConfig(interface="udp_multicast", channel="239.74.163.12:43134", node_ids=nodes,
+                       gear_ratio=(1.0,) * len(nodes), rated_torque=(1.0,) * len(nodes), max_torque=(1.0,) * len(nodes))
+    cob_ids = [{layout: layout.cob_base + n for layout in pdo.COMPACT} for n in nodes]
+    with pytest.raises(ValueError, match="up to 8 drives"):
+        hcbus.layout(config, SENSOR, cob_ids)
+    two = dataclasses.replace(config, node_ids=nodes[:2], gear_ratio=(1.0, 1.0), rated_torque=(1.0, 1.0),
+                              max_torque=(1.0, 1.0))
+    fits = hcbus.layout(two, SENSOR, cob_ids[:2])
+    assert sorted(fits.own_cob[:fits.n_own]) == sorted({0x000, 0x080, 0x77F, 0x201, 0x202, 0x601, 0x602})

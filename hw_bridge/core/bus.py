@@ -5,7 +5,6 @@ set up (``runtime/cycle.py``: its constructor and ``watch``)."""
 from __future__ import annotations
 
 import ctypes
-import os
 
 from orchestrator.cosim import ComponentError
 
@@ -14,7 +13,6 @@ from ..protocol.config import BusConfig
 from . import library
 
 MAX_DRIVES, MAX_OWN, MAX_EMCY = 8, 32, 8
-SENT = ("SYNC", "RPDO", "heartbeat")  # HC_SENT_* by number
 HEARTBEAT_BASE = 0x700
 ERROR_TEXT = 256  # bytes for an open's reason
 
@@ -163,9 +161,3 @@ class CoreBus:
             self.lib.hc_bus_free(self.handle)
             self.handle = None
 
-
-def send_error_text(rx: HcCycleRx) -> str | None:
-    """The cycle's first failed send in cycle.py's words, or None."""
-    if rx.send_error == 0:
-        return None
-    return f"sending {SENT[rx.send_error_what]} failed: {os.strerror(-rx.send_error)}"
