@@ -108,8 +108,10 @@ def cycle(k, wait, pause=0.0):
     bus.send(k, (cfg["controlword"][k], cfg["permille"][k]) if k >= 0 else None)
     deadline = lib.hc_now() + wait
     time.sleep(pause)
-    rx = as_dict(bus.collect(deadline))
-    rx["returned"], rx["deadline"] = lib.hc_now(), deadline
+    got = bus.collect(deadline)
+    returned = lib.hc_now()
+    rx = as_dict(got)
+    rx["returned"], rx["deadline"] = returned, deadline
     return rx
 rxs = []
 for k in range(cfg["cycles"]):
@@ -278,7 +280,7 @@ def test_bridge_heartbeat_by_its_period_after_sync_and_rpdos(run):
 def test_collect_waits_for_its_deadline_and_not_past_it(run):
     over = [rx["returned"] - rx["deadline"] for k, rx in enumerate(run["rx"]) if k + 1 in MUTE]
     assert len(over) == len(MUTE)
-    # measured here: 0.06-0.2 ms past under load; bound 2 ms (10x margin)
+    # measured here: 0.08-0.19 ms past (5 runs, load 1.5-2; 50 us of it a normal thread's timer slack); bound 2 ms
     assert all(0 <= o < 2e-3 for o in over), over
     done = [rx["returned"] - rx["t_sync"] for rx in run["rx"] if not rx["missed"]]
     assert max(done) < WAIT  # a complete cycle returns when all is in, not at its deadline
