@@ -54,6 +54,11 @@ HC_API int hc_send(HcTransport *tr, const HcFrame *frame);
 HC_API int hc_recv(HcTransport *tr, HcFrame *frame, double deadline);
 HC_API void hc_close(HcTransport *tr);
 HC_API double hc_now(void);
+/* SocketCAN's frame conversion, exported for its tests (no bus here): `can_frame` is a
+ * struct can_frame (linux/can.h). pack: its size, or -EINVAL (n too small, len > 8);
+ * unpack: 0, or -EBADMSG (not its size, a remote frame, len > 8). */
+HC_API int hc_socketcan_pack(const HcFrame *frame, void *can_frame, size_t n);
+HC_API int hc_socketcan_unpack(const void *can_frame, size_t n, HcFrame *frame);
 
 /* ------------------------------------------------------------------ buscycle.c */
 /* One bus's frames (hw_bridge/runtime/cycle.py's BusCycle; protocol/pdo.py's layout). */

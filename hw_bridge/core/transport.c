@@ -358,7 +358,7 @@ HC_API HcTransport *hc_open_udp(const char *group, int port, int rcvbuf, char *e
 }
 
 /* ------------------------------------------------------------------ SocketCAN */
-/* struct can_frame from HcFrame: flags in the id's top bits (linux/can.h). */
+/* struct can_frame from HcFrame: the flags in the id's top bits (linux/can.h). */
 HC_API int hc_socketcan_pack(const HcFrame *f, void *out, size_t n)
 {
     if (n < sizeof(struct can_frame) || f->len > CAN_MAX_DLEN)
