@@ -140,7 +140,6 @@ def _armed(cmd):
 
 ENTER = """
 import subprocess, threading, time
-from hil_support import private_network  # noqa: F401 (a fixture)
 from hw_bridge import netns
 sleeper = threading.Thread(target=time.sleep, args=(0.5,))
 sleeper.start()
