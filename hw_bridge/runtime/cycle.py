@@ -38,6 +38,7 @@ from canopen.profiles.p402 import State402
 from ..files import drive_dictionary
 from ..protocol import pdo
 from ..protocol.transport import EchoFilter, open_bus
+from .safety import send_failed
 
 NMT_OPERATIONAL = {name: code for code, name in NMT_STATES.items()}["OPERATIONAL"]
 SYNC_COB_ID, HEARTBEAT_BASE = 0x080, 0x700
@@ -268,7 +269,7 @@ class BusCycle:
         except can.CanError as e:
             self.failed_sends += 1
             if self._send_error is None:
-                self._send_error = f"sending {what} failed: {e}"
+                self._send_error = send_failed(what, e)
             return False
         return True
 

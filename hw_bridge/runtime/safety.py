@@ -37,6 +37,68 @@ LEFT_TO_CONSUMER, NOT_MONITORED = "left_to_consumer", "not_monitored"
 FAULT_BIT = State402.SW_MASK["FAULT"][1]
 
 
+# ---------------------------------------------------------------- the events' words
+# One function or text per message, shared by these watchdogs and the C core's
+# (hw_bridge/core/watchdogs.py words its events with them).
+OVERRUN_DETAIL = "the cycle started past its deadline"
+BARRIER_DETAIL = "the controller reports a barrier violation"
+SENSOR_MISSING_DETAIL = "no valid force frame by the deadline"
+
+
+def counted(detail: str, bound: int) -> str:
+    """The detail of a trip by a count (``Supervisor.count``)."""
+    return f"{detail} ({bound} consecutive cycles)"
+
+
+def torque_rejected(joint: int, tau: float, limit: float) -> str:
+    """Joint `joint` (0-based) commanded `tau`, not finite or beyond `limit` N.m."""
+    if not math.isfinite(tau):
+        return f"joint {joint + 1}: torque command {tau} is not finite"
+    return f"joint {joint + 1}: torque command {tau:.6g} N.m beyond the limit {limit:g} N.m"
+
+
+def send_failed(what: str, reason) -> str:
+    """The cycle's first failed send: `what` ("SYNC", "RPDO", "heartbeat") and why."""
+    return f"sending {what} failed: {reason}"
+
+
+def tpdo_missing(node_id: int) -> str:
+    return f"no position TPDO from drive {node_id} by the deadline"
+
+
+def drive_fault(node_id: int, statusword: int) -> str:
+    return f"drive {node_id} statusword 0x{statusword:04X} has the fault bit"
+
+
+def heartbeat_lost(node_id: int, age: float | None, timeout_ms: int) -> str:
+    """No heartbeat for `age` s (None: never) beyond the timeout."""
+    ago = "never" if age is None else f"{age * 1e3:.0f} ms ago"
+    return f"drive {node_id}: last heartbeat {ago} (timeout {timeout_ms} ms)"
+
+
+def not_operational(node_id: int, state: int) -> str:
+    return f"drive {node_id} reports NMT state {NMT_STATES.get(state, 'unknown')} (0x{state:02X}), not operational"
+
+
+def emcy(node_id: int, error) -> str:
+    """A drive's EMCY (canopen's ``EmcyError``) with a code other than 0 (no error)."""
+    return (f"drive {node_id}: EMCY 0x{error.code:04X} ({error.get_desc() or 'no text'}), "
+            f"error register 0x{error.register:02X}")
+
+
+def emcy_overflow(count: int, kept: int) -> str:
+    """More EMCY frames in one cycle than the C core keeps (hilcore.h's HC_MAX_EMCY)."""
+    return f"{count} EMCY frames in one cycle, more than the {kept} kept: the others' codes are unknown"
+
+
+def sensor_implausible(force, status: int, max_force: float) -> str:
+    return f"force {np.round(force, 3).tolist()} N, status 0x{status:02X} (limit {max_force:g} N)"
+
+
+def sensor_stalled(counter: int) -> str:
+    return f"force frame counter stuck at {counter}"
+
+
 class SafetyError(CosimError):
     """An operation the supervisor does not allow (e.g. stepping before arming)."""
 
@@ -110,18 +172,14 @@ class Supervisor:
         if run == 1 and bound > 1:
             self.note(cycle, kind, detail() if callable(detail) else detail)
         if run == bound:
-            self.trip(cycle, kind, f"{detail() if callable(detail) else detail} ({bound} consecutive cycles)")
+            self.trip(cycle, kind, counted(detail() if callable(detail) else detail, bound))
 
     def gate(self, cycle: int, tau) -> list[float] | None:
         """The torque to send, or None (and a trip) if any element is not finite or
         beyond its joint's limit."""
         for i, (t, m) in enumerate(zip(tau, self.max_torque)):
-            if not math.isfinite(t):
-                self.trip(cycle, TORQUE_REJECTED, f"joint {i + 1}: torque command {t} is not finite")
-                return None
-            if abs(t) > m:
-                self.trip(cycle, TORQUE_REJECTED, f"joint {i + 1}: torque command {t:.6g} N.m beyond the limit "
-                          f"{m:g} N.m")
+            if not math.isfinite(t) or abs(t) > m:
+                self.trip(cycle, TORQUE_REJECTED, torque_rejected(i, t, m))
                 return None
         return [float(t) for t in tau]
 
@@ -153,16 +211,17 @@ class Watchdogs:
     def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""
         sup = self.supervisor
-        sup.count(k, DEADLINE_OVERRUN, not on_time, self.bounds.overrun_cycles, "the cycle started past its deadline")
+        sup.count(k, DEADLINE_OVERRUN, not on_time, self.bounds.overrun_cycles, OVERRUN_DETAIL)
         if sup.stopping:
             return None
         if violation > 0.5:
-            sup.trip(k, BARRIER_VIOLATION, "the controller reports a barrier violation")
+            sup.trip(k, BARRIER_VIOLATION, BARRIER_DETAIL)
             return None
         return sup.gate(k, tau)
 
-    def received(self, k: int, rx, drives) -> np.ndarray | None:
-        """Check what cycle `k` received (``cycle.Received``) and the drives' state.
+    def received(self, k: int, rx, drives, now: float | None = None) -> np.ndarray | None:
+        """Check what cycle `k` received (``cycle.Received``) and the drives' state at
+        `now` (``time.perf_counter``'s; None: the present).
 
         Returns
         -------
@@ -170,29 +229,27 @@ class Watchdogs:
         """
         sup, bounds = self.supervisor, self.bounds
         sup.count(k, SEND_ERROR, rx.send_error is not None, bounds.tpdo_missing_cycles, lambda: rx.send_error)
-        now = time.perf_counter()
+        now = time.perf_counter() if now is None else now
         for i, drive in enumerate(drives):
             sup.count(k, self._tpdo_kind[i], rx.motion[i] is None, bounds.tpdo_missing_cycles,
-                      lambda nid=drive.id: f"no position TPDO from drive {nid} by the deadline")
+                      lambda nid=drive.id: tpdo_missing(nid))
             if drive.statusword & FAULT_BIT:
-                sup.trip(k, DRIVE_FAULT, f"drive {drive.id} statusword 0x{drive.statusword:04X} has the fault bit")
+                sup.trip(k, DRIVE_FAULT, drive_fault(drive.id, drive.statusword))
             self._heartbeat(k, drive, now)
             while drive.emcy:
                 err = drive.emcy.pop(0)
                 if err.code:
-                    sup.trip(k, EMCY, f"drive {drive.id}: EMCY 0x{err.code:04X} ({err.get_desc() or 'no text'}), "
-                             f"error register 0x{err.register:02X}")
+                    sup.trip(k, EMCY, emcy(drive.id, err))
         return self._force_frame(k, rx.sensor, rx.sync)
 
     def _heartbeat(self, k: int, drive, now: float) -> None:
         timeout = self.bounds.heartbeat_timeout_ms
         seen = drive.heartbeat
         if seen is None or now - seen[0] > timeout * 1e-3:
-            age = "never" if seen is None else f"{(now - seen[0]) * 1e3:.0f} ms ago"
-            self.supervisor.trip(k, HEARTBEAT_LOST, f"drive {drive.id}: last heartbeat {age} (timeout {timeout} ms)")
+            self.supervisor.trip(k, HEARTBEAT_LOST, heartbeat_lost(drive.id, None if seen is None else now - seen[0],
+                                                                   timeout))
         elif NMT_STATES.get(seen[1]) != "OPERATIONAL":
-            self.supervisor.trip(k, HEARTBEAT_LOST, f"drive {drive.id} reports NMT state "
-                                 f"{NMT_STATES.get(seen[1], 'unknown')} (0x{seen[1]:02X}), not operational")
+            self.supervisor.trip(k, HEARTBEAT_LOST, not_operational(drive.id, seen[1]))
 
     def _force_frame(self, k: int, data: bytes | None, sync: int | None) -> np.ndarray | None:
         """The force frame of cycle `k`, whose SYNC was the `sync`-th sent (None: its SYNC
@@ -202,8 +259,7 @@ class Watchdogs:
         if valid:
             force, counter, status = self.force.decode(data)
             if status or not all(abs(f) <= sensor.max_force for f in force):  # NaN fails the test too
-                sup.trip(k, SENSOR_IMPLAUSIBLE, f"force {np.round(force, 3).tolist()} N, status 0x{status:02X} "
-                         f"(limit {sensor.max_force:g} N)")
+                sup.trip(k, SENSOR_IMPLAUSIBLE, sensor_implausible(force, status, sensor.max_force))
             else:
                 publish = force
             if sensor.counter:
@@ -226,7 +282,7 @@ class Watchdogs:
                         self._resumed_offset = None
                         late = offset != self._counter_offset
                 sup.count(k, SENSOR_STALLED, stalled, bounds.stall_cycles,
-                          lambda: f"force frame counter stuck at {counter}")
+                          lambda: sensor_stalled(counter))
                 valid = not late
-        sup.count(k, SENSOR_MISSING, not valid, bounds.sensor_missing_cycles, "no valid force frame by the deadline")
+        sup.count(k, SENSOR_MISSING, not valid, bounds.sensor_missing_cycles, SENSOR_MISSING_DETAIL)
         return publish
