@@ -266,6 +266,22 @@ def test_a_big_endian_signal_is_refused_by_name(odd_dbc):
         decoder(odd_dbc, "BIG", ("H", "G"))
 
 
+@pytest.mark.parametrize("start,length", [(0, 0), (-1, 8), (57, 8), (0, 65)])
+def test_the_core_refuses_a_spec_whose_signal_leaves_the_frame(start, length):
+    """The core reads 8 bytes: a spec built past watchdogs.py's checks gets no watchdogs."""
+    config = bus({})
+    good = cwd.spec(config, ForceScaling(config.sensor))
+    lib = cwd._prototypes(core.library())
+    handle = lib.hc_wd_new(good)
+    assert handle
+    lib.hc_wd_free(handle)
+    for field_ in ("force", "counter", "status"):
+        bad = cwd.spec(config, ForceScaling(config.sensor))
+        signal = bad.force[1] if field_ == "force" else getattr(bad, field_)
+        signal.start_bit, signal.length = start, length
+        assert not lib.hc_wd_new(bad), field_
+
+
 # ---------------------------------------------------------------- the ring
 def never_heard():
     """Core watchdogs on a bus whose two drives were never heard: each cycle two trips,

@@ -23,7 +23,7 @@ enum { RUN_OVERRUN, RUN_SEND, RUN_STALLED, RUN_SENSOR_MISSING, RUN_TPDO0, RUN_KI
 
 struct HcWatchdogs {
     HcWatchdogSpec spec;
-    int tripped;
+    atomic_int tripped; /* the cycle sets it, Python may read it at any time */
     int runs[RUN_KINDS];
     int has_last_counter, has_counter_offset, has_resumed_offset;
     long last_counter, counter_offset, resumed_offset;
@@ -67,9 +67,9 @@ static void note(HcWatchdogs *wd, HcEvent ev)
 /* Supervisor.trip: the first trip wins, later ones are recorded. `bound` > 0: a count's. */
 static void trip(HcWatchdogs *wd, HcEvent ev, int bound)
 {
-    ev.trip = !wd->tripped;
+    ev.trip = !atomic_load_explicit(&wd->tripped, memory_order_relaxed);
     ev.bound = bound;
-    wd->tripped = 1;
+    atomic_store_explicit(&wd->tripped, 1, memory_order_relaxed);
     push(wd, &ev);
 }
 
@@ -87,7 +87,9 @@ static void count(HcWatchdogs *wd, int run, int bad, int bound, HcEvent ev)
         trip(wd, ev, bound);
 }
 
-/* One DBC signal of an 8-byte frame, Intel byte order: bit b is data[b / 8] >> (b % 8). */
+/* One DBC signal of an 8-byte frame, Intel byte order: bit b is data[b / 8] >> (b % 8).
+ * raw * scale + offset in doubles, rounded after each operation as cantools' Python is
+ * (ISO -std=c11 keeps GCC from fusing them). */
 static double signal_value(const HcSignal *s, const uint8_t *data)
 {
     uint64_t frame = 0;
@@ -101,14 +103,27 @@ static double signal_value(const HcSignal *s, const uint8_t *data)
     return (double)raw * s->scale + s->offset;
 }
 
+/* A signal within the 8 bytes of a classic CAN frame. */
+static int signal_fits(const HcSignal *s)
+{
+    return s->start_bit >= 0 && s->length >= 1 && s->start_bit + s->length <= 64;
+}
+
+/* NULL for a spec the core cannot hold (hw_bridge/core/watchdogs.py says why first). */
 HC_API HcWatchdogs *hc_wd_new(const HcWatchdogSpec *spec)
 {
     if (spec->n < 0 || spec->n > HC_MAX_DRIVES || spec->n_force < 0 || spec->n_force > HC_MAX_FORCE)
+        return NULL;
+    for (int j = 0; j < spec->n_force; j++)
+        if (!signal_fits(&spec->force[j]))
+            return NULL;
+    if ((spec->has_counter && !signal_fits(&spec->counter)) || (spec->has_status && !signal_fits(&spec->status)))
         return NULL;
     HcWatchdogs *wd = calloc(1, sizeof *wd);
     if (wd == NULL)
         return NULL;
     wd->spec = *spec;
+    atomic_init(&wd->tripped, 0);
     atomic_init(&wd->head, 0);
     atomic_init(&wd->tail, 0);
     atomic_init(&wd->dropped, 0);
@@ -119,7 +134,7 @@ HC_API int hc_wd_command(HcWatchdogs *wd, long k, int on_time, const double *tau
 {
     const HcWatchdogSpec *s = &wd->spec;
     count(wd, RUN_OVERRUN, !on_time, s->overrun_cycles, event(k, HC_EV_DEADLINE_OVERRUN, 0));
-    if (wd->tripped)
+    if (atomic_load_explicit(&wd->tripped, memory_order_relaxed))
         return 0;
     if (violation > 0.5) { /* NaN is no violation, as in safety.py */
         trip(wd, event(k, HC_EV_BARRIER_VIOLATION, 0), 0);
@@ -247,7 +262,7 @@ HC_API int hc_wd_received(HcWatchdogs *wd, long k, const HcCycleRx *rx, const ui
 
 HC_API int hc_wd_tripped(const HcWatchdogs *wd)
 {
-    return wd->tripped;
+    return atomic_load_explicit(&wd->tripped, memory_order_relaxed);
 }
 
 HC_API int hc_wd_drain(HcWatchdogs *wd, HcEvent *out, int max)

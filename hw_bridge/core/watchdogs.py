@@ -145,7 +145,7 @@ class Watchdogs:
         self._spec = spec(config, force)
         self._handle = self._lib.hc_wd_new(ctypes.byref(self._spec))
         if not self._handle:
-            raise MemoryError("hc_wd_new failed")
+            raise WatchdogSpecError("hc_wd_new refused the spec (or is out of memory)")
         self._tau, self._tau_out = (c_double * MAX_DRIVES)(), (c_double * MAX_DRIVES)()
         self._statusword, self._force = (c_uint16 * MAX_DRIVES)(), (c_double * MAX_FORCE)()
         self._events = (HcEvent * RING_EVENTS)()
