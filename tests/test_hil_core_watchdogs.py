@@ -62,7 +62,7 @@ def torque(limit):
 
 
 VIOLATION = st.sampled_from([0.0, 0.5, math.nextafter(0.5, 1.0), math.nextafter(0.5, 0.0), 1.0, math.nan, -1.0])
-STATUSWORD = st.sampled_from([0x0027, 0x0027, 0x0027, 0x0008, 0x000F, 0x0237, 0x0040, 0x021F])
+STATUSWORD = st.sampled_from([0x0027] * 12 + [0x0008, 0x000F, 0x0237, 0x0040, 0x021F])
 NMT_STATE = st.sampled_from([5, 5, 5, 0x7F, 0x04, 0x00, 0x50])
 EMCY_CODE = st.sampled_from([0x0000, 0x2310, 0x3210, 0xFF01, 0x1000, 0x8611, 0x0001])
 FORCE = st.one_of(st.floats(-150.0, 150.0), st.sampled_from([150.0, -150.0, math.nextafter(150.0, 200.0), 199.0,
@@ -85,9 +85,10 @@ def cycle(draw, nf, timeout_s):
         motion=[draw(fresh) for _ in LIMITS],
         send_error=draw(st.none() | st.none() | st.tuples(st.integers(0, 2), st.sampled_from(SENT_ERRNOS))),
         statusword=[draw(STATUSWORD) for _ in LIMITS],
-        heartbeat=[draw(st.none() | st.tuples(heartbeat_age(timeout_s), NMT_STATE) | st.tuples(
-            heartbeat_age(timeout_s), NMT_STATE)) for _ in LIMITS],
-        emcy=draw(st.lists(st.tuples(st.integers(0, 1), EMCY_CODE, st.integers(0, 255)), max_size=3)),
+        heartbeat=[draw(st.one_of([st.tuples(st.floats(0.0, timeout_s / 2), st.just(5))] * 8 + [
+            st.none(), st.tuples(heartbeat_age(timeout_s), NMT_STATE)])) for _ in LIMITS],
+        emcy=draw(st.one_of([st.just([])] * 6 + [st.lists(st.tuples(st.integers(0, 1), EMCY_CODE,
+                                                                     st.integers(0, 255)), max_size=3)])),
         sensor=draw(st.none() | st.tuples(st.lists(FORCE, min_size=nf, max_size=nf),
                                            st.sampled_from(["advance"] * 4 + ["stall", "stall", "jump", "count_on"]),
                                            st.integers(0, 255), st.sampled_from([0, 0, 0, 1, 2]))),
