@@ -21,6 +21,7 @@ from hypothesis import given, settings, strategies as st
 
 from hw_bridge import core
 from orchestrator.cosim import native_library
+from hw_bridge.core import bus as hcbus
 from hw_bridge.core import watchdogs as cwd
 from hw_bridge.protocol import config as bus_config
 from hw_bridge.protocol.scaling import ForceScaling
@@ -130,7 +131,7 @@ class Both:
         if c["send_error"] is not None:
             what, errno = c["send_error"]
             rx.send_error, rx.send_error_what = -errno, what
-            send_error = safety.send_failed(cwd.SENT[what], os.strerror(errno))
+            send_error = safety.send_failed(hcbus.SENT[what], os.strerror(errno))
         for i, d in enumerate(self.drives):
             rx.motion_ok[i] = c["motion"][i]
             d.statusword = c["statusword"][i]

@@ -5,14 +5,17 @@ set up (``runtime/cycle.py``: its constructor and ``watch``)."""
 from __future__ import annotations
 
 import ctypes
+import os
 
 from orchestrator.cosim import ComponentError
 
 from ..protocol import pdo
 from ..protocol.config import BusConfig
+from ..runtime import safety
 from . import library
 
 MAX_DRIVES, MAX_OWN, MAX_EMCY = 8, 32, 8
+SENT = ("SYNC", "RPDO", "heartbeat")  # HC_SENT_* by number, in safety.send_failed's words (cycle.py's)
 HEARTBEAT_BASE = 0x700
 ERROR_TEXT = 256  # bytes for an open's reason
 
@@ -68,6 +71,8 @@ def core() -> ctypes.CDLL:
             ("hc_bus_send", None, [bus, ctypes.c_long, ctypes.c_uint16, ctypes.POINTER(ctypes.c_int16)]),
             ("hc_bus_collect", None, [bus, ctypes.c_double, ctypes.POINTER(HcCycleRx)]),
             ("hc_bus_stats", None, [bus, ctypes.POINTER(HcBusStats)]),
+            ("hc_bus_inject_send_errors", None, [bus, ctypes.c_long, ctypes.c_long]),
+            ("hc_bus_seed_heartbeat", None, [bus, ctypes.c_int, ctypes.c_double, ctypes.c_uint8]),
             ("hc_bus_free", None, [bus])):
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = restype, argtypes
@@ -124,6 +129,11 @@ def layout(config: BusConfig, sensor: tuple[int, int], cob_ids: list[dict]) -> H
     return out
 
 
+def send_error_text(code: int, what: int) -> str:
+    """A failed send (-errno `code` of a HC_SENT_* frame) in safety.py's words."""
+    return safety.send_failed(SENT[what], os.strerror(-code))
+
+
 class CoreBus:
     """One bus's cycle in the core (``hc_bus_*``); it owns `transport` from now on."""
 
@@ -151,6 +161,14 @@ class CoreBus:
         returned struct is overwritten by the next call."""
         self.lib.hc_bus_collect(self.handle, deadline, ctypes.byref(self._rx))
         return self._rx
+
+    def seed_heartbeat(self, drive: int, heard: tuple[float, int]) -> None:
+        """Drive `drive`'s last heartbeat before the hand-over: (perf_counter s, NMT state)."""
+        self.lib.hc_bus_seed_heartbeat(self.handle, drive, heard[0], heard[1])
+
+    def inject_send_errors(self, first: int, cycles: int) -> None:
+        """Every send of cycles [first, first + cycles) fails (a test's fault)."""
+        self.lib.hc_bus_inject_send_errors(self.handle, first, cycles)
 
     def stats(self) -> HcBusStats:
         self.lib.hc_bus_stats(self.handle, ctypes.byref(self._stats))

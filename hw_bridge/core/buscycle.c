@@ -34,6 +34,7 @@ struct HcBus {
     uint8_t emcy_drive[HC_MAX_EMCY];
     uint16_t emcy_code[HC_MAX_EMCY];
     uint8_t emcy_register[HC_MAX_EMCY];
+    long fail_first, fail_cycles;  /* injected send errors (sim/faults.py's send_errors) */
 };
 
 HC_API HcBus *hc_bus_new(const HcBusLayout *layout, HcTransport *tr)
@@ -183,7 +184,8 @@ static int send_frame(HcBus *bus, uint32_t id, const uint8_t *data, int len, int
 {
     HcFrame f = {.id = id, .len = (uint8_t)len};
     memcpy(f.data, data, (size_t)len);
-    int rc = hc_send(bus->tr, &f);
+    int injected = bus->k >= bus->fail_first && bus->k < bus->fail_first + bus->fail_cycles;
+    int rc = injected ? -EIO : hc_send(bus->tr, &f);
     if (rc == 0)
         return 1;
     bus->stats.failed_sends++;
@@ -244,6 +246,20 @@ HC_API void hc_bus_collect(HcBus *bus, double deadline, HcCycleRx *rx)
     memcpy(bus->rx.emcy_register, bus->emcy_register, (size_t)kept);
     bus->n_emcy = 0;
     *rx = bus->rx;
+}
+
+HC_API void hc_bus_seed_heartbeat(HcBus *bus, int drive, double t, uint8_t state)
+{
+    if (drive < 0 || drive >= bus->layout.n)
+        return;
+    bus->stats.drive_heartbeat_t[drive] = t;
+    bus->stats.drive_heartbeat_state[drive] = state;
+}
+
+HC_API void hc_bus_inject_send_errors(HcBus *bus, long first, long cycles)
+{
+    bus->fail_first = first;
+    bus->fail_cycles = cycles;
 }
 
 HC_API void hc_bus_stats(const HcBus *bus, HcBusStats *stats)

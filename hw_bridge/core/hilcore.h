@@ -122,6 +122,12 @@ HC_API void hc_bus_send(HcBus *bus, long k, uint16_t controlword, const int16_t 
  * dropped at the next hc_bus_send. */
 HC_API void hc_bus_collect(HcBus *bus, double deadline, HcCycleRx *rx);
 HC_API void hc_bus_stats(const HcBus *bus, HcBusStats *stats);
+/* Drive `drive`'s last heartbeat before the bus was handed over (canopen's, during the
+ * arming): the watchdogs' heartbeat check goes on from it. */
+HC_API void hc_bus_seed_heartbeat(HcBus *bus, int drive, double t, uint8_t state);
+/* A fault for the tests (sim/faults.py's send_errors): every send of cycles [first, first
+ * + cycles) fails with -EIO, as a bus whose controller refuses them. */
+HC_API void hc_bus_inject_send_errors(HcBus *bus, long first, long cycles);
 HC_API void hc_bus_free(HcBus *bus);
 
 /* ------------------------------------------------------------------ watchdogs.c */
@@ -150,7 +156,8 @@ typedef struct {
 enum {
     HC_EV_DEADLINE_OVERRUN = 1, HC_EV_BARRIER_VIOLATION, HC_EV_TORQUE_REJECTED, HC_EV_SEND_ERROR,
     HC_EV_TPDO_MISSING, HC_EV_DRIVE_FAULT, HC_EV_HEARTBEAT_LOST, HC_EV_EMCY,
-    HC_EV_SENSOR_IMPLAUSIBLE, HC_EV_SENSOR_STALLED, HC_EV_SENSOR_MISSING
+    HC_EV_SENSOR_IMPLAUSIBLE, HC_EV_SENSOR_STALLED, HC_EV_SENSOR_MISSING,
+    HC_EV_SIMULATOR_EXITED  /* the simulated exoskeleton's process ended (hc_arm_watch_process) */
 };
 
 /* One event: `trip` 1 if it began the safe stop; `bound` the consecutive cycles counted
@@ -188,9 +195,87 @@ HC_API int hc_wd_command(HcWatchdogs *wd, long k, int on_time, const double *tau
 HC_API int hc_wd_received(HcWatchdogs *wd, long k, const HcCycleRx *rx, const uint16_t *statusword,
                           const HcBusStats *stats, double now, double *force_out);
 HC_API int hc_wd_tripped(const HcWatchdogs *wd);      /* 1 once a trip began the safe stop */
+/* A trip of `kind` in cycle k that the cycle's own checks do not make (the arm's). */
+HC_API void hc_wd_trip(HcWatchdogs *wd, long k, int kind);
 /* Moves up to `max` events from the ring to `out`; returns how many. */
 HC_API int hc_wd_drain(HcWatchdogs *wd, HcEvent *out, int max);
 HC_API long hc_wd_dropped(const HcWatchdogs *wd);     /* events lost to a full ring */
 HC_API void hc_wd_free(HcWatchdogs *wd);
+
+/* ------------------------------------------------------------------ pacer.c */
+/* The run's shared clock (hw_bridge/runtime/rt.py's Pacer, rule for rule): cycle k starts
+ * at t0 + k period (never accumulated), reached by an absolute-deadline sleep
+ * (clock_nanosleep, TIMER_ABSTIME) to `spin` before it and a spin on the clock; the
+ * first caller in a cycle waits, later ones go at once; a start later than `deadline`
+ * periods past its target is a miss, and one later than a whole period moves t0 so that
+ * the lost slots are skipped, not burst through. Starts and misses are kept in buffers
+ * allocated once (capacity cycles; later ones are counted, not kept). */
+typedef struct HcPacer HcPacer;
+HC_API HcPacer *hc_pacer_new(double period, double deadline, double spin, int paced, double unpaced_timeout,
+                             long capacity);
+HC_API int hc_pacer_wait(HcPacer *pacer, long k);            /* 0 if cycle k started past its deadline */
+HC_API double hc_pacer_synced(HcPacer *pacer, long k, double t);
+HC_API double hc_pacer_deadline(const HcPacer *pacer, long k, double offset);
+HC_API long hc_pacer_starts(const HcPacer *pacer, const double **starts);  /* kept starts; *starts: them */
+HC_API long hc_pacer_misses(const HcPacer *pacer, const long **misses);
+HC_API long hc_pacer_cycles(const HcPacer *pacer);           /* every start, kept or not */
+HC_API long hc_pacer_cycle(const HcPacer *pacer);            /* the cycle started last */
+HC_API void hc_pacer_free(HcPacer *pacer);
+
+/* ------------------------------------------------------------------ armslot.c */
+/* One arm on one bus as a slot of the engine's native loop (orchestrator/cosim/native/
+ * stepper.c), with FMI 2.0's set/step/get signatures (hw_bridge/runtime/bridge.py's
+ * CanArm.begin_step / finish_step, in C): do_step waits for the cycle's start, gates the
+ * torque through the watchdogs and sends SYNC and the RPDOs; the first get_real after it
+ * collects the answers until the bus's deadline, runs the watchdogs on them and
+ * publishes the outputs. After a trip the arm sends quick stop and zero torque for the
+ * stop cycles, then sets its stop_request: the loop ends after that step, and Python
+ * takes the rest of the safe stop. Value references: inputs 0..n-1 tau[i], n violation;
+ * outputs, in order, q[n], qd[n], x[2] and xd[2] (planar), f_sensor[nf], tau_applied[n]. */
+typedef struct {
+    int n, nf, planar;
+    double link[2];                          /* planar: l1, l2 (kinematics.py) */
+    double counts_per_rad[HC_MAX_DRIVES];
+    double rated_joint[HC_MAX_DRIVES];       /* N.m at the joint per 1000 per-mille */
+    int stop_cycles, max_stop_attempts;
+    uint16_t cw_enabled, cw_quick_stop;
+    long capacity;                           /* cycles whose CPU time is kept */
+} HcArmSpec;
+
+/* What Python reads of the arm after the loop (its supervisor's and stop's state). */
+typedef struct {
+    long last_cycle, cycles, stop_from;
+    int stop_left, stopping, stopped, armed;
+    int stop_request;
+    long missed_run_max;                     /* the longest run of cycles with an expected frame missing */
+    double q[HC_MAX_DRIVES], qd[HC_MAX_DRIVES], tau_applied[HC_MAX_DRIVES], f[HC_MAX_FORCE];
+    uint16_t statusword[HC_MAX_DRIVES];
+} HcArmState;
+
+typedef struct HcArm HcArm;
+HC_API HcArm *hc_arm_new(const HcArmSpec *spec, HcPacer *pacer, HcWatchdogs *wd);
+/* The run's cycle gets the bus (the arming is done); NULL: it no longer has it. */
+HC_API void hc_arm_attach(HcArm *arm, HcBus *bus);
+HC_API const volatile int *hc_arm_stop_request(HcArm *arm);
+HC_API int hc_arm_set_real(void *arm, const unsigned int *vr, size_t n, const double *values);
+HC_API int hc_arm_get_real(void *arm, const unsigned int *vr, size_t n, double *values);
+HC_API int hc_arm_do_step(void *arm, double t, double h, int no_set_state_prior);
+HC_API void hc_arm_state(const HcArm *arm, HcArmState *state);
+/* The initial measurement (bridge.py's initialize: the last of its warm-up cycles), the
+ * outputs until the first cycle's: q, qd, tau_applied [n], f [nf]. */
+HC_API void hc_arm_set_measurement(HcArm *arm, const double *q, const double *qd, const double *f,
+                                   const double *tau_applied);
+/* The drives' statuswords as the arming left them (read by SDO), before the run. */
+HC_API void hc_arm_set_statusword(HcArm *arm, const uint16_t *statusword);
+HC_API long hc_arm_cpu(const HcArm *arm, const double **cpu);  /* the core's CPU s per cycle */
+HC_API long hc_arm_latency(const HcArm *arm, const double **latency); /* SYNC to the last frame, s, per cycle */
+HC_API long hc_arm_offsets(const HcArm *arm, const double **offsets); /* the SYNC's offset in its cycle, s */
+/* A fault for the tests (sim/faults.py's loop_stall): after each of cycles [first, first +
+ * cycles), the loop stalls `seconds`, as a slow computation in it would. */
+HC_API void hc_arm_inject_stall(HcArm *arm, long first, long cycles, double seconds);
+/* The simulated exoskeleton's process, by its pidfd (pidfd_open): once it has ended, the
+ * next cycle trips HC_EV_SIMULATOR_EXITED before it sends any torque (a poll per cycle). */
+HC_API void hc_arm_watch_process(HcArm *arm, int pidfd);
+HC_API void hc_arm_free(HcArm *arm);
 
 #endif

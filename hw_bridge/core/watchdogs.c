@@ -226,6 +226,11 @@ static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *for
     return publish;
 }
 
+HC_API void hc_wd_trip(HcWatchdogs *wd, long k, int kind)
+{
+    trip(wd, event(k, kind, 0), 0);
+}
+
 HC_API int hc_wd_received(HcWatchdogs *wd, long k, const HcCycleRx *rx, const uint16_t *statusword,
                           const HcBusStats *stats, double now, double *force_out)
 {

@@ -6,44 +6,21 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
 from ctypes import POINTER, c_double, c_int, c_int16, c_int32, c_long, c_uint8, c_uint16, c_uint32
 
 from canopen.emcy import EmcyError
 
 from ..runtime import safety
 from . import library
+from .bus import HcBusStats, HcCycleRx, send_error_text
 
 MAX_DRIVES, MAX_EMCY, MAX_FORCE, RING_EVENTS = 8, 8, 3, 4096  # hilcore.h's HC_MAX_*, HC_RING_EVENTS
-
-# hilcore.h's HC_SENT_*, in safety.send_failed's words (hw_bridge/runtime/cycle.py's)
-SENT = ("SYNC", "RPDO", "heartbeat")
 
 
 class WatchdogSpecError(ValueError):
     """A configuration the core's watchdogs cannot hold (e.g. a big-endian force signal)."""
 
 
-# ---------------------------------------------------------------- hilcore.h's bus structs
-# mirrored here for the watchdogs' calls (hw_bridge/core/bus.py mirrors them too: one of
-# the two is to go when they are merged)
-class HcCycleRx(ctypes.Structure):
-    _fields_ = [("motion_ok", c_int * MAX_DRIVES), ("position", c_int32 * MAX_DRIVES),
-                ("velocity", c_int32 * MAX_DRIVES), ("status_ok", c_int * MAX_DRIVES),
-                ("statusword", c_uint16 * MAX_DRIVES), ("torque_actual", c_int16 * MAX_DRIVES),
-                ("sensor_ok", c_int), ("sensor", c_uint8 * 8), ("send_error", c_int), ("send_error_what", c_int),
-                ("sync", c_long), ("t_sync", c_double), ("latency", c_double), ("missed", c_int),
-                ("n_emcy", c_int), ("emcy_drive", c_uint8 * MAX_EMCY), ("emcy_code", c_uint16 * MAX_EMCY),
-                ("emcy_register", c_uint8 * MAX_EMCY)]
-
-
-class HcBusStats(ctypes.Structure):
-    _fields_ = [("syncs_sent", c_long), ("failed_sends", c_long), ("missed_cycles", c_long),
-                ("bad_frames", c_long), ("echoes_dropped", c_long), ("other_frames", c_long),
-                ("bad_datagrams", c_long), ("heartbeat_sent", c_double),
-                ("drive_heartbeat_t", c_double * MAX_DRIVES), ("drive_heartbeat_state", c_uint8 * MAX_DRIVES),
-                ("drive_heartbeat_gap", c_double * MAX_DRIVES)]
-# ---------------------------------------------------------------- end of the bus structs
 
 
 class HcSignal(ctypes.Structure):
@@ -66,7 +43,7 @@ class HcEvent(ctypes.Structure):
 
 # hilcore.h's HC_EV_* (from 1), in order
 (DEADLINE_OVERRUN, BARRIER_VIOLATION, TORQUE_REJECTED, SEND_ERROR, TPDO_MISSING, DRIVE_FAULT, HEARTBEAT_LOST,
- EMCY, SENSOR_IMPLAUSIBLE, SENSOR_STALLED, SENSOR_MISSING) = range(1, 12)
+ EMCY, SENSOR_IMPLAUSIBLE, SENSOR_STALLED, SENSOR_MISSING, SIMULATOR_EXITED) = range(1, 13)
 
 
 def _prototypes(lib: ctypes.CDLL) -> ctypes.CDLL:
@@ -79,6 +56,7 @@ def _prototypes(lib: ctypes.CDLL) -> ctypes.CDLL:
             ("hc_wd_received", c_int, [ctypes.c_void_p, c_long, p(HcCycleRx), p(c_uint16), p(HcBusStats), c_double,
                                        p(c_double)]),
             ("hc_wd_tripped", c_int, [ctypes.c_void_p]),
+            ("hc_wd_trip", None, [ctypes.c_void_p, c_long, c_int]),
             ("hc_wd_drain", c_int, [ctypes.c_void_p, p(HcEvent), c_int]),
             ("hc_wd_dropped", c_long, [ctypes.c_void_p]),
             ("hc_wd_free", None, [ctypes.c_void_p])):
@@ -139,21 +117,22 @@ class Watchdogs:
     """
 
     def __init__(self, config, force, step_size: float):
-        self.config, self.h, self._handle = config, step_size, None
+        self.config, self.h, self.handle = config, step_size, None
         self.n, self.nf = config.joints, len(config.sensor.signals)
         self._lib = _prototypes(library())
         self._spec = spec(config, force)
-        self._handle = self._lib.hc_wd_new(ctypes.byref(self._spec))
-        if not self._handle:
+        self.handle = self._lib.hc_wd_new(ctypes.byref(self._spec))
+        if not self.handle:
             raise WatchdogSpecError("hc_wd_new refused the spec (or is out of memory)")
         self._tau, self._tau_out = (c_double * MAX_DRIVES)(), (c_double * MAX_DRIVES)()
         self._statusword, self._force = (c_uint16 * MAX_DRIVES)(), (c_double * MAX_FORCE)()
         self._events = (HcEvent * RING_EVENTS)()
+        self.exit_detail = None  # the words of a watched process's end (``CanArm.watch_process``)
 
     def close(self) -> None:
-        if self._handle:
-            self._lib.hc_wd_free(self._handle)
-            self._handle = None
+        if self.handle:
+            self._lib.hc_wd_free(self.handle)
+            self.handle = None
 
     def __del__(self):
         self.close()
@@ -162,7 +141,7 @@ class Watchdogs:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""
         for i in range(self.n):
             self._tau[i] = tau[i]
-        if not self._lib.hc_wd_command(self._handle, k, int(on_time), self._tau, violation, self._tau_out):
+        if not self._lib.hc_wd_command(self.handle, k, int(on_time), self._tau, violation, self._tau_out):
             return None
         return list(self._tau_out[:self.n])
 
@@ -171,23 +150,23 @@ class Watchdogs:
         heartbeats at `now`: the force to publish (N), or None to keep the last one."""
         for i in range(self.n):
             self._statusword[i] = statusword[i]
-        if not self._lib.hc_wd_received(self._handle, k, ctypes.byref(rx), self._statusword, ctypes.byref(stats),
+        if not self._lib.hc_wd_received(self.handle, k, ctypes.byref(rx), self._statusword, ctypes.byref(stats),
                                         now, self._force):
             return None
         return list(self._force[:self.nf])
 
     @property
     def tripped(self) -> bool:
-        return bool(self._lib.hc_wd_tripped(self._handle))
+        return bool(self._lib.hc_wd_tripped(self.handle))
 
     @property
     def dropped(self) -> int:
         """Events the full ring dropped."""
-        return self._lib.hc_wd_dropped(self._handle)
+        return self._lib.hc_wd_dropped(self.handle)
 
     def drain(self, max_events: int = RING_EVENTS) -> list[safety.Event]:
         """Up to `max_events` of the core's events, oldest first, as safety.py words them."""
-        n = self._lib.hc_wd_drain(self._handle, self._events, min(max_events, RING_EVENTS))
+        n = self._lib.hc_wd_drain(self.handle, self._events, min(max_events, RING_EVENTS))
         return [self.event(self._events[i]) for i in range(n)]
 
     def event(self, ev: HcEvent) -> safety.Event:
@@ -207,7 +186,7 @@ class Watchdogs:
         if ev.kind == TORQUE_REJECTED:
             return safety.TORQUE_REJECTED, safety.torque_rejected(i, ev.value[0], float(cfg.max_torque[i]))
         if ev.kind == SEND_ERROR:
-            return safety.SEND_ERROR, safety.send_failed(SENT[i], os.strerror(-ev.code))
+            return safety.SEND_ERROR, send_error_text(ev.code, i)
         if ev.kind == TPDO_MISSING:
             return f"{safety.TPDO_MISSING}:{node}", safety.tpdo_missing(node)
         if ev.kind == DRIVE_FAULT:
@@ -229,4 +208,6 @@ class Watchdogs:
             return safety.SENSOR_STALLED, safety.sensor_stalled(ev.code)
         if ev.kind == SENSOR_MISSING:
             return safety.SENSOR_MISSING, safety.SENSOR_MISSING_DETAIL
+        if ev.kind == SIMULATOR_EXITED:  # what became of it, from the process's owner (sim/process.py)
+            return safety.SIMULATOR_EXITED, (self.exit_detail() if self.exit_detail else None) or "its process ended"
         raise ValueError(f"unknown core event kind {ev.kind}")

@@ -78,11 +78,11 @@ class NativeLoop:
         for slot, b in zip(self.slots, bindings):
             in_index = np.ascontiguousarray(b.in_index, dtype=np.int64)
             self._keep.append(in_index)
-            slot.instance = b.instance
             slot.in_index = in_index.ctypes.data_as(POINTER(c_long))
             if is_slot(b):
                 b.fill_slot(slot)
                 continue
+            slot.instance = b.instance
             slot.n_in, slot.n_out, slot.out = b.n_in, b.n_out, b.out_ptr
             if b.fmi3:
                 slot.fmi3 = 1
