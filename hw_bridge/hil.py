@@ -34,6 +34,7 @@ from .protocol.config import BusConfig
 from .protocol.transport import open_bus
 from .runtime.bridge import CanArm
 from .runtime.observers import Arming, Interrupts, SafeStop
+from .core.arm import CorePacer
 from .runtime.rt import Pacer, RealTime, switch_interval
 from .runtime.safety import ArmingError
 from .sim.devices import SimulatedArms
@@ -156,7 +157,8 @@ def _bridged(scenario: Scenario, hw: HardwareArm) -> Scenario:
 
 # ---------------------------------------------------------------------- runs
 def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dict[str, FaultPlan] | None = None,
-        paced: bool = True, progress: bool = True, on_armed: Callable[[list[str]], None] | None = None) -> RunResult:
+        paced: bool = True, progress: bool = True, on_armed: Callable[[list[str]], None] | None = None,
+        cycle: str = "auto") -> RunResult:
     """Arm the drives and run `scenario` against its CAN arms (the explicit arm step:
     ``dry_run`` leaves them disabled).
 
@@ -171,6 +173,10 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     paced : pace at the scenario's step in real time (False: as fast as the bus answers)
     progress : show progress bars
     on_armed : called with the arms' names once every drive is enabled
+    cycle : where the 1 kHz cycle runs: "core" (in C, ``hw_bridge/core``: the native
+        loop steps the arms and the controllers' FMUs outside the interpreter), "python"
+        (the Python cycle, ``runtime.cycle``), or "auto": the core where it can
+        (``core_cycle``)
 
     Returns
     -------
@@ -188,27 +194,34 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
         The arming failed and was rolled back (``CanArm.arm``): one line, naming the
         cause and what became of every arm's drives.
     CosimError
-        A fault that does not fit the arm or the run (``check_faults``).
+        A fault that does not fit the arm or the run (``check_faults``), or ``cycle =
+        "core"`` where the core cannot run the cycle (the message says why).
     """
     hil = _planned(scenario, simulate)
     faults = check_faults(scenario, faults, simulate=simulate, hil=hil)
+    in_core = core_cycle(hil, faults, cycle)
     prepared = prepare(scenario, progress=progress)
-    pacer = Pacer(scenario.step_size, deadline=min(hw.config.safety.deadline for hw in hil.arms), paced=paced)
+    deadline = min(hw.config.safety.deadline for hw in hil.arms)
+    pacer = CorePacer(scenario.step_size, deadline=deadline, paced=paced, capacity=run_cycles(scenario) + STOP_MARGIN) \
+        if in_core else Pacer(scenario.step_size, deadline=deadline, paced=paced)
     with Interrupts() as interrupts, switch_interval(), _devices(hil, scenario, prepared, faults, simulate) as devices:
-        bridges = devices.bridges = _bridges(hil, pacer, faults)
-        realtime = RealTime(paced)
+        bridges = _bridges(hil, pacer, faults)
+        devices.watch(bridges)
+        realtime = RealTime(paced, lock_memory=in_core)
         record = HilRecord(bridges, pacer, realtime, devices)
-        stalls = [LoopStall(*faults[n].loop_stall, cycle=lambda: pacer.cycle) for n in bridges if faults[n].loop_stall]
+        # the bridge's side of the faults: the core injects its own (CanArm.inject)
+        stalls = [] if in_core else [LoopStall(*faults[n].loop_stall, cycle=lambda: pacer.cycle)
+                                     for n in bridges if faults[n].loop_stall]
         # Observers are called in this order, at the start and at the end. Interrupts comes
         # first: from the run's end on no signal interrupts the rest. Real time (its garbage
         # collection included) is set up before arming, so that the drives' first cycle
         # follows their enabling at once; the safe stop finishes before real time is left
         # and before the simulated devices stop.
-        observers = [interrupts, record, SafeStop(bridges.values(), interrupts), realtime,
+        observers = [interrupts, record, SafeStop(bridges.values(), interrupts, in_core=in_core), realtime,
                      Arming(bridges.values(), on_armed, interrupts), devices, *stalls]
         try:
             result = run_scenario(hil.scenario, out_dir=out_dir, progress=progress, prepared=prepared,
-                                  components=bridges, observers=observers, engine="python",
+                                  components=bridges, observers=observers, engine="native" if in_core else "python",
                                   label=f"HIL {scenario.name}")
         except BaseException as e:
             if out_dir is not None and record.ran:  # what happened, for a run that did not complete
@@ -223,6 +236,38 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     if interrupts.ignored:  # a signal during the end of a complete run: the results are whole, and it still counts
         raise _interrupted(interrupts.ignored[0], bridges, out_dir)
     return result
+
+
+STOP_MARGIN = 1000  # cycles the core's buffers keep beyond the run's: its safe stop's
+CORE_INTERFACES = ("udp_multicast", "socketcan")  # the transports the core speaks (hw_bridge/core/transport.c)
+
+
+def core_cycle(hil: HilPlan, faults: dict[str, FaultPlan], cycle: str = "auto") -> bool:
+    """Whether the run's cycle runs in the core: `cycle` "core" or "python", or "auto":
+    the core when it can.
+
+    Raises
+    ------
+    CosimError
+        An unknown `cycle`, or "core" where the core cannot run the cycle: it is not built,
+        or a bus's interface is one it does not speak (it speaks udp_multicast and
+        socketcan; python-can's other interfaces run the Python cycle).
+    """
+    if cycle not in ("auto", "core", "python"):
+        raise CosimError(f"cycle: must be auto, core or python, got {cycle!r}")
+    if cycle == "python":
+        return False
+    from .core import available
+    why = None
+    if not available():
+        why = "the HIL core is not built (make fmus builds build/lib/libhilcore.so)"
+    for hw in hil.arms:
+        if why is None and hw.config.interface not in CORE_INTERFACES:
+            why = (f"{hw.name}'s bus is {hw.config.interface}; the core speaks {' and '.join(CORE_INTERFACES)} "
+                   "(--in-process puts the simulated exoskeleton on the virtual bus)")
+    if why is not None and cycle == "core":
+        raise CosimError(f"--cycle core: {why}")
+    return why is None
 
 
 def _interrupted(signal_name: str, bridges: dict[str, CanArm], out_dir) -> Interrupted:
@@ -349,12 +394,15 @@ def _devices(hil: HilPlan, scenario: Scenario, prepared, faults, simulate: bool)
 
 
 def _bridges(hil: HilPlan, pacer: Pacer, faults: dict[str, FaultPlan]) -> dict[str, CanArm]:
-    """One bridge per arm on the run's clock; with send errors injected, on a faulty bus."""
+    """One bridge per arm on the run's clock; with send errors injected, on a faulty bus
+    (the SDO of its set-up and safe stop; the core's cycle fails its own sends, as the
+    faulty bus does the Python cycle's)."""
     bridges = {}
     for hw in hil.arms:
         errors = faults.get(hw.name, FaultPlan()).send_errors
         bus = FaultyBus(open_bus(hw.config), *errors, cycle=lambda: pacer.cycle) if errors else None
         bridges[hw.name] = CanArm.for_instance(hil.scenario.instances[hw.name], hil.scenario, pacer=pacer, bus=bus)
+        bridges[hw.name].inject(send_errors=errors, loop_stall=faults.get(hw.name, FaultPlan()).loop_stall)
     return bridges
 
 
@@ -394,8 +442,10 @@ def format_report(report: dict) -> str:
              f"p99 {t['jitter_p99_ms']:.3f} ms, max {t['jitter_max_ms']:.3f} ms, deadline misses "
              f"{t['deadline_misses']} ({report['scheduling']})"]
     for name, b in report["bridges"].items():
+        where = (f", the core's CPU per cycle p50 {b['core_cpu_p50_us']:.1f} us, p99 {b['core_cpu_p99_us']:.1f} us"
+                 if b.get("cycle") == "core" else ", the Python cycle")
         lines.append(f"{name}: bus load {b['bus_load']:.1%}, SYNC->TPDO latency p50 {b['latency_p50_ms']:.3f} ms, "
-                     f"p99 {b['latency_p99_ms']:.3f} ms, max {b['latency_max_ms']:.3f} ms")
+                     f"p99 {b['latency_p99_ms']:.3f} ms, max {b['latency_max_ms']:.3f} ms{where}")
         if b["tripped"]:
             tr = b["tripped"]
             line = f"{name}: SAFE STOP at cycle {tr['cycle']} ({tr['kind']}: {tr['detail']})"

@@ -58,6 +58,9 @@ class Hil(Command):
         pace.add_argument("--unpaced", dest="paced", action="store_false",
                           help="run as fast as the bus answers (the default with --simulate: the simulated devices "
                           "are too slow for a 0.8 ms deadline)")
+        parser.add_argument("--cycle", choices=("auto", "core", "python"), default="auto",
+                            help="where the 1 kHz cycle runs: core (in C, outside the interpreter; udp_multicast "
+                            "and socketcan buses), python, or auto (the core where it can; the default)")
         parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -85,7 +88,7 @@ class Hil(Command):
         try:
             result = hil.run(scenario, out_dir=out, simulate=args.simulate, faults=faults,
                              paced=(not args.simulate) if args.paced is None else args.paced,
-                             progress=not args.no_progress, on_armed=_announce)
+                             progress=not args.no_progress, on_armed=_announce, cycle=args.cycle)
         except hil.Interrupted as e:  # after the safe stop: one line, no traceback
             print(f"exo-cosim: {e}", file=sys.stderr)
             return SAFE_STOP_EXIT

@@ -125,9 +125,9 @@ def test_a_run_a_signal_interrupted_stops_as_interrupted_whatever_exception_the_
     interrupts = Interrupts()
     interrupts.received = "SIGTERM"
     stop = _RecordedStop()
-    SafeStop([SimpleNamespace(stop=stop, stopped=False)], interrupts).finished(unwound_by)
+    SafeStop([SimpleNamespace(stop=stop, stopped=False, synchronize=lambda: None)], interrupts).finished(unwound_by)
     assert stop.began == (safety.INTERRUPTED, "SIGTERM", True)
-    SafeStop([SimpleNamespace(stop=stop, stopped=False)], Interrupts()).finished(RuntimeError("a fault"))
+    SafeStop([SimpleNamespace(stop=stop, stopped=False, synchronize=lambda: None)], Interrupts()).finished(RuntimeError("a fault"))
     assert stop.began == (safety.EXCEPTION, "RuntimeError: a fault", True)   # no signal: the exception it is
 
 

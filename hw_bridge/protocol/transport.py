@@ -18,6 +18,7 @@ from .config import BusConfig
 # stalls for 20-50 ms overflowed it, lost SYNCs and TPDOs (RcvbufErrors), and its force
 # counter then lagged the SYNCs for good. Capped by net.core.rmem_max (4 MiB here).
 UDP_RECEIVE_BUFFER = 4 << 20
+UDP_DEFAULT_PORT = 43113  # python-can's udp_multicast's
 
 
 def open_bus(config: BusConfig) -> can.BusABC:
@@ -29,10 +30,9 @@ def open_bus(config: BusConfig) -> can.BusABC:
         The interface cannot open the channel (the message names both).
     """
     kwargs = {"interface": config.interface, "channel": config.channel, "receive_own_messages": False}
-    if config.interface == "udp_multicast" and config.channel.rpartition(":")[2].isdigit():
-        # "group:port": every group on one port would hear the others' frames
-        group, _, port = config.channel.rpartition(":")
-        kwargs.update(channel=group, port=int(port))
+    if config.interface == "udp_multicast":
+        group, port = udp_address(config.channel)
+        kwargs.update(channel=group, port=port)
     elif config.interface != "virtual":
         kwargs["bitrate"] = config.bitrate
     try:
@@ -40,9 +40,38 @@ def open_bus(config: BusConfig) -> can.BusABC:
     except Exception as e:
         raise ComponentError("bus", "open", None, f"cannot open {config.interface}:{config.channel}: {e}") from None
     if config.interface == "udp_multicast":
-        with socket.socket(fileno=os.dup(bus.fileno())) as same:  # the bus's socket, through a copy of its fd
-            same.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER)
+        set_receive_buffer(bus, UDP_RECEIVE_BUFFER)
     return bus
+
+
+def set_receive_buffer(bus: can.BusABC, nbytes: int) -> None:
+    """SO_RCVBUF of the bus's socket (the kernel's minimum for 0)."""
+    with socket.socket(fileno=os.dup(bus.fileno())) as same:  # the bus's socket, through a copy of its fd
+        same.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+
+
+def discard_pending(bus: can.BusABC) -> int:
+    """Drop what the bus's socket has queued, unread by python-can (no frame is decoded);
+    returns how many datagrams or frames that was."""
+    dropped = 0
+    with socket.socket(fileno=os.dup(bus.fileno())) as same:
+        same.setblocking(False)
+        while True:
+            try:
+                same.recv(1 << 16)
+            except BlockingIOError:
+                return dropped
+            dropped += 1
+
+
+def udp_address(channel: str) -> tuple[str, int]:
+    """A udp_multicast channel's (group, port): "group:port", or a group alone on
+    python-can's default port. Give each bus its own port: every group on one port would
+    hear the others' frames."""
+    group, _, port = channel.rpartition(":")
+    if port.isdigit() and group:
+        return group, int(port)
+    return channel, UDP_DEFAULT_PORT
 
 
 class EchoFilter(can.Listener):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 
 import can
@@ -39,8 +40,8 @@ from ..protocol.scaling import ForceScaling, JointScaling
 from . import kinematics, safety
 from .cycle import BusCycle
 from .drive import Drive
-from .rt import Pacer
-from .stop import StopSequence, stop_safely
+from .rt import Pacer, core_pacer
+from .stop import MAX_STOP_ATTEMPTS, StopSequence, stop_safely
 
 log = logging.getLogger("hw_bridge")
 
@@ -111,6 +112,13 @@ class CanArm(Component):
         self.cycles = 0  # the last run cycle collected
         self._missing: list[int] = []  # drives whose position TPDO the last cycle lacked
         self._f_missing = True         # the last cycle had no force frame
+        # the cycle in C (hw_bridge/core) when the run's clock is the core's: the native
+        # loop steps the arm as a slot of its own, the watchdogs run inside it (``bind``)
+        self.core = None
+        self._cob_ids: list[dict] = []  # per drive, its PDOs' COB-IDs as configured
+        self._faults: dict = {}  # the bridge's side of the faults the core injects (``inject``)
+        self._watched = None       # (pid, words of its end) of the simulated exoskeleton (``watch_process``)
+        self._pidfd: int | None = None
 
     @classmethod
     def for_instance(cls, instance, scenario, *, pacer: Pacer | None = None,
@@ -129,6 +137,15 @@ class CanArm(Component):
             raise ScenarioError(scenario.source, f"instances.{instance.name}.can.node_ids",
                                 f"{instance.options.joints} drives for the {joints} joints of {instance.fmu.name}")
         return cls(instance.name, instance.options, model, step_size=scenario.step_size, pacer=pacer, bus=bus)
+
+    def _core_arm(self):
+        from ..core.arm import CoreArm
+        from ..core.watchdogs import Watchdogs
+        capacity = self.pacer.capacity
+        return CoreArm(self.config, self.joints, self.nf, self.link_lengths, self.pacer,
+                       Watchdogs(self.config, self.force, self.h), cw_enabled=State402.CW_OPERATION_ENABLED,
+                       cw_quick_stop=State402.CW_QUICK_STOP, max_stop_attempts=MAX_STOP_ATTEMPTS,
+                       capacity=capacity)
 
     def _declare_ports(self) -> dict[str, PortInfo]:
         n = self.n
@@ -157,6 +174,7 @@ class CanArm(Component):
     @property
     def stopped(self) -> bool:
         """The safe stop is over, or the stop cycles of a trip during the run went out."""
+        self.synchronize()
         return self.stop.stopped
 
     # ---------------------------------------------------------------- component interface
@@ -214,7 +232,13 @@ class CanArm(Component):
     def exit_initialization(self) -> None:
         pass
 
-    def bind(self, inputs, in_index, outputs, signals, out_offset) -> CanBinding:
+    def bind(self, inputs, in_index, outputs, signals, out_offset) -> Binding:
+        if core_pacer(self.pacer):  # made now: the parameters (the link lengths) are set
+            from ..core.arm import CoreArmBinding
+            if self.core is None:
+                self.core = self._core_arm()
+            self.core.set_measurement(self._q, self._qd, self._f, self._tau_applied)
+            return CoreArmBinding(self, inputs, in_index, outputs, signals, out_offset)
         return CanBinding(self, inputs, in_index, outputs, signals, out_offset)
 
     # ---------------------------------------------------------------- lifecycle
@@ -226,8 +250,10 @@ class CanArm(Component):
             self.connected = True
             nmt = self.cycle.network.nmt
             nmt.state = "PRE-OPERATIONAL"  # broadcast: SDO configuration
+            self._cob_ids = []
             for drive in self.drives:
-                self.cycle.watch(drive.index, drive.configure(self.joints))
+                self._cob_ids.append(drive.configure(self.joints))
+                self.cycle.watch(drive.index, self._cob_ids[-1])
             nmt.state = "OPERATIONAL"      # broadcast: PDOs flow on SYNC
             self._wait_heartbeats()
             for _ in range(WARMUP_CYCLES):  # SYNCs without commands: both sides' cycle paths run once
@@ -296,7 +322,7 @@ class CanArm(Component):
                     drive.enable()
                 step = "handing the bus to the run's cycle"
                 _check(held)
-                self.cycle.start_pumping()
+                self.cycle.start_pumping(self._core_cycle())
             except BaseException as e:
                 if isinstance(e, safety.ArmingError):
                     cause = str(e)
@@ -348,6 +374,79 @@ class CanArm(Component):
             self.stop.disable()  # drives enabled by an arming that did not complete
         finally:
             self._disconnect()
+
+    # ---------------------------------------------------------------- the core's cycle
+    def _core_cycle(self):
+        """The core's cycle on this arm's bus (its own socket), handed the bus at the end
+        of the arming; None when the arm runs its cycle in Python."""
+        if self.core is None:
+            return None
+        from ..core.cycle import CoreCycle
+        cycle = CoreCycle(self.config, (self.force.frame_id, self.force.length),
+                          self._cob_ids)
+        if self._watched is not None:
+            self._pidfd = os.pidfd_open(self._watched[0])
+            self.core.watch_process(self._pidfd)
+            self.core.watchdogs.exit_detail = self._watched[1]
+        if self._faults.get("send_errors"):
+            cycle.bus.inject_send_errors(*self._faults["send_errors"])
+        if self._faults.get("loop_stall"):
+            self.core.inject_stall(*self._faults["loop_stall"])
+        for i, drive in enumerate(self.drives):
+            if drive.heartbeat is not None:
+                cycle.bus.seed_heartbeat(i, drive.heartbeat)
+        cycle.released = self._core_released
+        self.core.set_statusword([d.statusword for d in self.drives])
+        self.core.attach(cycle.bus)
+        return cycle
+
+    def _core_released(self, stats) -> None:
+        """The core gave the bus back: each drive's last heartbeat and longest gap as the
+        core saw them, so that canopen's next heartbeat continues from there."""
+        for i, drive in enumerate(self.drives):
+            if stats.drive_heartbeat_t[i] > -math.inf:
+                drive.heartbeat = (stats.drive_heartbeat_t[i], stats.drive_heartbeat_state[i])
+            drive.heartbeat_gap = max(drive.heartbeat_gap, stats.drive_heartbeat_gap[i])
+
+    def watch_process(self, pid: int, ended) -> None:
+        """The simulated exoskeleton's process, for the core's cycle to watch: once it has
+        ended, the next cycle trips ``SIMULATOR_EXITED`` with `ended()`'s words (the
+        Python cycle's is ``sim.devices.SimulatedArms``'s look after every step)."""
+        self._watched = (pid, ended)
+
+    def inject(self, *, send_errors=None, loop_stall=None) -> None:
+        """Faults at the bridge's side for the core's cycle (sim/faults.py's send_errors
+        and loop_stall; the Python cycle gets them from ``FaultyBus`` and ``LoopStall``)."""
+        self._faults = {"send_errors": send_errors, "loop_stall": loop_stall}
+
+    def synchronize(self) -> None:
+        """What the core did since the last call, into the Python side's record: its
+        events into the supervisor (the first trip its ``tripped``), the stop's state, the
+        cycle count, the drives' statuswords and the outputs. A no-op without the core."""
+        if self.core is None:
+            return
+        sup, state = self.supervisor, self.core.state()
+        for event in self.core.watchdogs.drain():
+            sup.events.append(event)
+            if event.trip and sup.tripped is None:
+                sup.tripped = event
+        if state.stopping:
+            sup.stop_left, sup.stop_from = state.stop_left, state.stop_from
+            self.stop.stopped = bool(state.stopped)
+        if state.last_cycle >= 0:
+            self.stop.last_cycle = max(self.stop.last_cycle, state.last_cycle)
+            self.cycles = max(self.cycles, state.cycles)
+        for i, drive in enumerate(self.drives):
+            drive.statusword = state.statusword[i]
+
+    def core_failed(self, call: str, time_: float) -> None:
+        """A call of the arm's slot failed (stepper.c, or the Python loop's): the arm was
+        not armed, or its safe stop is over."""
+        self.synchronize()
+        if not self.armed or self.cycle.core is None:
+            raise safety.SafetyError(f"{self.name}: the drives are not armed; call arm() first (an explicit step)")
+        raise ComponentError(self.name, call, None if math.isnan(time_) else time_,
+                             "the core refused the call (its safe stop is over)")
 
     # ---------------------------------------------------------------- safe stop
     def safe_stop(self, kind: str, detail: str, *, fault: bool = True) -> None:
@@ -402,6 +501,9 @@ class CanArm(Component):
         return ", ".join(parts)
 
     def _disconnect(self) -> None:
+        if self._pidfd is not None:
+            os.close(self._pidfd)
+            self._pidfd = None
         if self.connected:
             self.connected = False
             if (failure := self.cycle.disconnect()):
@@ -410,10 +512,14 @@ class CanArm(Component):
     # ---------------------------------------------------------------- reports
     def report(self) -> dict:
         """What the results keep: events, timing, bus load, frames dropped as own echoes."""
-        lat = np.asarray(self.cycle.latency) * 1e3 if self.cycle.latency else np.zeros(1)
-        offsets = np.asarray(self.cycle.sync_offsets) * 1e3 if self.cycle.sync_offsets else np.zeros(1)
+        self.synchronize()
+        core = self.core
+        lat = np.concatenate([self.cycle.latency, core.latency() if core else []]) * 1e3
+        offsets = np.concatenate([self.cycle.sync_offsets, core.sync_offsets() if core else []]) * 1e3
+        lat, offsets = (a if a.size else np.zeros(1) for a in (lat, offsets))
+        gaps = {d.id: d.heartbeat_gap for d in self.drives}
         sup = self.supervisor
-        return {"events": [e.as_dict() for e in sup.events], "tripped": sup.tripped.as_dict() if sup.tripped else None,
+        return {**self._core_report(), "events": [e.as_dict() for e in sup.events], "tripped": sup.tripped.as_dict() if sup.tripped else None,
                 "cycles": self.cycles + 1, "bus_load": self.load.fraction, "bus_load_detail": self.load.describe(),
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
                 "latency_max_ms": float(lat.max()), "bad_length_frames": self.cycle.bad_frames,
@@ -421,10 +527,23 @@ class CanArm(Component):
                 "sync_offset_p50_ms": float(np.percentile(offsets, 50)),
                 "sync_offset_p99_ms": float(np.percentile(offsets, 99)), "sync_offset_max_ms": float(offsets.max()),
                 "missed_cycles": self.cycle.missed_cycles, "failed_sends": self.cycle.failed_sends,
-                "heartbeat_max_gap_ms": {str(d.id): d.heartbeat_gap * 1e3 for d in self.drives if d.heartbeat_gap},
+                # the longest run of cycles with a frame past its deadline: what a frame watchdog's bound must exceed
+                "missed_run_max": max(self.cycle.missed_run_max, self.core.state().missed_run_max if core else 0),
+                "heartbeat_max_gap_ms": {str(i): g * 1e3 for i, g in gaps.items() if g},
                 "own_echoes_dropped": self.cycle.echo.dropped, "arming": self.arming,
                 # perf_counter s (as the simulated devices' drive_events): what the drives' consumers count from
                 "last_heartbeat": None if self.cycle.heartbeat_sent == -math.inf else self.cycle.heartbeat_sent}
+
+    def _core_report(self) -> dict:
+        """Where the cycle ran and, for the core, its CPU time per cycle (µs; its begin
+        and finish, not the controllers' FMUs) and the events its full ring dropped."""
+        if self.core is None:
+            return {"cycle": "python"}
+        cpu = self.core.cpu_times() * 1e6
+        cpu = cpu if cpu.size else np.zeros(1)
+        return {"cycle": "core", "core_cpu_p50_us": float(np.percentile(cpu, 50)),
+                "core_cpu_p99_us": float(np.percentile(cpu, 99)), "core_cpu_max_us": float(cpu.max()),
+                "core_events_dropped": self.core.watchdogs.dropped}
 
     def outcome(self) -> str:
         """What became of the arm, in a few words (``hil`` prints it after a failure or

@@ -37,7 +37,7 @@ from canopen.profiles.p402 import State402
 
 from ..files import drive_dictionary
 from ..protocol import pdo
-from ..protocol.transport import EchoFilter, open_bus
+from ..protocol.transport import UDP_RECEIVE_BUFFER, EchoFilter, discard_pending, open_bus, set_receive_buffer
 from .safety import send_failed
 
 NMT_OPERATIONAL = {name: code for code, name in NMT_STATES.items()}["OPERATIONAL"]
@@ -80,7 +80,7 @@ class BusCycle:
         self._status_start = [pdo.status_start(i, config.status_every) for i in range(self.n)]
         self._heartbeat = (bytes([NMT_OPERATIONAL]), HEARTBEAT_BASE + config.master_id)
         self._heartbeat_period = config.safety.heartbeat_ms * 1e-3
-        self.heartbeat_sent = -math.inf   # perf_counter time of the bridge's last heartbeat on the bus
+        self._heartbeat_sent = -math.inf  # perf_counter time of the bridge's last heartbeat (heartbeat_sent)
         self.heartbeat_error: str | None = None  # the last heartbeat of the arming's thread that failed
         self._beat_lock = threading.Lock()
         self._beat_stop: threading.Event | None = None  # set: the arming's heartbeat thread stops
@@ -94,12 +94,26 @@ class BusCycle:
         self._send_error: str | None = None
         self.bad_frames = 0               # frames of a watched COB-ID with the wrong length
         self.missed_cycles = 0            # run cycles with an expected frame still missing at the deadline
+        self.missed_run = self.missed_run_max = 0  # consecutive such cycles: now, the longest
         self.failed_sends = 0             # frames whose send failed
         self.syncs_sent = 0               # every device on the bus counts the SYNCs it receives
         self._sync: int | None = None     # syncs_sent after this cycle's SYNC (None: it failed)
         self.latency: list[float] = []    # SYNC to the last frame received, per cycle, s
         self.sync_offsets: list[float] = []  # per run cycle, s: this bus's SYNC after the cycle's first
         self.network.subscribe(sensor[0], self._receiver("sensor", sensor[1]))
+        self.core = None  # the core's cycle on the bus (``core.cycle.CoreCycle``) while it has it
+
+    @property
+    def heartbeat_sent(self) -> float:
+        """perf_counter time of the bridge's last heartbeat on the bus (-inf: none yet),
+        the core's while it has the bus."""
+        if self.core is not None:
+            return max(self._heartbeat_sent, self.core.heartbeat_sent())
+        return self._heartbeat_sent
+
+    @heartbeat_sent.setter
+    def heartbeat_sent(self, t: float) -> None:
+        self._heartbeat_sent = t
 
     # ---------------------------------------------------------------- set-up
     def connect(self) -> None:
@@ -115,19 +129,46 @@ class BusCycle:
         for layout, key in ((pdo.MOTION, "motion"), (pdo.STATUS, "status")):
             self.network.subscribe(cob_ids[layout], self._receiver((key, index), layout.bytes))
 
-    def start_pumping(self) -> None:
+    def start_pumping(self, core=None) -> None:
         """From now on the loop's thread receives; canopen's notifier stops. Marked
         first: if stopping the notifier is interrupted, ``stop_pumping`` starts a new
-        one (SDO needs it to disable the drives)."""
+        one (SDO needs it to disable the drives). With `core` (``core.cycle.CoreCycle``,
+        its own socket on the bus's channel), the core sends and receives the cycle
+        instead, from its first cycle on; the arming's heartbeat stops at once, and the
+        core's first cycle sends the next."""
         self._pumping = True
         self.network.notifier.stop(1.0)
+        if core is not None:
+            self.stop_heartbeat()
+            self.core = core
+            # python-can's socket hears the whole run too, unread: the kernel's smallest
+            # buffer drops it at once, rather than a 4 MiB backlog to drain at the end
+            set_receive_buffer(self.network.bus, 0)
 
     def stop_pumping(self) -> None:
-        """canopen's notifier receives again (SDO needs it)."""
+        """canopen's notifier receives again (SDO needs it). After the core's cycle: its
+        counts join the bus's, and what its own socket queued meanwhile (the run's
+        frames, the drives' old heartbeats) is dropped unread."""
         if self._pumping and self.network.bus is not None:
             self._pumping = False
+            if self.core is not None:
+                self._take_back()
             self.network.notifier = can.Notifier(self.network.bus, self.network.listeners,
                                                  self.network.NOTIFIER_CYCLE)
+
+    def _take_back(self) -> None:
+        core, self.core = self.core, None
+        stats = core.close()
+        self._heartbeat_sent = max(self._heartbeat_sent, stats.heartbeat_sent)
+        self.bad_frames += stats.bad_frames
+        self.missed_cycles += stats.missed_cycles
+        self.failed_sends += stats.failed_sends
+        self.syncs_sent += stats.syncs_sent
+        self.echo.dropped += stats.echoes_dropped
+        self.latency.extend(core.latency)
+        discard_pending(self.network.bus)  # the run's last frames, the drives' old heartbeats
+        if self.config.interface == "udp_multicast":
+            set_receive_buffer(self.network.bus, UDP_RECEIVE_BUFFER)
 
     # ---------------------------------------------------------------- the heartbeat of the arming
     def start_heartbeat(self) -> None:
@@ -197,6 +238,11 @@ class BusCycle:
         (initialization, before any drive is enabled)."""
         if k >= 0 and self._beat_stop is not None:
             self.stop_heartbeat()  # the run's cycle takes the heartbeat over, from the last one sent
+        if self.core is not None:  # the safe stop's cycles after the core's run
+            self._t_sync = time.perf_counter()
+            self._offset = self.pacer.synced(k, self._t_sync)
+            self.core.send(k, command)
+            return
         counter = k % self._counter_max + 1 if k >= 0 else 1
         due_status = {i for i, s in enumerate(self._status_start) if s == 0 or s == counter}
         expect = {("motion", i) for i in range(self.n)} | {("status", i) for i in due_status} | {"sensor"}
@@ -228,6 +274,8 @@ class BusCycle:
         """The cycle's frames, up to its deadline; at once for a run cycle whose SYNC
         did not go out, since nothing answers it (unpaced, each such cycle would idle
         the whole wait, and a dead bus would pass 20 times slower than in real time)."""
+        if self.core is not None:
+            return self.core.collect(self.pacer.cycle_deadline(k, self._offset))
         if k >= 0 and self._sync is None:
             deadline = time.perf_counter()
         else:
@@ -242,6 +290,9 @@ class BusCycle:
             missed = bool(self._pending)
         if missed and k >= 0:
             self.missed_cycles += 1
+        if k >= 0:
+            self.missed_run = self.missed_run + 1 if missed else 0
+            self.missed_run_max = max(self.missed_run_max, self.missed_run)
         if got:
             self.latency.append(max(t for _, t in got.values()) - self._t_sync)
         motion = [self._motion_codec.unpack(got[("motion", i)][0]) if ("motion", i) in got else None

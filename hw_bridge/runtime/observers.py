@@ -115,11 +115,16 @@ class SafeStop(Observer):
     Placed before the real-time set-up and the simulated devices, so that the stop runs
     while they are still there; `interrupts` names the signal of an interrupted run."""
 
-    every_step = True  # a trip must end the run at the next step
+    CORE_CHUNK = 20  # native steps between two looks at the arms and the signals (20 ms at 1 kHz)
 
-    def __init__(self, bridges, interrupts: Interrupts | None = None):
+    def __init__(self, bridges, interrupts: Interrupts | None = None, *, in_core: bool = False):
         self.bridges = list(bridges)
         self.interrupts = interrupts
+        # a trip must end the run at the next step: the Python cycle's supervisor is asked
+        # after every step; the core's arm ends the native loop itself (its stop_request),
+        # and a signal waits for the end of a short chunk
+        self.every_step = not in_core
+        self.chunk_steps = self.CORE_CHUNK if in_core else None
 
     def should_stop(self) -> bool:
         return any(b.stopped for b in self.bridges)
@@ -135,4 +140,6 @@ class SafeStop(Observer):
             kind, fault = safety.INTERRUPTED, True
         else:
             kind, detail, fault = safety.EXCEPTION, f"{type(error).__name__}: {error}", True
+        for b in self.bridges:  # what the core's cycle did since the last look: a trip it made goes on
+            b.synchronize()
         stop_safely([b.stop for b in self.bridges], kind, detail, fault=fault)

@@ -10,6 +10,8 @@ gives 0.1-0.4 ms (docs/hardware.md). Every cycle that starts later than its dead
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import os
 import sys
@@ -47,6 +49,23 @@ def enable_realtime(priority: int = BRIDGE_PRIORITY) -> str:
         return f"SCHED_FIFO priority {priority}"
     except (PermissionError, OSError, AttributeError) as e:
         return f"SCHED_OTHER (SCHED_FIFO not permitted: {e})"
+
+
+def lock_memory() -> str:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page fault of the process's own memory
+    inside the cycle (the core's buffers are allocated before it); says what was done."""
+    MCL_CURRENT, MCL_FUTURE = 1, 2
+    if _libc().mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        return f"memory not locked (mlockall: {os.strerror(ctypes.get_errno())})"
+    return "memory locked (mlockall)"
+
+
+def unlock_memory() -> None:
+    _libc().munlockall()
+
+
+def _libc():
+    return ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
 
 
 def leave_realtime() -> None:
@@ -119,13 +138,25 @@ class Pacer:
 
     def report(self) -> dict:
         """Period jitter (|actual period - nominal|) p50/p99/max in ms and the misses."""
-        periods = np.diff(np.asarray(self.starts))
-        jitter = np.abs(periods - self.period) * 1e3 if periods.size else np.zeros(1)
-        return {"cycles": len(self.starts), "paced": self.paced, "period_ms": self.period * 1e3,
-                "jitter_p50_ms": float(np.percentile(jitter, 50)), "jitter_p99_ms": float(np.percentile(jitter, 99)),
-                "jitter_max_ms": float(jitter.max()), "deadline_misses": len(self.misses),
-                "deadline_miss_cycles": list(self.misses),
-                "rate_hz": float(1.0 / periods.mean()) if periods.size else 0.0}
+        return timing_report(self.starts, self.misses, self.period, self.paced)
+
+
+def core_pacer(pacer) -> bool:
+    """The run's clock is the HIL core's (``core.arm.CorePacer``): the arms run their
+    cycle in C."""
+    return getattr(pacer, "in_core", False)
+
+
+def timing_report(starts, misses, period: float, paced: bool) -> dict:
+    """A run's timing from its cycles' start times (perf_counter s) and missed cycles:
+    period jitter (|actual period - nominal|) p50/p99/max in ms, the misses and the rate."""
+    periods = np.diff(np.asarray(starts))
+    jitter = np.abs(periods - period) * 1e3 if periods.size else np.zeros(1)
+    return {"cycles": len(starts), "paced": paced, "period_ms": period * 1e3,
+            "jitter_p50_ms": float(np.percentile(jitter, 50)), "jitter_p99_ms": float(np.percentile(jitter, 99)),
+            "jitter_max_ms": float(jitter.max()), "deadline_misses": len(misses),
+            "deadline_miss_cycles": list(misses),
+            "rate_hz": float(1.0 / periods.mean()) if periods.size else 0.0}
 
 
 class RealTime(Observer):
@@ -136,8 +167,8 @@ class RealTime(Observer):
     devices' heartbeats) and after the observers whose ``finished`` must still run
     under it (the safe stop). ``finished`` is idempotent."""
 
-    def __init__(self, paced: bool):
-        self.paced = paced
+    def __init__(self, paced: bool, *, lock_memory: bool = False):
+        self.paced, self.lock_memory = paced, lock_memory
         self.scheduling = "unpaced" if not paced else "not started"
         self._active = False
 
@@ -145,6 +176,8 @@ class RealTime(Observer):
         self._active = True
         if self.paced:
             self.scheduling = enable_realtime()
+            if self.lock_memory:
+                self.scheduling += f", {lock_memory()}"
         gc.collect()
         gc.freeze()    # what exists now is never scanned again,
         gc.disable()   # and nothing is collected during the run
@@ -157,3 +190,5 @@ class RealTime(Observer):
         gc.unfreeze()
         if self.paced:
             leave_realtime()
+            if self.lock_memory:
+                unlock_memory()

@@ -59,12 +59,22 @@ class SimulatedArms(Observer):
             self.final[name] = device.stop()
 
     def step_complete(self, step: int, time: float) -> None:
-        """Trip the arm of a child that has ended, from the next cycle (`step`) on."""
+        """Trip the arm of a child that has ended, from the next cycle (`step`) on (an arm
+        whose cycle runs in the core: the core watches the child itself, ``watch``)."""
         for name, device in self.devices.items():
+            if self.bridges[name].core is not None:
+                continue
             if isinstance(device, ChildExoskeleton) and (gone := device.exited()):
                 supervisor = self.bridges[name].supervisor
                 if not any(e.kind == SIMULATOR_EXITED for e in supervisor.events):
                     supervisor.trip(step, SIMULATOR_EXITED, gone)
+
+    def watch(self, bridges: dict) -> None:
+        """The bridges of the run, each given its child's process to watch."""
+        self.bridges = bridges
+        for name, device in self.devices.items():
+            if isinstance(device, ChildExoskeleton):
+                bridges[name].watch_process(device.pid, device.exited)
 
     def finished(self, error) -> None:
         self.stop()

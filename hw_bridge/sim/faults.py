@@ -166,6 +166,9 @@ class FaultyBus(can.BusABC):
     def _recv_internal(self, timeout):
         return self.inner.recv(timeout), False
 
+    def fileno(self) -> int:
+        return self.inner.fileno()
+
     def shutdown(self) -> None:
         self.inner.shutdown()
         super().shutdown()
