@@ -43,11 +43,24 @@ from orchestrator.cosim import Scenario, Stepper, build
 from ..protocol import pdo
 from ..protocol.config import BusConfig
 from ..protocol.scaling import ForceScaling
-from ..protocol.transport import open_bus
+from ..protocol.transport import UDP_RECEIVE_BUFFER, open_bus, udp_address
 from .drive import EMCY_HEARTBEAT, SimDrive
 from .faults import FaultPlan
 
 log = logging.getLogger("hw_bridge.sim")
+
+
+def device_bus(config: BusConfig) -> can.BusABC:
+    """The device's bus: on udp_multicast, python-can's datagrams through the HIL core's
+    transport when it is built (``core.canbus``: decoded in C, the device's own echoes
+    dropped there; a Python device spent about 60 % of a CPU at 1 kHz, most of it in
+    python-can's receive, and fell behind for several cycles after a hiccup); else
+    python-can's bus."""
+    from .. import core
+    if config.interface == "udp_multicast" and core.available():
+        from ..core.canbus import CoreUdpBus
+        return CoreUdpBus(*udp_address(config.channel), UDP_RECEIVE_BUFFER)
+    return open_bus(config)
 
 EMCY_DRIVE_FAULT, EMCY_WARNING = 0x2310, 0x4210  # CiA 301 error codes
 NMT_BASE, SYNC_COB_ID, HEARTBEAT_BASE = 0x000, 0x080, 0x700
@@ -112,7 +125,7 @@ class SimExoskeleton:
         """Bring the drives up on the bus. With `notifier`, a canopen notifier thread
         receives; without, the caller receives with ``serve`` (a process of its own)."""
         if self.network.bus is None:
-            self.network.bus = open_bus(self.config)
+            self.network.bus = device_bus(self.config)
         if notifier:
             self.network.connect()
         for d in self.drives:
