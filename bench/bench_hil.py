@@ -49,10 +49,11 @@ def bare_loop() -> dict:
 
 def hil_row(report: dict) -> dict:
     """A table row from a HIL report (``metadata["hil"]``): the run's figures, and per bus
-    its cycles with a frame past the deadline and its core's CPU per cycle (p50, p99 us;
+    its cycles with a frame past the deadline, the longest run of them (what a frame
+    watchdog's bound must exceed to ride it through), and its core's CPU per cycle (p50, p99 us;
     None where the bridge report has none: the cycle runs in Python)."""
     t = report["timing"]
-    buses = {name: {"late": b["missed_cycles"], "cycles": b["cycles"],
+    buses = {name: {"late": b["missed_cycles"], "cycles": b["cycles"], "run": b["missed_run_max"],
                     "cpu": (b["core_cpu_p50_us"], b["core_cpu_p99_us"]) if "core_cpu_p99_us" in b else None}
              for name, b in report["bridges"].items()}
     return {"rate_hz": t["rate_hz"], "jitter_p50_ms": t["jitter_p50_ms"], "jitter_p99_ms": t["jitter_p99_ms"],
@@ -83,8 +84,8 @@ def table(results: list[tuple[str, dict, list[dict]]]) -> str:
             jitter = f"{row['jitter_p50_ms']:.4f}/{row['jitter_p99_ms']:.4f}/{row['jitter_max_ms']:.3f}"
             late = f"{row['late']} ({row['late'] / max(row['cycles'], 1):.2%})"
             if "buses" in row:
-                detail = "; ".join(f"{n}: {b['late']} ({b['late'] / max(b['cycles'], 1):.2%}), {cpu_text(b['cpu'])}"
-                                   for n, b in row["buses"].items())
+                detail = "; ".join(f"{n}: {b['late']} ({b['late'] / max(b['cycles'], 1):.2%}, longest run "
+                                   f"{b['run']}), {cpu_text(b['cpu'])}" for n, b in row["buses"].items())
             else:
                 detail = f"(no bus) {cpu_text(row['cpu'])}"
             lines.append(f"{label:<16} {name:<9} {row['cycles']:>6} {row['rate_hz']:>8.1f} {jitter:>23} {late:>15}  "
