@@ -382,8 +382,7 @@ class CanArm(Component):
         if self.core is None:
             return None
         from ..core.cycle import CoreCycle
-        cycle = CoreCycle(self.config, (self.force.frame_id, self.force.length),
-                          self._cob_ids)
+        cycle = CoreCycle(self.config, (self.force.frame_id, self.force.length), self._cob_ids)
         if self._watched is not None:
             self._pidfd = os.pidfd_open(self._watched[0])
             self.core.watch_process(self._pidfd)
@@ -422,7 +421,7 @@ class CanArm(Component):
     def synchronize(self) -> None:
         """What the core did since the last call, into the Python side's record: its
         events into the supervisor (the first trip its ``tripped``), the stop's state, the
-        cycle count, the drives' statuswords and the outputs. A no-op without the core."""
+        cycle count and the drives' statuswords. A no-op without the core."""
         if self.core is None:
             return
         sup, state = self.supervisor, self.core.state()
@@ -528,7 +527,7 @@ class CanArm(Component):
                 "sync_offset_p99_ms": float(np.percentile(offsets, 99)), "sync_offset_max_ms": float(offsets.max()),
                 "missed_cycles": self.cycle.missed_cycles, "failed_sends": self.cycle.failed_sends,
                 # the longest run of cycles with a frame past its deadline: what a frame watchdog's bound must exceed
-                "missed_run_max": max(self.cycle.missed_run_max, self.core.state().missed_run_max if core else 0),
+                "missed_run_max": max(self.cycle.missed_run_max, core.state().missed_run_max if core else 0),
                 "heartbeat_max_gap_ms": {str(i): g * 1e3 for i, g in gaps.items() if g},
                 "own_echoes_dropped": self.cycle.echo.dropped, "arming": self.arming,
                 # perf_counter s (as the simulated devices' drive_events): what the drives' consumers count from

@@ -220,6 +220,8 @@ class BusCycle:
         """Release the bus; returns why that failed, if it did."""
         self.stop_heartbeat()
         try:
+            if self.core is not None:  # a run that never disabled a drive: the core's socket and counts too
+                self._take_back()
             if self.network.bus is not None:
                 self.network.disconnect()
         except Exception as e:  # shutting down a broken bus
