@@ -149,7 +149,8 @@ class CoreArm:
                  cw_enabled: int, cw_quick_stop: int, max_stop_attempts: int, capacity: int):
         self._lib = _lib()
         n = config.joints
-        if joints.max_permille and max(joints.max_permille) > (1 << 15) - 1:
+        # the gate passes |tau| <= max_torque, which rounds to at most one per-mille above the floor
+        if any(p + 1 > (1 << 15) - 1 for p in joints.max_permille):
             raise ValueError(f"a torque limit of {max(joints.max_permille)} per-mille does not fit the RPDO's int16")
         spec = ArmSpec(n=n, nf=n_force, planar=int(link_lengths is not None), stop_cycles=config.safety.stop_cycles,
                        max_stop_attempts=max_stop_attempts, cw_enabled=cw_enabled, cw_quick_stop=cw_quick_stop,
