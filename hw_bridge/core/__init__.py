@@ -6,6 +6,8 @@ from __future__ import annotations
 import ctypes
 from functools import lru_cache
 
+import numpy as np
+
 from orchestrator.cosim import native_library
 
 LIBRARY = "libhilcore.so"
@@ -25,3 +27,25 @@ def library() -> ctypes.CDLL:
     lib.hc_now.restype = ctypes.c_double
     lib.hc_now.argtypes = []
     return lib
+
+
+class Owned:
+    """A C object of the core's that this Python object owns: ``handle`` until ``close``
+    (or garbage collection) frees it with the class's ``FREE`` function."""
+
+    FREE = ""
+    handle = None
+
+    def close(self) -> None:
+        if self.handle:
+            getattr(library(), self.FREE)(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        self.close()
+
+    def _doubles(self, fn) -> np.ndarray:
+        """A series the C object keeps (``fn(handle, &pointer)`` returns its length), copied."""
+        ptr = ctypes.POINTER(ctypes.c_double)()
+        n = fn(self.handle, ctypes.byref(ptr))
+        return np.ctypeslib.as_array(ptr, (n,)).copy() if n else np.zeros(0)

@@ -12,7 +12,7 @@ import numpy as np
 from orchestrator.cosim import Binding
 
 from ..runtime.rt import timing_report
-from . import library
+from . import Owned, library
 
 MAX_DRIVES, MAX_FORCE = 8, 3
 CALLS = ("hc_arm_set_real", "hc_arm_do_step", "hc_arm_get_real")  # stepper.c's CALL_* of an arm slot
@@ -44,7 +44,6 @@ def _declare(lib) -> None:
             ("hc_pacer_deadline", c_double, [c_void_p, c_long, c_double]),
             ("hc_pacer_starts", c_long, [c_void_p, POINTER(POINTER(c_double))]),
             ("hc_pacer_misses", c_long, [c_void_p, POINTER(POINTER(c_long))]),
-            ("hc_pacer_cycles", c_long, [c_void_p]),
             ("hc_pacer_cycle", c_long, [c_void_p]),
             ("hc_pacer_free", None, [c_void_p]),
             ("hc_arm_new", c_void_p, [POINTER(ArmSpec), c_void_p, c_void_p]),
@@ -73,7 +72,7 @@ def _lib():
     return lib
 
 
-class CorePacer:
+class CorePacer(Owned):
     """``rt.Pacer``'s interface over the core's pacer (``pacer.c``), which every bus of the
     run shares: the native loop's arms wait on it in C; the Python side's cycles (the safe
     stop after the run) on the same clock, through here.
@@ -82,6 +81,7 @@ class CorePacer:
     steps and its stop's; later ones are counted in ``cycles`` only)."""
 
     in_core = True  # rt.core_pacer
+    FREE = "hc_pacer_free"
 
     def __init__(self, period: float, deadline: float = 0.8, spin: float = 1e-4, paced: bool = True,
                  unpaced_timeout: float = 0.02, capacity: int = 1 << 20):
@@ -108,9 +108,7 @@ class CorePacer:
 
     @property
     def starts(self) -> np.ndarray:
-        ptr = POINTER(c_double)()
-        n = self._lib.hc_pacer_starts(self.handle, ctypes.byref(ptr))
-        return np.ctypeslib.as_array(ptr, (n,)).copy() if n else np.zeros(0)
+        return self._doubles(self._lib.hc_pacer_starts)
 
     @property
     def misses(self) -> list[int]:
@@ -121,18 +119,10 @@ class CorePacer:
     def report(self) -> dict:
         return timing_report(self.starts, self.misses, self.period, self.paced)
 
-    def close(self) -> None:
-        if self.handle:
-            self._lib.hc_pacer_free(self.handle)
-            self.handle = None
 
-    def __del__(self):
-        self.close()
-
-
-class CoreArm:
+class CoreArm(Owned):
     """One arm's slot in the core (``armslot.c``): made with the arm's scaling and its
-    watchdogs (``watchdogs.CoreWatchdogs``), given the bus when the arming hands it over.
+    watchdogs (``watchdogs.Watchdogs``), given the bus when the arming hands it over.
 
     Parameters
     ----------
@@ -144,6 +134,8 @@ class CoreArm:
     watchdogs : the arm's watchdogs in the core
     capacity : cycles whose CPU time is kept
     """
+
+    FREE = "hc_arm_free"
 
     def __init__(self, config, joints, n_force: int, link_lengths, pacer: CorePacer, watchdogs, *,
                  cw_enabled: int, cw_quick_stop: int, max_stop_attempts: int, capacity: int):
@@ -192,28 +184,15 @@ class CoreArm:
 
     def cpu_times(self) -> np.ndarray:
         """The core's CPU time per cycle, s (its begin and its finish, not the FMUs')."""
-        return self._series(self._lib.hc_arm_cpu)
+        return self._doubles(self._lib.hc_arm_cpu)
 
     def latency(self) -> np.ndarray:
         """SYNC to the cycle's last frame, s, per cycle that received any."""
-        return self._series(self._lib.hc_arm_latency)
+        return self._doubles(self._lib.hc_arm_latency)
 
     def sync_offsets(self) -> np.ndarray:
         """Per cycle, s: this bus's SYNC after the cycle's first."""
-        return self._series(self._lib.hc_arm_offsets)
-
-    def _series(self, fn) -> np.ndarray:
-        ptr = POINTER(c_double)()
-        n = fn(self.handle, ctypes.byref(ptr))
-        return np.ctypeslib.as_array(ptr, (n,)).copy() if n else np.zeros(0)
-
-    def close(self) -> None:
-        if self.handle:
-            self._lib.hc_arm_free(self.handle)
-            self.handle = None
-
-    def __del__(self):
-        self.close()
+        return self._doubles(self._lib.hc_arm_offsets)
 
 
 class CoreArmBinding(Binding):

@@ -142,7 +142,7 @@ typedef struct {
     int n;
     uint8_t node_id[HC_MAX_DRIVES];
     double max_torque[HC_MAX_DRIVES];        /* N.m at the joint */
-    int tpdo_missing_cycles, sensor_missing_cycles, stall_cycles, overrun_cycles, stop_cycles;
+    int tpdo_missing_cycles, sensor_missing_cycles, stall_cycles, overrun_cycles; /* the stop cycles are the arm's */
     double heartbeat_timeout;                /* s */
     int n_force;
     HcSignal force[HC_MAX_FORCE];
@@ -209,7 +209,7 @@ HC_API void hc_wd_free(HcWatchdogs *wd);
  * first caller in a cycle waits, later ones go at once; a start later than `deadline`
  * periods past its target is a miss, and one later than a whole period moves t0 so that
  * the lost slots are skipped, not burst through. Starts and misses are kept in buffers
- * allocated once (capacity cycles; later ones are counted, not kept). */
+ * allocated once (capacity cycles; later ones are not kept). */
 typedef struct HcPacer HcPacer;
 HC_API HcPacer *hc_pacer_new(double period, double deadline, double spin, int paced, double unpaced_timeout,
                              long capacity);
@@ -218,7 +218,6 @@ HC_API double hc_pacer_synced(HcPacer *pacer, long k, double t);
 HC_API double hc_pacer_deadline(const HcPacer *pacer, long k, double offset);
 HC_API long hc_pacer_starts(const HcPacer *pacer, const double **starts);  /* kept starts; *starts: them */
 HC_API long hc_pacer_misses(const HcPacer *pacer, const long **misses);
-HC_API long hc_pacer_cycles(const HcPacer *pacer);           /* every start, kept or not */
 HC_API long hc_pacer_cycle(const HcPacer *pacer);            /* the cycle started last */
 HC_API void hc_pacer_free(HcPacer *pacer);
 

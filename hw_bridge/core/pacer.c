@@ -14,7 +14,7 @@ struct HcPacer {
     double first_sync_t;
     double *starts;
     long *misses;
-    long capacity, n_starts, n_misses, cycles;
+    long capacity, n_starts, n_misses;
     long last_miss;     /* the cycle of the last miss, -1: none */
 };
 
@@ -38,7 +38,6 @@ HC_API HcPacer *hc_pacer_new(double period, double deadline, double spin, int pa
 static void keep_start(HcPacer *p, double t)
 {
     if (p->n_starts < p->capacity) p->starts[p->n_starts++] = t;
-    p->cycles++;
 }
 
 static void sleep_until(double t)
@@ -88,7 +87,6 @@ HC_API double hc_pacer_deadline(const HcPacer *p, long k, double offset)
 
 HC_API long hc_pacer_starts(const HcPacer *p, const double **starts) { *starts = p->starts; return p->n_starts; }
 HC_API long hc_pacer_misses(const HcPacer *p, const long **misses) { *misses = p->misses; return p->n_misses; }
-HC_API long hc_pacer_cycles(const HcPacer *p) { return p->cycles; }
 HC_API long hc_pacer_cycle(const HcPacer *p) { return p->cycle; }
 
 HC_API void hc_pacer_free(HcPacer *p)

@@ -11,7 +11,7 @@ from ctypes import POINTER, c_double, c_int, c_int16, c_int32, c_long, c_uint8, 
 from canopen.emcy import EmcyError
 
 from ..runtime import safety
-from . import library
+from . import Owned, library
 from .bus import HcBusStats, HcCycleRx, send_error_text
 
 MAX_DRIVES, MAX_EMCY, MAX_FORCE, RING_EVENTS = 8, 8, 3, 4096  # hilcore.h's HC_MAX_*, HC_RING_EVENTS
@@ -31,7 +31,7 @@ class HcSignal(ctypes.Structure):
 class HcWatchdogSpec(ctypes.Structure):
     _fields_ = [("n", c_int), ("node_id", c_uint8 * MAX_DRIVES), ("max_torque", c_double * MAX_DRIVES),
                 ("tpdo_missing_cycles", c_int), ("sensor_missing_cycles", c_int), ("stall_cycles", c_int),
-                ("overrun_cycles", c_int), ("stop_cycles", c_int), ("heartbeat_timeout", c_double),
+                ("overrun_cycles", c_int), ("heartbeat_timeout", c_double),
                 ("n_force", c_int), ("force", HcSignal * MAX_FORCE), ("has_counter", c_int), ("has_status", c_int),
                 ("counter", HcSignal), ("status", HcSignal), ("max_force", c_double)]
 
@@ -92,7 +92,7 @@ def spec(config, force) -> HcWatchdogSpec:
     for i, (nid, m) in enumerate(zip(config.node_ids, config.max_torque)):
         out.node_id[i], out.max_torque[i] = nid, float(m)
     out.tpdo_missing_cycles, out.sensor_missing_cycles = bounds.tpdo_missing_cycles, bounds.sensor_missing_cycles
-    out.stall_cycles, out.overrun_cycles, out.stop_cycles = bounds.stall_cycles, bounds.overrun_cycles, bounds.stop_cycles
+    out.stall_cycles, out.overrun_cycles = bounds.stall_cycles, bounds.overrun_cycles
     out.heartbeat_timeout = bounds.heartbeat_timeout_ms * 1e-3  # as safety.Watchdogs compares
     out.n_force = len(sensor.signals)
     for j, name in enumerate(sensor.signals):
@@ -106,7 +106,7 @@ def spec(config, force) -> HcWatchdogSpec:
     return out
 
 
-class Watchdogs:
+class Watchdogs(Owned):
     """One bus's watchdogs in the core: ``safety.Watchdogs``'s calls, and its events.
 
     Parameters
@@ -115,6 +115,8 @@ class Watchdogs:
     force : the force sensor's scaling (``protocol.scaling.ForceScaling``)
     step_size : s per cycle (an event's time is its cycle times this)
     """
+
+    FREE = "hc_wd_free"
 
     def __init__(self, config, force, step_size: float):
         self.config, self.h, self.handle = config, step_size, None
@@ -129,13 +131,6 @@ class Watchdogs:
         self._events = (HcEvent * RING_EVENTS)()
         self.exit_detail = None  # the words of a watched process's end (``CanArm.watch_process``)
 
-    def close(self) -> None:
-        if self.handle:
-            self._lib.hc_wd_free(self.handle)
-            self.handle = None
-
-    def __del__(self):
-        self.close()
 
     def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""

@@ -35,7 +35,7 @@ static HcWatchdogs *two_drives(void)
     spec.max_torque[0] = 30.5;
     spec.max_torque[1] = 20.0;
     spec.tpdo_missing_cycles = spec.sensor_missing_cycles = 3;
-    spec.stall_cycles = spec.overrun_cycles = spec.stop_cycles = 5;
+    spec.stall_cycles = spec.overrun_cycles = 5;
     spec.heartbeat_timeout = 0.1;
     spec.n_force = 2;
     for (int j = 0; j < 2; j++)
