@@ -25,6 +25,7 @@
 /* A classic frame's map is under 200 bytes (python-can receives up to 4096): a longer
  * datagram is no frame of ours. */
 #define DATAGRAM_MAX 1024
+#define TX_MAX 256  /* what one frame's map or struct can_frame takes, with room */
 /* Datagrams taken per receive call (recvmmsg): a cycle's echoes and answers mostly come
  * together, and each system call costs the cycle CPU time. */
 #define RX_BATCH 16
@@ -35,7 +36,6 @@ struct HcTransport {
     int kind;
     int fd;
     struct sockaddr_in group;   /* udp: where frames go */
-    uint8_t tx[DATAGRAM_MAX];
     uint8_t rx[RX_BATCH][DATAGRAM_MAX];
     struct iovec rx_iov[RX_BATCH];
     struct mmsghdr rx_msg[RX_BATCH];
@@ -429,17 +429,19 @@ HC_API HcTransport *hc_open_socketcan(const char *ifname, char *err, size_t n_er
 }
 
 /* ------------------------------------------------------------------ both */
+/* Safe to call from several threads at once (the simulated exoskeleton's heartbeat
+ * producers send beside its cycle): the datagram is built on the caller's stack. */
 HC_API int hc_send(HcTransport *tr, const HcFrame *frame)
 {
-    long n = tr->kind == KIND_UDP ? udp_pack(frame, tr->tx, sizeof tr->tx)
-                                  : hc_socketcan_pack(frame, tr->tx, sizeof tr->tx);
+    uint8_t tx[TX_MAX];
+    long n = tr->kind == KIND_UDP ? udp_pack(frame, tx, sizeof tx) : hc_socketcan_pack(frame, tx, sizeof tx);
     if (n < 0)
         return -EINVAL;
     ssize_t sent;
     do  /* never blocks the cycle: a full send queue is a failed send */
         sent = tr->kind == KIND_UDP
-            ? sendto(tr->fd, tr->tx, (size_t)n, MSG_DONTWAIT, (struct sockaddr *)&tr->group, sizeof tr->group)
-            : send(tr->fd, tr->tx, (size_t)n, MSG_DONTWAIT);
+            ? sendto(tr->fd, tx, (size_t)n, MSG_DONTWAIT, (struct sockaddr *)&tr->group, sizeof tr->group)
+            : send(tr->fd, tx, (size_t)n, MSG_DONTWAIT);
     while (sent < 0 && errno == EINTR);
     if (sent < 0)
         return -errno;
