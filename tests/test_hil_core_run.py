@@ -59,6 +59,12 @@ def both(tmp_path, stop_time: float, *extra: str) -> dict:
     return runs
 
 
+def served(log: list[dict]) -> list[dict]:
+    """The device's log without its clock readings: every SYNC's counter and cycle, the
+    torques, commands and states of the drives, and what they measured."""
+    return [{k: v for k, v in row.items() if k not in ("t", "t_sent")} for row in log]
+
+
 def applied(log: list[dict]) -> list[tuple]:
     """What the drives did at each SYNC: the cycle, the torque applied and their states."""
     return [(row["cycle"], row["tau"], row["permille"], row["states"]) for row in log if row["cycle"] is not None]
@@ -69,6 +75,13 @@ def test_the_core_and_the_python_cycle_give_the_same_run_to_the_bit(tmp_path, pr
     (_, core, core_log, core_out), (_, python, python_log, python_out) = runs["core"], runs["python"]
     assert (core_out / "results.csv").read_bytes() == (python_out / "results.csv").read_bytes()
     assert applied(core_log) == applied(python_log) and len(applied(core_log)) >= 2000
+    # the simulated exoskeleton too: its run cycle in C (core.device) and in Python
+    assert served(core_log) == served(python_log)
+    devices = {cycle: meta["hil"]["simulated_exoskeletons"]["arm_a"] for cycle, meta in (("core", core),
+                                                                                        ("python", python))}
+    assert devices["python"]["syncs_in_core"] == 0
+    # the core serves from the SYNC after the first run cycle's commands to the quick stop
+    assert devices["core"]["syncs_in_core"] >= 1990, devices["core"]["syncs_in_core"]
     for meta in (core, python):
         bridge = meta["hil"]["bridges"]["arm_a"]
         assert bridge["tripped"] is None and bridge["cycles"] == 2000 and bridge["missed_cycles"] == 0

@@ -41,9 +41,7 @@ class CoreUdpBus(can.BusABC):
             if status == 1:
                 if f.id in self._own:
                     continue
-                return can.Message(timestamp=f.t, arbitration_id=f.id, is_extended_id=bool(f.extended),
-                                   is_error_frame=bool(f.error_frame), dlc=f.len, data=bytes(f.data[:f.len]),
-                                   check=False), False
+                return message(f), False
             if status == 0:
                 return None, False
             if status != -errno.EBADMSG:  # a datagram that is no frame is dropped
@@ -55,3 +53,9 @@ class CoreUdpBus(can.BusABC):
             self._lib.hc_close(self._transport)
             self._transport = None
         super().shutdown()
+
+
+def message(f: HcFrame) -> can.Message:
+    """python-can's message of a frame the core received."""
+    return can.Message(timestamp=f.t, arbitration_id=f.id, is_extended_id=bool(f.extended),
+                       is_error_frame=bool(f.error_frame), dlc=f.len, data=bytes(f.data[:f.len]), check=False)

@@ -277,4 +277,130 @@ HC_API void hc_arm_inject_stall(HcArm *arm, long first, long cycles, double seco
 HC_API void hc_arm_watch_process(HcArm *arm, int pidfd);
 HC_API void hc_arm_free(HcArm *arm);
 
+/* ------------------------------------------------------------------ device.c */
+/* The simulated exoskeleton's run cycle (hw_bridge/sim/exoskeleton.py's SimExoskeleton,
+ * its SYNC and RPDO handlers, in C): once every drive is in OPERATION ENABLED, the
+ * device's process serves the SYNCs and the drives' RPDOs here, with its physics (the
+ * arm FMU and the human, stepper.c's loop) stepped through their entry points. Python
+ * keeps everything else: what comes back to it (hc_device_serve's HC_DEV_FRAME) is
+ * handled by canopen as before, unprocessed here, and so are the cycles a planned fault
+ * acts in. The spec and the state are Python's (ctypes), read and written between calls:
+ * the C side keeps nothing of its own. */
+#define HC_DEV_MAX_PDO 2        /* PDOs per drive and direction (0x1400/0x1800 + 0, 1) */
+#define HC_DEV_MAX_ENTRIES 8
+#define HC_DEV_MAX_OWN 64
+
+/* A TPDO entry's bytes: a constant (the object's bytes when the spec was made: the
+ * statusword, whose state the device does not leave here), or a value of the cycle. */
+enum { HC_SRC_CONST = 0, HC_SRC_POSITION, HC_SRC_VELOCITY, HC_SRC_TORQUE_ACTUAL };
+/* An RPDO entry's object: a dummy (index below 0x1000, skipped), the controlword, the target torque. */
+enum { HC_DST_SKIP = 0, HC_DST_CONTROLWORD, HC_DST_TARGET_TORQUE };
+
+typedef struct {
+    int source;
+    int size;                                /* bytes: the object's whole value, as its dictionary keeps it */
+    uint8_t value[8];                        /* HC_SRC_CONST */
+} HcTpdoEntry;
+
+typedef struct {
+    uint32_t cob;
+    int trans, start, is_position;           /* transmission type, SYNC start value, maps 0x6064 */
+    int n;
+    HcTpdoEntry entry[HC_DEV_MAX_ENTRIES];
+} HcTpdo;
+
+typedef struct {
+    uint32_t cob;
+    int length;                              /* bytes the mapping makes: another length is ignored */
+    int n;
+    int dest[HC_DEV_MAX_ENTRIES], size[HC_DEV_MAX_ENTRIES];
+} HcRpdo;
+
+typedef int (*HcStepperRun)(const void *slots, int n_slots, double *signals, long k0, long n_steps, double h,
+                            int jacobi, const long *rec_index, int n_rec, double *rec, void *fail, double *busy,
+                            const int *ops, int n_ops);
+typedef int (*HcSetReal)(void *instance, const unsigned int *vr, size_t n, const double *values);
+
+/* The physics: stepper.c's stepper_run over the device's system for one step (its slots,
+ * signals, schedule and Failure), after the torques are set on the arm FMU's inputs. */
+typedef struct {
+    HcStepperRun run;
+    const void *slots;
+    int n_slots;
+    double *signals;
+    double h;
+    int jacobi;
+    const int *ops;
+    int n_ops;
+    void *failure;
+    void *arm;
+    HcSetReal set_real;
+    unsigned int tau_vr[HC_MAX_DRIVES];
+    long q_index[HC_MAX_DRIVES], qd_index[HC_MAX_DRIVES], f_index[HC_MAX_FORCE];
+} HcPhysics;
+
+typedef struct {
+    int n, nf;
+    int n_tpdo[HC_MAX_DRIVES], n_rpdo[HC_MAX_DRIVES];
+    HcTpdo tpdo[HC_MAX_DRIVES][HC_DEV_MAX_PDO];
+    HcRpdo rpdo[HC_MAX_DRIVES][HC_DEV_MAX_PDO];
+    uint16_t controlword[HC_MAX_DRIVES];     /* the steady command: an RPDO with another goes to Python */
+    int enabled[HC_MAX_DRIVES];              /* in OPERATION ENABLED and cyclic synchronous torque */
+    int32_t max_torque[HC_MAX_DRIVES];       /* 0x6072, per-mille */
+    int32_t rated_torque[HC_MAX_DRIVES];     /* 0x6076, mN.m at the motor */
+    double gear[HC_MAX_DRIVES], counts_per_rad[HC_MAX_DRIVES];
+    uint32_t sensor_cob;
+    int sensor_len;
+    HcSignal force[HC_MAX_FORCE];
+    int has_counter, has_status;
+    HcSignal counter, status;
+    double full_scale;                       /* N: beyond it the reading saturates and sets `overload` */
+    int overload;                            /* the status bit of an overload */
+    uint32_t heartbeat_cob;                  /* the bridge's heartbeat, which every drive's consumer watches
+                                              * (0: Python takes it): its time in master_heartbeat_t */
+    uint32_t own_cob[HC_DEV_MAX_OWN];        /* the device's own frames: their echoes are dropped */
+    int n_own;
+    long python_cycle;                       /* the first run cycle a planned fault acts in: its SYNC goes to Python */
+    HcPhysics physics;
+    double *log;                             /* log_capacity rows of HC_DEV_LOG_WIDTH(n, nf) */
+    long log_capacity;
+} HcDeviceSpec;
+
+/* A log row: sync, t, t_sent, counter, cycle, tau[n], permille[n], target[n], q[n], f[nf]. */
+#define HC_DEV_LOG_WIDTH(n, nf) (5 + 4 * (n) + (nf))
+
+typedef struct {
+    long cycle, syncs, sensor_counter, step;  /* run cycles, SYNCs, sensor samples, physics steps */
+    int started;                             /* the run has begun: its first SYNC with every drive enabled */
+    int advanced;                            /* the physics has stepped since the last SYNC */
+    int fresh[HC_MAX_DRIVES];                /* a command arrived since the last SYNC */
+    int32_t target[HC_MAX_DRIVES], applied[HC_MAX_DRIVES];  /* per-mille */
+    double tau[HC_MAX_DRIVES];               /* N.m at the joint, acting during the step */
+    double master_heartbeat_t;               /* the bridge's last heartbeat heard here (0: none) */
+    uint8_t last_sensor[8];                  /* the force frame sent last (a stalled sensor repeats it) */
+    int last_sensor_len;                     /* 0: none sent here */
+    long log_rows;
+    long send_failures;
+    int send_error;                          /* the last failed send's -errno */
+    int step_status;                         /* HC_DEV_STEP_FAILED: the failing call's status */
+    int step_failed_in_set;                  /* 1: fmi2SetReal of the torques failed; 0: stepper_run (its Failure) */
+} HcDeviceState;
+
+enum {
+    HC_DEV_TIMEOUT = 0,      /* nothing for Python by the deadline */
+    HC_DEV_FRAME = 1,        /* a frame for Python in *frame, unprocessed */
+    HC_DEV_LOG_FULL = 2,     /* the log's rows are all used */
+    HC_DEV_INTERRUPTED = 3,  /* *interrupt was set */
+    HC_DEV_STEP_FAILED = 4,  /* an FMI call failed: state.step_status, the Failure */
+    HC_DEV_MEASURE = 5,      /* the physics stepped to a state the drives cannot report (beyond int32
+                              * counts, a non-finite force): Python measures it, and says why */
+};
+
+/* Serve the bus until something is for Python, the deadline, or *interrupt; returns
+ * HC_DEV_*, or -errno of a failing socket. */
+HC_API int hc_device_serve(const HcDeviceSpec *spec, HcDeviceState *state, HcTransport *tr, double deadline,
+                           const volatile int *interrupt, HcFrame *frame);
+/* One frame of the sensor (protocol/scaling.py's ForceScaling.encode, Intel layout): its length. */
+HC_API int hc_device_sensor_frame(const HcDeviceSpec *spec, const double *force, long counter, uint8_t *data);
+
 #endif

@@ -25,11 +25,13 @@ class SimulatedArms(Observer):
     scenario : the scenario the plan came from (its instances and file)
     parameters : the run's prepared parameters (``Preparation.parameters``)
     faults : arm name -> what its simulated exoskeleton injects
+    core : a device in a process of its own serves its run cycle in the HIL core
+        (``core.device``) when it can; False: in Python
     """
 
     def __init__(self, arms=(), scenario=None, parameters: dict | None = None,
-                 faults: dict[str, FaultPlan] | None = None):
-        self.arms, self.scenario = list(arms), scenario
+                 faults: dict[str, FaultPlan] | None = None, *, core: bool = True):
+        self.arms, self.scenario, self.core = list(arms), scenario, core
         self.parameters, self.faults = parameters or {}, faults or {}
         self.devices: dict = {}
         self.final: dict[str, dict] = {}
@@ -44,7 +46,7 @@ class SimulatedArms(Observer):
                     self.devices[hw.name] = SimExoskeleton(hw.config, hw.name, hw.physics, params, plan).start()
                 else:
                     self.devices[hw.name] = ChildExoskeleton(hw.name, child_spec(
-                        hw.name, self.scenario.instances[hw.name], self.scenario.source, hw.physics, params, plan))
+                        hw.name, self.scenario.instances[hw.name], self.scenario.source, hw.physics, params, plan, core=self.core))
         except BaseException:
             self.stop()
             raise

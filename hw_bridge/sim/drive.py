@@ -46,6 +46,15 @@ TRANSITIONS = [(start, target, cw) for (start, target), cw in State402.TRANSITIO
 ]
 
 
+def transition(state: str, cw: int) -> str | None:
+    """The state the command `cw` takes a drive in `state` to (``TRANSITIONS``), or None
+    if it leaves it where it is (FAULT's reset is ``SimDrive.controlword``'s)."""
+    for start, target, command in TRANSITIONS:
+        if start == state and cw & COMMAND_MASK[command] == command:
+            return target
+    return None
+
+
 def statusword(state: str) -> int:
     """The statusword of a drive in `state`: canopen's pattern of the state, remote
     (bit 9), and voltage enabled (bit 4) once the power stage has voltage."""
@@ -58,7 +67,9 @@ class HeartbeatConsumer:
     deadline, whatever the bus carries. A dead bus brings no SYNC, so a check at SYNC
     would never fire. As in CiA 301 it starts monitoring at the first heartbeat
     received, and fires once per loss: `expired(now, last_seen)` is called in the timer's
-    thread, with perf_counter times. ``start`` and ``stop`` run the thread."""
+    thread, with perf_counter times. ``start`` and ``stop`` run the thread. Heartbeats
+    heard by the HIL core's device cycle (``core.device``), which does not wake this
+    thread for each, are in ``heard_elsewhere()``: read before the consumer fires."""
 
     def __init__(self, name: str, expired: Callable[[float, float], None],
                  note: Callable[[str], None] = lambda what: None):
@@ -70,6 +81,7 @@ class HeartbeatConsumer:
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
         self._stopping = False
+        self.heard_elsewhere: Callable[[], float] = lambda: 0.0  # the latest such heartbeat (0: none)
 
     @property
     def producer(self) -> int:
@@ -104,7 +116,7 @@ class HeartbeatConsumer:
         with self._cv:
             if not self.timeout or self.seen is None or self._handled or self._stopping:
                 return
-            end = self.seen + self.timeout + margin
+            end = max(self.seen, self.heard_elsewhere()) + self.timeout + margin
             self._cv.wait_for(lambda: self._handled or time.perf_counter() > end, max(0.0, end - time.perf_counter()))
 
     def start(self) -> None:
@@ -128,6 +140,9 @@ class HeartbeatConsumer:
                     self._cv.wait()
                     continue
                 left = self.seen + self.timeout - time.perf_counter()
+                if left <= 0 and self.heard_elsewhere() > self.seen:
+                    self.seen = self.heard_elsewhere()
+                    continue
                 if left > 0:
                     self._cv.wait(left)
                     continue
@@ -249,13 +264,11 @@ class SimDrive:
                 self.store(pdo.ERROR_REGISTER, 0, 1)
                 self._set_state("SWITCH ON DISABLED")  # 15
             return
-        for start, target, command in TRANSITIONS:
-            if start == self.state and cw & COMMAND_MASK[command] == command:
-                if target == "OPERATION ENABLED" and self.refuse_enable:
-                    self.on_fault({"fault": "refuse_enable", "node": self.id, "state": self.state})
-                    return  # held where it is
-                self._set_state(target)
-                return
+        target = transition(self.state, cw)
+        if target == "OPERATION ENABLED" and self.refuse_enable:
+            self.on_fault({"fault": "refuse_enable", "node": self.id, "state": self.state})
+        elif target is not None:
+            self._set_state(target)
 
     def fault(self, code: int):
         """Fault reaction: torque off at once, FAULT, error code, EMCY."""

@@ -28,6 +28,7 @@ history of states and consumer events and the SDO requests of its arming (``driv
 from __future__ import annotations
 
 import logging
+import os
 import random
 import threading
 import time
@@ -108,6 +109,7 @@ class SimExoskeleton:
         self.started = False
         self.cycle = 0            # run cycles (SYNCs since all drives were enabled)
         self.syncs = 0
+        self.syncs_in_core = 0  # of them, served by the HIL core's cycle (core.device)
         self.log: list[dict] = []  # one row per SYNC
         self.injected: list[dict] = []
         self.drive_events: list[dict] = []  # what the drives did on their own (heartbeat consumer)
@@ -118,6 +120,7 @@ class SimExoskeleton:
         self._advanced = False
         self._tau = [0.0] * n
         self._final: dict | None = None
+        self._core = None  # core.device.CoreDevice while ``serve`` runs the cycle in C
         self._measure()
 
     # -- lifecycle
@@ -134,15 +137,64 @@ class SimExoskeleton:
             d.node.nmt.state = "PRE-OPERATIONAL"  # and the heartbeat producer starts
         return self
 
-    def serve(self, stop: threading.Event) -> None:
+    def serve(self, stop: threading.Event, *, core: bool = True) -> None:
         """Receive and answer in the calling thread until `stop` is set. Without the
         notifier's thread handoff a python-can round trip between two processes here is
-        0.14 ms p50 / 0.43 ms p99 instead of 0.47 / 1.15 ms."""
+        0.14 ms p50 / 0.43 ms p99 instead of 0.47 / 1.15 ms. With `core` (and the HIL core
+        built, on its bus), the run's SYNCs and RPDOs are served in C (``core.device``)
+        while every drive is in OPERATION ENABLED and no planned fault acts; the rest here."""
         listener = MessageListener(self.network)
+        device = self._core_device() if core else None
         while not stop.is_set():
+            if device is not None and device.usable() is None:
+                self._serve_core(device, listener)
+                continue
             msg = self.network.bus.recv(0.05)
             if msg is not None:
                 listener.on_message_received(msg)
+        if device is not None:
+            device.flush()
+
+    def _core_device(self):
+        from .. import core
+        if not core.available():
+            return None
+        from ..core.device import CoreDevice
+        device = CoreDevice(self)
+        if device.refusal:
+            log.warning("simulated exoskeleton: its cycle stays in Python: %s", device.refusal)
+            return None
+        self._core = device
+        return device
+
+    def _serve_core(self, device, listener) -> None:
+        """One call of the C cycle, and what it hands back, as the Python device's handlers
+        would take it (canopen's listener logs a handler's error and goes on)."""
+        from ..core import device as dev
+        from ..core.canbus import message
+        failures = device.state.send_failures
+        with self._lock:
+            device.put()
+            status, frame = device.serve(time.perf_counter() + 0.05)
+            device.take(measure=status != dev.MEASURE)
+        if device.state.send_failures > failures:
+            log.warning("simulated exoskeleton: %d sends failed (the last: %s)", device.state.send_failures - failures,
+                        os.strerror(-device.state.send_error))
+        if status == dev.FRAME:
+            listener.on_message_received(message(frame))
+        elif status in (dev.MEASURE, dev.STEP_FAILED):
+            try:
+                with self._lock:
+                    if status == dev.MEASURE:
+                        self._measure()
+                    else:
+                        device.raise_failure()
+            except Exception:
+                log.exception("simulated exoskeleton: the physics' step on a command failed")
+        elif status == dev.INTERRUPTED:
+            time.sleep(1e-4)  # the drive's consumer thread takes the lock and clears it
+        elif status < 0:
+            raise can.CanOperationError(f"simulated exoskeleton: receiving failed: {os.strerror(-status)}", -status)
 
     def stop(self) -> dict:
         """Stop the drives, release the bus and the FMUs; the final report with the log
@@ -158,7 +210,8 @@ class SimExoskeleton:
                     self.network.disconnect()
             finally:
                 self.system.terminate()
-                self._final = {**self.report(), "log": self.log}
+                log_rows = [r for entry in self.log for r in (entry.rows() if hasattr(entry, "rows") else (entry,))]
+                self._final = {**self.report(), "log": log_rows}
         return self._final
 
     # -- bus handlers (the network's notifier thread)
@@ -189,8 +242,13 @@ class SimExoskeleton:
 
     def _heartbeat_lost(self, drive: SimDrive, now: float, seen: float):
         """A drive's heartbeat consumer expired (its timer thread): the fault reaction
-        (torque off, FAULT, EMCY 0x8130), recorded."""
+        (torque off, FAULT, EMCY 0x8130), recorded. The C cycle, if it serves, hands the
+        device back first (it holds the lock while it serves)."""
+        if self._core is not None:
+            self._core.interrupt.value = 1
         with self._lock:
+            if self._core is not None:
+                self._core.interrupt.value = 0
             before = drive.state
             drive.fault(EMCY_HEARTBEAT)
             self.drive_events.append({"t": now, "node": drive.id, "event": "heartbeat_consumer_expired",
@@ -323,8 +381,9 @@ class SimExoskeleton:
             log.warning("simulated exoskeleton: send 0x%03X failed: %s", cob, e)
 
     def report(self) -> dict:
-        """SYNCs seen, run cycles, every fault injected, and the plan."""
-        return {"syncs": self.syncs, "cycles": self.cycle, "injected": self.injected,
+        """SYNCs seen (and of them, served in the HIL core), run cycles, every fault
+        injected, and the plan."""
+        return {"syncs": self.syncs, "syncs_in_core": self.syncs_in_core, "cycles": self.cycle, "injected": self.injected,
                 "drive_events": self.drive_events, "faults": asdict(self.faults),
                 "drives": {str(d.id): {"state": d.state, "history": list(d.history), "heard_bridge": d.heard_bridge,
                                        "sdo_requests": list(d.sdo_requests)} for d in self.drives}}

@@ -70,6 +70,17 @@ class FaultPlan:
         """The faults the simulated exoskeleton injects, as a dict for a child's spec."""
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in BRIDGE_SIDE}
 
+    def first_run_cycle(self) -> int | None:
+        """The first run cycle in which a fault of the device's acts on the bus (None: none
+        does; the arming's faults act before cycle 0, the bridge's are not the device's)."""
+        starts = [0] if self.drop else []
+        for name in ("burst", "delay", "drive_fault", "emcy"):
+            if (value := getattr(self, name)) is not None:
+                starts.append(value[0])
+        starts += [c for c in (self.sensor_stall, self.sensor_silent, self.sensor_spike, self.wrong_length,
+                               self.heartbeat_loss) if c is not None]
+        return min(starts, default=None)
+
     def given(self) -> list[str]:
         """The faults that are on."""
         return [f.name for f in fields(self) if f.name != "seed" and getattr(self, f.name) != f.default]

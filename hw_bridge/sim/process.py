@@ -28,7 +28,7 @@ from orchestrator.cosim import ComponentError, Table, atomic_path, parse, write_
 
 from ..files import read_json
 from ..protocol.config import parse as parse_can
-from ..runtime.rt import BRIDGE_PRIORITY, enable_realtime, switch_interval
+from ..runtime.rt import BRIDGE_PRIORITY, enable_realtime, lock_memory, switch_interval
 from .exoskeleton import SimExoskeleton
 from .faults import FaultPlan
 
@@ -44,11 +44,13 @@ START_TIMEOUT = 60.0  # s for the child to load its FMUs and open the bus
 STOP_TIMEOUT = 20.0
 
 
-def child_spec(name: str, instance, source, physics, parameters: dict, faults: FaultPlan) -> dict:
+def child_spec(name: str, instance, source, physics, parameters: dict, faults: FaultPlan, *,
+               core: bool = True) -> dict:
     """What the child needs: the arm `instance`'s can table (as written, with `source`
-    for its relative paths), the `physics` scenario, its `parameters`, the faults."""
+    for its relative paths), the `physics` scenario, its `parameters`, the faults, and
+    whether its run cycle may be served in the HIL core (`core`)."""
     return {"can": instance.raw_options, "source": str(source), "where": f"instances.{name}.can", "arm": name,
-            "physics": physics.raw, "parameters": parameters, "faults": faults.device_side()}
+            "physics": physics.raw, "parameters": parameters, "faults": faults.device_side(), "core": core}
 
 
 class ChildExoskeleton:
@@ -150,8 +152,11 @@ def main(argv=None) -> int:
             gc.collect()
             gc.freeze()
             gc.disable()  # a device answers within a cycle: no collection pause (its log only grows)
+            # its FMUs' code and data resident before the run: the first physics step of the run
+            # was 0.85 ms on the SYNC's path, against 0.14 ms after, mostly page faults (issue 28)
+            print(f"simulated exoskeleton: {lock_memory()}", flush=True)
             print(READY, flush=True)
-            sim.serve(stop)
+            sim.serve(stop, core=spec["core"])
         finally:
             report = sim.stop()
     write_json(args.spec.with_suffix(".report.json"), dict(report, pid=os.getpid()))

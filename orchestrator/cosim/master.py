@@ -368,6 +368,11 @@ class Stepper:
             _macro_step(self._bindings, self.k * self.h, self.h, self.jacobi, self._needs)
         self.k += 1
 
+    @property
+    def native(self):
+        """stepper.c's loop over the system (``native.NativeLoop``), or None when it steps in Python."""
+        return self._loop
+
     def index(self, instance: str, ports: list[str]) -> np.ndarray:
         """Slots of observed outputs in ``signals``."""
         return np.array([self._slot[(instance, p)] for p in ports], dtype=np.intp)

@@ -150,6 +150,20 @@ class NativeLoop:
             self._check(status, self.failure.step * h)
         return n_steps
 
+    def step_call(self) -> tuple[int, int, int, int, int, int, int]:
+        """What a caller in C needs to run ``stepper_run`` itself (the HIL core's simulated
+        exoskeleton steps its physics once per command, hw_bridge/core/device.c): the
+        addresses of the function, the slots, the signals, the schedule (0: none) and the
+        Failure, with the slots' count and the schedule's length. Valid while this loop lives."""
+        ops = 0 if self._ops is None else self._ops.ctypes.data
+        return (ctypes.cast(self._lib.stepper_run, c_void_p).value, ctypes.addressof(self.slots), len(self.bindings),
+                self.signals.ctypes.data, ops, 0 if self._ops is None else self._ops.size // 2,
+                ctypes.addressof(self.failure))
+
+    def fail(self, time: float) -> None:
+        """Raise the error of the failure stepper_run recorded (a caller of ``step_call``'s)."""
+        self._check(self.failure.status, time)
+
     def _check(self, status: int, time: float) -> None:
         if status:
             f = self.failure
