@@ -204,7 +204,8 @@ def run(scenario: Scenario, *, out_dir=None, simulate: bool = False, faults: dic
     deadline = min(hw.config.safety.deadline for hw in hil.arms)
     pacer = CorePacer(scenario.step_size, deadline=deadline, paced=paced, capacity=run_cycles(scenario) + STOP_MARGIN) \
         if in_core else Pacer(scenario.step_size, deadline=deadline, paced=paced)
-    with Interrupts() as interrupts, switch_interval(), _devices(hil, scenario, prepared, faults, simulate, in_core) as devices:
+    with Interrupts() as interrupts, switch_interval(), \
+            _devices(hil, scenario, prepared, faults, simulate, in_core) as devices:
         bridges = _bridges(hil, pacer, faults)
         devices.watch(bridges)
         realtime = RealTime(paced, lock_memory=in_core)
@@ -388,7 +389,7 @@ def _planned(scenario: Scenario, simulate: bool) -> HilPlan:
     return hil
 
 
-def _devices(hil: HilPlan, scenario: Scenario, prepared, faults, simulate: bool, core: bool) -> SimulatedArms:
+def _devices(hil: HilPlan, scenario: Scenario, prepared, faults, simulate: bool, core: bool = True) -> SimulatedArms:
     """The run's simulated exoskeletons (none without `simulate`), their cycle in the
     core with the bridge's (`core`)."""
     return SimulatedArms(hil.arms if simulate else (), scenario, prepared.parameters, faults, core=core)

@@ -9,6 +9,7 @@ that between calls the Python device is the one truth (its object dictionaries, 
 from __future__ import annotations
 
 import ctypes
+import threading
 from ctypes import POINTER, c_double, c_int, c_int32, c_long, c_uint, c_uint8, c_uint16, c_uint32, c_void_p
 
 import numpy as np
@@ -117,7 +118,8 @@ class CoreDevice:
         self.refusal: str | None = None
         self._lib = _declared()
         self.spec, self.state = HcDeviceSpec(), HcDeviceState()
-        self.interrupt = c_int(0)
+        self.interrupt = c_int(0)  # set while another thread waits for the device (hand_back)
+        self._waiting, self._waiting_lock = 0, threading.Lock()
         self._frame = HcFrame()
         self._chunk = np.zeros(0)
         self._flushed = 0  # rows of the current chunk already in the log
@@ -275,6 +277,20 @@ class CoreDevice:
             self._flushed = rows
         if rows >= LOG_ROWS:
             self._new_chunk()
+
+    def hand_back(self) -> None:
+        """From another thread, before it takes the device's lock (which ``serve``'s caller
+        holds): the C cycle returns (HC_DEV_INTERRUPTED) within 2 ms, and does not serve
+        again until every such thread has called ``handed_back``."""
+        with self._waiting_lock:
+            self._waiting += 1
+            self.interrupt.value = 1
+
+    def handed_back(self) -> None:
+        """The thread of ``hand_back`` has the device's lock."""
+        with self._waiting_lock:
+            self._waiting -= 1
+            self.interrupt.value = int(self._waiting > 0)
 
     def raise_failure(self) -> None:
         """Raise the error of the FMI call that failed (HC_DEV_STEP_FAILED), as the Python

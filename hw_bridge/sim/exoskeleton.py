@@ -63,6 +63,16 @@ def device_bus(config: BusConfig) -> can.BusABC:
         return CoreUdpBus(*udp_address(config.channel), UDP_RECEIVE_BUFFER)
     return open_bus(config)
 
+def answer_times(log: list[dict]) -> dict:
+    """How long the device took from a run cycle's SYNC to its last frame sent (p50, p99,
+    max ms; None for no run cycle): its part of each cycle's SYNC-to-TPDO latency."""
+    answers = [row["t_sent"] - row["t"] for row in log if row["cycle"] is not None]
+    if not answers:
+        return {"answer_p50_ms": None, "answer_p99_ms": None, "answer_max_ms": None}
+    p50, p99 = np.percentile(answers, [50, 99]) * 1e3
+    return {"answer_p50_ms": float(p50), "answer_p99_ms": float(p99), "answer_max_ms": max(answers) * 1e3}
+
+
 EMCY_DRIVE_FAULT, EMCY_WARNING = 0x2310, 0x4210  # CiA 301 error codes
 NMT_BASE, SYNC_COB_ID, HEARTBEAT_BASE = 0x000, 0x080, 0x700
 
@@ -147,7 +157,7 @@ class SimExoskeleton:
         device = self._core_device() if core else None
         while not stop.is_set():
             if device is not None and device.usable() is None:
-                self._serve_core(device, listener)
+                self._serve_core(device, listener, stop)
                 continue
             msg = self.network.bus.recv(0.05)
             if msg is not None:
@@ -167,15 +177,21 @@ class SimExoskeleton:
         self._core = device
         return device
 
-    def _serve_core(self, device, listener) -> None:
-        """One call of the C cycle, and what it hands back, as the Python device's handlers
-        would take it (canopen's listener logs a handler's error and goes on)."""
+    def _serve_core(self, device, listener, stop: threading.Event) -> None:
+        """The C cycle until it hands something back (or `stop` is set, looked at every
+        50 ms), and what it hands back, as the Python device's handlers would take it
+        (canopen's listener logs a handler's error and goes on)."""
         from ..core import device as dev
         from ..core.canbus import message
         failures = device.state.send_failures
         with self._lock:
             device.put()
-            status, frame = device.serve(time.perf_counter() + 0.05)
+            while True:
+                status, frame = device.serve(time.perf_counter() + 0.05)
+                if status == dev.LOG_FULL:
+                    device.flush()
+                elif status != dev.TIMEOUT or stop.is_set():
+                    break
             device.take(measure=status != dev.MEASURE)
         if device.state.send_failures > failures:
             log.warning("simulated exoskeleton: %d sends failed (the last: %s)", device.state.send_failures - failures,
@@ -192,7 +208,7 @@ class SimExoskeleton:
             except Exception:
                 log.exception("simulated exoskeleton: the physics' step on a command failed")
         elif status == dev.INTERRUPTED:
-            time.sleep(1e-4)  # the drive's consumer thread takes the lock and clears it
+            time.sleep(1e-4)  # for the drive's consumer thread, which takes the lock
         elif status < 0:
             raise can.CanOperationError(f"simulated exoskeleton: receiving failed: {os.strerror(-status)}", -status)
 
@@ -211,7 +227,7 @@ class SimExoskeleton:
             finally:
                 self.system.terminate()
                 log_rows = [r for entry in self.log for r in (entry.rows() if hasattr(entry, "rows") else (entry,))]
-                self._final = {**self.report(), "log": log_rows}
+                self._final = {**self.report(), **answer_times(log_rows), "log": log_rows}
         return self._final
 
     # -- bus handlers (the network's notifier thread)
@@ -244,11 +260,12 @@ class SimExoskeleton:
         """A drive's heartbeat consumer expired (its timer thread): the fault reaction
         (torque off, FAULT, EMCY 0x8130), recorded. The C cycle, if it serves, hands the
         device back first (it holds the lock while it serves)."""
-        if self._core is not None:
-            self._core.interrupt.value = 1
+        core = self._core
+        if core is not None:
+            core.hand_back()
         with self._lock:
-            if self._core is not None:
-                self._core.interrupt.value = 0
+            if core is not None:
+                core.handed_back()
             before = drive.state
             drive.fault(EMCY_HEARTBEAT)
             self.drive_events.append({"t": now, "node": drive.id, "event": "heartbeat_consumer_expired",
