@@ -59,8 +59,9 @@ class Hil(Command):
                           help="run as fast as the bus answers (the default with --simulate: the simulated devices "
                           "are too slow for a 0.8 ms deadline)")
         parser.add_argument("--cycle", choices=("auto", "core", "python"), default="auto",
-                            help="where the 1 kHz cycle runs: core (in C, outside the interpreter; udp_multicast "
-                            "and socketcan buses), python, or auto (the core where it can; the default)")
+                            help="where the 1 kHz cycle runs, the bridge's and the simulated exoskeleton's: core "
+                            "(in C, outside the interpreter; udp_multicast and socketcan buses), python, or auto "
+                            "(the core where it can; the default)")
         parser.add_argument("--out", type=Path, help="results folder (default results/<scenario name>)")
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
