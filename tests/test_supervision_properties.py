@@ -374,12 +374,13 @@ class SensorCycles(Cycles):
 
 
 @settings(max_examples=30, deadline=None)
-@given(offset=st.integers(0, 255), head=st.integers(1, 260),
+@given(offset=st.integers(0, 255), head=st.integers(2, 260),
        events=st.lists(st.sampled_from(["ok", "missing", "sync_failed", "late"]), max_size=20))
 def test_the_force_frame_counter_follows_the_syncs_sent_across_its_wrap(offset, head, events):
-    """After `head` good frames (the 8-bit counter wraps past 255 for most offsets), frames
-    that are missing, late or belong to a failed SYNC each count as a missing frame; a good
-    one resets the count; a trip comes only at 3 in a row."""
+    """After `head` good frames (the 8-bit counter wraps past 255 for most offsets; two
+    agreeing frames teach the offset), frames that are missing, late or belong to a failed
+    SYNC each count as a missing frame; a good one resets the count; a trip comes only at
+    3 in a row."""
     c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset)
     for k in range(head):
         assert c.step(k, "ok").tolist() == pytest.approx([1.0, 2.0], abs=0.013)
@@ -392,6 +393,33 @@ def test_the_force_frame_counter_follows_the_syncs_sent_across_its_wrap(offset, 
     assert [(ev.cycle - head, "consecutive" in ev.detail) for ev in missing] == expected
     assert (c.sup.tripped is None) == (trip is None)
     assert not [ev for ev in c.sup.events if ev.kind not in (safety.SENSOR_MISSING, safety.SENSOR_STALLED)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(offset=st.integers(0, 255), early=st.integers(1, 3),
+       events=st.lists(st.sampled_from(["ok", "missing"]), max_size=10))
+def test_a_late_first_frame_does_not_teach_the_counter_offset(offset, early, events):
+    """The run's first force frame answers an earlier SYNC (taken in the next cycle's
+    window: a slow first answer), `early` SYNCs old: it is not taken for the offset, the
+    frames on time after it are valid (only the missing ones count), and a late frame
+    after them is caught. Before, the first frame set the offset, every frame on time
+    after it read as late, and the third such cycle tripped sensor_missing (the start-up
+    stops of issue 28's documented command)."""
+    c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset)
+    c.sync = 1
+    for d in c.drives:
+        c.heartbeat(d)
+    first = c.force.encode((1.0, 2.0), (c.sync - early + offset) % 256)
+    c.dogs.received(0, Received([(0, 0)] * len(c.drives), [None] * len(c.drives), first, None, c.sync), c.drives)
+    run = ["ok", "ok", *events, "ok", "late"]
+    for k, what in enumerate(run, start=1):
+        c.step(k, what)
+    expected, trip = model_count([False] + [what != "ok" for what in run], 3)
+    missing = [ev for ev in c.sup.events if ev.kind == safety.SENSOR_MISSING]
+    assert [(ev.cycle, "consecutive" in ev.detail) for ev in missing] == expected
+    assert expected[-1] == (len(run), False)  # the late frame, caught
+    assert (c.sup.tripped is None) == (trip is None)
+    assert not [ev for ev in c.sup.events if ev.kind != safety.SENSOR_MISSING]
 
 
 def test_a_stalled_sensor_trips_after_its_bound_of_repeated_counts():

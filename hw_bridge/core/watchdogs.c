@@ -25,8 +25,8 @@ struct HcWatchdogs {
     HcWatchdogSpec spec;
     atomic_int tripped; /* the cycle sets it, Python may read it at any time */
     int runs[RUN_KINDS];
-    int has_last_counter, has_counter_offset, has_resumed_offset;
-    long last_counter, counter_offset, resumed_offset;
+    int has_last_counter, has_counter_offset, has_resumed_offset, has_offset_candidate;
+    long last_counter, counter_offset, resumed_offset, offset_candidate;
     /* the ring: head (next to write) only the producer stores, tail (next to read) only
      * the consumer; both run on without wrapping, so head - tail is the fill */
     _Atomic unsigned long head, tail;
@@ -208,12 +208,19 @@ static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *for
                     wd->resumed_offset = offset;
                     wd->has_resumed_offset = 1;
                 } else {
-                    if (!wd->has_counter_offset || (wd->has_resumed_offset && offset == wd->resumed_offset)) {
+                    if (wd->has_resumed_offset && offset == wd->resumed_offset) {
                         wd->counter_offset = offset;
                         wd->has_counter_offset = 1;
+                    } else if (!wd->has_counter_offset) {  /* learnt from two fresh frames that agree */
+                        if (wd->has_offset_candidate && offset == wd->offset_candidate) {
+                            wd->counter_offset = offset;
+                            wd->has_counter_offset = 1;
+                        }
+                        wd->offset_candidate = offset;
+                        wd->has_offset_candidate = 1;
                     }
                     wd->has_resumed_offset = 0;
-                    late = offset != wd->counter_offset;
+                    late = wd->has_counter_offset && offset != wd->counter_offset;
                 }
             }
             HcEvent ev = event(k, HC_EV_SENSOR_STALLED, 0);

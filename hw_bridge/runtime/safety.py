@@ -207,6 +207,7 @@ class Watchdogs:
         self._last_counter: int | None = None
         self._counter_offset: int | None = None  # force frame counter - SYNCs sent, mod 256
         self._resumed_offset: int | None = None  # the last stuck frame's, while the sensor is stalled
+        self._offset_candidate: int | None = None  # the last fresh frame's, while no offset is learnt
 
     def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""
@@ -277,10 +278,18 @@ class Watchdogs:
                         # comes back on the last stuck frame's, which its first fresh frame may take
                         self._resumed_offset = offset
                     else:
-                        if self._counter_offset is None or offset == self._resumed_offset:
+                        if offset == self._resumed_offset:
                             self._counter_offset = offset
+                        elif self._counter_offset is None:
+                            # learnt from two fresh frames in a row that agree, not from the first:
+                            # a first frame that was late (an earlier cycle's, in this one's window)
+                            # would set it one off, and every frame on time after it would read as
+                            # late, a trip sensor_missing_cycles later (issue 28's start-up stops)
+                            if offset == self._offset_candidate:
+                                self._counter_offset = offset
+                            self._offset_candidate = offset
                         self._resumed_offset = None
-                        late = offset != self._counter_offset
+                        late = self._counter_offset is not None and offset != self._counter_offset
                 sup.count(k, SENSOR_STALLED, stalled, bounds.stall_cycles,
                           lambda: sensor_stalled(counter))
                 valid = not late
