@@ -471,3 +471,11 @@ def test_the_drive_heartbeat_consumer_fires_once_per_loss(pattern):
             assert all(gap >= timeout for gap in fired)
     finally:
         consumer.stop()
+
+
+def test_an_implausible_force_is_named_to_the_millinewton():
+    """The trip's detail gives the force as the sensor's DBC resolves it (0.0122 N a count),
+    to 1 mN, with the status byte and the bound: neither coarser (a spike's size lost) nor
+    finer (digits the sensor does not have)."""
+    assert safety.sensor_implausible(np.array([1.23456, -250.0004]), 1, 200.0) == \
+        "force [1.235, -250.0] N, status 0x01 (limit 200 N)"
