@@ -316,6 +316,12 @@ lib = hcbus.core()
 tr = hcbus.open_udp(cfg["group"], cfg["port"], 1 << 20)
 py = can.Bus(interface="udp_multicast", channel=cfg["group"], port=cfg["port"], receive_own_messages=False)
 out = {"to_python": [], "to_core": []}
+# the core's datagrams as sent, for their bytes: a plain member of the group on the same port
+raw_rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+raw_rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+raw_rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+raw_rx.bind(("", cfg["port"]))
+raw_rx.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, socket.inet_aton(cfg["group"]) + bytes(4))
 def core_recv(wait):
     f = hcbus.HcFrame()
     rc = lib.hc_recv(tr, ctypes.byref(f), lib.hc_now() + wait)
@@ -327,8 +333,10 @@ for cob, data, ext, err in cfg["frames"]:
     msg = py.recv(5.0)
     out["to_python"].append([msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data.hex(),
                              msg.is_remote_frame, msg.is_fd])
+    out.setdefault("datagrams", []).append(raw_rx.recv(4096).hex())
     rc, echo = core_recv(1.0)  # the core's own frame, looped back
     out.setdefault("echo", []).append([rc, *as_list(echo)])
+raw_rx.close()
 for cob, data, ext, err in cfg["frames"]:
     py.send(can.Message(arbitration_id=cob, data=bytes.fromhex(data), is_extended_id=ext, is_error_frame=err))
     rc, f = core_recv(5.0)
@@ -364,7 +372,12 @@ print(json.dumps(out))
 FRAMES = [(0x000, "", False, False), (0x080, "01", False, False), (0x7FF, "0102030405060708", False, False),
           (0x1ABCDEF0, "deadbeef", True, False), (0x1FFFFFFF, "00ff", True, False), (0x004, "0000000000000000", False, True)]
 JUNK = ["", "c0", "92 01 02", "81 a3 61 62 63 01", "8b",  # nil, an array, a map without arbitration_id, a cut map
-        "82 ae 61 72 62 69 74 72 61 74 69 6f 6e 5f 69 64 cd 09 00 a4 64 61 74 61 c4 00"]  # id 0x900: past 11 bits
+        "82 ae 61 72 62 69 74 72 61 74 69 6f 6e 5f 69 64 cd 09 00 a4 64 61 74 61 c4 00",  # id 0x900: past 11 bits
+        # msgpack.packb of {arbitration_id: 0x123, ...}: a remote frame; dlc 2 with one data byte; a byte past the map
+        "83 ae 61 72 62 69 74 72 61 74 69 6f 6e 5f 69 64 cd 01 23 af 69 73 5f 72 65 6d 6f 74 65 5f 66 72 61 6d 65 c3"
+        " a4 64 61 74 61 c4 00",
+        "83 ae 61 72 62 69 74 72 61 74 69 6f 6e 5f 69 64 cd 01 23 a3 64 6c 63 02 a4 64 61 74 61 c4 01 01",
+        "82 ae 61 72 62 69 74 72 61 74 69 6f 6e 5f 69 64 cd 01 23 a4 64 61 74 61 c4 01 01 c0"]
 
 
 @pytest.fixture(scope="module")
@@ -377,6 +390,21 @@ def test_core_frames_reach_python_can_field_by_field(transport):
     expected = [[cob, ext, err, len(bytes.fromhex(d)), d, False, False] for cob, d, ext, err in FRAMES]
     assert transport["to_python"] == expected
     assert transport["echo"] == [[1, cob, ext, err, d] for cob, d, ext, err in FRAMES]
+
+
+def test_core_datagrams_are_python_cans_pack_message_byte_for_byte(transport):
+    """The reference: python-can's own packer (utils.pack_message, msgpack) of the same
+    frame with the timestamp the core put in it."""
+    import can
+    import msgpack
+    from can.interfaces.udp_multicast.utils import pack_message
+    assert len(transport["datagrams"]) == len(FRAMES)
+    for sent, (cob, d, ext, err) in zip(transport["datagrams"], FRAMES):
+        sent = bytes.fromhex(sent)
+        stamp = msgpack.unpackb(sent)["timestamp"]
+        reference = pack_message(can.Message(timestamp=stamp, arbitration_id=cob, data=bytes.fromhex(d),
+                                             is_extended_id=ext, is_error_frame=err))
+        assert sent == reference, (hex(cob), sent.hex(), reference.hex())
 
 
 def test_python_can_frames_reach_the_core_field_by_field(transport):
