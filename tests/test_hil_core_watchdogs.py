@@ -211,6 +211,24 @@ def test_a_cycle_with_more_emcy_than_the_core_keeps_trips():
     assert events[0].detail == safety.emcy_overflow(cwd.MAX_EMCY + 1, cwd.MAX_EMCY)
 
 
+def test_a_cycle_with_exactly_the_emcy_the_core_keeps_trips_on_their_codes_alone():
+    """HC_MAX_EMCY frames are all kept: error resets (code 0) among them trip nothing, as
+    in safety.py; one error code among them trips once, for its drive."""
+    config = bus({})
+    for codes, trips in ([0] * cwd.MAX_EMCY, []), ([0] * (cwd.MAX_EMCY - 1) + [0x2310], [safety.emcy(4, EmcyError(
+            0x2310, 0x05, b"", 0.0))]):
+        wd = cwd.Watchdogs(config, ForceScaling(config.sensor), H)
+        rx, stats = cwd.HcCycleRx(), cwd.HcBusStats()
+        rx.motion_ok[0] = rx.motion_ok[1] = 1
+        stats.drive_heartbeat_state[0] = stats.drive_heartbeat_state[1] = 5
+        for e, code in enumerate(codes):
+            rx.emcy_drive[e], rx.emcy_code[e], rx.emcy_register[e] = 1, code, 0x05
+        rx.n_emcy = len(codes)
+        wd.received(0, rx, [0x27, 0x27], stats, 0.0)
+        assert [e.detail for e in wd.drain() if e.kind == safety.EMCY] == trips
+        assert wd.tripped == bool(trips)
+
+
 # ---------------------------------------------------------------- the force decode
 ODD_DBC = """VERSION ""
 BU_: S B
