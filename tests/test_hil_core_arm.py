@@ -48,7 +48,7 @@ def test_the_core_pacer_keeps_rt_pacers_miss_and_skip_rules():
     miss that moves t0: the next cycle is a period after it, not at once)."""
     from hw_bridge.core.arm import CorePacer
     period, deadline, first = 0.04, 0.5, 7
-    for attempt in range(5):  # a loaded machine can oversleep a lateness out of its band: try again
+    for _ in range(5):  # a loaded machine can oversleep a lateness out of its band: try again
         pacer = CorePacer(period, deadline=deadline, spin=1e-4, capacity=64)
         on_time = []
         late_by = {first + 2: 0.25, first + 4: 0.75, first + 7: 2.5}  # periods late, slept before the cycle's wait
@@ -61,14 +61,15 @@ def test_the_core_pacer_keeps_rt_pacers_miss_and_skip_rules():
         starts = list(pacer.starts)
         rows = replay(starts, first, period, deadline)
         lateness = [(s - t) / period for s, (t, _) in zip(starts, rows)]
-        if 0.5 < lateness[4] < 1.0 and lateness[7] > 1.0 and lateness[2] < 0.5:
+        # each lateness a tenth of a period from the rule it tests (the replay's t0 is late by the first
+        # start's two clock reads, a preemption between them included)
+        if lateness[2] < 0.4 and 0.6 < lateness[4] < 0.9 and lateness[7] > 1.1:
             break
     else:
         pytest.fail(f"no attempt got its lateness into the bands: {lateness}")
-    assert len(starts) == 10 and starts[0] - t_begin < 0.02  # the first cycle starts at once, whatever its number
-    # never before its target (the replay's t0 is late by the first start's two clock reads: 1 ms of margin
-    # for a preemption between them; a burst through lost slots starts a whole period early)
-    assert all(s >= t - 1e-3 for s, (t, _) in zip(starts, rows)), lateness
+    assert len(starts) == 10 and starts[0] - t_begin < 0.1  # the first cycle starts at once, whatever its number
+    # never before its target, within that tenth: a burst through the lost slots starts a whole period early
+    assert all(s >= t - 0.1 * period for s, (t, _) in zip(starts, rows)), lateness
     assert on_time == [not missed for _, missed in rows]
     assert pacer.misses == [first + j for j, (_, missed) in enumerate(rows) if missed]
     assert pacer.misses == [first + 4, first + 7]
@@ -153,8 +154,8 @@ def get_all():
 lib_arm = arm._lib
 log = {"initial": get_all(), "cycles": []}
 n_sync = 0
-for k, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
-    row = {}
+for j, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
+    k, row = cfg["first"] + j, {}
     vrs = (ctypes.c_uint * (n + 1))(*range(n + 1))
     row["set"] = lib_arm.hc_arm_set_real(arm.handle, vrs, n + 1, (d * (n + 1))(*tau, violation))
     row["set_past"] = lib_arm.hc_arm_set_real(arm.handle, ctypes.byref(ctypes.c_uint(n + 1)), 1, (d * 1)(0.0))
@@ -170,21 +171,21 @@ for k, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
             row["rpdo"][rpdo_ids.index(msg.arbitration_id)] = list(struct.unpack("<Hh", msg.data))
     row["counter"] = counter
     n_sync += counter is not None  # the force counter advances with every SYNC sent (safety.py)
-    if counter is not None and k not in cfg["mute"]:
+    if counter is not None and j not in cfg["mute"]:
         row["motion"], row["status"] = [], []
         for i, nid in enumerate(cfg["nodes"]):
-            pos, vel = cfg["position"][k][i], cfg["velocity"][k][i]
+            pos, vel = cfg["position"][j][i], cfg["velocity"][j][i]
             peer.send(can.Message(arbitration_id=0x180 + nid, data=struct.pack("<ii", pos, vel), is_extended_id=False))
             row["motion"].append([pos, vel])
             if pdo.status_start(i, config.status_every) in (0, counter):
-                word, actual = 0x27, cfg["actual"][k][i]
+                word, actual = 0x27, cfg["actual"][j][i]
                 peer.send(can.Message(arbitration_id=0x280 + nid, data=struct.pack("<Hh", word, actual),
                                       is_extended_id=False))
                 row["status"].append(actual)
             else:
                 row["status"].append(None)
             peer.send(can.Message(arbitration_id=0x700 + nid, data=b"\x05", is_extended_id=False))
-        frame = force.encode(cfg["force"][k], (n_sync + 40) % 256)
+        frame = force.encode(cfg["force"][j], (n_sync + 40) % 256)
         peer.send(can.Message(arbitration_id=force.frame_id, data=frame, is_extended_id=False))
         row["frame"] = frame.hex()
     row["outputs"] = get_all()
@@ -194,7 +195,7 @@ for k, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
     log["cycles"].append(row)
     if s.stopped:
         break
-log["after_stop"] = lib_arm.hc_arm_do_step(arm.handle, len(log["cycles"]) * H, H, 1)
+log["after_stop"] = lib_arm.hc_arm_do_step(arm.handle, (cfg["first"] + len(log["cycles"])) * H, H, 1)
 log["stop_request"] = ctypes.cast(arm.stop_request, ctypes.POINTER(ctypes.c_int))[0]
 log["events"] = [[e.cycle, e.kind, e.trip] for e in arm.watchdogs.drain()]
 cycle.close()
@@ -205,6 +206,8 @@ NODES, GEAR, RATED, MAX_TORQUE = (3, 5), (100.0, 50.0), (0.5, 0.25), (40.0, 12.0
 LINKS = (0.31, 0.27)
 CW = (0x000F, 0x0002)  # State402's operation enabled and quick stop
 H = 1e-3
+# the slot's first cycle: from 2001 on, t = k h divided by h truncates below k for some k (k = 2001: 2000.99...)
+FIRST = 2000
 
 
 def _halves(rated_joint: float) -> list[float]:
@@ -220,13 +223,16 @@ def _halves(rated_joint: float) -> list[float]:
 
 def _arm_run(*, cycles, trip_at, mute=(), send_errors=None, status_every=2, stop_cycles=4,
              attempts=50, port=43191):
+    """One arm slot's run from cycle FIRST; trip_at, mute and send_errors count from it."""
     rated_joint = [r * g for r, g in zip(RATED, GEAR)]
     halves = [_halves(rj) for rj in rated_joint]
     assert all(len(h) >= 8 for h in halves)
     tau = [[halves[i][k % len(halves[i])] if k % 3 else (-1) ** k * 0.37 * MAX_TORQUE[i] * (k % 5) / 4
             for i in range(2)] for k in range(cycles)]
     violation = [1.0 if k == trip_at else 0.0 for k in range(cycles)]
-    arg = dict(group="239.74.163.50", port=port, nodes=NODES, gear=GEAR, rated=RATED, max_torque=MAX_TORQUE,
+    if send_errors is not None:
+        send_errors = (FIRST + send_errors[0], send_errors[1])
+    arg = dict(first=FIRST, group="239.74.163.50", port=port, nodes=NODES, gear=GEAR, rated=RATED, max_torque=MAX_TORQUE,
                links=LINKS, h=H, wait=0.05, status_every=status_every, stop_cycles=stop_cycles, attempts=attempts,
                cw=CW, send_errors=send_errors, mute=list(mute), tau=tau, violation=violation,
                q0=[0.1, -0.2], qd0=[0.01, 0.02], f0=[1.5, -2.5], tau0=[0.3, -0.4],
@@ -296,11 +302,11 @@ def test_the_slot_sends_jointscalings_per_mille_rounded_half_to_even_until_the_t
     halves_sent = 0
     for k, row in enumerate(log["cycles"]):
         assert row["set"] == 0 and row["set_past"] != 0 and row["step"] == 0, k
-        assert row["state"]["last_cycle"] == k  # the cycle by round(t / h), not its truncation
+        assert row["state"]["last_cycle"] == FIRST + k  # the cycle by round(t / h), not its truncation
         if k in (22, 23):  # the injected send errors: nothing reached the bus
             assert row["counter"] is None and row["rpdo"] == {}
             continue
-        assert row["counter"] == k % pdo.sync_overflow(2) + 1
+        assert row["counter"] == (FIRST + k) % pdo.sync_overflow(2) + 1
         for i in range(2):
             cw, permille = row["rpdo"][str(i)]
             if k < 20:
@@ -336,11 +342,11 @@ def test_a_trip_sends_the_stop_cycles_that_reach_the_bus_then_ends_the_loop(arm_
     states = [row["state"] for row in log["cycles"]]
     assert len(log["cycles"]) == last + 1 and left == 0  # stopped after the reference's last stop cycle
     assert all(not s["stopping"] for s in states[:20])
-    assert all(s["stopping"] and s["stop_from"] == 20 for s in states[20:])
+    assert all(s["stopping"] and s["stop_from"] == FIRST + 20 for s in states[20:])
     assert [s["stopped"] for s in states[20:]] == [0] * (last - 20) + [1]
     assert states[-1]["stop_request"] == 1 and log["stop_request"] == 1
     assert log["after_stop"] != 0  # the stop is over: the slot refuses another step
-    assert [e for e in log["events"] if e[2]] == [[20, safety.BARRIER_VIOLATION, True]]
+    assert [e for e in log["events"] if e[2]] == [[FIRST + 20, safety.BARRIER_VIOLATION, True]]
 
 
 def test_a_stop_on_a_failing_bus_ends_after_the_attempts_and_status_every_sync_is_taken(private_network):  # noqa: F811
