@@ -330,9 +330,12 @@ def as_list(f):
     return [f.id, f.extended, f.error_frame, bytes(f.data[:f.len]).hex()]
 for cob, data, ext, err in cfg["frames"]:
     assert lib.hc_send(tr, ctypes.byref(hcbus.frame(cob, bytes.fromhex(data), extended=ext, error_frame=err))) == 0
-    msg = py.recv(5.0)
-    out["to_python"].append([msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, msg.dlc, msg.data.hex(),
-                             msg.is_remote_frame, msg.is_fd])
+    try:
+        msg = py.recv(5.0)
+        out["to_python"].append([msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, msg.dlc,
+                                 msg.data.hex(), msg.is_remote_frame, msg.is_fd])
+    except Exception as e:  # a datagram python-can cannot take (or none): the test shows which
+        out["to_python"].append([cob, f"python-can: {type(e).__name__}: {e}"])
     out.setdefault("datagrams", []).append(raw_rx.recv(4096).hex())
     rc, echo = core_recv(1.0)  # the core's own frame, looped back
     out.setdefault("echo", []).append([rc, *as_list(echo)])
