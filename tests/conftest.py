@@ -10,8 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import Phase, settings
 
 ROOT = Path(__file__).resolve().parent.parent
+# `make mutants` (tools/mutants.py sets EXO_COSIM_MUTANTS) asks a property only whether it
+# fails: its shrinking to the smallest example would take minutes per killed mutant
+settings.register_profile("mutants", phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.target])
+if os.environ.get("EXO_COSIM_MUTANTS"):
+    settings.load_profile("mutants")
 # the Makefile's build folder (`make test-latest` builds into another one and says so)
 BUILD = Path(os.environ.get("EXO_COSIM_BUILD_DIR", ROOT / "build")).resolve()
 

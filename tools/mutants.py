@@ -11,7 +11,8 @@ a scratch folder, and for each mutant, one at a time, in that copy only:
 2. rebuilds what the file feeds (``make fmus testlibs`` there, against this checkout's
    ``.venv``; Python needs no build);
 3. runs the mutant's tests with a timeout. A failing test **kills** it; if all pass it
-   **survived**, and a test is missing. A kill by a test marked ``timing_sensitive``
+   **survived**, and a test is missing (property tests run without shrinking there:
+   EXO_COSIM_MUTANTS, tests/conftest.py). A kill by a test marked ``timing_sensitive``
    (it reads the wall clock: under load it can fail unmutated) counts only if that test
    fails again on each of ``RERUNS`` reruns alone; if it passes once, it is set aside
    and the mutant's other tests decide;
@@ -469,7 +470,7 @@ def env_for(scratch: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     env.update(PYTHONPATH=str(scratch), EXO_COSIM_FMU_DIR=str(scratch / "build" / "fmus"),
                EXO_COSIM_LIB_DIR=str(scratch / "build" / "lib"), EXO_COSIM_SCENARIO_DIR=str(scratch / "scenarios"),
-               PYTHONDONTWRITEBYTECODE="1")
+               PYTHONDONTWRITEBYTECODE="1", EXO_COSIM_MUTANTS="1")  # tests/conftest.py: no shrinking
     return env
 
 
