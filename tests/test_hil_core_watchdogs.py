@@ -198,6 +198,23 @@ def test_a_healthy_bus_with_a_stalling_and_jumping_sensor_matches_over_long_runs
     assert as_rows(both.c.drain()) == as_rows(both.sup.events)
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_torque_is_rejected_as_safety_py_rejects_it(bad):
+    """A healthy first cycle but for one joint's torque (the random cycles reach a NaN
+    only now and then before something else has tripped): the same trip, for that joint."""
+    for joint in range(2):
+        both = Both(bus({}))
+        tau = [1.0, -1.0]
+        tau[joint] = bad
+        both.step(0, dict(on_time=True, tau=tau, violation=0.0, motion=[True, True], send_error=None,
+                          statusword=[0x0027, 0x0027], heartbeat=[(0.0, 5), (0.0, 5)], emcy=[],
+                          sensor=([1.0, -2.0], "advance", 0, 0), sync_failed=False))
+        rows = as_rows(both.c.drain())
+        assert rows == as_rows(both.sup.events)
+        assert [r for r in rows if r[4]] == [(0, 0.0, safety.TORQUE_REJECTED,
+                                              safety.torque_rejected(joint, bad, LIMITS[joint]), True)]
+
+
 def test_a_cycle_with_more_emcy_than_the_core_keeps_trips():
     """Its codes beyond HC_MAX_EMCY are not kept, so any of them may be a fault."""
     wd = cwd.Watchdogs(bus({}), ForceScaling(bus({}).sensor), H)
