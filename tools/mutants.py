@@ -131,6 +131,44 @@ OPEN_BETWEEN = f"{EXPORT}::test_an_input_set_between_steps_reaches_the_outputs_a
 EXPORT_JACOBI = f"{EXPORT}::test_a_jacobi_scenario_is_the_runs_bit_for_bit"
 SCALING_PY = ("hw_bridge/protocol/scaling.py", "hw_bridge/scaling.py")
 
+TRANSPORT_C, BUSCYCLE_C, WATCHDOGS_C = "hw_bridge/core/transport.c", "hw_bridge/core/buscycle.c", "hw_bridge/core/watchdogs.c"
+PACER_C, ARMSLOT_C, CLOCK_C = "hw_bridge/core/pacer.c", "hw_bridge/core/armslot.c", "hw_bridge/core/clock.c"
+HCB = "tests/test_hil_core_bus.py"
+HCB_SYNC = f"{HCB}::test_sync_counter_runs_1_to_the_overflow_over_more_than_one_overflow"
+HCB_MOTION = f"{HCB}::test_motion_and_due_status_are_the_current_cycles_and_status_only_when_due"
+HCB_WRONG = f"{HCB}::test_wrong_length_is_counted_and_not_taken"
+HCB_LATE = f"{HCB}::test_a_late_frame_misses_its_cycle_and_is_dropped_at_the_next_send"
+HCB_PAST = f"{HCB}::test_a_cycle_collected_after_its_deadline_takes_nothing_and_its_answers_are_dropped"
+HCB_EMCY = f"{HCB}::test_emcy_is_parsed_in_its_cycle"
+HCB_ECHO = f"{HCB}::test_own_ids_are_dropped_as_echoes"
+HCB_HEARTBEATS = f"{HCB}::test_drive_heartbeats_time_state_and_longest_gap"
+HCB_HEARTBEAT = f"{HCB}::test_bridge_heartbeat_by_its_period_after_sync_and_rpdos"
+HCB_COLLECT = f"{HCB}::test_collect_waits_for_its_deadline_and_not_past_it"
+HCB_FAILED_SEND = f"{HCB}::test_a_failed_send_is_reported_with_its_errno_and_the_cycle_returns_at_once"
+HCB_INIT = f"{HCB}::test_an_initializing_cycle_waits_its_deadline_and_is_not_counted_missed"
+HCB_TO_PYTHON = f"{HCB}::test_core_frames_reach_python_can_field_by_field"
+HCB_BYTES = f"{HCB}::test_core_datagrams_are_python_cans_pack_message_byte_for_byte"
+HCB_TO_CORE = f"{HCB}::test_python_can_frames_reach_the_core_field_by_field"
+HCB_JUNK = f"{HCB}::test_a_datagram_that_is_no_frame_is_an_error_not_a_crash"
+HCB_SOCKETCAN = f"{HCB}::test_socketcan_frames_pack_and_unpack_as_struct_can_frame"
+HCB_SOCKETCAN_REFUSES = f"{HCB}::test_socketcan_refuses_remote_frames_and_short_buffers"
+HCW = "tests/test_hil_core_watchdogs.py"
+WD_CYCLES = f"{HCW}::test_the_core_watchdogs_do_what_safety_py_does_cycle_by_cycle"
+WD_LONG = f"{HCW}::test_a_healthy_bus_with_a_stalling_and_jumping_sensor_matches_over_long_runs"
+WD_NONFINITE = f"{HCW}::test_a_non_finite_torque_is_rejected_as_safety_py_rejects_it"
+WD_EMCY_KEPT = f"{HCW}::test_a_cycle_with_exactly_the_emcy_the_core_keeps_trips_on_their_codes_alone"
+WD_RING_FULL = f"{HCW}::test_a_full_ring_counts_what_it_drops_and_never_overwrites"
+WD_DECODE = f"{HCW}::test_the_core_decodes_each_signal_as_cantools_does_bit_for_bit"
+HCA = "tests/test_hil_core_arm.py"
+PACER_RULES = f"{HCA}::test_the_core_pacer_keeps_rt_pacers_miss_and_skip_rules"
+PACER_DEADLINE = f"{HCA}::test_the_core_pacers_deadline_and_sync_offsets_are_rt_pacers"
+CORE_CLOCK = f"{HCA}::test_the_core_clock_is_perf_counters"
+ARM_PERMILLE = f"{HCA}::test_the_slot_sends_jointscalings_per_mille_rounded_half_to_even_until_the_trip"
+ARM_OUT = f"{HCA}::test_the_slot_publishes_the_measurement_by_jointscaling_and_planar_fk_bit_for_bit"
+ARM_MISSED = f"{HCA}::test_the_slot_counts_its_longest_run_of_missed_cycles"
+ARM_STOP = f"{HCA}::test_a_trip_sends_the_stop_cycles_that_reach_the_bus_then_ends_the_loop"
+ARM_ATTEMPTS = f"{HCA}::test_a_stop_on_a_failing_bus_ends_after_the_attempts_and_status_every_sync_is_taken"
+
 MUTANTS = [
     # ---------------------------------------------------------------- region BLF, paper A (16)-(29)
     Mutant("blf_g_sign", BLF_C, "o->g[i] = o->violation ? 0.0 : -o->P * o->dP[i]",
@@ -435,6 +473,229 @@ MUTANTS = [
            "new inputs propagated in initialization mode only, not between steps"),
     Mutant("system_jacobi_ignored", SYSTEM_C, "h, SYS_JACOBI, &fail, NULL);", "h, 0, &fail, NULL);", (EXPORT_JACOBI,),
            "a Jacobi scenario exported as Gauss-Seidel"),
+    # ---------------------------------------------------------------- the HIL core in C (hw_bridge/core, issue 28)
+    # transport.c: python-can's udp_multicast msgpack map, both ways, and SocketCAN's struct can_frame
+    Mutant("core_tr_fixint_past_127", TRANSPORT_C, "if (v < 0x80)\n        return put_byte(w, (uint8_t)v);",
+           "if (v <= 0x80)\n        return put_byte(w, (uint8_t)v);", (HCB_BYTES, HCB_TO_PYTHON),
+           "0x80 (SYNC's id) packed as a positive fixint: on the wire a fixmap"),
+    Mutant("core_tr_uint8_as_uint16", TRANSPORT_C, "return put_be(w, 0xcc, v, 1);", "return put_be(w, 0xcd, v, 2);",
+           (HCB_BYTES,), "ids 0x80-0xff in a uint16, not msgpack's smallest form that python-can's packer sends"),
+    Mutant("core_tr_dlc_always_8", TRANSPORT_C, "put_key(&w, \"dlc\") || put_uint(&w, (uint32_t)len)",
+           "put_key(&w, \"dlc\") || put_uint(&w, 8)", (HCB_TO_PYTHON,), "every frame's dlc 8, whatever its data"),
+    Mutant("core_tr_extended_flag_dropped", TRANSPORT_C, "put_key(&w, \"is_extended_id\") || put_bool(&w, f->extended)",
+           "put_key(&w, \"is_extended_id\") || put_bool(&w, 0)", (HCB_TO_PYTHON,), "29-bit ids sent as 11-bit frames"),
+    Mutant("core_tr_error_flag_dropped", TRANSPORT_C, "put_key(&w, \"is_error_frame\") || put_bool(&w, f->error_frame)",
+           "put_key(&w, \"is_error_frame\") || put_bool(&w, 0)", (HCB_TO_PYTHON,), "error frames sent as data frames"),
+    Mutant("core_tr_uint_width_linear", TRANSPORT_C, "int bytes = 1 << (tag - 0xcc);", "int bytes = 1 + (tag - 0xcc);",
+           (HCB_TO_CORE,), "a uint32 (a 29-bit id) read as 3 bytes"),
+    Mutant("core_tr_11bit_id_bound", TRANSPORT_C, "(!f->extended && f->id > 0x7ff)", "(!f->extended && f->id >= 0x7ff)",
+           (HCB_TO_CORE,), "the highest 11-bit id, 0x7FF, refused"),
+    Mutant("core_tr_dlc_check_one_sided", TRANSPORT_C, "if (dlc >= 0 && dlc != f->len)", "if (dlc >= 0 && dlc < f->len)",
+           (HCB_JUNK,), "a dlc above its data's length taken"),
+    Mutant("core_tr_remote_frame_taken", TRANSPORT_C,
+           "} else if (key_is(&k, \"is_remote_frame\") || key_is(&k, \"is_fd\")) {",
+           "} else if (key_is(&k, \"is_fd\")) {", (HCB_JUNK,), "a remote frame taken as a data frame"),
+    Mutant("core_tr_trailing_bytes_taken", TRANSPORT_C, "if (!have_id || r.p != r.end ||", "if (!have_id ||",
+           (HCB_JUNK,), "a datagram with bytes past its map taken"),
+    Mutant("core_tr_receipt_unstamped", TRANSPORT_C, "    frame->t = tr->rx_t;\n", "", (HCB_TO_CORE,),
+           "a received frame without its receipt time"),
+    Mutant("core_sock_eff_flag_dropped", TRANSPORT_C, "cf.can_id = (f->id & CAN_EFF_MASK) | CAN_EFF_FLAG;",
+           "cf.can_id = f->id & CAN_EFF_MASK;", (HCB_SOCKETCAN,), "a 29-bit frame without CAN_EFF_FLAG"),
+    Mutant("core_sock_err_flag_dropped", TRANSPORT_C, "cf.can_id = (f->id & CAN_ERR_MASK) | CAN_ERR_FLAG;",
+           "cf.can_id = f->id & CAN_ERR_MASK;", (HCB_SOCKETCAN,), "an error frame without CAN_ERR_FLAG"),
+    Mutant("core_sock_remote_taken", TRANSPORT_C, "if ((cf.can_id & CAN_RTR_FLAG) || cf.len > CAN_MAX_DLEN)",
+           "if (cf.len > CAN_MAX_DLEN)", (HCB_SOCKETCAN_REFUSES,), "a remote frame unpacked as data"),
+    Mutant("core_sock_len_bound", TRANSPORT_C, "if ((cf.can_id & CAN_RTR_FLAG) || cf.len > CAN_MAX_DLEN)",
+           "if ((cf.can_id & CAN_RTR_FLAG) || cf.len >= CAN_MAX_DLEN)", (HCB_SOCKETCAN,), "an 8-byte frame refused"),
+    Mutant("core_sock_short_buffer", TRANSPORT_C, "if (n < sizeof(struct can_frame) || f->len > CAN_MAX_DLEN)",
+           "if (n + 1 < sizeof(struct can_frame) || f->len > CAN_MAX_DLEN)", (HCB_SOCKETCAN_REFUSES,),
+           "a frame packed into a buffer one byte short"),
+    # clock.c
+    Mutant("core_clock_nanoseconds_as_micro", CLOCK_C, "1e-9 * (double)ts.tv_nsec", "1e-6 * (double)ts.tv_nsec",
+           (CORE_CLOCK,), "tv_nsec read in the wrong unit"),
+    Mutant("core_clock_realtime", CLOCK_C, "clock_gettime(CLOCK_MONOTONIC, &ts);", "clock_gettime(CLOCK_REALTIME, &ts);",
+           (CORE_CLOCK,), "the wall clock, not perf_counter's"),
+    # buscycle.c: echo filter, SYNC counter, heartbeats, the collect's deadline, wrong length, late frames, EMCY
+    Mutant("core_bus_last_own_id_unfiltered", BUSCYCLE_C, "for (int i = 0; i < bus->layout.n_own; i++)",
+           "for (int i = 0; i < bus->layout.n_own - 1; i++)", (HCB_ECHO,), "the highest own COB-ID's echo taken"),
+    Mutant("core_bus_sync_counter_from_0", BUSCYCLE_C, "k % L->counter_max + 1 : 1", "k % L->counter_max : 1",
+           (HCB_SYNC,), "the SYNC counter 0..max-1 (CiA 301: 1..max)"),
+    Mutant("core_bus_status_every_sync_not_due", BUSCYCLE_C,
+           "L->status_start[i] == 0 || L->status_start[i] == counter", "L->status_start[i] == counter",
+           (ARM_ATTEMPTS,), "a drive whose status comes every SYNC (status_start 0) never due"),
+    Mutant("core_bus_heartbeat_period_in_ms", BUSCYCLE_C, ">= L->heartbeat_period", ">= L->heartbeat_period * 1e-3",
+           (HCB_HEARTBEAT,), "the bridge's heartbeat period taken for ms: a heartbeat every cycle"),
+    Mutant("core_bus_heartbeat_after_failed_send", BUSCYCLE_C, "if (bus->rx.send_error == 0 && t_sync", "if (t_sync",
+           (HCB_FAILED_SEND,), "the heartbeat sent after a SYNC or RPDO that failed"),
+    Mutant("core_bus_past_deadline_reads_on", BUSCYCLE_C,
+           "        if (current && hc_now() > deadline)\n            return;  /* as cycle.py's _pump", "        /* as",
+           (HCB_PAST,), "a cycle collected after its deadline still takes the answers queued"),
+    Mutant("core_bus_failed_sync_returns_before_run", BUSCYCLE_C, "if (!(bus->k >= 0 && bus->rx.sync < 0))",
+           "if (!(bus->rx.sync < 0))", (HCB_INIT,), "an initializing cycle with a failed SYNC does not wait"),
+    Mutant("core_bus_initializing_cycle_counted_missed", BUSCYCLE_C, "if (bus->rx.missed && bus->k >= 0)",
+           "if (bus->rx.missed)", (HCB_INIT,), "cycles before the run counted as missed"),
+    Mutant("core_bus_short_frame_taken", BUSCYCLE_C, "if (f->len != length) {", "if (f->len > length) {",
+           (HCB_WRONG,), "a frame shorter than its PDO taken"),
+    Mutant("core_bus_late_frames_read_as_current", BUSCYCLE_C, "receive(bus, -INFINITY, 0);",
+           "receive(bus, -INFINITY, 1);", (HCB_LATE,), "the last cycle's late frames not dropped at the next SYNC"),
+    Mutant("core_bus_emcy_code_big_endian", BUSCYCLE_C, "(uint16_t)(f->data[0] | f->data[1] << 8)",
+           "(uint16_t)(f->data[0] << 8 | f->data[1])", (HCB_EMCY,), "the EMCY code read big-endian"),
+    Mutant("core_bus_emcy_count_kept", BUSCYCLE_C, "    bus->n_emcy = 0;\n    *rx = bus->rx;", "    *rx = bus->rx;",
+           (HCB_EMCY,), "EMCY frames reported again in every later cycle"),
+    Mutant("core_bus_heartbeat_toggle_kept", BUSCYCLE_C, "f->data[0] & NMT_STATE_MASK", "f->data[0]",
+           (HCB_HEARTBEATS,), "a heartbeat's toggle bit taken for its NMT state"),
+    Mutant("core_bus_heartbeat_gap_reversed", BUSCYCLE_C, "f->t - s->drive_heartbeat_t[i] > s->drive_heartbeat_gap[i])",
+           "f->t - s->drive_heartbeat_t[i] < s->drive_heartbeat_gap[i])", (HCB_HEARTBEATS,),
+           "the longest heartbeat gap never grows"),
+    Mutant("core_bus_motion_fields_swapped", BUSCYCLE_C,
+           "rx->position[i] = le32(f->data);\n                rx->velocity[i] = le32(f->data + 4);",
+           "rx->position[i] = le32(f->data + 4);\n                rx->velocity[i] = le32(f->data);", (HCB_MOTION,),
+           "the motion TPDO's position and velocity swapped"),
+    Mutant("core_bus_last_frame_time_kept", BUSCYCLE_C, "    bus->t_last = -INFINITY;\n    double t_sync",
+           "    double t_sync", (HCB_COLLECT,), "a cycle that received nothing reports the last one's latency"),
+    Mutant("core_bus_injected_errors_one_more", BUSCYCLE_C, "bus->k < bus->fail_first + bus->fail_cycles",
+           "bus->k <= bus->fail_first + bus->fail_cycles", (ARM_PERMILLE,), "send_errors fails one cycle more"),
+    # watchdogs.c: safety.py's bounds and order, the force frame's counter, the ring
+    Mutant("core_wd_note_with_bound_1", WATCHDOGS_C, "if (n == 1 && bound > 1)", "if (n == 1)", (WD_CYCLES,),
+           "a bound of one cycle notes and trips"),
+    Mutant("core_wd_trips_every_cycle_past_bound", WATCHDOGS_C, "    if (n == bound)\n", "    if (n >= bound)\n",
+           (WD_CYCLES,), "a bad run trips again every cycle past its bound"),
+    Mutant("core_wd_run_not_reset", WATCHDOGS_C, "        wd->runs[run] = 0;\n        return;", "        return;",
+           (WD_CYCLES,), "a good cycle does not end the bad run"),
+    Mutant("core_wd_torque_limit_excluded", WATCHDOGS_C, "fabs(tau[i]) > s->max_torque[i]",
+           "fabs(tau[i]) >= s->max_torque[i]", (WD_CYCLES,), "a torque of exactly the limit rejected"),
+    Mutant("core_wd_nan_torque_passes", WATCHDOGS_C, "if (!isfinite(tau[i]) || fabs(", "if (fabs(", (WD_NONFINITE,),
+           "a NaN torque command passes the gate"),
+    Mutant("core_wd_violation_at_half", WATCHDOGS_C, "if (violation > 0.5)", "if (violation >= 0.5)", (WD_CYCLES,),
+           "a violation flag of exactly 0.5 trips"),
+    Mutant("core_wd_overrun_uncounted_after_trip", WATCHDOGS_C,
+           "    count(wd, RUN_OVERRUN, !on_time, s->overrun_cycles, event(k, HC_EV_DEADLINE_OVERRUN, 0));\n"
+           "    if (atomic_load_explicit(&wd->tripped, memory_order_relaxed))\n        return 0;",
+           "    if (atomic_load_explicit(&wd->tripped, memory_order_relaxed))\n        return 0;\n"
+           "    count(wd, RUN_OVERRUN, !on_time, s->overrun_cycles, event(k, HC_EV_DEADLINE_OVERRUN, 0));",
+           (WD_CYCLES,), "overruns after a trip no longer counted (safety.py counts first)"),
+    Mutant("core_wd_heartbeat_before_fault", WATCHDOGS_C,
+           "        if (statusword[i] & FAULT_BIT) {\n            HcEvent ev = event(k, HC_EV_DRIVE_FAULT, i);\n"
+           "            ev.code = statusword[i];\n            trip(wd, ev, 0);\n        }\n"
+           "        heartbeat(wd, k, i, stats, now);\n",
+           "        heartbeat(wd, k, i, stats, now);\n"
+           "        if (statusword[i] & FAULT_BIT) {\n            HcEvent ev = event(k, HC_EV_DRIVE_FAULT, i);\n"
+           "            ev.code = statusword[i];\n            trip(wd, ev, 0);\n        }\n", (WD_CYCLES,),
+           "a drive's heartbeat checked before its fault bit: the first trip's reason not safety.py's"),
+    Mutant("core_wd_heartbeat_timeout_inclusive", WATCHDOGS_C, "now - seen > wd->spec.heartbeat_timeout",
+           "now - seen >= wd->spec.heartbeat_timeout", (WD_CYCLES,), "a heartbeat exactly the timeout old lost"),
+    Mutant("core_wd_nmt_state_one_sided", WATCHDOGS_C, "drive_heartbeat_state[i] != NMT_OPERATIONAL) {",
+           "drive_heartbeat_state[i] > NMT_OPERATIONAL) {", (WD_CYCLES,),
+           "a drive stopped or initializing (state below 5) taken for operational"),
+    Mutant("core_wd_emcy_reset_trips", WATCHDOGS_C, "rx->emcy_drive[e] == i && rx->emcy_code[e]",
+           "rx->emcy_drive[e] == i", (WD_CYCLES,), "an EMCY error reset (code 0) trips"),
+    Mutant("core_wd_emcy_overflow_inclusive", WATCHDOGS_C, "if (rx->n_emcy > HC_MAX_EMCY) {",
+           "if (rx->n_emcy >= HC_MAX_EMCY) {", (WD_EMCY_KEPT,), "a cycle with exactly the EMCY kept taken for overflow"),
+    Mutant("core_wd_force_limit_excluded", WATCHDOGS_C, "fabs(force[j]) <= s->max_force", "fabs(force[j]) < s->max_force",
+           (WD_CYCLES,), "a force of exactly max_force implausible"),
+    Mutant("core_wd_sensor_status_ignored", WATCHDOGS_C, "if (status || !plausible) {", "if (!plausible) {",
+           (WD_CYCLES,), "the sensor's overload/fault status ignored"),
+    Mutant("core_wd_counter_offset_c_remainder", WATCHDOGS_C, "return ((a % m) + m) % m;",
+           "return a % m;", (WD_CYCLES, WD_LONG),
+           "the counter's offset by C's remainder: negative across the 256 wrap"),
+    Mutant("core_wd_resumed_offset_ignored", WATCHDOGS_C,
+           "if (!wd->has_counter_offset || (wd->has_resumed_offset && offset == wd->resumed_offset)) {",
+           "if (!wd->has_counter_offset) {", (WD_CYCLES, WD_LONG), "a sensor resumed on a new offset late forever"),
+    Mutant("core_wd_failed_sync_not_late", WATCHDOGS_C, "int late = rx->sync < 0;", "int late = 0;",
+           (WD_CYCLES, WD_LONG), "a force frame of a cycle whose SYNC failed checked against sync -1"),
+    Mutant("core_wd_first_frame_stalled", WATCHDOGS_C, "int stalled = wd->has_last_counter && counter == wd->last_counter;",
+           "int stalled = counter == wd->last_counter;", (WD_CYCLES, WD_LONG),
+           "the first force frame with counter 0 taken for a stall"),
+    Mutant("core_wd_send_error_bound", WATCHDOGS_C, "rx->send_error != 0, s->tpdo_missing_cycles, send",
+           "rx->send_error != 0, s->sensor_missing_cycles, send", (WD_CYCLES,),
+           "send errors counted against the sensor's bound"),
+    Mutant("core_wd_ring_full_overwrites", WATCHDOGS_C, "if (head - tail >= HC_RING_EVENTS) {",
+           "if (head - tail > HC_RING_EVENTS) {", (WD_RING_FULL,), "a full ring overwrites its oldest event"),
+    Mutant("core_wd_ring_drop_uncounted", WATCHDOGS_C,
+           "        atomic_fetch_add_explicit(&wd->dropped, 1, memory_order_relaxed);\n        return;",
+           "        return;", (WD_RING_FULL,), "a full ring's drops not counted"),
+    Mutant("core_wd_signal_sign_bit", WATCHDOGS_C, "(raw >> (s->length - 1)) & 1", "(raw >> s->length) & 1",
+           (WD_DECODE,), "a signed signal's sign bit read one bit too high"),
+    Mutant("core_wd_signal_fits_short", WATCHDOGS_C, "s->start_bit + s->length <= 64", "s->start_bit + s->length < 64",
+           (WD_DECODE,), "a signal ending at the frame's last bit refused"),
+    # pacer.c: rt.Pacer's miss and skip rules, the deadline, the SYNC offset
+    Mutant("core_pacer_miss_in_seconds", PACER_C, "if (now - target > p->deadline * p->period) {",
+           "if (now - target > p->deadline) {", (PACER_RULES,), "the deadline's fraction of a period read as seconds"),
+    Mutant("core_pacer_lost_slots_burst", PACER_C,
+           "        if (now - target > p->period) p->t0 = now - (double)k * p->period; /* skip the lost slots */\n", "",
+           (PACER_RULES,), "a cycle a period late does not skip the lost slots: the next ones burst"),
+    Mutant("core_pacer_every_miss_moves_t0", PACER_C, "if (now - target > p->period) p->t0 =", "p->t0 =",
+           (PACER_RULES,), "a miss within the period moves t0 too"),
+    Mutant("core_pacer_repeat_wait_on_time", PACER_C, "if (k == p->cycle) return p->last_miss != k;",
+           "if (k == p->cycle) return 1;", (PACER_RULES,), "a later caller in a missed cycle told it is on time"),
+    Mutant("core_pacer_t0_ignores_first_cycle", PACER_C, "p->t0 = now - (double)k * p->period, p->has_t0 = 1;",
+           "p->t0 = now, p->has_t0 = 1;", (PACER_RULES,), "a run that starts at cycle k > 0 first waits k periods"),
+    Mutant("core_pacer_deadline_offset_sign", PACER_C, "* p->period + offset;", "* p->period - offset;",
+           (PACER_DEADLINE,), "a bus whose SYNC left late gets an earlier deadline, not a later one"),
+    Mutant("core_pacer_deadline_at_cycle_end", PACER_C, "((double)k + p->deadline) * p->period",
+           "((double)k + 1.0) * p->period", (PACER_DEADLINE,), "answers due at the cycle's end, not its deadline"),
+    Mutant("core_pacer_synced_sign", PACER_C, "return t - p->first_sync_t;", "return p->first_sync_t - t;",
+           (PACER_DEADLINE,), "a later SYNC's offset negative"),
+    Mutant("core_pacer_first_sync_of_the_run", PACER_C, "if (p->first_sync_k != k) p->first_sync_k = k,",
+           "if (p->first_sync_k < 0) p->first_sync_k = k,", (PACER_DEADLINE,),
+           "offsets from the run's first SYNC, not each cycle's"),
+    Mutant("core_pacer_unpaced_starts_unkept", PACER_C, "    if (!p->paced) {\n        keep_start(p, now);\n",
+           "    if (!p->paced) {\n", (PACER_DEADLINE,), "an unpaced run reports no cycles"),
+    # armslot.c: the torque gate, per-mille scaling (round half to even), the stop cycles, the outputs
+    Mutant("core_arm_round_half_away", ARMSLOT_C, "(int16_t)nearbyint(tau[i] / arm->spec.rated_joint[i] * 1000.0)",
+           "(int16_t)lround(tau[i] / arm->spec.rated_joint[i] * 1000.0)", (ARM_PERMILLE,),
+           "per-mille rounded half away from zero, not half to even as Python's round"),
+    Mutant("core_arm_permille_truncated", ARMSLOT_C, "(int16_t)nearbyint(tau[i] / arm->spec.rated_joint[i] * 1000.0)",
+           "(int16_t)(tau[i] / arm->spec.rated_joint[i] * 1000.0)", (ARM_PERMILLE,), "per-mille truncated"),
+    Mutant("core_arm_permille_first_joints_rating", ARMSLOT_C, "tau[i] / arm->spec.rated_joint[i] * 1000.0",
+           "tau[i] / arm->spec.rated_joint[0] * 1000.0", (ARM_PERMILLE,), "every joint scaled by joint 1's rating"),
+    Mutant("core_arm_torque_ungated", ARMSLOT_C,
+           "permille[i] = torque ? (int16_t)nearbyint(tau[i] / arm->spec.rated_joint[i] * 1000.0) : 0;",
+           "permille[i] = (int16_t)nearbyint(arm->in[i] / arm->spec.rated_joint[i] * 1000.0);", (ARM_PERMILLE,),
+           "the input torque sent past the watchdogs' gate"),
+    Mutant("core_arm_enabled_after_trip", ARMSLOT_C, "torque ? arm->spec.cw_enabled : arm->spec.cw_quick_stop",
+           "arm->spec.cw_enabled", (ARM_PERMILLE,), "no quick stop controlword after a trip"),
+    Mutant("core_arm_cycle_truncated", ARMSLOT_C, "long k = lround(t / h);", "long k = (long)(t / h);",
+           (ARM_PERMILLE,), "the cycle number truncated: 0.003 / 0.001 is cycle 2"),
+    Mutant("core_arm_set_real_bound", ARMSLOT_C, "if (vr[i] > (unsigned)arm->spec.n) return FMI_ERROR;",
+           "if (vr[i] >= (unsigned)arm->spec.n) return FMI_ERROR;", (ARM_PERMILLE,), "the violation input refused"),
+    Mutant("core_arm_velocity_first_joints_counts", ARMSLOT_C, "rx.velocity[i] / arm->spec.counts_per_rad[i]",
+           "rx.velocity[i] / arm->spec.counts_per_rad[0]", (ARM_OUT,), "every joint's velocity by joint 1's encoder"),
+    Mutant("core_arm_tau_applied_unrated", ARMSLOT_C, "rx.torque_actual[i] * arm->spec.rated_joint[i] / 1000.0",
+           "rx.torque_actual[i] / 1000.0", (ARM_OUT,), "tau_applied in per-unit of the rated torque, not N.m"),
+    Mutant("core_arm_status_by_motion_flag", ARMSLOT_C, "if (rx.status_ok[i]) {", "if (rx.motion_ok[i]) {",
+           (ARM_OUT,), "tau_applied taken from a status that was not due"),
+    Mutant("core_arm_fk_c12_sign", ARMSLOT_C, "c12 = c1 * c2 - s1 * s2", "c12 = c1 * c2 + s1 * s2", (ARM_OUT,),
+           "cos(q1 + q2) with the wrong sign"),
+    Mutant("core_arm_fk_elbow_index", ARMSLOT_C, "(x1 - elbow1) * arm->qd[1]", "(x1 - elbow2) * arm->qd[1]",
+           (ARM_OUT,), "xd2's forearm lever with the elbow's other coordinate"),
+    Mutant("core_arm_fk_xd1_sign", ARMSLOT_C, "x[2] = -x2 * arm->qd[0]", "x[2] = x2 * arm->qd[0]", (ARM_OUT,),
+           "xd1's shoulder term with the wrong sign"),
+    Mutant("core_arm_force_and_torque_swapped", ARMSLOT_C,
+           "memcpy(arm->out + j, arm->f, (size_t)nf * sizeof(double));\n"
+           "    memcpy(arm->out + j + nf, arm->tau_applied, (size_t)n * sizeof(double));",
+           "memcpy(arm->out + j, arm->tau_applied, (size_t)n * sizeof(double));\n"
+           "    memcpy(arm->out + j + n, arm->f, (size_t)nf * sizeof(double));", (ARM_OUT,),
+           "tau_applied published before f_sensor"),
+    Mutant("core_arm_get_real_bound", ARMSLOT_C, "if (vr[i] >= n_out) return FMI_ERROR;",
+           "if (vr[i] > n_out) return FMI_ERROR;", (ARM_OUT,), "a value reference one past the outputs read"),
+    Mutant("core_arm_missed_run_never_reset", ARMSLOT_C, "arm->missed_run = rx.missed ? arm->missed_run + 1 : 0;",
+           "arm->missed_run += rx.missed;", (ARM_MISSED,), "the longest missed run counts every missed cycle"),
+    Mutant("core_arm_stop_counts_failed_sends", ARMSLOT_C, "if (rx.send_error == 0) arm->stop_left--;",
+           "arm->stop_left--;", (ARM_STOP,), "a stop cycle whose quick stop did not go out counted"),
+    Mutant("core_arm_stop_attempts_inclusive", ARMSLOT_C, "arm->last_cycle - arm->stop_from < arm->spec.max_stop_attempts",
+           "arm->last_cycle - arm->stop_from <= arm->spec.max_stop_attempts", (ARM_ATTEMPTS,),
+           "one attempt more than max_stop_attempts"),
+    Mutant("core_arm_stop_one_cycle_more", ARMSLOT_C, "due = arm->stop_left > 0 &&", "due = arm->stop_left >= 0 &&",
+           (ARM_STOP,), "one stop cycle more than stop_cycles"),
+    Mutant("core_arm_trip_noted_every_cycle", ARMSLOT_C, "if (!arm->stopping && hc_wd_tripped(arm->wd)) {",
+           "if (hc_wd_tripped(arm->wd)) {", (ARM_STOP,), "the stop cycles restart in every cycle after the trip"),
+    Mutant("core_arm_stop_from_next_cycle", ARMSLOT_C, "arm->stop_from = k;", "arm->stop_from = k + 1;", (ARM_STOP,),
+           "the stop counted from the cycle after the trip's"),
+    Mutant("core_arm_stop_request_unset", ARMSLOT_C, "if (!due) arm->stopped = 1, arm->stop_request = 1;",
+           "if (!due) arm->stopped = 1;", (ARM_STOP,), "the loop is not told to end after the stop cycles"),
+    Mutant("core_arm_steps_after_stop", ARMSLOT_C, "if (!arm->bus || arm->stopped) return FMI_ERROR;",
+           "if (!arm->bus) return FMI_ERROR;", (ARM_STOP,), "a step after the stop is over sends again"),
 ]
 
 
