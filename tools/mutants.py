@@ -133,6 +133,12 @@ SCALING_PY = ("hw_bridge/protocol/scaling.py", "hw_bridge/scaling.py")
 
 TRANSPORT_C, BUSCYCLE_C, WATCHDOGS_C = "hw_bridge/core/transport.c", "hw_bridge/core/buscycle.c", "hw_bridge/core/watchdogs.c"
 PACER_C, ARMSLOT_C, CLOCK_C = "hw_bridge/core/pacer.c", "hw_bridge/core/armslot.c", "hw_bridge/core/clock.c"
+DEVICE_C = "hw_bridge/core/device.c"
+DEVICE_TESTS = "tests/test_hil_core_device.py"
+DEVICE_ENCODE = f"{DEVICE_TESTS}::test_the_force_frame_is_cantools_encoding_of_the_sensors_dbc"
+DEVICE_ODD = f"{DEVICE_TESTS}::test_the_force_frame_is_cantools_encoding_on_odd_layouts"
+DEVICE_RUN = "tests/test_hil_core_run.py::test_the_core_and_the_python_cycle_give_the_same_run_to_the_bit"
+DEVICE_FAULT = "tests/test_hil_core_run.py::test_each_fault_trips_the_core_as_it_trips_the_python_cycle[sensor_spike]"
 HCB = "tests/test_hil_core_bus.py"
 HCB_SYNC = f"{HCB}::test_sync_counter_runs_1_to_the_overflow_over_more_than_one_overflow"
 HCB_MOTION = f"{HCB}::test_motion_and_due_status_are_the_current_cycles_and_status_only_when_due"
@@ -278,21 +284,21 @@ MUTANTS = [
     # ---------------------------------------------------------------- the master
     Mutant("stepper_step_before_set", STEPPER_C,
            "            CHECK(push(&slots[j], signals), CALL_SET);\n"
-           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
-           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "            CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n",
+           "            CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n"
            "            CHECK(push(&slots[j], signals), CALL_SET);\n", (MONO, MASTER),
            "Gauss-Seidel steps each FMU before setting its inputs: a one-step input delay"),
     Mutant("stepper_get_before_step", STEPPER_C,
-           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "            CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n"
            "            CHECK(pull(&slots[j]), CALL_GET);\n",
            "            CHECK(pull(&slots[j]), CALL_GET);\n"
-           "            CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n", (MONO, MASTER),
+           "            CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n", (MONO, MASTER),
            "Gauss-Seidel reads outputs before the step"),
     Mutant("stepper_jacobi_get_first", STEPPER_C,
-           "        for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n"
+           "        for (j = 0; j < n_slots; j++) CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n"
            "        for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n",
            "        for (j = 0; j < n_slots; j++) CHECK(pull(&slots[j]), CALL_GET);\n"
-           "        for (j = 0; j < n_slots; j++) CHECK(slots[j].do_step(slots[j].instance, t, h, 1), CALL_STEP);\n",
+           "        for (j = 0; j < n_slots; j++) CHECK(step_slot(&slots[j], t, h), CALL_STEP);\n",
            (MASTER,), "Jacobi reads outputs before stepping"),
     Mutant("master_py_step_before_push", MASTER_PY,
            "        for b in bindings:\n            b.push()\n            b.step(t, h)\n            b.pull()\n",
@@ -599,8 +605,8 @@ MUTANTS = [
            "return a % m;", (WD_CYCLES, WD_LONG),
            "the counter's offset by C's remainder: negative across the 256 wrap"),
     Mutant("core_wd_resumed_offset_ignored", WATCHDOGS_C,
-           "if (!wd->has_counter_offset || (wd->has_resumed_offset && offset == wd->resumed_offset)) {",
-           "if (!wd->has_counter_offset) {", (WD_CYCLES, WD_LONG), "a sensor resumed on a new offset late forever"),
+           "if (wd->has_resumed_offset && offset == wd->resumed_offset) {",
+           "if (0) {", (WD_CYCLES, WD_LONG), "a sensor resumed on a new offset late forever"),
     Mutant("core_wd_failed_sync_not_late", WATCHDOGS_C, "int late = rx->sync < 0;", "int late = 0;",
            (WD_CYCLES, WD_LONG), "a force frame of a cycle whose SYNC failed checked against sync -1"),
     Mutant("core_wd_first_frame_stalled", WATCHDOGS_C, "int stalled = wd->has_last_counter && counter == wd->last_counter;",
@@ -696,6 +702,46 @@ MUTANTS = [
            "if (!due) arm->stopped = 1;", (ARM_STOP,), "the loop is not told to end after the stop cycles"),
     Mutant("core_arm_steps_after_stop", ARMSLOT_C, "if (!arm->bus || arm->stopped) return FMI_ERROR;",
            "if (!arm->bus) return FMI_ERROR;", (ARM_STOP,), "a step after the stop is over sends again"),
+    # ---------------------------------------------------------------- the simulated exoskeleton's cycle in C (issue 28)
+    Mutant("core_dev_overload_bit_lost", DEVICE_C, "            status |= spec->overload;\n", "\n",
+           (DEVICE_ENCODE,), "a saturated force frame without its overload bit"),
+    Mutant("core_dev_saturation_at_full_scale", DEVICE_C, "if (fabs(f) > spec->full_scale) {",
+           "if (fabs(f) >= spec->full_scale) {", (DEVICE_ENCODE,), "exactly full scale flagged as an overload"),
+    Mutant("core_dev_rounding_away", DEVICE_C, "int64_t raw = (int64_t)nearbyint((value - s->offset) / s->scale);",
+           "int64_t raw = (int64_t)round((value - s->offset) / s->scale);", (DEVICE_ENCODE,),
+           "a count rounded half away from zero, not half to even (cantools: Python's round)"),
+    Mutant("core_dev_offset_sign", DEVICE_C, "nearbyint((value - s->offset) / s->scale)",
+           "nearbyint((value + s->offset) / s->scale)", (DEVICE_ODD,), "the DBC's offset added, not removed"),
+    Mutant("core_dev_counter_modulus", DEVICE_C, "(double)(counter % 256)", "(double)(counter % 255)",
+           (DEVICE_ENCODE,), "the 8-bit counter wrapped at 255"),
+    Mutant("core_dev_signal_mask", DEVICE_C, "(((uint64_t)1 << s->length) - 1)", "(((uint64_t)1 << s->length))",
+           (DEVICE_ODD,), "a negative count spills past its signal's bits"),
+    Mutant("core_dev_right_length_ignored", DEVICE_C, "if (f->len == p->length) {", "if (f->len != p->length) {",
+           (DEVICE_RUN,), "the length check inverted: every command ignored"),
+    Mutant("core_dev_target_unsigned", DEVICE_C, "st->target[i] = (int32_t)get_le(f->data + offset, p->size[e], 1);",
+           "st->target[i] = (int32_t)get_le(f->data + offset, p->size[e], 0);", (DEVICE_RUN,),
+           "a negative torque command read as a large positive one"),
+    Mutant("core_dev_torque_units", DEVICE_C, "/ 1e6 * spec->gear[i];", "/ 1e3 * spec->gear[i];", (DEVICE_RUN,),
+           "per-mille of the rated torque in mN.m taken as N.m"),
+    Mutant("core_dev_advance_before_start", DEVICE_C, "if (st->started && !st->advanced && all_fresh(spec, st))",
+           "if (!st->advanced && all_fresh(spec, st))", (DEVICE_RUN,),
+           "the physics stepped on commands before the run began"),
+    Mutant("core_dev_status_pdo_every_sync", DEVICE_C, "if (pdo->trans > 1 && (counter - pdo->start) % pdo->trans)",
+           "if (pdo->trans > 1 && counter % pdo->trans)", (DEVICE_RUN,),
+           "a status TPDO's SYNC start value ignored"),
+    Mutant("core_dev_velocity_from_q", DEVICE_C,
+           "counts(ph->signals[ph->qd_index[drive]], spec->counts_per_rad[drive], &c);",
+           "counts(ph->signals[ph->q_index[drive]], spec->counts_per_rad[drive], &c);", (DEVICE_RUN,),
+           "the velocity TPDO carries the position"),
+    Mutant("core_dev_log_target_for_applied", DEVICE_C, "row[5 + n + i] = st->applied[i];",
+           "row[5 + n + i] = st->target[i];", (DEVICE_RUN,), "the log's applied torque is the command, unclamped"),
+    Mutant("core_dev_fault_cycle_late", DEVICE_C, "if (st->cycle >= spec->python_cycle", "if (st->cycle > spec->python_cycle",
+           (DEVICE_FAULT,), "the cycle a planned fault acts in served in C: the fault one cycle late"),
+    Mutant("core_dev_heartbeat_not_kept", DEVICE_C, "st->master_heartbeat_t = hc_now();", "(void)0;", (DEVICE_RUN,),
+           "the bridge's heartbeats heard in C not kept: the drives' consumers fire mid-run"),
+    Mutant("core_dev_steady_command_not_checked", DEVICE_C,
+           "&& get_le(f->data + offset, p->size[e], 0) != (int64_t)spec->controlword[i])",
+           "&& 0)", (DEVICE_RUN,), "the quick stop's controlword taken as a command in C: the drives never stop"),
 ]
 
 
