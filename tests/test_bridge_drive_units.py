@@ -19,6 +19,7 @@ import pytest
 from canopen.profiles.p402 import State402
 from canopen.sdo.exceptions import SdoAbortedError
 
+from drive_support import OBJECT_DOES_NOT_EXIST, OPERATIONAL, PRE_OPERATIONAL, Pair, bus, configured, od, pairs
 from hw_bridge.protocol import config as bus_config, pdo
 from hw_bridge.protocol.scaling import JointScaling
 from hw_bridge.runtime import drive as bridge_drive
@@ -27,69 +28,10 @@ from hw_bridge.runtime.safety import ArmingError
 from hw_bridge.sim.drive import SimDrive, statusword as sim_statusword
 from orchestrator.cosim import ComponentError
 
-OPERATIONAL, PRE_OPERATIONAL = 0x05, 0x7F  # NMT states in a heartbeat (CiA 301)
-OBJECT_DOES_NOT_EXIST = 0x06020000         # SDO abort code (CiA 301)
-_channels = itertools.count()
-
-
-class Pair:
-    """A bridge's ``Drive`` and its device's ``SimDrive`` for each joint of `config`, on a
-    virtual channel of their own. The device's requests are recorded from the start (as if
-    the bridge's first heartbeat had been heard)."""
-
-    def __init__(self, config: bus_config.BusConfig):
-        self.config = config
-        self.device_network, self.bridge_network = canopen.Network(), canopen.Network()
-        for network in (self.device_network, self.bridge_network):
-            network.NOTIFIER_CYCLE = 0.01  # its receive timeout: how long disconnecting waits (1 s by default)
-        self.device_network.connect(interface="virtual", channel=config.channel, receive_own_messages=False)
-        self.bridge_network.connect(interface="virtual", channel=config.channel, receive_own_messages=False)
-        self.sims = [SimDrive(self.device_network, nid, i, config) for i, nid in enumerate(config.node_ids)]
-        self.drives = [Drive(self.bridge_network, i, config, "arm") for i in range(len(config.node_ids))]
-        for sim in self.sims:
-            sim.hear_bridge(time.perf_counter())
-
-    def heartbeat(self, sim: SimDrive, state: str = "OPERATIONAL", period_ms: int = 10) -> None:
-        """The device's NMT state, and its heartbeat producer at `period_ms` (canopen's own)."""
-        sim.node.nmt.state = state
-        sim.node.nmt.start_heartbeat(period_ms)
-
-    def wait_for_heartbeat(self, drive: Drive, state: int, bound: float = 5.0) -> None:
-        """Until the bridge's drive has received a heartbeat saying `state` (at most `bound` s,
-        for a loaded machine; it comes within one producer time)."""
-        end = time.perf_counter() + bound
-        while drive.heartbeat is None or drive.heartbeat[1] != state:
-            assert time.perf_counter() < end, f"no heartbeat {state} from drive {drive.id} in {bound} s"
-            time.sleep(1e-3)
-
-    def close(self) -> None:
-        for sim in self.sims:
-            sim.node.nmt.stop_heartbeat()
-        self.bridge_network.disconnect()
-        self.device_network.disconnect()
-
-
-def bus(*, node_ids=(3, 4), **changes) -> bus_config.BusConfig:
-    return bus_config.BusConfig(**{"interface": "virtual", "channel": f"drive-units-{next(_channels)}",
-                                   "node_ids": node_ids, "gear_ratio": (100.0,) * len(node_ids),
-                                   "rated_torque": (0.5, 0.25)[:len(node_ids)],
-                                   "max_torque": (30.5, 20.0)[:len(node_ids)], **changes})
-
 
 @pytest.fixture
 def pair():
-    made = []
-
-    def make(**changes) -> Pair:
-        made.append(Pair(bus(**changes)))
-        return made[-1]
-    yield make
-    for p in made:
-        p.close()
-
-
-def od(sim: SimDrive, index: int, sub: int = 0) -> bytes:
-    return bytes(sim.node.get_data(index, sub))
+    yield from pairs()
 
 
 def requests_since(sim: SimDrive, start: int) -> list[str]:
@@ -245,15 +187,6 @@ def test_watch_bridge_sets_the_consumer_and_refuses_a_read_back_that_differs(pai
         drive.watch_bridge()
 
 
-def configured(p: Pair) -> None:
-    joints = JointScaling(p.config)
-    for drive, sim in zip(p.drives, p.sims):
-        drive.configure(joints)
-        p.heartbeat(sim)
-    for drive in p.drives:
-        p.wait_for_heartbeat(drive, OPERATIONAL)
-
-
 def test_check_reads_the_mode_and_state_then_zeroes_the_target_torque(pair):
     p = pair(node_ids=(3,))
     configured(p)
@@ -317,11 +250,17 @@ def test_check_refuses_a_drive_whose_heartbeat_says_pre_operational(pair):
 
 
 def test_operational_is_the_last_heartbeats_state():
+    """And the heartbeat gap: none after the first heartbeat, at most the time since it after more."""
     drive = Drive(canopen.Network(), 0, bus(node_ids=(3,)), "arm")
-    assert not drive.operational
-    for state, expected in ((OPERATIONAL, True), (PRE_OPERATIONAL, False), (0x04, False), (OPERATIONAL, True)):
-        drive.node.network.notify(0x703, bytes([state]), time.time())
+    assert not drive.operational and drive.heartbeat_gap == 0.0
+    heartbeat = lambda state: drive.node.network.notify(0x703, bytes([state]), time.time())  # noqa: E731
+    heartbeat(OPERATIONAL)
+    assert drive.operational and drive.heartbeat[1] == OPERATIONAL and drive.heartbeat_gap == 0.0
+    first = drive.heartbeat[0]
+    for state, expected in ((PRE_OPERATIONAL, False), (0x04, False), (OPERATIONAL, True)):
+        heartbeat(state)
         assert drive.operational is expected and drive.heartbeat[1] == state
+    assert 0.0 < drive.heartbeat_gap <= drive.heartbeat[0] - first
 
 
 def test_enable_walks_the_device_through_each_state_to_operation_enabled(pair):
