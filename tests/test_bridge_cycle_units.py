@@ -59,7 +59,7 @@ class FailingSends(can.BusABC):
     """The bridge's bus, whose sends of the COB-IDs in `failing` raise (the driver's error)."""
 
     def __init__(self, inner: can.BusABC):
-        self.inner, self.failing = inner, set()
+        self.inner, self.failing, self.broken = inner, set(), False  # broken: shutting it down fails
         super().__init__(channel="failing")
 
     def send(self, msg, timeout=None):
@@ -71,6 +71,8 @@ class FailingSends(can.BusABC):
         return self.inner.recv(timeout), False
 
     def shutdown(self):
+        if self.broken:
+            raise can.CanOperationError("the adapter is gone")
         self.inner.shutdown()
         super().shutdown()
 
@@ -230,10 +232,29 @@ def test_a_missing_or_misshapen_frame_misses_the_cycle_and_runs_of_misses_are_co
     assert len(r.cycle.latency) == 6  # a cycle that received nothing has no latency
     # before the run (k < 0): nothing is counted as missed, and it waits UNARMED_WAIT for its answers
     r.device.answer = silent
-    start = time.perf_counter()
     got = r.cycle.run(-1, None)
     assert got.motion == [None, None] and r.cycle.missed_cycles == 5 and r.cycle.missed_run == 0
-    assert UNARMED_WAIT <= time.perf_counter() - start
+
+
+@pytest.mark.timing_sensitive
+def test_an_unanswered_cycle_before_the_run_waits_its_50_ms_whatever_the_pacer_says(rig):
+    """UNARMED_WAIT (50 ms) for initialization's cycles, not the unpaced pacer's 2 s; the
+    bound is 50 ms plus 0.45 s for a loaded machine."""
+    r = rig(wait=2.0)
+    start = time.perf_counter()
+    r.cycle.run(-1, None)
+    assert UNARMED_WAIT == 0.05 and 0.05 <= time.perf_counter() - start < 0.5
+
+
+def test_a_second_bus_knows_how_much_later_than_the_first_its_sync_left(rig):
+    first, second = rig(), rig()
+    second.cycle.pacer = first.cycle.pacer  # one run's clock for both buses
+    for k in range(3):
+        before = time.perf_counter()
+        first.cycle.send(k, None)
+        second.cycle.send(k, None)
+        assert first.cycle.sync_offsets[k] == 0.0
+        assert 0.0 < second.cycle.sync_offsets[k] <= time.perf_counter() - before
 
 
 def test_the_loops_own_thread_receives_while_pumping_and_the_notifier_after(rig):
@@ -320,6 +341,26 @@ def test_disconnect_releases_the_bus_and_says_why_it_could_not(rig):
     assert r.cycle.disconnect() is None and not r.cycle.beating
     with pytest.raises(can.CanOperationError):
         r.bus.inner.send(can.Message(arbitration_id=0x1, data=b""))
+
+
+def test_a_broken_bus_that_cannot_be_shut_down_is_a_reason_not_an_exception(rig):
+    r = rig()
+    r.bus.broken = True
+    assert r.cycle.disconnect() == "the adapter is gone"
+    r.bus.broken = False
+
+
+def test_without_a_bus_given_the_cycle_opens_its_configurations():
+    config = bus_config.BusConfig("virtual", f"cycle-units-{next(_channels)}", (3,), (100.0,), (0.5,), (30.0,))
+    device = Device(config.channel)
+    cycle = BusCycle(config, Pacer(period=1e-3, paced=False), SENSOR)
+    try:
+        cycle.connect()
+        cycle.send(-1, None)
+        assert device.heard(1) == [(0x080, b"\x01")]
+    finally:
+        assert cycle.disconnect() is None
+        device.close()
 
 
 def test_received_defaults_to_no_sync_count():

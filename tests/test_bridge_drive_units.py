@@ -62,6 +62,8 @@ def test_configuration_writes_each_object_in_order_with_its_exact_bytes(pair):
         assert requests_since(sim, start)[:8] == [
             "upload 0x1000:0", "download 0x6060:0", "download 0x6076:0", "download 0x6072:0",
             "download 0x605A:0", "download 0x1019:0", "download 0x1017:0", "download 0x1016:1"]
+        # the PDOs are mapped from the bridge's own dictionary: nothing more is read from the drive
+        assert [r for r in requests_since(sim, start + 1) if not r.startswith("download")] == []
         assert od(sim, 0x6060) == struct.pack("<b", 10)
         assert od(sim, 0x6076) == struct.pack("<I", round(p.config.rated_torque[i] * 1000))
         assert od(sim, 0x6072) == struct.pack("<H", int(p.config.max_torque[i] / (p.config.rated_torque[i] * 100) * 1000))
@@ -191,6 +193,7 @@ def test_check_reads_the_mode_and_state_then_zeroes_the_target_torque(pair):
     p = pair(node_ids=(3,))
     configured(p)
     sim, drive = p.sims[0], p.drives[0]
+    assert state_of(drive.statusword) == "NOT READY TO SWITCH ON"  # nothing read yet: no state with voltage
     sim.store(pdo.TARGET_TORQUE, 321, 2, signed=True)  # left from an earlier run
     sim.target = 321
     start = len(sim.sdo_requests)
@@ -379,4 +382,4 @@ def test_an_unanswered_sdo_request_times_out_after_the_sdo_timeout(pair):
     p.sims[0].sdo_silent_from = len(p.sims[0].sdo_requests) + 1
     start = time.perf_counter()
     assert p.drives[0].disable_voltage() == "No SDO response received"
-    assert bridge_drive.SDO_TIMEOUT <= time.perf_counter() - start < bridge_drive.SDO_TIMEOUT + 0.5
+    assert 0.3 <= time.perf_counter() - start < 0.3 + 0.5  # the documented 0.3 s, not the constant itself
