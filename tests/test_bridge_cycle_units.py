@@ -169,12 +169,11 @@ def test_a_failed_send_is_counted_the_first_kept_and_the_heartbeat_held_back(rig
     got = r.cycle.run(0, (0x000F, [1, 2]))
     assert got.send_error == "sending RPDO failed: no buffer for 0x203"
     assert r.cycle.failed_sends == 2 and got.sync == 1
-    time.sleep(0.05)  # the device would have heard a heartbeat by now, had one gone out
-    assert HEARTBEAT not in [m.arbitration_id for _, m in r.device.frames]
     assert r.cycle.heartbeat_sent == -float("inf")
     r.bus.failing = set()
     got = r.cycle.run(1, (0x000F, [1, 2]))
     assert got.send_error is None and got.sync == 2
+    # in order on the bus: a heartbeat of the failed cycle would come before the second SYNC
     assert [cob for cob, _ in r.device.heard(5)] == [0x080, 0x080, 0x203, 0x204, HEARTBEAT]
 
 

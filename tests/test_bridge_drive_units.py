@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import struct
+import threading
 import time
 
 import canopen
@@ -89,12 +90,14 @@ def test_configuration_writes_each_object_in_order_with_its_exact_bytes(pair):
 
 
 def test_configuration_at_the_bounds_of_each_objects_range(pair):
-    """The unsigned objects at values that an int16 or int8 encoding could not hold: the
-    SYNC overflow of 240 status cycles, a producer time of 40 s, a status TPDO every SYNC."""
+    """The unsigned objects at values that a signed encoding could not hold: the SYNC
+    overflow of 240 status cycles, a producer time of 40 s, a rated torque of 2.2e9 mN.m
+    (the schema bounds it only below); a status TPDO every SYNC."""
     safety = bus_config.SafetyConfig(heartbeat_ms=40_000, heartbeat_timeout_ms=65_000)
-    p = pair(node_ids=(5,), status_every=240, safety=safety)
+    p = pair(node_ids=(5,), status_every=240, safety=safety, rated_torque=(2_200_000.0,), max_torque=(1e6,))
     p.drives[0].configure(JointScaling(p.config))
     sim = p.sims[0]
+    assert od(sim, 0x6076) == struct.pack("<I", 2_200_000_000)
     assert od(sim, 0x1019) == struct.pack("<B", 240)
     assert od(sim, 0x1017) == struct.pack("<H", 40_000)
     assert od(sim, 0x1016, 1) == struct.pack("<I", 127 << 16 | 65_000)
@@ -162,6 +165,11 @@ def test_signed_reads_decode_twos_complement(pair):
     assert p.drives[0].read(pdo.TORQUE_ACTUAL) == 0x10000 - 5
     assert p.drives[0].read_sdo(pdo.TORQUE_ACTUAL, signed=True) == -5
     assert p.drives[0].read_sdo(pdo.TORQUE_ACTUAL) == 0x10000 - 5
+    assert p.drives[0].read_sdo(index=pdo.TORQUE_ACTUAL, sub=0, signed=True) == -5
+    assert p.drives[0].read(index=pdo.TORQUE_ACTUAL, sub=0, signed=True) == -5
+    for read in (p.drives[0].read_sdo, p.drives[0].read):
+        with pytest.raises(TypeError):  # signedness is said by name, never a bare True
+            read(pdo.TORQUE_ACTUAL, 0, True)
 
 
 def test_reason_is_one_line_or_the_exceptions_type():
@@ -250,6 +258,26 @@ def test_check_refuses_a_drive_whose_heartbeat_says_pre_operational(pair):
     with pytest.raises(ArmingError, match=r"^drive 3 reports NMT state PRE-OPERATIONAL, not operational$"):
         p.drives[0].check()
     assert requests_since(p.sims[0], start) == []
+
+
+@pytest.mark.timing_sensitive
+def test_check_takes_a_heartbeat_that_comes_late_within_one_consumer_time(pair):
+    """The drive's last heartbeat is three consumer times old (this process stalled, say);
+    a fresh one comes 20 ms later: the check goes on as soon as it is in, polling every
+    millisecond. The bound is 20 ms plus 0.4 s for a loaded machine, well inside the
+    consumer time the check waits at most (100 ms) plus that margin."""
+    p = pair(node_ids=(3,))
+    configured(p)
+    sim, drive = p.sims[0], p.drives[0]
+    sim.node.nmt.stop_heartbeat()
+    time.sleep(0.03)  # a heartbeat already on its way is in
+    drive.heartbeat = (time.perf_counter() - 0.3, OPERATIONAL)
+    late = threading.Timer(0.02, lambda: p.device_network.send_message(0x703, bytes([OPERATIONAL])))
+    start = time.perf_counter()
+    late.start()
+    assert drive.check() == "SWITCH ON DISABLED"
+    assert 0.02 <= time.perf_counter() - start < 0.42
+    late.join()
 
 
 def test_operational_is_the_last_heartbeats_state():
