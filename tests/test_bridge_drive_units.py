@@ -10,7 +10,6 @@ holds, against struct's encoding of the configured values; the device's CiA 402 
 in the order it took them (``SimDrive.history``); canopen's statusword patterns."""
 from __future__ import annotations
 
-import itertools
 import struct
 import threading
 import time
@@ -20,7 +19,7 @@ import pytest
 from canopen.profiles.p402 import State402
 from canopen.sdo.exceptions import SdoAbortedError
 
-from drive_support import OBJECT_DOES_NOT_EXIST, OPERATIONAL, PRE_OPERATIONAL, Pair, bus, configured, od, pairs
+from drive_support import OBJECT_DOES_NOT_EXIST, OPERATIONAL, PRE_OPERATIONAL, bus, configured, od, pairs
 from hw_bridge.protocol import config as bus_config, pdo
 from hw_bridge.protocol.scaling import JointScaling
 from hw_bridge.runtime import drive as bridge_drive
@@ -278,6 +277,21 @@ def test_check_takes_a_heartbeat_that_comes_late_within_one_consumer_time(pair):
     assert drive.check() == "SWITCH ON DISABLED"
     assert 0.02 <= time.perf_counter() - start < 0.42
     late.join()
+
+
+@pytest.mark.timing_sensitive
+def test_a_stale_heartbeats_age_is_given_in_whole_milliseconds():
+    """A heartbeat 1000 s old (a drive silent since long before the arming): its age when
+    the check gives up, one consumer time later, to the millisecond: between 1000 s plus
+    the 100 ms waited and that plus the time the check took, a ms either side for rounding."""
+    drive = Drive(canopen.Network(), 0, bus(node_ids=(3,)), "arm")
+    drive.heartbeat = (time.perf_counter() - 1000.0, OPERATIONAL)
+    start = time.perf_counter()
+    with pytest.raises(ArmingError, match=r"^drive 3 sends no heartbeat \(last (\d+) ms ago, timeout 100 ms\)$") as err:
+        drive.check()
+    took = time.perf_counter() - start
+    age = int(str(err.value).split("last ")[1].split(" ms")[0])
+    assert 1_000_100 - 1 <= age <= (1000.0 + took) * 1e3 + 1
 
 
 def test_operational_is_the_last_heartbeats_state():

@@ -191,6 +191,9 @@ def test_nothing_acts_before_the_bridge_writes_the_rated_torque(lone_bus):
     sim = lone_drive(lone_bus)
     sim._set_state(OE)
     sim.node.set_data(pdo.MODES_OF_OPERATION, 0, struct.pack("<b", 10))
+    sim.node.set_data(pdo.RATED_TORQUE, 0, struct.pack("<I", 500))
+    assert sim.latch_torque() == 0.0 and sim.applied == 0   # no target received yet: none acts
+    sim.node.set_data(pdo.RATED_TORQUE, 0, struct.pack("<I", 0))
     sim.node.set_data(pdo.TARGET_TORQUE, 0, struct.pack("<h", 100))
     assert sim.latch_torque() == 0.0 and sim.applied == 100  # 0x6076 left at 0 mN.m: no torque however commanded
     max_torque = word(sim, pdo.MAX_TORQUE)                   # the dictionary's own limit acts from the start
@@ -336,10 +339,12 @@ def test_only_synchronous_cyclic_tpdos_are_sent_each_at_its_own_sync(lone_bus):
     assert sim.tpdo_frames(1)[0] == (0x185, b"\x34\x12", False)
 
 
-def test_a_dummy_entry_in_an_rpdo_skips_its_bytes(lone_bus):
+def test_a_dummy_entry_in_an_rpdo_skips_its_bytes_and_each_entry_has_its_subindex(lone_bus):
     sim = lone_drive(lone_bus)
     sim.on_rpdo([0x00050008, 0x60710010], b"\x7f" + struct.pack("<h", -9))  # 0x0005: the dummy UNSIGNED8
     assert sim.target == -9
+    sim.on_rpdo([0x10160120], struct.pack("<I", 127 << 16 | 250))  # 0x1016 sub 1, 32 bits
+    assert sim.consumer.value == 127 << 16 | 250 and od(sim, 0x1016, 1) == struct.pack("<I", 127 << 16 | 250)
 
 
 
@@ -366,6 +371,13 @@ def test_a_lost_heartbeat_faults_the_drive_once_on_its_own_clock(lone_bus):
         assert sim.state == SOD
     finally:
         sim.consumer.stop()
+    assert not sim.consumer._thread.is_alive()  # stop returns once its thread has ended
+
+
+def test_a_consumer_never_started_stops_all_the_same(lone_bus):
+    sim = lone_drive(lone_bus)
+    sim.consumer.stop()
+    assert sim.consumer._thread is None
 
 
 @pytest.mark.timing_sensitive
