@@ -204,12 +204,30 @@ def test_a_cycle_collects_each_drives_motion_its_due_status_and_the_sensor(rig):
 
 
 def test_with_a_status_every_cycle_each_drives_status_is_due_each_cycle(rig):
-    r = rig(status_every=1)
+    r = rig(status_every=1, wait=0.03)
     r.answer_everything()
     for k in range(3):
         got = r.cycle.run(k, (0x000F, [0, 0]))
         assert got.status == [(0x0237, -(k % 2 + 1))] * 2  # the counter runs 1..2 (pdo.sync_overflow)
     assert r.cycle.missed_cycles == 0
+    everything = r.device.answer
+    r.device.answer = lambda counter: [f for f in everything(counter) if f[0] not in (0x283, 0x284)]
+    for k in range(3, 6):
+        r.cycle.run(k, (0x000F, [0, 0]))
+    assert r.cycle.missed_cycles == 3  # a status due and missing misses the cycle
+
+
+def test_a_status_is_awaited_only_in_its_drives_cycle_of_the_schedule(rig):
+    r = rig(status_every=10, wait=0.03)
+    r.answer_everything()
+    everything = r.device.answer
+    r.device.answer = lambda counter: [f for f in everything(counter) if f[0] not in (0x283, 0x284)]
+    missed = []
+    for k in range(10):
+        before = r.cycle.missed_cycles
+        r.cycle.run(k, (0x000F, [0, 0]))
+        missed.append(r.cycle.missed_cycles - before)
+    assert missed == [1, 0, 0, 0, 0, 1, 0, 0, 0, 0]  # counters 1 (drive 0's start) and 6 (drive 1's)
 
 
 def test_a_missing_or_misshapen_frame_misses_the_cycle_and_runs_of_misses_are_counted(rig):
@@ -259,6 +277,9 @@ def test_a_second_bus_knows_how_much_later_than_the_first_its_sync_left(rig):
 def test_the_loops_own_thread_receives_while_pumping_and_the_notifier_after(rig):
     r = rig()
     r.answer_everything()
+    notifier = r.cycle.network.notifier
+    r.cycle.stop_pumping()  # not pumping yet: canopen's notifier stays the one receiver
+    assert r.cycle.network.notifier is notifier
     r.cycle.start_pumping()
     for k in range(5):
         got = r.cycle.run(k, (0x000F, [0, 0]))

@@ -19,7 +19,7 @@ from drive_support import bus, od, pairs
 from hw_bridge.protocol import pdo
 from hw_bridge.protocol.scaling import JointScaling
 from hw_bridge.runtime.safety import ArmingError
-from hw_bridge.sim.drive import EMCY_HEARTBEAT, VALUE_RANGE_EXCEEDED, SimDrive
+from hw_bridge.sim.drive import EMCY_HEARTBEAT, VALUE_RANGE_EXCEEDED, HeartbeatConsumer, SimDrive
 from orchestrator.cosim import ComponentError
 
 SOD, RTSO, SO, OE = "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED"
@@ -395,3 +395,20 @@ def test_a_drives_own_reaction_to_a_lost_heartbeat_is_called_with_the_times(lone
         sim.consumer.stop()
     assert [(d, s) for d, _, s in calls] == [(sim, seen)] and calls[0][1] - seen >= 0.03
     assert sim.state == SOD  # the reaction given replaces the fault
+
+
+@pytest.mark.timing_sensitive
+def test_settle_waits_at_most_its_margin_past_the_deadline_for_a_slow_reaction():
+    """A reaction that takes 0.5 s (the expiry is handled only when it returns): settle
+    gives up 50 ms (its margin) after the consumer's 20 ms deadline, not when the reaction
+    ends; the upper bound leaves 0.35 s for a loaded machine."""
+    consumer = HeartbeatConsumer("drive 3 consumer", lambda now, seen: time.sleep(0.5))
+    consumer.configure(127 << 16 | 20)
+    consumer.start()
+    try:
+        seen = time.perf_counter()
+        consumer.heartbeat(seen)
+        consumer.settle()
+        assert 0.02 + 0.05 <= time.perf_counter() - seen < 0.42
+    finally:
+        consumer.stop()
