@@ -203,6 +203,18 @@ def test_a_cycle_collects_each_drives_motion_its_due_status_and_the_sensor(rig):
     assert len(r.cycle.latency) == 12 and all(0 < t < 0.5 for t in r.cycle.latency)
 
 
+@pytest.mark.timing_sensitive
+def test_a_cycle_whose_frames_are_all_in_returns_then_not_at_its_deadline(rig):
+    """The last frame wakes the waiting collect: a cycle answered at once takes
+    milliseconds, not its 2 s wait (the bound, 1 s, is for a loaded machine)."""
+    r = rig(wait=2.0)
+    r.answer_everything()
+    for k in range(3):
+        start = time.perf_counter()
+        got = r.cycle.run(k, (0x000F, [0, 0]))
+        assert time.perf_counter() - start < 1.0 and got.motion[0] is not None
+
+
 def test_with_a_status_every_cycle_each_drives_status_is_due_each_cycle(rig):
     r = rig(status_every=1, wait=0.03)
     r.answer_everything()
@@ -310,6 +322,8 @@ def test_the_arming_heartbeat_beats_every_period_until_the_run_takes_it_over(rig
     r.cycle.start_heartbeat()
     r.cycle.start_heartbeat()  # once running, a second start changes nothing
     assert r.cycle.beating
+    # a daemon: a process whose arming was interrupted before the run still exits
+    assert [t.daemon for t in threading.enumerate() if t.name == "bridge heartbeat (arming)"] == [True]
     time.sleep(0.2)
     beats = [t for t, m in r.device.frames if m.arbitration_id == HEARTBEAT]
     assert 5 <= len(beats) <= 11  # 10 in 0.2 s; one more or half as many on a loaded machine
