@@ -295,7 +295,9 @@ def tests_for(lines: range, first_line: dict[int, int], by_line: dict[int, set[s
 def judge(ids: list[str], timing: set[str], timeout: float, tree: Path) -> tuple[bool, str]:
     """Whether the tests `ids` kill the applied mutant, and what killed it."""
     steady = [i for i in ids if i not in timing]
-    shaky = [i for i in ids if i in timing]
+    # a whole test file (the selection, for a statement run at import) holds its timing tests too:
+    # "-m 'not timing_sensitive'" leaves them out of the steady run, so they run here
+    shaky = sorted(t for t in timing if t in ids or t.split("::")[0] in ids)
     for attempt, limit in enumerate((timeout, 2 * timeout)):
         if not steady:
             break
