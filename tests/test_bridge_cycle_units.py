@@ -314,6 +314,21 @@ def test_a_frame_that_came_after_the_deadline_is_dropped_with_its_cycle_while_pu
     assert got.motion[0] == (2, 0)
 
 
+def test_a_stray_frame_after_a_complete_cycle_is_dropped_too_while_pumping(rig):
+    """The cycle before had every frame it awaited; a stray motion frame of drive 3 comes
+    after it; the next cycle, drive 3 does not answer: it has no motion, not the stray's."""
+    r = rig(wait=0.03)
+    r.cycle.start_pumping()
+    r.answer_everything()
+    everything = r.device.answer
+    assert r.cycle.run(0, (0x000F, [0, 0])).motion[0] == (1000, -1)
+    r.device.bus.send(can.Message(arbitration_id=0x183, data=struct.pack("<ii", 99, 0), is_extended_id=False))
+    time.sleep(0.05)  # queued before the next cycle's SYNC
+    r.device.answer = lambda counter: [f for f in everything(counter) if f[0] != 0x183]
+    got = r.cycle.run(1, (0x000F, [0, 0]))
+    assert got.motion == [None, (-7, 2 ** 31 - 1)]
+
+
 # ---------------------------------------------------------------- the arming's heartbeat
 @pytest.mark.timing_sensitive
 def test_the_arming_heartbeat_beats_every_period_until_the_run_takes_it_over(rig):
