@@ -225,8 +225,24 @@ def test_only_0x1016_sub_1_sets_the_heartbeat_consumer(pair):
     assert sim.consumer.timeout == pytest.approx(0.1)
     assert [h["event"] for h in sim.history if "event" in h] == []  # set, not yet watching (no heartbeat seen)
     sim.consumer.heartbeat(time.perf_counter())
+    p.drives[0].watch_bridge()  # the same setting again (each arming): still on, watching from the next heartbeat
     p.drives[0].consumer_off()
+    p.drives[0].consumer_off()  # off already: nothing changes
     assert [h["event"] for h in sim.history if "event" in h] == ["heartbeat consumer watching", "heartbeat consumer off"]
+
+
+def test_a_consumer_watches_only_once_set_and_only_its_producer(lone_bus):
+    """A new drive's consumer is off (0x1016:1 = 0): a heartbeat then starts nothing. The
+    producer is bits 16-22 of 0x1016:1 (bit 23 is reserved), the time its low 16 bits."""
+    sim = lone_drive(lone_bus)
+    assert (sim.consumer.value, sim.consumer.timeout, sim.consumer.producer) == (0, 0.0, 0)
+    assert not sim.fresh  # no command since the last SYNC: none has come
+    sim.consumer.heartbeat(time.perf_counter())
+    assert [h for h in sim.history if "event" in h] == []
+    sim.consumer.configure(0x00850064)  # node 5 with the reserved bit 23 set, 100 ms
+    assert sim.consumer.producer == 5 and sim.consumer.timeout == pytest.approx(0.1)
+    sim.consumer.configure(0x0003FFFF)
+    assert sim.consumer.producer == 3 and sim.consumer.timeout == pytest.approx(65.535)
 
 
 def test_sdo_requests_are_recorded_from_the_bridges_first_heartbeat_by_kind(lone_bus):
@@ -330,9 +346,13 @@ def test_only_synchronous_cyclic_tpdos_are_sent_each_at_its_own_sync(lone_bus):
     sim.store(pdo.STATUSWORD, 0x1234, 2)
     entries = [0x60410010]
     sim.tpdos = [(0x181, 0, 0, entries), (0x182, 241, 0, entries), (0x183, 254, 0, entries),
-                 (0x184, 240, 7, entries), (0x185, 1, 0, entries), (0x186, 2, 1, entries)]
+                 (0x184, 240, 7, entries), (0x185, 1, 0, entries), (0x186, 2, 1, entries),
+                 (0x187, 1, 0, [0x10160120])]  # an entry with a subindex: 0x1016 sub 1, 32 bits
+    sim.consumer.configure(127 << 16 | 100)
+    sim.store(pdo.CONSUMER_HEARTBEAT, 127 << 16 | 100, 4, sub=1)
     frames = {k: [cob for cob, _, _ in sim.tpdo_frames(k)] for k in range(1, 248)}
-    assert {cob for k in frames for cob in frames[k]} == {0x184, 0x185, 0x186}
+    assert {cob for k in frames for cob in frames[k]} == {0x184, 0x185, 0x186, 0x187}
+    assert sim.tpdo_frames(1)[-1] == (0x187, struct.pack("<I", 127 << 16 | 100), False)
     assert [k for k in frames if 0x184 in frames[k]] == [7, 247]
     assert [k for k in frames if 0x186 in frames[k]] == list(range(1, 248, 2))
     assert all(0x185 in frames[k] for k in frames)
@@ -410,5 +430,26 @@ def test_settle_waits_at_most_its_margin_past_the_deadline_for_a_slow_reaction()
         consumer.heartbeat(seen)
         consumer.settle()
         assert 0.02 + 0.05 <= time.perf_counter() - seen < 0.42
+    finally:
+        consumer.stop()
+
+
+@pytest.mark.timing_sensitive
+def test_settle_returns_once_the_expiry_is_handled_not_at_its_margin():
+    """A reaction that returns at once: settle, with a margin of 1 s, returns soon after the
+    consumer's 20 ms deadline (the bound, 0.5 s, is for a loaded machine), and at once on a
+    second call (handled already)."""
+    fired = []
+    consumer = HeartbeatConsumer("drive 3 consumer", lambda now, seen: fired.append(now - seen))
+    consumer.configure(127 << 16 | 20)
+    consumer.start()
+    try:
+        seen = time.perf_counter()
+        consumer.heartbeat(seen)
+        consumer.settle(margin=1.0)
+        assert fired and fired[0] >= 0.02 and time.perf_counter() - seen < 0.5
+        again = time.perf_counter()
+        consumer.settle(margin=1.0)
+        assert time.perf_counter() - again < 0.5 and len(fired) == 1
     finally:
         consumer.stop()
