@@ -275,6 +275,22 @@ def test_an_unanswered_cycle_before_the_run_waits_its_50_ms_whatever_the_pacer_s
     assert UNARMED_WAIT == 0.05 and 0.05 <= time.perf_counter() - start < 0.5
 
 
+@pytest.mark.timing_sensitive
+def test_the_runs_first_cycle_waits_for_the_pacers_deadline_not_initializations(rig):
+    """Answers 0.1 s after cycle 0's SYNC: past initialization's 50 ms, inside the pacer's
+    0.5 s (a margin of 0.4 s for a loaded machine): they are the cycle's."""
+    r = rig(wait=0.5)
+    r.answer_everything()
+    everything = r.device.answer
+
+    def late(counter):
+        time.sleep(0.1)
+        return everything(counter)
+    r.device.answer = late
+    got = r.cycle.run(0, (0x000F, [0, 0]))
+    assert got.motion[0] == (1000, -1) and r.cycle.missed_cycles == 0
+
+
 def test_a_second_bus_knows_how_much_later_than_the_first_its_sync_left(rig):
     first, second = rig(), rig()
     second.cycle.pacer = first.cycle.pacer  # one run's clock for both buses
