@@ -383,7 +383,7 @@ def test_a_lost_heartbeat_faults_the_drive_once_on_its_own_clock(lone_bus):
         seen = time.perf_counter()
         sim.consumer.heartbeat(seen)
         sim.consumer.settle()
-        assert sim.state == FAULT and word(sim, pdo.ERROR_CODE) == EMCY_HEARTBEAT
+        assert sim.state == FAULT and word(sim, pdo.ERROR_CODE) == 0x8130  # CiA 301: heartbeat error
         faulted = [h for h in sim.history if h.get("state") == FAULT]
         assert len(faulted) == 1 and faulted[0]["t"] - seen >= 0.04
         sim.controlword(0x80)
