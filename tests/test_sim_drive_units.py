@@ -19,7 +19,7 @@ from drive_support import bus, od, pairs
 from hw_bridge.protocol import pdo
 from hw_bridge.protocol.scaling import JointScaling
 from hw_bridge.runtime.safety import ArmingError
-from hw_bridge.sim.drive import EMCY_HEARTBEAT, VALUE_RANGE_EXCEEDED, HeartbeatConsumer, SimDrive
+from hw_bridge.sim.drive import EMCY_HEARTBEAT, HeartbeatConsumer, SimDrive
 from orchestrator.cosim import ComponentError
 
 SOD, RTSO, SO, OE = "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED"
@@ -206,7 +206,8 @@ def test_only_cyclic_synchronous_torque_or_none_is_accepted_and_shown(pair):
     p = pair(node_ids=(3,))
     sim, drive = p.sims[0], p.drives[0]
     for mode in (9, -1, 1, 127):
-        with pytest.raises(ComponentError, match=rf"SDO write 0x6060:0 failed: Code 0x{VALUE_RANGE_EXCEEDED:08X}"):
+        with pytest.raises(ComponentError, match=r"SDO write 0x6060:0 failed: Code 0x06090030, Value range of parameter "
+                                                 r"exceeded"):  # CiA 301's abort code, as canopen names it
             drive.write(pdo.MODES_OF_OPERATION, 0, struct.pack("<b", mode))
         assert word(sim, pdo.MODES_DISPLAY, fmt="<b") == 0
     for mode in (10, 0, 10):
@@ -377,6 +378,7 @@ def test_a_lost_heartbeat_faults_the_drive_once_on_its_own_clock(lone_bus):
     sim._set_state(OE)
     sim.node.set_data(pdo.CONSUMER_HEARTBEAT, 1, struct.pack("<I", 127 << 16 | 40))
     sim.consumer.start()
+    assert sim.consumer._thread.daemon  # a process that never stopped its drives still exits
     try:
         sim.consumer.settle()                  # not watching yet: nothing to wait for
         assert sim.state == OE
