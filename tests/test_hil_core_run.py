@@ -80,7 +80,8 @@ def test_the_core_and_the_python_cycle_give_the_same_run_to_the_bit(tmp_path, pr
     devices = {cycle: meta["hil"]["simulated_exoskeletons"]["arm_a"] for cycle, meta in (("core", core),
                                                                                         ("python", python))}
     assert devices["python"]["syncs_in_core"] == 0
-    # the core serves from the SYNC after the first run cycle's commands to the quick stop
+    # the core serves every run cycle's SYNC up to the quick stop, Python the safe stop's after
+    # it (60 s paced: 60001 of 60005 run cycles in C; 10 cycles of margin here)
     assert devices["core"]["syncs_in_core"] >= 1990, devices["core"]["syncs_in_core"]
     for meta in (core, python):
         bridge = meta["hil"]["bridges"]["arm_a"]
