@@ -524,7 +524,9 @@ def test_an_interrupted_hil_run_leaves_the_old_results_or_only_its_own(tmp_path)
         "exo-cosim: interrupted by SIGTERM; nothing partial was published"], stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == old  # the old set, whole
 
-    late = subprocess.Popen(_hil_command(out, 10.0), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    # long enough to be running 1 s after its arming: unpaced, with both cycles in C, 10 s of
+    # EX2 took under 1 s, and the signal met a complete run (its results whole, exit 3 still)
+    late = subprocess.Popen(_hil_command(out, 300.0), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
         armed = late.stdout.readline()
