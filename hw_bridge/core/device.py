@@ -18,7 +18,7 @@ from ..protocol import pdo
 from ..sim.drive import transition
 from . import library
 from .bus import MAX_DRIVES, HcFrame
-from .watchdogs import MAX_FORCE, HcSignal, WatchdogSpecError, signal_spec
+from .watchdogs import MAX_FORCE, HcSignal, WatchdogSpecError, sensor_signals
 
 MAX_PDO, MAX_ENTRIES, MAX_OWN = 2, 8, 64
 SRC_CONST, SRC_POSITION, SRC_VELOCITY, SRC_TORQUE_ACTUAL = range(4)
@@ -36,7 +36,7 @@ class HcTpdoEntry(ctypes.Structure):
 
 
 class HcTpdo(ctypes.Structure):
-    _fields_ = [("cob", c_uint32), ("trans", c_int), ("start", c_int), ("is_position", c_int), ("n", c_int),
+    _fields_ = [("cob", c_uint32), ("trans", c_int), ("start", c_int), ("n", c_int),
                 ("entry", HcTpdoEntry * MAX_ENTRIES)]
 
 
@@ -92,13 +92,7 @@ def sensor_layout(spec: HcDeviceSpec, force) -> None:
     if len(config.signals) > MAX_FORCE:
         raise WatchdogSpecError(f"the core holds up to {MAX_FORCE} force signals, not {len(config.signals)}")
     spec.nf, spec.sensor_cob, spec.sensor_len = len(config.signals), force.frame_id, force.length
-    for j, name in enumerate(config.signals):
-        spec.force[j] = signal_spec(force.message, name)
-    spec.has_counter, spec.has_status = bool(config.counter), bool(config.status)
-    if config.counter:
-        spec.counter = signal_spec(force.message, config.counter)
-    if config.status:
-        spec.status = signal_spec(force.message, config.status)
+    sensor_signals(spec, config, force.message)
     spec.full_scale, spec.overload = float(force.full_scale), force.OVERLOAD
 
 
@@ -213,7 +207,6 @@ class CoreDevice:
         for p, (cob, trans, start, entries) in enumerate(d.tpdos):
             out = spec.tpdo[i][p]
             out.cob, out.trans, out.start, out.n = cob, trans, start, len(entries)
-            out.is_position = int(any(e >> 16 == pdo.POSITION_ACTUAL for e in entries))
             if len(entries) > MAX_ENTRIES:
                 return f"drive {d.id}'s TPDO 0x{cob:03X} maps more than {MAX_ENTRIES} objects"
             for e, entry in enumerate(entries):

@@ -304,7 +304,7 @@ typedef struct {
 
 typedef struct {
     uint32_t cob;
-    int trans, start, is_position;           /* transmission type, SYNC start value, maps 0x6064 */
+    int trans, start;                        /* transmission type, SYNC start value */
     int n;
     HcTpdoEntry entry[HC_DEV_MAX_ENTRIES];
 } HcTpdo;

@@ -80,6 +80,18 @@ def signal_spec(message, name: str) -> HcSignal:
     return HcSignal(s.start, s.length, int(s.is_signed), float(s.scale), float(s.offset))
 
 
+def sensor_signals(out, sensor, message) -> None:
+    """The force frame's signals into a core struct with ``force``, ``has_counter``,
+    ``counter``, ``has_status`` and ``status`` (the watchdogs' decode, the device's encode)."""
+    for j, name in enumerate(sensor.signals):
+        out.force[j] = signal_spec(message, name)
+    out.has_counter, out.has_status = bool(sensor.counter), bool(sensor.status)
+    if sensor.counter:
+        out.counter = signal_spec(message, sensor.counter)
+    if sensor.status:
+        out.status = signal_spec(message, sensor.status)
+
+
 def spec(config, force) -> HcWatchdogSpec:
     """The core's bounds and sensor layout for a bus (``protocol.config.BusConfig``) and
     its force sensor's scaling (``protocol.scaling.ForceScaling``)."""
@@ -95,13 +107,7 @@ def spec(config, force) -> HcWatchdogSpec:
     out.stall_cycles, out.overrun_cycles = bounds.stall_cycles, bounds.overrun_cycles
     out.heartbeat_timeout = bounds.heartbeat_timeout_ms * 1e-3  # as safety.Watchdogs compares
     out.n_force = len(sensor.signals)
-    for j, name in enumerate(sensor.signals):
-        out.force[j] = signal_spec(force.message, name)
-    out.has_counter, out.has_status = bool(sensor.counter), bool(sensor.status)
-    if sensor.counter:
-        out.counter = signal_spec(force.message, sensor.counter)
-    if sensor.status:
-        out.status = signal_spec(force.message, sensor.status)
+    sensor_signals(out, sensor, force.message)
     out.max_force = float(sensor.max_force)
     return out
 
