@@ -357,6 +357,7 @@ mutants: fmus testlibs
 # `make test`: cosmic-ray's mutants in a scratch copy of the tree, each run against the tests
 # that covered its line in a baseline that must pass (tools/mutation.toml: the modules, their
 # tests, their time budgets); prints the score per module and every survivor.
+# MUTATION_ARGS passes options on: MUTATION_ARGS='-k sim/drive', '--survivors', '--report'.
 MUTATION_STAMP := $(VENV)/.installed-mutation
 $(MUTATION_STAMP): pyproject.toml uv.lock $(TEST_STAMP) | $(UV)
 	@echo "adding the mutation group (cosmic-ray, pytest-cov) to $(VENV) from uv.lock"
@@ -365,7 +366,7 @@ $(MUTATION_STAMP): pyproject.toml uv.lock $(TEST_STAMP) | $(UV)
 
 .PHONY: mutation
 mutation: $(MUTATION_STAMP) fmus testlibs
-	$(PY) tools/mutation.py
+	$(PY) tools/mutation.py $(MUTATION_ARGS)
 
 # ---------------------------------------------------------------- fuzzing
 # libFuzzer over random FMI call sequences, values and mutated FMU states

@@ -339,10 +339,11 @@ def equivalence(target: Target, operator: str, original: str, mutated: str) -> s
     return None
 
 
-def session(target: Target, cfg: dict, tree: Path) -> Path:
+def session(target: Target, cfg: dict, tree: Path, folder: Path | None = None) -> Path:
     """A fresh cosmic-ray session of the module's mutants with the configured operators, the
-    mutants outside the targeted definitions marked skipped."""
-    db_path = OUT / f"{target.stem}.sqlite"
+    mutants outside the targeted definitions marked skipped, in `folder` (the sessions' one,
+    where it replaces the module's last session)."""
+    db_path = (folder or OUT) / f"{target.stem}.sqlite"
     db_path.unlink(missing_ok=True)
     operators = set(cfg["operators"])
     for name in operators:
@@ -480,10 +481,11 @@ def main(argv: list[str] | None = None) -> int:
     # a `kill` (or make's, on Ctrl-C) ends the run through its cleanup: the scratch tree goes
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     OUT.mkdir(parents=True, exist_ok=True)
-    if args.list:
-        for t in targets:
-            with use_db(str(session(t, cfg, ROOT)), WorkDB.Mode.open) as db:
-                print(f"{t.path}: {len(db.pending_work_items)} mutants, tests {' '.join(t.tests)}")
+    if args.list:   # in a folder of its own: the sessions' folder keeps the last outcomes
+        with tempfile.TemporaryDirectory(prefix="exo_cosim_mutation_list_") as folder:
+            for t in targets:
+                with use_db(str(session(t, cfg, ROOT, Path(folder))), WorkDB.Mode.open) as db:
+                    print(f"{t.path}: {len(db.pending_work_items)} mutants, tests {' '.join(t.tests)}")
         return 0
     rows = []
     if args.report:
