@@ -136,13 +136,15 @@ def choose(driver, box: int, typed: str, item: str) -> None:
 
     Under load a page can still be laying its widgets out when the first keys arrive, and
     then Choices.js filters on less than was typed (seen twice in CI, never here). So the
-    box is found afresh and typed into again until its list shows `item`; the error says
-    what the box held and what its list showed."""
+    box is found afresh and typed into again until its list shows `item`: when it holds less
+    than was typed, and when it holds all of it but its list is closed (a click that came
+    before the page was ready opens nothing, seen once in CI). The error says what the box
+    held and what its list showed."""
     seen = {}
 
     def shown():
         field = driver.execute_script(FIND, "input.choices__input--cloned")[box]
-        if field.get_attribute("value") != typed:
+        if field.get_attribute("value") != typed or seen.get("items") == []:
             field.click()
             field.clear()
             field.send_keys(typed)
