@@ -221,3 +221,28 @@ def test_the_consumer_without_heartbeats_elsewhere_fires_as_before():
         assert len(fired) == 1 and fired[0] >= 0.03
     finally:
         consumer.stop()
+
+
+def test_the_log_chunk_after_a_full_one_is_the_spare_made_off_the_cycle():
+    """A full chunk of the C cycle's log is replaced by a spare the spare thread made while
+    the cycle ran, not by an allocation on the cycle's path (0.75-1.2 ms there: both
+    devices of a 2-arm run answered the SYNC after every 4096th late): each take after the
+    first returns the spare, fresh (zero, writable, of its own memory), and has the next
+    one made."""
+    from hw_bridge.core.device import SpareChunks
+    spares, shape = SpareChunks(), (64, 7)
+    taken = [spares.take(shape)]
+    for _ in range(3):
+        end = time.monotonic() + 5.0
+        while spares._spare is None:
+            assert time.monotonic() < end, "no spare made within 5 s"
+            time.sleep(0.001)
+        spare = spares._spare
+        taken.append(spares.take(shape))
+        assert taken[-1] is spare
+        assert taken[-1].shape == shape and not taken[-1].any() and taken[-1].flags.writeable
+        taken[-1][:] = len(taken)  # the cycle writes its rows: no other chunk changes
+    assert [float(c[0, 0]) for c in taken[1:]] == [2.0, 3.0, 4.0]
+    assert not taken[0].any() and len({c.ctypes.data for c in taken}) == len(taken)
+    # another layout is never handed a spare of the old one
+    assert spares.take((8, 3)).shape == (8, 3)

@@ -23,6 +23,7 @@ import pytest
 from hil_support import private_network  # noqa: F401 (a fixture)
 from hw_bridge import netns
 from hw_bridge.core import available
+from hw_bridge.core.device import LOG_ROWS
 from hw_bridge.runtime import safety
 from orchestrator.cosim import load
 
@@ -70,11 +71,16 @@ def applied(log: list[dict]) -> list[tuple]:
     return [(row["cycle"], row["tau"], row["permille"], row["states"]) for row in log if row["cycle"] is not None]
 
 
+# long enough for the C device's log to fill two chunks (core.device.LOG_ROWS): the hand-over
+# of a full chunk to the log and the spare that replaces it are compared row for row too
+BIT_RUN_CYCLES = 2 * LOG_ROWS + 808
+
+
 def test_the_core_and_the_python_cycle_give_the_same_run_to_the_bit(tmp_path, private_network):
-    runs = both(tmp_path, 2.0)
+    runs = both(tmp_path, BIT_RUN_CYCLES / 1000)
     (_, core, core_log, core_out), (_, python, python_log, python_out) = runs["core"], runs["python"]
     assert (core_out / "results.csv").read_bytes() == (python_out / "results.csv").read_bytes()
-    assert applied(core_log) == applied(python_log) and len(applied(core_log)) >= 2000
+    assert applied(core_log) == applied(python_log) and len(applied(core_log)) >= BIT_RUN_CYCLES
     # the simulated exoskeleton too: its run cycle in C (core.device) and in Python
     assert served(core_log) == served(python_log)
     devices = {cycle: meta["hil"]["simulated_exoskeletons"]["arm_a"] for cycle, meta in (("core", core),
@@ -82,10 +88,10 @@ def test_the_core_and_the_python_cycle_give_the_same_run_to_the_bit(tmp_path, pr
     assert devices["python"]["syncs_in_core"] == 0
     # the core serves every run cycle's SYNC up to the quick stop, Python the safe stop's after
     # it (60 s paced: 60001 of 60005 run cycles in C; 10 cycles of margin here)
-    assert devices["core"]["syncs_in_core"] >= 1990, devices["core"]["syncs_in_core"]
+    assert devices["core"]["syncs_in_core"] >= BIT_RUN_CYCLES - 10, devices["core"]["syncs_in_core"]
     for meta in (core, python):
         bridge = meta["hil"]["bridges"]["arm_a"]
-        assert bridge["tripped"] is None and bridge["cycles"] == 2000 and bridge["missed_cycles"] == 0
+        assert bridge["tripped"] is None and bridge["cycles"] == BIT_RUN_CYCLES and bridge["missed_cycles"] == 0
     bridge = core["hil"]["bridges"]["arm_a"]
     # the core measures its own CPU per cycle (not the controllers' FMUs); a cycle costs at
     # least its frames' system calls, which no run here took less than 10 us for

@@ -9,12 +9,14 @@ that between calls the Python device is the one truth (its object dictionaries, 
 from __future__ import annotations
 
 import ctypes
+import mmap
 import threading
 from ctypes import POINTER, c_double, c_int, c_int32, c_long, c_uint, c_uint8, c_uint16, c_uint32, c_void_p
 
 import numpy as np
 
 from ..protocol import pdo
+from ..runtime.rt import leave_realtime
 from ..sim.drive import transition
 from . import library
 from .bus import MAX_DRIVES, HcFrame
@@ -28,7 +30,7 @@ SOURCES = {pdo.POSITION_ACTUAL: (SRC_POSITION, 4), pdo.VELOCITY_ACTUAL: (SRC_VEL
            pdo.TORQUE_ACTUAL: (SRC_TORQUE_ACTUAL, 2)}  # the sizes SimDrive.store writes them with
 DESTINATIONS = {pdo.CONTROLWORD: DST_CONTROLWORD, pdo.TARGET_TORQUE: DST_TARGET_TORQUE}
 HEARTBEAT_BASE = 0x700
-LOG_ROWS = 4096  # rows per chunk of the log: a chunk is copied out when full (every 4 s at 1 kHz)
+LOG_ROWS = 4096  # rows per chunk of the log: a full chunk joins the log as it is (every 4 s at 1 kHz)
 
 
 class HcTpdoEntry(ctypes.Structure):
@@ -117,6 +119,7 @@ class CoreDevice:
         self._frame = HcFrame()
         self._chunk = np.zeros(0)
         self._flushed = 0  # rows of the current chunk already in the log
+        self._spares = SpareChunks()
         try:
             self._fixed()
         except (WatchdogSpecError, ValueError) as e:
@@ -158,7 +161,7 @@ class CoreDevice:
         self._new_chunk()
 
     def _new_chunk(self) -> None:
-        self._chunk = np.zeros((LOG_ROWS, self._width))
+        self._chunk = self._spares.take((LOG_ROWS, self._width))
         self.spec.log, self.spec.log_capacity = self._chunk.ctypes.data_as(POINTER(c_double)), LOG_ROWS
         self.state.log_rows, self._flushed = 0, 0
 
@@ -263,10 +266,16 @@ class CoreDevice:
 
     def flush(self) -> None:
         """The log's rows written since the last flush, appended to the device's log (as
-        one chunk that ``rows`` expands at the report)."""
+        one chunk that ``rows`` expands at the report): a full chunk as it is, since a spare
+        replaces it, a part one as a copy, since the C cycle writes on in it. A full chunk
+        comes back between a SYNC's answer and the next SYNC: copying it into fresh memory
+        (page faults under mlockall) took 0.6-0.7 ms there, and the two devices of a 2-arm
+        run, whose chunks fill in the same cycle, answered the next SYNCs late together."""
         rows = self.state.log_rows
         if rows > self._flushed:
-            self.sim.log.append(LogChunk(self._chunk[self._flushed:rows].copy(), len(self.sim.drives), self.spec.nf))
+            part = self._chunk[self._flushed:rows]
+            self.sim.log.append(LogChunk(part if rows >= LOG_ROWS else part.copy(), len(self.sim.drives),
+                                         self.spec.nf))
             self._flushed = rows
         if rows >= LOG_ROWS:
             self._new_chunk()
@@ -300,6 +309,45 @@ class CoreDevice:
                                            self.sim.network.bus._transport, deadline, ctypes.byref(self.interrupt),
                                            ctypes.byref(self._frame))
         return status, self._frame
+
+
+class SpareChunks:
+    """A log chunk allocated ahead, off the cycle, by a thread of its own under SCHED_OTHER:
+    ``take`` hands the spare over (allocating one only if none is ready, as at the first
+    call) and has the thread make the next. The thread is a daemon that waits while no
+    chunk is wanted."""
+
+    def __init__(self):
+        self._spare: np.ndarray | None = None
+        self._shape: tuple[int, int] | None = None
+        self._wanted = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def take(self, shape: tuple[int, int]) -> np.ndarray:
+        chunk, self._spare = self._spare, None
+        if chunk is None or chunk.shape != shape:
+            chunk = self._allocate(shape)
+        self._shape = shape
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._make, name="device log spare", daemon=True)
+            self._thread.start()
+        self._wanted.set()
+        return chunk
+
+    def _make(self) -> None:
+        leave_realtime()  # the process's real-time priority is for the cycle, not for this
+        while True:
+            self._wanted.wait()
+            self._wanted.clear()
+            if self._spare is None:
+                self._spare = self._allocate(self._shape)
+
+    @staticmethod
+    def _allocate(shape: tuple[int, int]) -> np.ndarray:
+        """Zeroed memory from an anonymous mapping: its pages are made (and locked, under
+        mlockall) in the mmap call, which drops the interpreter lock; np.zeros holds it for
+        that time (0.6 ms here), which the cycle's thread then waits for at its next return."""
+        return np.frombuffer(mmap.mmap(-1, shape[0] * shape[1] * 8), dtype=np.float64).reshape(shape)
 
 
 class LogChunk:
