@@ -383,6 +383,12 @@ def test_a_beat_from_a_stopped_thread_or_that_fails_to_send_does_not_count(rig):
     assert r.cycle.heartbeat_sent == sent
     r.bus.failing = set()
     assert r.cycle.beat()
+    # a beat is the bridge's heartbeat as the run's cycle sends it: one byte, NMT operational
+    # (CiA 301's 0x05), on 0x700 + the bridge's node ID
+    r.device.heard(1)
+    time.sleep(0.02)  # the beat's frame is in
+    heartbeats = [(m.arbitration_id, bytes(m.data)) for _, m in r.device.frames if m.arbitration_id == HEARTBEAT]
+    assert heartbeats and set(heartbeats) == {(HEARTBEAT, b"\x05")}
     r.cycle.stop_heartbeat()
     r.cycle.stop_heartbeat()
     assert not r.cycle.beating and not r.cycle.beat()
