@@ -318,6 +318,32 @@ def test_the_loops_own_thread_receives_while_pumping_and_the_notifier_after(rig)
     assert got.motion[0] == (6000, -6) and r.cycle.missed_cycles == 0
 
 
+def test_after_pumping_canopens_notifier_delivers_frames_with_no_cycle_running(rig):
+    """SDO and EMCY need canopen's notifier back once the cycle stops pumping: a frame the
+    device sends then reaches its subscriber with no cycle collecting."""
+    r = rig()
+    heard = []
+    r.cycle.network.subscribe(0x123, lambda cob, data, ts: heard.append(bytes(data)))
+    r.cycle.start_pumping()
+    r.cycle.stop_pumping()
+    r.device.bus.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+    end = time.monotonic() + 2.0
+    while not heard and time.monotonic() < end:
+        time.sleep(0.005)
+    assert heard == [b"\x01"]
+
+
+@pytest.mark.timing_sensitive
+def test_pumping_starts_within_the_notifiers_short_receive_cycle(rig):
+    """The notifier's thread waits in a receive of its cycle (50 ms) before it sees the stop:
+    the run's first cycle starts that soon, not after a whole second of stop's timeout."""
+    r = rig()
+    before = time.perf_counter()
+    r.cycle.start_pumping()
+    took = time.perf_counter() - before
+    assert took < 0.5, took  # ~0.05 s here; a receive cycle of a second would take 1 s
+
+
 def test_a_frame_that_came_after_the_deadline_is_dropped_with_its_cycle_while_pumping(rig):
     r = rig(wait=0.03)
     r.cycle.start_pumping()
