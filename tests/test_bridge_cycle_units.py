@@ -215,6 +215,28 @@ def test_a_cycle_whose_frames_are_all_in_returns_then_not_at_its_deadline(rig):
         assert time.perf_counter() - start < 1.0 and got.motion[0] is not None
 
 
+@pytest.mark.timing_sensitive
+def test_a_last_frame_that_comes_late_still_wakes_the_waiting_collect(rig):
+    """The frames but the force frame answer the SYNC at once; the force frame comes 0.1 s
+    later, while collect waits (its wait 2 s): that last frame ends the wait, not the 2 s."""
+    r = rig(wait=2.0)
+    r.answer_everything()
+    everything = r.device.answer
+
+    def answer(counter):
+        frames = everything(counter)
+        sensor = [f for f in frames if f[0] == SENSOR[0]]
+        threading.Timer(0.1, lambda: [r.device.bus.send(can.Message(arbitration_id=cob, data=data,
+                                                                       is_extended_id=False))
+                                      for cob, data in sensor]).start()
+        return [f for f in frames if f[0] != SENSOR[0]]
+    r.device.answer = answer
+    start = time.perf_counter()
+    got = r.cycle.run(0, (0x000F, [0, 0]))
+    took = time.perf_counter() - start
+    assert got.sensor is not None and 0.1 <= took < 1.0, took
+
+
 def test_with_a_status_every_cycle_each_drives_status_is_due_each_cycle(rig):
     r = rig(status_every=1, wait=0.03)
     r.answer_everything()
