@@ -237,6 +237,21 @@ def test_a_last_frame_that_comes_late_still_wakes_the_waiting_collect(rig):
     assert got.sensor is not None and 0.1 <= took < 1.0, took
 
 
+@pytest.mark.timing_sensitive
+def test_while_pumping_a_cycle_answered_at_once_neither_waits_its_deadline_nor_on_an_empty_queue(rig):
+    """In the loop's own thread too: the last frame ends the cycle's wait (2 s here), and
+    the send's drain of late frames reads only what is queued (a blocking read of the
+    empty queue would cost each cycle its timeout)."""
+    r = rig(wait=2.0)
+    r.answer_everything()
+    r.cycle.start_pumping()
+    start = time.perf_counter()
+    for k in range(3):
+        assert r.cycle.run(k, (0x000F, [0, 0])).sensor is not None
+    took = time.perf_counter() - start
+    assert took < 1.0, took  # a few ms here; one wait of 2 s or a 1 s read would pass it
+
+
 def test_with_a_status_every_cycle_each_drives_status_is_due_each_cycle(rig):
     r = rig(status_every=1, wait=0.03)
     r.answer_everything()
