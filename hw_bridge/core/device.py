@@ -9,7 +9,6 @@ that between calls the Python device is the one truth (its object dictionaries, 
 from __future__ import annotations
 
 import ctypes
-import mmap
 import threading
 from ctypes import POINTER, c_double, c_int, c_int32, c_long, c_uint, c_uint8, c_uint16, c_uint32, c_void_p
 
@@ -268,9 +267,10 @@ class CoreDevice:
         """The log's rows written since the last flush, appended to the device's log (as
         one chunk that ``rows`` expands at the report): a full chunk as it is, since a spare
         replaces it, a part one as a copy, since the C cycle writes on in it. A full chunk
-        comes back between a SYNC's answer and the next SYNC: copying it into fresh memory
-        (page faults under mlockall) took 0.6-0.7 ms there, and the two devices of a 2-arm
-        run, whose chunks fill in the same cycle, answered the next SYNCs late together."""
+        comes back between a SYNC's answer and the next SYNC: copying it and allocating the
+        next one there (fresh memory, its pages faulted in at once under mlockall) took
+        0.75-1.2 ms, in both devices of a 2-arm run at once, whose chunks fill in the same
+        cycle; the hand-over now takes 0.17-0.41 ms."""
         rows = self.state.log_rows
         if rows > self._flushed:
             part = self._chunk[self._flushed:rows]
@@ -344,10 +344,11 @@ class SpareChunks:
 
     @staticmethod
     def _allocate(shape: tuple[int, int]) -> np.ndarray:
-        """Zeroed memory from an anonymous mapping: its pages are made (and locked, under
-        mlockall) in the mmap call, which drops the interpreter lock; np.zeros holds it for
-        that time (0.6 ms here), which the cycle's thread then waits for at its next return."""
-        return np.frombuffer(mmap.mmap(-1, shape[0] * shape[1] * 8), dtype=np.float64).reshape(shape)
+        """np.zeros, whose allocation leaves other Python threads running: beside a busy
+        thread, a chunk of 4096 x 19 held it up 0.03 ms at the median (0.54 ms at most, 30
+        tries, under mlockall), where an mmap.mmap of the same size, which keeps the
+        interpreter lock while its pages are made, held it up 0.54 ms (4.0 ms at most)."""
+        return np.zeros(shape)
 
 
 class LogChunk:
