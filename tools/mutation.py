@@ -33,7 +33,8 @@ left out of the score's denominator. The session databases and the summary
     .venv/bin/python tools/mutation.py                     # every module
     .venv/bin/python tools/mutation.py -k metrics          # modules whose path contains "metrics"
     .venv/bin/python tools/mutation.py --list              # modules, targets and mutant counts, no runs
-    .venv/bin/python tools/mutation.py --survivors         # the last survivors again (after adding tests)
+    .venv/bin/python tools/mutation.py --survivors         # the last survivors again (after adding tests),
+                                                           # and the mutants a budget left not run
     .venv/bin/python tools/mutation.py --report            # the sessions' table and survivors, no runs
 
 Exit status: 1 if a module's baseline fails or its score is below ``min_score``; 0 otherwise.
@@ -384,7 +385,9 @@ UNCOVERED = "no test of the selection executed this line"
 
 def run_module(target: Target, cfg: dict, tree: Path, survivors_only: bool) -> Tally:
     """Run the module's pending mutants (all of a fresh session; with `survivors_only`, the
-    survivors of its last session again, its kills kept) and read the outcome back."""
+    survivors of its last session again and those it did not run, its kills kept: how an
+    interrupted or over-budget run goes on) and read the outcome back. The budget is wall
+    time: a run paused (SIGSTOP) spends it too."""
     start = time.monotonic()
     db_path = OUT / f"{target.stem}.sqlite"
     if survivors_only and db_path.exists():
@@ -472,7 +475,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="list the modules and their mutant counts")
     parser.add_argument("--report", action="store_true", help="print the sessions' outcome again, no runs")
     parser.add_argument("--survivors", action="store_true",
-                        help="run only the last session's survivors again, keeping its kills (after tests were added)")
+                        help="run the last session's survivors again and the mutants it did not run, keeping its kills "
+                             "(after tests were added, or to go on after a budget ran out)")
     args = parser.parse_args(argv)
     global OUT
     OUT = (args.out or OUT).resolve()
