@@ -187,6 +187,17 @@ def test_the_latched_torque_is_the_clamped_per_mille_of_the_rated_torque_on_both
         assert sim.applied == clamped and word(sim, pdo.TORQUE_ACTUAL, fmt="<h") == clamped
 
 
+def test_a_drive_whose_rated_torque_was_never_written_applies_none(lone_bus):
+    """0x6076 at its power-up value, never written (Elmo's 0 mN.m): commanded in OPERATION
+    ENABLED and cyclic synchronous torque, the per-mille acts, and it is 0 N.m."""
+    sim = lone_drive(lone_bus)
+    sim._set_state(OE)
+    sim.node.set_data(pdo.MODES_OF_OPERATION, 0, struct.pack("<b", 10))
+    sim.node.set_data(pdo.TARGET_TORQUE, 0, struct.pack("<h", 100))
+    assert word(sim, pdo.RATED_TORQUE, fmt="<I") == 0
+    assert sim.latch_torque() == 0.0 and sim.applied == 100
+
+
 def test_nothing_acts_before_the_bridge_writes_the_rated_torque(lone_bus):
     sim = lone_drive(lone_bus)
     sim._set_state(OE)
@@ -434,6 +445,20 @@ def test_settle_waits_at_most_its_margin_past_the_deadline_for_a_slow_reaction()
         assert 0.02 + 0.05 <= time.perf_counter() - seen < 0.42
     finally:
         consumer.stop()
+
+
+@pytest.mark.timing_sensitive
+def test_settle_on_a_stopped_consumer_returns_at_once():
+    """A consumer stopped while it watched (the drive's process ends) has no expiry to wait
+    for: settle returns at once, not at its deadline and margin (here 1 s and 1 s)."""
+    consumer = HeartbeatConsumer("drive 3 consumer", lambda now, seen: None)
+    consumer.configure(127 << 16 | 1000)
+    consumer.start()
+    consumer.heartbeat(time.perf_counter())
+    consumer.stop()
+    before = time.perf_counter()
+    consumer.settle(margin=1.0)
+    assert time.perf_counter() - before < 0.5
 
 
 @pytest.mark.timing_sensitive
