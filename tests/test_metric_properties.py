@@ -258,6 +258,9 @@ def test_paper_b_indices_are_their_definitions_on_signed_signals(seed, lambda_d)
     assert m["safe_mode_at"] == pytest.approx(t[s["start"]], abs=1e-12)
     assert m["K_hat_final"] == s["K"][-1].tolist() and m["B_hat_final"] == s["B"][-1].tolist()
     assert m["K_hat_change"] == pytest.approx((s["K"][-1] - s["K"][0]).tolist(), rel=1e-12)
+    # Figs. 2-4's range of K^ over the run, per axis (x, y), not per sample
+    assert m["K_hat_min"] == [min(s["K"][:, j]) for j in range(2)]
+    assert m["K_hat_max"] == [max(s["K"][:, j]) for j in range(2)]
 
 
 @pytest.mark.parametrize("step", [0.125, 0.25])
