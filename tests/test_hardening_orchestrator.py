@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import glob
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
+from lxml import etree
 
 from conftest import ROOT, fmu_path
 from orchestrator.cli import main
@@ -64,7 +66,26 @@ def test_a_member_outside_the_folder_is_refused_before_extraction(capsys, tmp_pa
 def test_malformed_xml_is_one_line(capsys, tmp_path):
     bad = rebuilt(fmu_path("target"), tmp_path / "xml.fmu",
                   replace={"modelDescription.xml": lambda d: d[: len(d) // 2]})
-    assert f"{bad}: modelDescription.xml:" in one_line_error(capsys, ["describe", str(bad)])
+    line = one_line_error(capsys, ["describe", str(bad)])
+    # lxml's own message, with its line and column, read here from lxml directly (which names
+    # its source "<string>" where fmpy's parse names the member)
+    with zipfile.ZipFile(bad) as z, pytest.raises(etree.XMLSyntaxError) as parsed:
+        etree.fromstring(z.read("modelDescription.xml"))
+    message = str(parsed.value).split(" (<string>")[0]
+    assert f"{bad}: modelDescription.xml: {message} (modelDescription.xml, line" in line, (line, message)
+
+
+def test_a_model_description_the_schema_refuses_names_its_first_error_and_counts_the_rest(capsys, tmp_path):
+    """Well-formed XML that fmpy's FMI 2.0 schema refuses in three places: the line names the
+    first (its element, attribute and why), not the heading above them, and counts the others."""
+    def invalid(data: bytes) -> bytes:
+        text = data.decode().replace('fmiVersion="2.0"', 'fmiVersion="2.0" bogus="1"', 1)
+        return re.sub(r'causality="\w+"', 'causality="sideways"', text, count=2).encode()
+    bad = rebuilt(fmu_path("target"), tmp_path / "schema.fmu", replace={"modelDescription.xml": invalid})
+    line = one_line_error(capsys, ["describe", str(bad)])
+    assert line.endswith(f"{bad}: modelDescription.xml: not valid against the FMI schema: ERROR (line 2, column 0): "
+                         "Element 'fmiModelDescription', attribute 'bogus': The attribute 'bogus' is not allowed. "
+                         "(and 2 more)"), line
 
 
 def private_tmp(monkeypatch, tmp_path) -> None:

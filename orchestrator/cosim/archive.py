@@ -81,8 +81,20 @@ def model_description(path: Path):
     try:
         return read_model_description(str(path))
     except Exception as e:  # lxml's and fmpy's own validation errors
-        raise ArchiveError(f"{path}: modelDescription.xml: {str(e).splitlines()[0] if str(e) else type(e).__name__}") \
-            from None
+        raise ArchiveError(f"{path}: modelDescription.xml: {_parse_error(e)}") from None
+
+
+def _parse_error(e: Exception) -> str:
+    """The one line a parse error of a model description gets: lxml's has its line and
+    column; fmpy's validation error is a heading ("Failed to validate ...:") over one
+    line per schema error, of which the first names the element and the attribute."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    if not lines:
+        return type(e).__name__
+    if len(lines) > 1 and lines[0].startswith("Failed to validate"):
+        more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
+        return f"not valid against the FMI schema: {lines[1].lstrip('- ')}{more}"
+    return lines[0]
 
 
 def require_binary(path: Path, model_identifier: str, fmi_version: int = 2) -> str:
