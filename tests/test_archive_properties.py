@@ -188,8 +188,9 @@ def test_the_platform_binary_is_found_and_each_way_it_can_be_missing_is_named(tm
     assert archive.require_binary(fmu_path("target"), "target") == "binaries/linux64/target.so"
     # FMI 3.0 names the platform folder by its tuple: an FMI 2.0 archive has none of it
     assert archive.require_binary(fmu_path("target", 3), "target", fmi_version=3) == "binaries/x86_64-linux/target.so"
+    # (linux64 among others: a build with the Windows cross-compiler has win64 too)
     with pytest.raises(ArchiveError, match=r"no binary for this platform \(x86_64-linux\): expected "
-                                           r"binaries/x86_64-linux/target\.so; it has binaries for linux64 only"):
+                                           r"binaries/x86_64-linux/target\.so; it has binaries for [^;]*\blinux64\b"):
         archive.require_binary(fmu_path("target"), "target", fmi_version=3)
     with pytest.raises(ArchiveError, match=r"expected binaries/linux64/other\.so; binaries/linux64/ holds target\.so; "
                                            r"it carries its sources"):
