@@ -31,7 +31,7 @@ from pathlib import Path, PurePosixPath
 import fmpy
 from fmpy import read_model_description
 
-from .errors import CosimError
+from .errors import CosimError, schema_error
 from .userpaths import reason
 
 MAX_UNCOMPRESSED = 512 * 2**20  # bytes: our FMUs are under 1 MB; a model with large tables fits
@@ -85,16 +85,12 @@ def model_description(path: Path):
 
 
 def _parse_error(e: Exception) -> str:
-    """The one line a parse error of a model description gets: lxml's has its line and
-    column; fmpy's validation error is a heading ("Failed to validate ...:") over one
-    line per schema error, of which the first names the element and the attribute."""
-    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
-    if not lines:
-        return type(e).__name__
-    if len(lines) > 1 and lines[0].startswith("Failed to validate"):
-        more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
-        return f"not valid against the FMI schema: {lines[1].lstrip('- ')}{more}"
-    return lines[0]
+    """The one line a parse error of a model description gets: fmpy's schema error's
+    first entry, or lxml's message, with its line and column."""
+    if (schema := schema_error(e)) is not None:
+        return f"not valid against the FMI schema: {schema}"
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
 
 
 def require_binary(path: Path, model_identifier: str, fmi_version: int = 2) -> str:

@@ -33,6 +33,17 @@ def escape(text) -> str:
     return "".join(out)
 
 
+def schema_error(e: BaseException) -> str | None:
+    """fmpy's validation error as one line, or None if `e` is none: fmpy raises a heading
+    ("Failed to validate ...:") over one line per schema error; the first of them names the
+    element, the attribute and why, and the others are counted."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    if len(lines) < 2 or not lines[0].startswith("Failed to validate"):
+        return None
+    more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
+    return f"{lines[1].lstrip('- ')}{more}"
+
+
 class CosimError(Exception):
     """Base of every error of the engine and of its plug-ins. Its message is one line:
     whatever it quotes (a file name, an instance name, a key, a value, a component's

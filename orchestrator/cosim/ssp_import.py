@@ -38,7 +38,7 @@ from fmpy.ssp import ssd as fmpy_ssd
 from lxml import etree
 
 from .archive import MAX_UNCOMPRESSED
-from .errors import CosimError, ScenarioError
+from .errors import CosimError, ScenarioError, schema_error
 from .fmu import declared_ports
 from .portnames import near_misses
 from .userpaths import reason
@@ -165,9 +165,9 @@ def schema_problem(root, schema: str = "SystemStructureDescription.xsd") -> str 
 def _one_line(e: BaseException) -> str:
     """An exception's first informative line: fmpy's validation error lists one schema
     error a line after a heading; lxml's syntax error has its line and column."""
+    if (schema := schema_error(e)) is not None:
+        return f"not valid SSP 1.0: {schema}"
     lines = [line.strip() for line in str(e).splitlines() if line.strip()]
-    if len(lines) > 1 and lines[0].startswith("Failed to validate"):
-        return f"not valid SSP 1.0: {lines[1]}"
     if isinstance(e, KeyError):
         return f"missing from the archive: {e.args[0]}"
     if isinstance(e, OSError):
