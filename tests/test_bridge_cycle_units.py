@@ -408,6 +408,57 @@ def test_a_stray_frame_after_a_complete_cycle_is_dropped_too_while_pumping(rig):
     assert got.motion == [None, (-7, 2 ** 31 - 1)]
 
 
+def _late_answers(r, late: int, alone: int):
+    """The device's answers, each whole (motion, due status, force frame whose first byte
+    is the number of SYNCs heard): the answer to SYNC `late` comes at the next SYNC, ahead
+    of that SYNC's own; the answer to SYNC `alone` comes at the next SYNC, which is not
+    answered itself."""
+    starts = [pdo.status_start(i, r.config.status_every) for i in range(2)]
+    heard, held = itertools.count(1), []
+
+    def whole(n, counter):
+        frames = [motion(3, n, 0), motion(4, -n, 0)]
+        frames += [status(node, 0x0237, -n) for node, s in zip((3, 4), starts) if s in (0, counter)]
+        return frames + [(SENSOR[0], bytes([n]) + bytes(7))]
+
+    def answer(counter):
+        n = next(heard)
+        frames, held[:] = list(held), []
+        if n in (late, alone):
+            held.extend(whole(n, counter))
+        elif n - 1 != alone:
+            frames += whole(n, counter)
+        return frames
+    r.device.answer = answer
+
+
+@pytest.mark.parametrize("pumping", [False, True])
+def test_a_force_frame_of_an_earlier_cycle_does_not_complete_the_cycle_it_comes_in(rig, pumping):
+    """With the force frame's counter expected (its first byte = the SYNCs sent), cycle 5
+    gets cycle 4's late answer first and waits on for its own; cycle 8 gets cycle 7's
+    alone: the old frame is its force frame, and the cycle has missed. Without it (no
+    offset learnt), cycle 4's answer completes cycle 5 (issue 28's cascade)."""
+    r = rig(wait=0.2, status_every=1)  # each answer has every status a cycle awaits
+    if pumping:
+        r.cycle.start_pumping()
+    _late_answers(r, late=5, alone=8)
+    r.cycle.expect_counter(lambda data: data[0], 0)
+    got = [r.cycle.run(k, (0x000F, [0, 0])) for k in range(9)]
+    assert [g.sensor[0] if g.sensor else None for g in got] == [1, 2, 3, 4, None, 6, 7, None, 8]
+    assert got[5].motion == [(6, 0), (-6, 0)] and got[8].motion == [(8, 0), (-8, 0)]
+    assert r.cycle.missed_cycles == 3 and r.cycle.missed_run == 2  # cycles 4 and 7 (nothing), 8 (none of its own)
+
+
+def test_without_an_expected_counter_an_earlier_cycles_answer_completes_the_cycle(rig):
+    r = rig(wait=0.2, status_every=1)  # each answer has every status a cycle awaits
+    r.cycle.start_pumping()  # the notifier's thread would go on taking frames after the cycle is complete
+    _late_answers(r, late=5, alone=8)
+    r.cycle.expect_counter(lambda data: data[0], None)  # no offset learnt yet: any force frame is taken
+    got = [r.cycle.run(k, (0x000F, [0, 0])) for k in range(6)]
+    assert got[5].sensor[0] == 5 and got[5].motion == [(5, 0), (-5, 0)]
+    assert r.cycle.missed_cycles == 1
+
+
 # ---------------------------------------------------------------- the arming's heartbeat
 @pytest.mark.timing_sensitive
 def test_the_arming_heartbeat_beats_every_period_until_the_run_takes_it_over(rig):

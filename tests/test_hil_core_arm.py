@@ -153,7 +153,7 @@ def get_all():
     return rc, over, list(out[:n_out])
 lib_arm = arm._lib
 log = {"initial": get_all(), "cycles": []}
-n_sync = 0
+n_sync, held = 0, []  # held: a late cycle's answer, sent after the next cycle's SYNC and before its answer
 for j, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
     k, row = cfg["first"] + j, {}
     vrs = (ctypes.c_uint * (n + 1))(*range(n + 1))
@@ -170,23 +170,28 @@ for j, (tau, violation) in enumerate(zip(cfg["tau"], cfg["violation"])):
         elif msg.arbitration_id in rpdo_ids:
             row["rpdo"][rpdo_ids.index(msg.arbitration_id)] = list(struct.unpack("<Hh", msg.data))
     row["counter"] = counter
+    for msg in held:
+        peer.send(msg)
+    held = []
+    def answer(arbitration_id, data):
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        held.append(msg) if j in cfg["late"] else peer.send(msg)
     n_sync += counter is not None  # the force counter advances with every SYNC sent (safety.py)
     if counter is not None and j not in cfg["mute"]:
         row["motion"], row["status"] = [], []
         for i, nid in enumerate(cfg["nodes"]):
             pos, vel = cfg["position"][j][i], cfg["velocity"][j][i]
-            peer.send(can.Message(arbitration_id=0x180 + nid, data=struct.pack("<ii", pos, vel), is_extended_id=False))
+            answer(0x180 + nid, struct.pack("<ii", pos, vel))
             row["motion"].append([pos, vel])
             if pdo.status_start(i, config.status_every) in (0, counter):
                 word, actual = 0x27, cfg["actual"][j][i]
-                peer.send(can.Message(arbitration_id=0x280 + nid, data=struct.pack("<Hh", word, actual),
-                                      is_extended_id=False))
+                answer(0x280 + nid, struct.pack("<Hh", word, actual))
                 row["status"].append(actual)
             else:
                 row["status"].append(None)
-            peer.send(can.Message(arbitration_id=0x700 + nid, data=b"\x05", is_extended_id=False))
+            answer(0x700 + nid, b"\x05")
         frame = force.encode(cfg["force"][j], (n_sync + 40) % 256)
-        peer.send(can.Message(arbitration_id=force.frame_id, data=frame, is_extended_id=False))
+        answer(force.frame_id, frame)
         row["frame"] = frame.hex()
     row["outputs"] = get_all()
     s = arm.state()
@@ -221,9 +226,10 @@ def _halves(rated_joint: float) -> list[float]:
     return out
 
 
-def _arm_run(*, cycles, trip_at, mute=(), send_errors=None, status_every=2, stop_cycles=4,
+def _arm_run(*, cycles, trip_at, mute=(), late=(), send_errors=None, status_every=2, stop_cycles=4,
              attempts=50, port=43191):
-    """One arm slot's run from cycle FIRST; trip_at, mute and send_errors count from it."""
+    """One arm slot's run from cycle FIRST; trip_at, mute, late (cycles whose answer comes
+    after the next SYNC) and send_errors count from it."""
     rated_joint = [r * g for r, g in zip(RATED, GEAR)]
     halves = [_halves(rj) for rj in rated_joint]
     assert all(len(h) >= 8 for h in halves)
@@ -234,7 +240,7 @@ def _arm_run(*, cycles, trip_at, mute=(), send_errors=None, status_every=2, stop
         send_errors = (FIRST + send_errors[0], send_errors[1])
     arg = dict(first=FIRST, group="239.74.163.50", port=port, nodes=NODES, gear=GEAR, rated=RATED, max_torque=MAX_TORQUE,
                links=LINKS, h=H, wait=0.05, status_every=status_every, stop_cycles=stop_cycles, attempts=attempts,
-               cw=CW, send_errors=send_errors, mute=list(mute), tau=tau, violation=violation,
+               cw=CW, send_errors=send_errors, mute=list(mute), late=list(late), tau=tau, violation=violation,
                q0=[0.1, -0.2], qd0=[0.01, 0.02], f0=[1.5, -2.5], tau0=[0.3, -0.4],
                position=[[40_000 + 997 * k, -12_345 - 613 * k * k] for k in range(cycles)],
                velocity=[[-311 * k + 5, 1_000 + 77 * k] for k in range(cycles)],
@@ -254,25 +260,35 @@ def _scaling(status_every=2):
     return config, JointScaling(config), ForceScaling(config.sensor)
 
 
-def _expected_outputs(arg, log, status_every=2):
+def _expected_outputs(arg, log, status_every=2, late=()):
     """What the slot must publish after each cycle, from what the peer sent: JointScaling's
     rad and torque, ForceScaling's decode, kinematics.planar_fk, in bridge.py's order
-    (q, qd, x, xd, f_sensor, tau_applied); kept from before where a frame is missing."""
+    (q, qd, x, xd, f_sensor, tau_applied); kept from before where a frame is missing. A
+    cycle in `late` has its answer come in the next cycle: one that answers too takes its
+    own; one that does not takes the late motion and force frame (the only ones it has),
+    but no status, since the late one's was due in the cycle before, not in this one."""
     from hw_bridge.runtime import kinematics
     _, joints, force = _scaling(status_every)
     q, qd, f, tau = list(arg["q0"]), list(arg["qd0"]), list(arg["f0"]), list(arg["tau0"])
 
     def outputs():
         return [*q, *qd, *kinematics.planar_fk(q, qd, LINKS), *f, *tau]
-    rows = [outputs()]
-    for row in log["cycles"]:
-        if "motion" in row:
-            for i, (pos, vel) in enumerate(row["motion"]):
-                q[i], qd[i] = joints.rad(i, pos), joints.rad(i, vel)
-            for i, actual in enumerate(row["status"]):
-                if actual is not None:
-                    tau[i] = joints.torque(i, actual)
-            f = [float(v) for v in force.decode(bytes.fromhex(row["frame"]))[0]]
+
+    def take(row, status):
+        nonlocal f
+        for i, (pos, vel) in enumerate(row["motion"]):
+            q[i], qd[i] = joints.rad(i, pos), joints.rad(i, vel)
+        for i, actual in enumerate(row["status"] if status else ()):
+            if actual is not None:
+                tau[i] = joints.torque(i, actual)
+        f = [float(v) for v in force.decode(bytes.fromhex(row["frame"]))[0]]
+    rows, carried = [outputs()], None
+    for k, row in enumerate(log["cycles"]):
+        if "motion" in row and k not in late:
+            take(row, status=True)
+        elif carried is not None and "motion" not in row:
+            take(carried, status=False)
+        carried = row if k in late else None
         rows.append(outputs())
     return rows
 
@@ -333,6 +349,21 @@ def test_the_slot_publishes_the_measurement_by_jointscaling_and_planar_fk_bit_fo
 def test_the_slot_counts_its_longest_run_of_missed_cycles(arm_run):
     _, log = arm_run
     assert [row["state"]["missed_run_max"] for row in log["cycles"]][11:19] == [0, 1, 2, 2, 2, 2, 2, 2]
+
+
+def test_a_late_answer_does_not_complete_the_next_cycle_which_waits_for_its_own(private_network):  # noqa: F811
+    """Cycle 8's answer comes after cycle 9's SYNC, ahead of cycle 9's own. Its force
+    frame's counter is one cycle old: it must not complete cycle 9's window, or the slot
+    publishes cycle 8's measurement as 9's (and, on a machine whose answers lag, the
+    next windows the same way, until sensor_missing trips: issue 28's cascade). Cycle
+    11's comes in cycle 12, which is not answered: its old frames are all cycle 12 has."""
+    arg, log = _arm_run(cycles=16, trip_at=-1, late=(8, 11), mute=(12,), port=43193)
+    want, stale = _expected_outputs(arg, log, late=(8, 11)), _expected_outputs(arg, log)
+    assert want[10] != stale[9]  # cycle 8's measurement is told apart from cycle 9's
+    for k, row in enumerate(log["cycles"]):
+        assert row["outputs"][2] == want[k + 1], k
+    # cycle 12 had nothing but cycle 11's late answer: it took its motion and force (not its status, not due)
+    assert want[13][:10] == stale[12][:10] and want[13] != want[12]
 
 
 def test_a_trip_sends_the_stop_cycles_that_reach_the_bus_then_ends_the_loop(arm_run):

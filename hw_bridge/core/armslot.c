@@ -161,6 +161,7 @@ HC_API int hc_arm_do_step(void *instance, double t, double h, int no_set_state_p
     note_trip(arm, k);
     for (i = 0; i < arm->spec.n; i++)  /* scaling.py's permille: round half to even, as Python's round */
         permille[i] = torque ? (int16_t)nearbyint(tau[i] / arm->spec.rated_joint[i] * 1000.0) : 0;
+    hc_wd_expect_counter(arm->wd, arm->bus);  /* the offset the last cycle's frame kept or taught */
     t_sync = hc_now();
     hc_bus_send(arm->bus, k, torque ? arm->spec.cw_enabled : arm->spec.cw_quick_stop, permille);
     arm->offset = hc_pacer_synced(arm->pacer, k, t_sync);

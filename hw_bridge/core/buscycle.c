@@ -35,6 +35,9 @@ struct HcBus {
     uint16_t emcy_code[HC_MAX_EMCY];
     uint8_t emcy_register[HC_MAX_EMCY];
     long fail_first, fail_cycles;  /* injected send errors (sim/faults.py's send_errors) */
+    int has_counter;        /* the force frame's counter is expected (hc_bus_expect_counter) */
+    HcSignal counter;
+    long counter_offset;
 };
 
 HC_API HcBus *hc_bus_new(const HcBusLayout *layout, HcTransport *tr)
@@ -53,6 +56,26 @@ HC_API HcBus *hc_bus_new(const HcBusLayout *layout, HcTransport *tr)
     bus->t_last = -INFINITY;
     bus->rx.sync = -1;
     return bus;
+}
+
+HC_API void hc_bus_expect_counter(HcBus *bus, const HcSignal *counter, long offset)
+{
+    bus->has_counter = counter != NULL && offset >= 0;
+    if (bus->has_counter) {
+        bus->counter = *counter;
+        bus->counter_offset = offset;
+    }
+}
+
+/* A force frame whose counter is not the current cycle's (hc_bus_expect_counter): most
+ * often the answer to the cycle before, late. Taken as this cycle's, it would complete the
+ * window while this cycle's answer is still on its way, which then comes after the next
+ * SYNC and completes that window too: a cascade of frames one cycle old that only ended
+ * at sensor_missing_cycles (issue 28's one-arm stops). */
+static int stale_count(const HcBus *bus, const HcFrame *f)
+{
+    return bus->has_counter && bus->rx.sync >= 0
+        && hc_counter_offset((long)hc_signal_value(&bus->counter, f->data), bus->rx.sync) != bus->counter_offset;
 }
 
 static int is_own(const HcBus *bus, uint32_t id)
@@ -124,6 +147,15 @@ static void dispatch(HcBus *bus, const HcFrame *f, int current)
     }
     HcCycleRx *rx = &bus->rx;
     if (f->id == L->sensor_cob) {
+        if (f->len == L->sensor_len && current && stale_count(bus, f)) {
+            if (bus->pending & SENSOR_BIT) {  /* the cycle's frame only if none of its own comes */
+                rx->sensor_ok = 1;
+                memcpy(rx->sensor, f->data, (size_t)L->sensor_len);
+                if (f->t > bus->t_last)
+                    bus->t_last = f->t;
+            }
+            return;
+        }
         if (watched(bus, f, L->sensor_len, SENSOR_BIT, current)) {
             rx->sensor_ok = 1;
             memcpy(rx->sensor, f->data, (size_t)L->sensor_len);

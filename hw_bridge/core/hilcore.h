@@ -61,6 +61,20 @@ HC_API int hc_socketcan_pack(const HcFrame *frame, void *can_frame, size_t n);
 HC_API int hc_socketcan_unpack(const void *can_frame, size_t n, HcFrame *frame);
 
 /* ------------------------------------------------------------------ buscycle.c */
+/* One DBC signal, Intel (little-endian) byte order. */
+typedef struct {
+    int start_bit, length, is_signed;
+    double scale, offset;
+} HcSignal;
+/* The signal's value in an 8-byte frame (watchdogs.c): raw * scale + offset, as cantools. */
+double hc_signal_value(const HcSignal *s, const uint8_t *data);
+/* The force frame's counter runs mod 256; its offset from the SYNCs sent (safety.py's). */
+#define HC_COUNTER_MODULUS 256
+static inline long hc_counter_offset(long counter, long sync)
+{
+    return ((counter - sync) % HC_COUNTER_MODULUS + HC_COUNTER_MODULUS) % HC_COUNTER_MODULUS;
+}
+
 /* One bus's frames (hw_bridge/runtime/cycle.py's BusCycle; protocol/pdo.py's layout). */
 typedef struct {
     int n;                                   /* drives on the bus */
@@ -121,6 +135,13 @@ HC_API void hc_bus_send(HcBus *bus, long k, uint16_t controlword, const int16_t 
  * cycle's SYNC failed: nothing answers it). Frames left from an earlier cycle are late:
  * dropped at the next hc_bus_send. */
 HC_API void hc_bus_collect(HcBus *bus, double deadline, HcCycleRx *rx);
+/* The force frame's counter as the supervision expects it in the cycles sent from now on:
+ * `offset` = counter - SYNCs sent, mod 256 (the watchdogs' learnt offset; -1: none yet, or
+ * counter NULL: the frame has no counter). A force frame whose counter is off it is not
+ * this cycle's (an earlier cycle's, late; or a stalled sensor's): it does not complete the
+ * cycle, which waits on for this cycle's frame until the deadline, and it is the cycle's
+ * force frame only if none of the right count comes (the watchdogs then see it late). */
+HC_API void hc_bus_expect_counter(HcBus *bus, const HcSignal *counter, long offset);
 HC_API void hc_bus_stats(const HcBus *bus, HcBusStats *stats);
 /* Drive `drive`'s last heartbeat before the bus was handed over (canopen's, during the
  * arming): the watchdogs' heartbeat check goes on from it. */
@@ -131,11 +152,6 @@ HC_API void hc_bus_inject_send_errors(HcBus *bus, long first, long cycles);
 HC_API void hc_bus_free(HcBus *bus);
 
 /* ------------------------------------------------------------------ watchdogs.c */
-/* One DBC signal, Intel (little-endian) byte order. */
-typedef struct {
-    int start_bit, length, is_signed;
-    double scale, offset;
-} HcSignal;
 
 /* safety.py's Watchdogs and Supervisor: bounds from protocol/config.py's SafetyConfig. */
 typedef struct {
@@ -195,6 +211,8 @@ HC_API int hc_wd_command(HcWatchdogs *wd, long k, int on_time, const double *tau
 HC_API int hc_wd_received(HcWatchdogs *wd, long k, const HcCycleRx *rx, const uint16_t *statusword,
                           const HcBusStats *stats, double now, double *force_out);
 HC_API int hc_wd_tripped(const HcWatchdogs *wd);      /* 1 once a trip began the safe stop */
+/* Tells `bus` the force frame's counter the cycles from now on expect (hc_bus_expect_counter). */
+HC_API void hc_wd_expect_counter(const HcWatchdogs *wd, HcBus *bus);
 /* A trip of `kind` in cycle k that the cycle's own checks do not make (the arm's). */
 HC_API void hc_wd_trip(HcWatchdogs *wd, long k, int kind);
 /* Moves up to `max` events from the ring to `out`; returns how many. */

@@ -16,7 +16,6 @@
 
 #define NMT_OPERATIONAL 5
 #define FAULT_BIT 0x0008u /* statusword bit 3: FAULT and FAULT REACTION ACTIVE (CiA 402) */
-#define COUNTER_MODULUS 256 /* the force frame's counter and its offset from the SYNCs, as safety.py */
 
 /* The consecutive-cycle counters, one per kind; the drives' TPDOs one each. */
 enum { RUN_OVERRUN, RUN_SEND, RUN_STALLED, RUN_SENSOR_MISSING, RUN_TPDO0, RUN_KINDS = RUN_TPDO0 + HC_MAX_DRIVES };
@@ -90,7 +89,7 @@ static void count(HcWatchdogs *wd, int run, int bad, int bound, HcEvent ev)
 /* One DBC signal of an 8-byte frame, Intel byte order: bit b is data[b / 8] >> (b % 8).
  * raw * scale + offset in doubles, rounded after each operation as cantools' Python is
  * (ISO -std=c11 keeps GCC from fusing them). */
-static double signal_value(const HcSignal *s, const uint8_t *data)
+double hc_signal_value(const HcSignal *s, const uint8_t *data)
 {
     uint64_t frame = 0;
     for (int i = 0; i < 8; i++)
@@ -167,11 +166,6 @@ static void heartbeat(HcWatchdogs *wd, long k, int i, const HcBusStats *stats, d
     }
 }
 
-static long floor_mod(long a, long m)
-{
-    return ((a % m) + m) % m;
-}
-
 /* safety.Watchdogs._force_frame */
 static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *force_out)
 {
@@ -181,11 +175,11 @@ static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *for
         double force[HC_MAX_FORCE];
         int plausible = 1;
         for (int j = 0; j < s->n_force; j++) {
-            force[j] = signal_value(&s->force[j], rx->sensor);
+            force[j] = hc_signal_value(&s->force[j], rx->sensor);
             plausible &= fabs(force[j]) <= s->max_force; /* NaN fails it too */
         }
-        long counter = s->has_counter ? (long)signal_value(&s->counter, rx->sensor) : -1;
-        long status = s->has_status ? (long)signal_value(&s->status, rx->sensor) : 0;
+        long counter = s->has_counter ? (long)hc_signal_value(&s->counter, rx->sensor) : -1;
+        long status = s->has_status ? (long)hc_signal_value(&s->status, rx->sensor) : 0;
         if (status || !plausible) {
             HcEvent ev = event(k, HC_EV_SENSOR_IMPLAUSIBLE, 0);
             ev.code = status;
@@ -203,7 +197,7 @@ static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *for
             wd->has_last_counter = 1;
             int late = rx->sync < 0;
             if (!late) {
-                long offset = floor_mod(counter - rx->sync, COUNTER_MODULUS);
+                long offset = hc_counter_offset(counter, rx->sync);
                 if (stalled) {
                     wd->resumed_offset = offset;
                     wd->has_resumed_offset = 1;
@@ -231,6 +225,12 @@ static int force_frame(HcWatchdogs *wd, long k, const HcCycleRx *rx, double *for
     }
     count(wd, RUN_SENSOR_MISSING, !valid, s->sensor_missing_cycles, event(k, HC_EV_SENSOR_MISSING, 0));
     return publish;
+}
+
+HC_API void hc_wd_expect_counter(const HcWatchdogs *wd, HcBus *bus)
+{
+    hc_bus_expect_counter(bus, wd->spec.has_counter ? &wd->spec.counter : NULL,
+                          wd->has_counter_offset ? wd->counter_offset : -1);
 }
 
 HC_API void hc_wd_trip(HcWatchdogs *wd, long k, int kind)

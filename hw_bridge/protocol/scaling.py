@@ -68,6 +68,10 @@ class ForceScaling:
         status = int(values[self.config.status]) if self.config.status else 0
         return force, counter, status
 
+    def counter_of(self, data: bytes) -> int:
+        """The rolling counter of one frame (-1: the sensor has none)."""
+        return self.decode(data)[1]
+
     def encode(self, force, counter: int, status: int = 0) -> bytes:
         """One frame for `force` (N); beyond full scale the reading saturates and the
         overload bit is set, as a real sensor does."""

@@ -351,6 +351,7 @@ class CanArm(Component):
             raise safety.SafetyError(f"{self.name}: the drives are not armed; call arm() first (an explicit step)")
         k = self.stop.last_cycle = int(round(time_ / self.h))
         tau = self.watchdogs.command(k, self.pacer.wait(k), self._in[:self.n], self._in[self.n])
+        self.watchdogs.expect_counter(self.cycle)
         self.cycle.send(k, self._command(tau))
 
     def finish_step(self) -> None:

@@ -100,6 +100,8 @@ class BusCycle:
         self._sync: int | None = None     # syncs_sent after this cycle's SYNC (None: it failed)
         self.latency: list[float] = []    # SYNC to the last frame received, per cycle, s
         self.sync_offsets: list[float] = []  # per run cycle, s: this bus's SYNC after the cycle's first
+        self._counter_of = None           # the force frame's counter (expect_counter)
+        self._counter_offset: int | None = None
         self.network.subscribe(sensor[0], self._receiver("sensor", sensor[1]))
         self.core = None  # the core's cycle on the bus (``core.cycle.CoreCycle``) while it has it
 
@@ -229,6 +231,23 @@ class BusCycle:
         return None
 
     # ---------------------------------------------------------------- the cycle
+    def expect_counter(self, counter_of, offset: int | None) -> None:
+        """The force frame's counter as the supervision expects it in the cycles sent from
+        now on (as the core's ``hc_bus_expect_counter``): `counter_of` reads a frame's
+        counter (None: it has none), `offset` = counter - SYNCs sent, mod 256 (None: not
+        learnt yet). A force frame off it is not this cycle's (an earlier cycle's, late; or
+        a stalled sensor's): it does not complete the cycle, which waits on for its own
+        until the deadline, and is the cycle's frame only if none of its own comes. Taken
+        as this cycle's, a late answer would complete the window while this cycle's answer
+        is still on its way, which would then complete the next window: a cascade of frames
+        one cycle old that only ended at sensor_missing_cycles (issue 28's one-arm stops)."""
+        self._counter_of = counter_of if offset is not None else None
+        self._counter_offset = offset
+
+    def _stale(self, data: bytes) -> bool:
+        return (self._counter_of is not None and self._sync is not None
+                and (self._counter_of(data) - self._sync) % 256 != self._counter_offset)
+
     def run(self, k: int, command: tuple[int, list[int]] | None) -> Received:
         """One whole cycle: ``send`` then ``collect``."""
         self.send(k, command)
@@ -345,6 +364,10 @@ class BusCycle:
                 if len(data) != length:
                     self.bad_frames += 1
                     return  # a frame of the wrong length is no frame (the watchdog sees it as missing)
+                if key == "sensor" and self._stale(data):
+                    if key in self._pending:  # the cycle's frame only if none of its own comes
+                        self._frames[key] = (bytes(data), time.perf_counter())
+                    return
                 self._frames[key] = (bytes(data), time.perf_counter())
                 self._pending.discard(key)
                 if not self._pending:

@@ -209,6 +209,11 @@ class Watchdogs:
         self._resumed_offset: int | None = None  # the last stuck frame's, while the sensor is stalled
         self._offset_candidate: int | None = None  # the last fresh frame's, while no offset is learnt
 
+    def expect_counter(self, cycle) -> None:
+        """Tell the bus's cycle (``cycle.BusCycle``) the force frame's counter the cycles
+        from now on expect: the offset the last frame kept or taught."""
+        cycle.expect_counter(self.force.counter_of if self.sensor.counter else None, self._counter_offset)
+
     def command(self, k: int, on_time: bool, tau, violation: float) -> list[float] | None:
         """The torque cycle `k` may send, or None for quick stop with zero torque."""
         sup = self.supervisor
