@@ -147,7 +147,11 @@ def test_sdo_failures_name_the_drive_the_object_and_the_bus(pair):
         drive.write_sdo(0x2001, 5, b"\x01")
     assert drive.read(pdo.DEVICE_TYPE) == drive.read_sdo(pdo.DEVICE_TYPE) == struct.unpack(
         "<I", od(p.sims[0], pdo.DEVICE_TYPE))[0]
-    # a bus that no longer sends: python-can's error, not canopen's, named the same way
+    # a bus that no longer sends: python-can's error, not canopen's, named the same way. Its
+    # notifier stops first: closed under it, its thread's next read fails, and canopen raises
+    # that at the teardown's disconnect, or not, by how soon the thread runs (a loaded
+    # machine's teardown error in a mutation run's baseline)
+    p.bridge_network.notifier.stop()
     p.bridge_network.bus.shutdown()
     for call, kind in ((lambda: drive.read_sdo(0x6041), ArmingError), (lambda: drive.write_sdo(0x6071, 0, b"\0\0"),
                                                                         ArmingError),

@@ -277,6 +277,7 @@ def test_bridge_heartbeat_by_its_period_after_sync_and_rpdos(run):
     assert run["stats"]["heartbeat_sent"] == run["rx"][expected[-1]]["t_sync"]
 
 
+@pytest.mark.timing_sensitive  # 2 ms past the deadline: a loaded machine oversleeps it at times
 def test_collect_waits_for_its_deadline_and_not_past_it(run):
     over = [rx["returned"] - rx["deadline"] for k, rx in enumerate(run["rx"]) if k + 1 in MUTE]
     assert len(over) == len(MUTE)
