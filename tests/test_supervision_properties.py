@@ -8,6 +8,7 @@ The drives are the bridge's real ``Drive`` objects on a canopen network that is 
 connected; their heartbeat and EMCY arrive through the network's own dispatch
 (``Network.notify``), as the bus's frames do. Only the heartbeat's age is set directly
 (its time is the perf_counter time of reception: an old one is one received long ago)."""
+import dataclasses
 import math
 import re
 import threading
@@ -420,6 +421,47 @@ def test_a_late_first_frame_does_not_teach_the_counter_offset(offset, early, eve
     assert expected[-1] == (len(run), False)  # the late frame, caught
     assert (c.sup.tripped is None) == (trip is None)
     assert not [ev for ev in c.sup.events if ev.kind != safety.SENSOR_MISSING]
+
+
+class Expectation:
+    """What the bus's cycle is told by ``Watchdogs.expect_counter`` (``BusCycle``'s method)."""
+
+    def expect_counter(self, counter_of, offset):
+        self.counter_of, self.offset = counter_of, offset
+
+
+@settings(max_examples=60, deadline=None)
+@given(offset=st.integers(0, 255), head=st.integers(0, 4), candidate=st.integers(0, 255))
+def test_the_cycle_is_told_the_counter_the_watchdogs_take_for_the_next_cycles_own(offset, head, candidate):
+    """After `head` good frames, the cycle's test of the next force frame (off the expected
+    count: not the cycle's own) is the watchdogs' own verdict on it: stale exactly when they
+    count it missing. Before two agreeing frames have taught the offset, it has none (every
+    frame completes its cycle, as the watchdogs then take every frame)."""
+    c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset)
+    for k in range(head):
+        c.step(k, "ok")
+    told = Expectation()
+    c.dogs.expect_counter(told)
+    frame = c.force.encode((1.0, 2.0), candidate)
+    if head < 2:
+        assert told.offset is None
+        return
+    c.sync += 1
+    stale = (told.counter_of(frame) - c.sync) % 256 != told.offset
+    c.dogs.received(head, Received([(0, 0)] * len(c.drives), [None] * len(c.drives), frame, None, c.sync), c.drives)
+    assert stale == any(ev.kind == safety.SENSOR_MISSING for ev in c.sup.events)
+    assert stale == (candidate != (c.sync + offset) % 256)
+
+
+def test_a_sensor_without_a_counter_tells_the_cycle_none():
+    config = bus()
+    config = dataclasses.replace(config, sensor=dataclasses.replace(config.sensor, counter=""))
+    c = Cycles(config)
+    for k in range(3):
+        c.cycle(k)
+    told = Expectation()
+    c.dogs.expect_counter(told)
+    assert told.counter_of is None
 
 
 def test_a_stalled_sensor_trips_after_its_bound_of_repeated_counts():
