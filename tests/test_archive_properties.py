@@ -160,6 +160,34 @@ def test_extractions_are_released_and_cleared_even_when_their_folder_is_gone(tmp
     assert not os.path.exists(other) and extractions.folders() == []
 
 
+def patch_central_entry(path, name: str, patches: dict):
+    """`path` with the central directory's header of member `name` patched: offset from the
+    header's start -> bytes (the zip format's central file header: +6 the version needed
+    to extract, +8 the flags, +46 the name)."""
+    data = bytearray(path.read_bytes())
+    at = data.find(b"PK\x01\x02")
+    while data[at + 46:at + 46 + int.from_bytes(data[at + 28:at + 30], "little")] != name.encode():
+        at = data.find(b"PK\x01\x02", at + 4)
+        assert at >= 0, f"no central header of {name}"
+    for offset, value in patches.items():
+        data[at + offset:at + offset + len(value)] = value
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("patches, reason", [
+    ({6: (134).to_bytes(2, "little")}, r"zip file version 13\.4"),  # zipfile's NotImplementedError
+    # the UTF-8 flag on a name whose bytes are not UTF-8: a UnicodeDecodeError (a ValueError)
+    ({8: (0x800).to_bytes(2, "little"), 46 + len("resources/"): b"\xe9"}, r"can't decode byte 0xe9"),
+])
+def test_a_zip_whose_directory_zipfile_cannot_read_is_one_error(tmp_path, patches, reason):
+    """Errors zipfile raises on opening an archive that are not BadZipFile (found by
+    changing bytes of a real FMU's central directory at random)."""
+    fmu = with_members(tmp_path / "patched.fmu", {"resources/eta": b"x"})
+    patch_central_entry(fmu, "resources/eta", patches)
+    with pytest.raises(ArchiveError, match=rf"patched\.fmu: not a readable zip archive: .*{reason}"):
+        archive.check(fmu)
+
+
 def test_an_archive_without_a_model_description_is_not_an_fmu(tmp_path):
     bare = tmp_path / "bare.fmu"
     with zipfile.ZipFile(bare, "w") as z:

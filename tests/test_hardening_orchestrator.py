@@ -75,6 +75,16 @@ def test_malformed_xml_is_one_line(capsys, tmp_path):
     assert f"{bad}: modelDescription.xml: {message} (modelDescription.xml, line" in line, (line, message)
 
 
+def test_an_xml_error_whose_position_is_on_a_line_of_its_own_keeps_it(capsys, tmp_path):
+    """lxml's message of a NUL character has its line and column on a second line: the
+    one line joins them (it kept the first alone, without the position)."""
+    bad = rebuilt(fmu_path("target"), tmp_path / "nul.fmu",
+                  replace={"modelDescription.xml": lambda d: d.replace(b"<ModelVariables>", b"<ModelVariables>\x00", 1)})
+    line = one_line_error(capsys, ["describe", str(bad)])
+    assert re.search(r"nul\.fmu: modelDescription\.xml: Invalid character: .* out of allowed range, line \d+, "
+                     r"column \d+ \(modelDescription\.xml, line \d+\)", line), line
+
+
 def test_a_model_description_the_schema_refuses_names_its_first_error_and_counts_the_rest(capsys, tmp_path):
     """Well-formed XML that fmpy's FMI 2.0 schema refuses in three places: the line names the
     first (its element, attribute and why), not the heading above them, and counts the others."""

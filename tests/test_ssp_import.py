@@ -305,6 +305,22 @@ def test_a_malformed_ssp_is_one_line_naming_the_element(tmp_path, capsys, ex4_ss
     assert nothing_written(command, tmp_path / "out")
 
 
+def test_an_xml_error_whose_position_lxml_puts_on_a_line_of_its_own_keeps_it(tmp_path, capsys, ex4_ssp):
+    """A NUL character: lxml's message ends its first line after "out of allowed range"
+    and gives the line and column on the next; the one line keeps both."""
+    with zipfile.ZipFile(ex4_ssp) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    members[SSD] = members[SSD].replace(b"<ssd:Elements>", b"<ssd:Elements>\x00", 1)
+    broken = tmp_path / "nul.ssp"
+    with zipfile.ZipFile(broken, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    code, err = cli(capsys, "describe", broken)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert re.search(r"SystemStructure\.ssd: malformed XML: Invalid character: .* out of allowed range, "
+                     r"line \d+, column \d+", err), err
+
+
 @pytest.mark.parametrize("command", COMMANDS)
 def test_bad_xml_and_a_non_zip_are_one_line(tmp_path, capsys, ex4_ssp, command):
     with zipfile.ZipFile(ex4_ssp) as z:

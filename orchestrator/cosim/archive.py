@@ -31,7 +31,7 @@ from pathlib import Path, PurePosixPath
 import fmpy
 from fmpy import read_model_description
 
-from .errors import CosimError, schema_error
+from .errors import CosimError, one_line, schema_error
 from .userpaths import reason
 
 MAX_UNCOMPRESSED = 512 * 2**20  # bytes: our FMUs are under 1 MB; a model with large tables fits
@@ -89,8 +89,7 @@ def _parse_error(e: Exception) -> str:
     first entry, or lxml's message, with its line and column."""
     if (schema := schema_error(e)) is not None:
         return f"not valid against the FMI schema: {schema}"
-    text = str(e).strip()
-    return text.splitlines()[0] if text else type(e).__name__
+    return one_line(e)
 
 
 def require_binary(path: Path, model_identifier: str, fmi_version: int = 2) -> str:

@@ -33,6 +33,14 @@ def escape(text) -> str:
     return "".join(out)
 
 
+def one_line(e: BaseException) -> str:
+    """An exception's message as one line: its lines joined, so that what comes after the
+    first is kept (lxml's message of a character out of range ends its first line there and
+    puts the line and column on the next); its type's name if it has none."""
+    text = " ".join(line.strip() for line in str(e).splitlines() if line.strip())
+    return text.replace(" ,", ",") if text else type(e).__name__
+
+
 def schema_error(e: BaseException) -> str | None:
     """fmpy's validation error as one line, or None if `e` is none: fmpy raises a heading
     ("Failed to validate ...:") over one line per schema error; the first of them names the

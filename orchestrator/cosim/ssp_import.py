@@ -38,7 +38,7 @@ from fmpy.ssp import ssd as fmpy_ssd
 from lxml import etree
 
 from .archive import MAX_UNCOMPRESSED
-from .errors import CosimError, ScenarioError, schema_error
+from .errors import CosimError, ScenarioError, one_line, schema_error
 from .fmu import declared_ports
 from .portnames import near_misses
 from .userpaths import reason
@@ -163,16 +163,16 @@ def schema_problem(root, schema: str = "SystemStructureDescription.xsd") -> str 
 
 
 def _one_line(e: BaseException) -> str:
-    """An exception's first informative line: fmpy's validation error lists one schema
-    error a line after a heading; lxml's syntax error has its line and column."""
+    """An exception as one line: fmpy's validation error lists one schema error a line
+    after a heading; lxml's syntax error has its line and column, on a line of its own for
+    some errors (``errors.one_line``)."""
     if (schema := schema_error(e)) is not None:
         return f"not valid SSP 1.0: {schema}"
-    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
     if isinstance(e, KeyError):
         return f"missing from the archive: {e.args[0]}"
     if isinstance(e, OSError):
         return reason(e)
-    return lines[0] if lines else type(e).__name__
+    return one_line(e)
 
 
 def _root(path: Path, fail):
@@ -191,7 +191,7 @@ def _root(path: Path, fail):
     try:
         return etree.fromstring(data)
     except etree.XMLSyntaxError as e:
-        raise fail("", f"malformed XML: {e}") from None
+        raise fail("", f"malformed XML: {one_line(e)}") from None
 
 
 # where in the SSD each value of the scenario table's head comes from: a value the scenario
