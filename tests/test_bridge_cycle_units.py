@@ -312,6 +312,53 @@ def test_an_unanswered_cycle_before_the_run_waits_its_50_ms_whatever_the_pacer_s
     assert UNARMED_WAIT == 0.05 and 0.05 <= time.perf_counter() - start < 0.5
 
 
+def test_an_initialization_cycle_whose_sync_failed_still_waits_its_50_ms(rig):
+    """Only a run cycle whose SYNC failed collects at once (nothing answers it, and unpaced
+    a dead bus would idle each whole wait); initialization's cycles wait their 50 ms."""
+    r = rig(wait=2.0)
+    r.bus.failing = {0x080}
+    start = time.perf_counter()
+    got = r.cycle.run(-1, None)
+    assert got.sync is None and 0.05 <= time.perf_counter() - start < 0.5
+    start = time.perf_counter()
+    assert r.cycle.run(0, None).sync is None and time.perf_counter() - start < 0.05
+
+
+def test_a_cycle_collected_after_its_deadline_takes_nothing_while_pumping(rig):
+    """Its answers were queued by then: they are late, as the core's cycle has them (a
+    paced run's deadline is fixed by the cycle's start; the unpaced pacer's would be
+    counted from the collect, so the pacer here says when it passed)."""
+    r = rig(wait=0.01)
+    r.cycle.start_pumping()
+    r.answer_everything()
+    r.cycle.send(0, (0x000F, [0, 0]))
+    r.device.heard(4)
+    time.sleep(0.05)  # the answers are queued
+    passed = time.perf_counter() - 0.04
+    r.pacer.cycle_deadline = lambda k, offset=0.0: passed
+    got = r.cycle.collect(0)
+    assert got.motion == [None, None] and got.sensor is None and r.cycle.missed_cycles == 1
+
+
+def test_fresh_force_frames_complete_their_cycles_across_the_counters_wrap(rig):
+    """A sensor 200 counts ahead of the SYNCs sent: its counter wraps past 255 at the 56th
+    SYNC, and every frame after the wrap is still the cycle's own (mod 256, not another
+    modulus, nor a division)."""
+    r = rig(wait=0.05, status_every=1)
+    heard = itertools.count(1)
+
+    def answer(counter):
+        n = next(heard)
+        return [motion(3, n, 0), motion(4, -n, 0), status(3, 0x0237, 0), status(4, 0x0237, 0),
+                (SENSOR[0], bytes([(n + 200) % 256]) + bytes(7))]
+    r.device.answer = answer
+    r.cycle.start_pumping()
+    r.cycle.expect_counter(lambda data: data[0], 200)
+    got = [r.cycle.run(k, (0x000F, [0, 0])) for k in range(70)]
+    assert [g.motion[0][0] for g in got] == list(range(1, 71))
+    assert r.cycle.missed_cycles == 0  # none waited for its deadline on a frame taken as old
+
+
 @pytest.mark.timing_sensitive
 def test_the_runs_first_cycle_waits_for_the_pacers_deadline_not_initializations(rig):
     """Answers 0.1 s after cycle 0's SYNC: past initialization's 50 ms, inside the pacer's
