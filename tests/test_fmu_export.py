@@ -700,3 +700,36 @@ def test_a_fresh_process_finds_fmugen_in_fmus_common():
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == str(ROOT / "fmus" / "common" / "fmugen" / "__init__.py")
+
+
+def test_the_fmi3_scenario_fmu_exports_its_fmi3_functions_only(ex4_fmu3, tmp_path):
+    """Its version script keeps the FMI 2.0 glue it wraps local, so that an FMI 2.0 build
+    of the same model in the same process cannot take its calls (fmus/common/fmi3/exports.map)."""
+    with zipfile.ZipFile(ex4_fmu3) as z:
+        binary = tmp_path / "scenario.so"
+        binary.write_bytes(z.read(next(n for n in z.namelist() if n.startswith("binaries/x86_64-linux/"))))
+    listed = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
+    functions = [line.split()[-1] for line in listed.stdout.splitlines() if line.split()[-2] in ("T", "W")]
+    assert functions and all(f.startswith("fmi3") for f in functions), functions
+    assert "fmi3DoStep" in functions and "fmi2DoStep" not in functions
+
+
+def test_a_win64_build_without_mingw_names_the_compiler_and_the_package(tmp_path, monkeypatch):
+    from orchestrator.cosim.fmu_export import _compile
+    monkeypatch.setenv("MINGW_CC", "no-such-mingw-gcc")
+    with pytest.raises(CosimError, match=r"^the win64 scenario FMU needs mingw-w64's no-such-mingw-gcc: install "
+                                         r"Debian's gcc-mingw-w64-x86-64 \(make sysdeps-win\)$"):
+        _compile("win64", 2, tmp_path, [], tmp_path / "x.dll", None)
+
+
+@pytest.mark.parametrize("instances, named", [(["target"], "target is"), (["arm_m", "ctrl_m"], "arm_m, ctrl_m are")])
+def test_export_fmu_names_the_fmi3_instances_it_cannot_hold(capsys, tmp_path, instances, named):
+    """The scenario FMU runs its inner FMUs as FMI 2.0: the first FMI 3.0 instance is the
+    field, and every one is named (one or several)."""
+    out = tmp_path / "EX4.fmu"
+    sets = [arg for name in instances for arg in ("--set", f"instances.{name}.fmi_version=3")]
+    assert main(["export-fmu", "EX4", str(out), *sets]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and not out.exists(), err
+    assert err.endswith(f"instances.{instances[0]}.fmi_version: the scenario FMU runs its inner FMUs as FMI 2.0, "
+                        f"and {named} FMI 3.0: export the scenario with fmi_version = 2"), err
