@@ -18,7 +18,7 @@ import canopen
 import numpy as np
 import pytest
 from canopen.profiles.p402 import State402
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from hw_bridge.protocol import config as bus_config
 from hw_bridge.protocol.scaling import ForceScaling
@@ -432,11 +432,13 @@ class Expectation:
 
 @settings(max_examples=60, deadline=None)
 @given(offset=st.integers(0, 255), head=st.integers(0, 4), candidate=st.integers(0, 255))
+@example(offset=0, head=2, candidate=2)  # the last count again: a stall, not a missing frame (a CI failure)
 def test_the_cycle_is_told_the_counter_the_watchdogs_take_for_the_next_cycles_own(offset, head, candidate):
     """After `head` good frames, the cycle's test of the next force frame (off the expected
     count: not the cycle's own) is the watchdogs' own verdict on it: stale exactly when they
-    count it missing. Before two agreeing frames have taught the offset, it has none (every
-    frame completes its cycle, as the watchdogs then take every frame)."""
+    count it bad, as missing (another count) or as stalled (the last count again). Before
+    two agreeing frames have taught the offset, it has none (every frame completes its
+    cycle, as the watchdogs then take every frame)."""
     c = SensorCycles(bus(sensor_missing_cycles=3, stall_cycles=5), offset)
     for k in range(head):
         c.step(k, "ok")
@@ -449,8 +451,10 @@ def test_the_cycle_is_told_the_counter_the_watchdogs_take_for_the_next_cycles_ow
     c.sync += 1
     stale = (told.counter_of(frame) - c.sync) % 256 != told.offset
     c.dogs.received(head, Received([(0, 0)] * len(c.drives), [None] * len(c.drives), frame, None, c.sync), c.drives)
-    assert stale == any(ev.kind == safety.SENSOR_MISSING for ev in c.sup.events)
+    counted = {ev.kind for ev in c.sup.events}
+    assert stale == bool(counted & {safety.SENSOR_MISSING, safety.SENSOR_STALLED}), counted
     assert stale == (candidate != (c.sync + offset) % 256)
+    assert (safety.SENSOR_STALLED in counted) == (candidate == (c.sync - 1 + offset) % 256)  # the last count again
 
 
 def test_a_sensor_without_a_counter_tells_the_cycle_none():
