@@ -87,16 +87,19 @@ static int is_own(const HcBus *bus, uint32_t id)
 }
 
 /* A frame of a watched id: taken into the current cycle if it has the right length and
- * `current` (a frame read at the next send is late: dropped with its cycle). */
-static int watched(HcBus *bus, const HcFrame *f, int length, unsigned bit, int current)
+ * `current` (a frame read at the next send is late: dropped with its cycle). One that is
+ * not `own` (an earlier cycle's, by its counter) is taken only while the cycle still awaits
+ * its own, and does not end that wait. */
+static int watched(HcBus *bus, const HcFrame *f, int length, unsigned bit, int current, int own)
 {
     if (f->len != length) {
         bus->stats.bad_frames++;  /* no frame (the watchdog sees it as missing) */
         return 0;
     }
-    if (!current)
+    if (!current || !(own || bus->pending & bit))
         return 0;
-    bus->pending &= ~bit;
+    if (own)
+        bus->pending &= ~bit;
     if (f->t > bus->t_last)
         bus->t_last = f->t;
     return 1;
@@ -147,16 +150,7 @@ static void dispatch(HcBus *bus, const HcFrame *f, int current)
     }
     HcCycleRx *rx = &bus->rx;
     if (f->id == L->sensor_cob) {
-        if (f->len == L->sensor_len && current && stale_count(bus, f)) {
-            if (bus->pending & SENSOR_BIT) {  /* the cycle's frame only if none of its own comes */
-                rx->sensor_ok = 1;
-                memcpy(rx->sensor, f->data, (size_t)L->sensor_len);
-                if (f->t > bus->t_last)
-                    bus->t_last = f->t;
-            }
-            return;
-        }
-        if (watched(bus, f, L->sensor_len, SENSOR_BIT, current)) {
+        if (watched(bus, f, L->sensor_len, SENSOR_BIT, current, !stale_count(bus, f))) {
             rx->sensor_ok = 1;
             memcpy(rx->sensor, f->data, (size_t)L->sensor_len);
         }
@@ -164,7 +158,7 @@ static void dispatch(HcBus *bus, const HcFrame *f, int current)
     }
     for (int i = 0; i < L->n; i++) {
         if (f->id == L->motion_cob[i]) {
-            if (watched(bus, f, MOTION_LEN, MOTION_BIT(i), current)) {
+            if (watched(bus, f, MOTION_LEN, MOTION_BIT(i), current, 1)) {
                 rx->motion_ok[i] = 1;
                 rx->position[i] = le32(f->data);
                 rx->velocity[i] = le32(f->data + 4);
@@ -174,7 +168,7 @@ static void dispatch(HcBus *bus, const HcFrame *f, int current)
         if (f->id == L->status_cob[i]) {
             if (!(bus->due & STATUS_BIT(i)) && f->len == STATUS_LEN)
                 bus->stats.other_frames++;  /* not due this cycle: not its status */
-            else if (watched(bus, f, STATUS_LEN, STATUS_BIT(i), current)) {
+            else if (watched(bus, f, STATUS_LEN, STATUS_BIT(i), current, 1)) {
                 rx->status_ok[i] = 1;
                 rx->statusword[i] = le16(f->data);
                 rx->torque_actual[i] = (int16_t)le16(f->data + 2);

@@ -38,7 +38,7 @@ from canopen.profiles.p402 import State402
 from ..files import drive_dictionary
 from ..protocol import pdo
 from ..protocol.transport import UDP_RECEIVE_BUFFER, EchoFilter, discard_pending, open_bus, set_receive_buffer
-from .safety import send_failed
+from .safety import counter_offset, send_failed
 
 NMT_OPERATIONAL = {name: code for code, name in NMT_STATES.items()}["OPERATIONAL"]
 SYNC_COB_ID, HEARTBEAT_BASE = 0x080, 0x700
@@ -246,7 +246,7 @@ class BusCycle:
 
     def _stale(self, data: bytes) -> bool:
         return (self._counter_of is not None and self._sync is not None
-                and (self._counter_of(data) - self._sync) % 256 != self._counter_offset)
+                and counter_offset(self._counter_of(data), self._sync) != self._counter_offset)
 
     def run(self, k: int, command: tuple[int, list[int]] | None) -> Received:
         """One whole cycle: ``send`` then ``collect``."""
@@ -364,12 +364,12 @@ class BusCycle:
                 if len(data) != length:
                     self.bad_frames += 1
                     return  # a frame of the wrong length is no frame (the watchdog sees it as missing)
-                if key == "sensor" and self._stale(data):
-                    if key in self._pending:  # the cycle's frame only if none of its own comes
-                        self._frames[key] = (bytes(data), time.perf_counter())
-                    return
+                own = not (key == "sensor" and self._stale(data))
+                if not (own or key in self._pending):
+                    return  # an earlier cycle's, after the cycle's own: the own one stays
                 self._frames[key] = (bytes(data), time.perf_counter())
-                self._pending.discard(key)
-                if not self._pending:
-                    self._cv.notify()
+                if own:  # an earlier cycle's frame is the cycle's only if none of its own comes
+                    self._pending.discard(key)
+                    if not self._pending:
+                        self._cv.notify()
         return on_frame

@@ -95,6 +95,11 @@ def sensor_implausible(force, status: int, max_force: float) -> str:
     return f"force {np.round(force, 3).tolist()} N, status 0x{status:02X} (limit {max_force:g} N)"
 
 
+def counter_offset(counter: int, sync: int) -> int:
+    """A force frame's counter less the SYNCs sent, mod 256 (its 8-bit counter's wrap)."""
+    return (counter - sync) % 256
+
+
 def sensor_stalled(counter: int) -> str:
     return f"force frame counter stuck at {counter}"
 
@@ -276,7 +281,7 @@ class Watchdogs:
                 self._last_counter = counter
                 late = sync is None
                 if not late:
-                    offset = (counter - sync) % 256
+                    offset = counter_offset(counter, sync)
                     if stalled:
                         # its offset from the SYNCs is kept: a sensor whose counter ran on behind
                         # frozen frames comes back on it; one that counts on from the stuck value
